@@ -1,0 +1,826 @@
+//! Number formats: the arithmetic every stage is written in.
+//!
+//! Each imaging stage (`crate::ops`) is written once, generically, against the [`Arith`] trait.
+//! Two implementations exist, like a low- and a high-precision raster pipeline:
+//!
+//! * [`Fixed`] — the integer path, used when every format of the profile is fixed point. A sample
+//!   is an integer *code*; a unorm-N value v is stored as q = round(v·(2ᴺ−1)). Coefficients
+//!   (`sI.F`) are integers K = round(k·2^F). Each operation below is one integer formula with one
+//!   rounding step, so the WGSL backend can reproduce it bit for bit.
+//! * [`Float<F>`] — f32 or f64. Formats that are unorm in a float profile are emulated by clamping
+//!   and rounding to the same grid, in float arithmetic.
+//!
+//! Rounding (integer path): `rdiv(n, d) = ⌊(2n + d) / 2d⌋` (nearest, ties toward +∞) or `⌊n/d⌋`
+//! (truncate), and `rshift(x, f) = ⌊(x + 2^(f−1)) / 2^f⌋` or `⌊x / 2^f⌋`. Table and histogram
+//! indices always round to nearest, as GL specifies.
+
+use crate::precision::{AccumFormat, CoefFormat, Format, Profile, Rounding};
+use std::fmt::Debug;
+
+/// Where a colour value is stored; each place has its own format in a profile.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Slot {
+    /// Between pixel-transfer stages, and fragment colours until they reach the framebuffer.
+    Transfer,
+    /// Colour-table entries.
+    Table,
+    /// Stored texels.
+    Texel,
+    /// The framebuffer.
+    Fb,
+}
+
+/// Which coefficient format a value is stored in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum CoefKind {
+    Kernel,
+    /// Colour matrix, scale/bias, accum operands.
+    Matrix,
+}
+
+/// The arithmetic of one precision profile.
+pub trait Arith: Sync + Send + Sized + 'static {
+    /// A colour component as stored.
+    type S: Copy + Send + Sync + Default + PartialEq + Debug + 'static;
+    /// A coefficient in its format.
+    type K: Copy + Send + Sync + Debug + PartialEq + 'static;
+    /// A wide sum of products S·K (the convolution / matrix accumulator), not yet rounded.
+    type W: Copy + Send + Sync + Debug;
+    /// An accumulation-buffer value, in [−1, 1].
+    type A: Copy + Send + Sync + Default + PartialEq + Debug + 'static;
+    /// A LINEAR filter weight for the upper texel of an axis.
+    type Wt: Copy + Send + Sync + Debug;
+
+    fn new(p: &Profile) -> Self;
+
+    /// Stores a host value in a slot (clamping to [0,1] where the slot's format clamps).
+    fn store(&self, v: f64, slot: Slot) -> Self::S;
+    /// The value a stored sample represents.
+    fn value(&self, s: Self::S, slot: Slot) -> f64;
+    /// Moves a sample between slots (re-rounding to the destination's grid).
+    fn convert(&self, s: Self::S, from: Slot, to: Slot) -> Self::S;
+    /// 1.0 in a slot.
+    fn one(&self, slot: Slot) -> Self::S;
+    /// True when the transfer format clamps after every stage (unorm): the final clamp is a no-op.
+    fn transfer_clamps(&self) -> bool;
+    /// Clamps a transfer sample to [0,1] — GL's final conversion (a no-op in unorm formats).
+    fn clamp_unit(&self, s: Self::S) -> Self::S;
+
+    /// A coefficient in its format. Values outside the format's range are an error naming it.
+    fn coef(&self, v: f64, kind: CoefKind) -> Result<Self::K, String>;
+    fn coef_value(&self, k: Self::K, kind: CoefKind) -> f64;
+
+    fn wide_zero(&self) -> Self::W;
+    /// w + s·k (s a transfer sample).
+    fn mac(&self, w: Self::W, s: Self::S, k: Self::K) -> Self::W;
+    /// w + b, with b a coefficient taken as a transfer value (a bias).
+    fn add_bias(&self, w: Self::W, b: Self::K) -> Self::W;
+    /// Rounds a sum of products with coefficients of `kind` back to a transfer sample: the
+    /// transfer format's clamp and rounding, the one place a stage's result is stored.
+    fn finish(&self, w: Self::W, kind: CoefKind) -> Self::S;
+    /// Second pass of a separable filter: Σ wᵢ·kᵢ over unrounded row sums, rounded once.
+    fn finish_separable(&self, rows: &[Self::W], column: &[Self::K]) -> Self::S;
+
+    /// round(clamp(v,0,1)·(width−1)): the GL colour-table / histogram index of a transfer sample.
+    fn index(&self, s: Self::S, width: usize) -> usize;
+
+    /// a·b of two transfer samples (texture MODULATE).
+    fn mul(&self, a: Self::S, b: Self::S) -> Self::S;
+    /// min(a + b, 1) of two transfer samples (texture ADD).
+    fn add_sat(&self, a: Self::S, b: Self::S) -> Self::S;
+
+    /// Texture addressing on one axis of `size` texels from a transfer sample used as a
+    /// coordinate (first rounded to the texcoord format): NEAREST gives (i, i, 0); LINEAR gives
+    /// the two texels and the weight of the second.
+    fn tex_axis(&self, s: Self::S, size: u32, linear: bool, repeat: bool) -> (u32, u32, Self::Wt);
+    /// The weight of an unused axis.
+    fn wide_weight_zero(&self) -> Self::Wt;
+    /// Filters 2^dims texels (texel slot; index bit a set = upper texel on axis a) with the axis
+    /// weights, rounding once, to a transfer sample.
+    fn tex_filter(&self, t: &[Self::S], w: &[Self::Wt]) -> Self::S;
+
+    /// The blend factor 1 − f in the framebuffer slot.
+    fn one_minus(&self, f: Self::S) -> Self::S;
+    fn min(&self, a: Self::S, b: Self::S) -> Self::S;
+    fn max(&self, a: Self::S, b: Self::S) -> Self::S;
+    /// clamp(s·fs ± d·fd) in the framebuffer slot, rounded once (`subtract`: s·fs − d·fd).
+    fn blend_sum(&self, s: Self::S, fs: Self::S, d: Self::S, fd: Self::S, subtract: bool) -> Self::S;
+
+    /// The accumulation-buffer value of v·c (c a framebuffer sample, v a matrix coefficient).
+    fn accum_scaled(&self, c: Self::S, v: Self::K) -> Self::A;
+    /// The accumulation-buffer representation of the constant v (clamped to [−1,1]).
+    fn accum_const(&self, v: f64) -> Self::A;
+    /// a + b, clamped to [−1, 1].
+    fn accum_add(&self, a: Self::A, b: Self::A) -> Self::A;
+    /// a·v, clamped to [−1, 1].
+    fn accum_mul(&self, a: Self::A, v: Self::K) -> Self::A;
+    /// clamp(v·a, 0, 1) as a framebuffer sample (glAccum RETURN).
+    fn accum_return(&self, a: Self::A, v: Self::K) -> Self::S;
+    fn accum_value(&self, a: Self::A) -> f64;
+}
+
+// ------------------------------------------------------------------------------------------------
+// The integer path
+
+/// Integer arithmetic for profiles whose every format is fixed point.
+#[derive(Clone, Debug)]
+pub struct Fixed {
+    /// Largest code (2ᴺ−1) of each slot, indexed by `Slot as usize`.
+    max: [i64; 4],
+    texcoord_max: i64,
+    kernel_frac: u32,
+    kernel_range: (i64, i64),
+    matrix_frac: u32,
+    matrix_range: (i64, i64),
+    weight_bits: u32,
+    /// Largest accumulation-buffer code, 2^(N−1) − 1.
+    accum_max: i64,
+    nearest: bool,
+}
+
+fn unorm_max(f: Format) -> i64 {
+    match f {
+        Format::Unorm(n) => (1i64 << n) - 1,
+        _ => panic!("Fixed arithmetic needs a unorm format, got {f}"),
+    }
+}
+
+fn fixed_parts(f: CoefFormat) -> (u32, (i64, i64)) {
+    match f {
+        CoefFormat::Fixed { int_bits, frac_bits } => {
+            let lim = 1i64 << (int_bits + frac_bits);
+            (frac_bits, (-lim, lim - 1))
+        }
+        _ => panic!("Fixed arithmetic needs fixed-point coefficients, got {f}"),
+    }
+}
+
+impl Fixed {
+    /// ⌊n/d⌋ rounded by the profile's rule; d > 0.
+    #[inline]
+    pub fn rdiv(&self, n: i64, d: i64) -> i64 {
+        if self.nearest { (2 * n + d).div_euclid(2 * d) } else { n.div_euclid(d) }
+    }
+    /// x / 2^f rounded by the profile's rule (arithmetic shift: floor).
+    #[inline]
+    pub fn rshift(&self, x: i64, f: u32) -> i64 {
+        if f == 0 {
+            x
+        } else if self.nearest {
+            (x + (1i64 << (f - 1))) >> f
+        } else {
+            x >> f
+        }
+    }
+    #[inline]
+    fn rshift128(&self, x: i128, f: u32) -> i128 {
+        if f == 0 {
+            x
+        } else if self.nearest {
+            (x + (1i128 << (f - 1))) >> f
+        } else {
+            x >> f
+        }
+    }
+    fn frac(&self, kind: CoefKind) -> u32 {
+        match kind {
+            CoefKind::Kernel => self.kernel_frac,
+            CoefKind::Matrix => self.matrix_frac,
+        }
+    }
+    #[inline]
+    fn tmax(&self) -> i64 {
+        self.max[Slot::Transfer as usize]
+    }
+    #[inline]
+    fn clamp_t(&self, x: i64) -> i32 {
+        x.clamp(0, self.tmax()) as i32
+    }
+}
+
+impl Arith for Fixed {
+    type S = i32;
+    type K = i64;
+    type W = i64;
+    type A = i32;
+    type Wt = i64;
+
+    fn new(p: &Profile) -> Self {
+        let (kernel_frac, kernel_range) = fixed_parts(p.kernel);
+        let (matrix_frac, matrix_range) = fixed_parts(p.matrix);
+        let accum_max = match p.accum {
+            AccumFormat::Snorm(n) => (1i64 << (n - 1)) - 1,
+            _ => panic!("Fixed arithmetic needs an sN accumulation buffer"),
+        };
+        Fixed {
+            max: [unorm_max(p.transfer), unorm_max(p.table), unorm_max(p.texel), unorm_max(p.fb)],
+            texcoord_max: unorm_max(p.texcoord),
+            kernel_frac,
+            kernel_range,
+            matrix_frac,
+            matrix_range,
+            weight_bits: p.weight_bits.expect("fixed profiles have weight bits"),
+            accum_max,
+            nearest: p.rounding == Rounding::Nearest,
+        }
+    }
+
+    fn store(&self, v: f64, slot: Slot) -> i32 {
+        let m = self.max[slot as usize] as f64;
+        let x = v.clamp(0.0, 1.0) * m;
+        // Host-side conversion (inputs, table and texture contents): same rule as the integer
+        // formulas, applied to the exact f64 product.
+        (if self.nearest { (x + 0.5).floor() } else { x.floor() }) as i32
+    }
+    fn value(&self, s: i32, slot: Slot) -> f64 {
+        s as f64 / self.max[slot as usize] as f64
+    }
+    /// q' = rdiv(q·M_to, M_from).
+    fn convert(&self, s: i32, from: Slot, to: Slot) -> i32 {
+        let (mf, mt) = (self.max[from as usize], self.max[to as usize]);
+        if mf == mt { s } else { self.rdiv(s as i64 * mt, mf) as i32 }
+    }
+    fn one(&self, slot: Slot) -> i32 {
+        self.max[slot as usize] as i32
+    }
+    fn transfer_clamps(&self) -> bool {
+        true
+    }
+    fn clamp_unit(&self, s: i32) -> i32 {
+        s
+    }
+
+    /// K = round(k·2^F), in [−2^(I+F), 2^(I+F) − 1].
+    fn coef(&self, v: f64, kind: CoefKind) -> Result<i64, String> {
+        let f = self.frac(kind);
+        let (lo, hi) = match kind {
+            CoefKind::Kernel => self.kernel_range,
+            CoefKind::Matrix => self.matrix_range,
+        };
+        let x = v * (1u64 << f) as f64;
+        let k = if self.nearest { (x + 0.5).floor() } else { x.floor() };
+        if !(lo as f64..=hi as f64).contains(&k) {
+            return Err(format!(
+                "{v} is outside the {} coefficient range [{}, {}]",
+                if kind == CoefKind::Kernel { "kernel" } else { "matrix/scale/bias" },
+                lo as f64 / (1u64 << f) as f64,
+                hi as f64 / (1u64 << f) as f64
+            ));
+        }
+        Ok(k as i64)
+    }
+    fn coef_value(&self, k: i64, kind: CoefKind) -> f64 {
+        k as f64 / (1u64 << self.frac(kind)) as f64
+    }
+
+    fn wide_zero(&self) -> i64 {
+        0
+    }
+    /// Units: 1/(M_t·2^F).
+    #[inline]
+    fn mac(&self, w: i64, s: i32, k: i64) -> i64 {
+        w + s as i64 * k
+    }
+    #[inline]
+    fn add_bias(&self, w: i64, b: i64) -> i64 {
+        w + b * self.tmax()
+    }
+    /// q = clamp(rshift(w, F), 0, M_t).
+    #[inline]
+    fn finish(&self, w: i64, kind: CoefKind) -> i32 {
+        self.clamp_t(self.rshift(w, self.frac(kind)))
+    }
+    /// q = clamp(rshift(Σ wᵢ·kᵢ, 2F), 0, M_t), in 128-bit so that no profile can overflow.
+    fn finish_separable(&self, rows: &[i64], column: &[i64]) -> i32 {
+        let sum: i128 = rows.iter().zip(column).map(|(&w, &k)| w as i128 * k as i128).sum();
+        let r = self.rshift128(sum, 2 * self.kernel_frac);
+        r.clamp(0, self.tmax() as i128) as i32
+    }
+
+    /// i = ⌊(2q(W−1) + M) / 2M⌋ = round(q/M·(W−1)), ties up.
+    #[inline]
+    fn index(&self, s: i32, width: usize) -> usize {
+        let m = self.tmax();
+        ((2 * s as i64 * (width as i64 - 1) + m) / (2 * m)) as usize
+    }
+
+    /// rdiv(a·b, M_t).
+    fn mul(&self, a: i32, b: i32) -> i32 {
+        self.rdiv(a as i64 * b as i64, self.tmax()) as i32
+    }
+    fn add_sat(&self, a: i32, b: i32) -> i32 {
+        self.clamp_t(a as i64 + b as i64)
+    }
+
+    /// The coordinate is first re-rounded to the texcoord grid: c = rdiv(q·M_c, M_t). Then in
+    /// units of 2^−B texels (B weight bits): u = rdiv(c·size·2^B, M_c).
+    /// NEAREST: i = ⌊u / 2^B⌋. LINEAR: u' = u − 2^(B−1), i0 = ⌊u' / 2^B⌋, α = u' mod 2^B.
+    /// Then CLAMP_TO_EDGE clamps indices to [0, size−1]; REPEAT wraps them modulo size.
+    fn tex_axis(&self, s: i32, size: u32, linear: bool, repeat: bool) -> (u32, u32, i64) {
+        let b = self.weight_bits;
+        let c = self.rdiv(s as i64 * self.texcoord_max, self.tmax());
+        let u = self.rdiv(c * size as i64 * (1i64 << b), self.texcoord_max);
+        let n = size as i64;
+        let wrap = |i: i64| -> u32 { if repeat { i.rem_euclid(n) as u32 } else { i.clamp(0, n - 1) as u32 } };
+        if linear {
+            let u = u - (1i64 << (b - 1));
+            let i0 = u >> b;
+            let alpha = u & ((1i64 << b) - 1);
+            (wrap(i0), wrap(i0 + 1), alpha)
+        } else {
+            let i = wrap(u >> b);
+            (i, i, 0)
+        }
+    }
+    fn wide_weight_zero(&self) -> i64 {
+        0
+    }
+    /// Σ tₖ·Π(axis weights) in units of 2^(−dims·B) of a texel code, rounded once, then converted
+    /// to the transfer slot by rdiv(·, M_texel) after multiplying by M_t.
+    fn tex_filter(&self, t: &[i32], w: &[i64]) -> i32 {
+        let b = self.weight_bits;
+        let one = 1i64 << b;
+        let mut sum: i128 = 0;
+        for (k, &tk) in t.iter().enumerate() {
+            let mut p = tk as i128;
+            for (a, &wa) in w.iter().enumerate() {
+                p *= if k >> a & 1 == 1 { wa } else { one - wa } as i128;
+            }
+            sum += p;
+        }
+        let shift = b * w.len() as u32;
+        // Convert texel code → transfer code in the same rounding: rdiv(sum·M_t, M_x·2^shift).
+        let num = sum * self.tmax() as i128;
+        let den = (self.max[Slot::Texel as usize] as i128) << shift;
+        let q = if self.nearest { (2 * num + den).div_euclid(2 * den) } else { num.div_euclid(den) };
+        q.clamp(0, self.tmax() as i128) as i32
+    }
+
+    fn one_minus(&self, f: i32) -> i32 {
+        self.max[Slot::Fb as usize] as i32 - f
+    }
+    fn min(&self, a: i32, b: i32) -> i32 {
+        a.min(b)
+    }
+    fn max(&self, a: i32, b: i32) -> i32 {
+        a.max(b)
+    }
+    /// clamp(rdiv(s·fs ± d·fd, M_f), 0, M_f).
+    fn blend_sum(&self, s: i32, fs: i32, d: i32, fd: i32, subtract: bool) -> i32 {
+        let m = self.max[Slot::Fb as usize];
+        let (a, b) = (s as i64 * fs as i64, d as i64 * fd as i64);
+        let x = if subtract { a - b } else { a + b };
+        self.rdiv(x.max(0), m).min(m) as i32
+    }
+
+    /// rdiv(K·c·M_a, 2^F·M_f), clamped to ±M_a.
+    fn accum_scaled(&self, c: i32, v: i64) -> i32 {
+        let m = self.max[Slot::Fb as usize];
+        let x = self.rdiv(v * c as i64 * self.accum_max, m << self.matrix_frac);
+        x.clamp(-self.accum_max, self.accum_max) as i32
+    }
+    fn accum_const(&self, v: f64) -> i32 {
+        let x = v.clamp(-1.0, 1.0) * self.accum_max as f64;
+        (if self.nearest { (x + 0.5).floor() } else { x.floor() }) as i32
+    }
+    fn accum_add(&self, a: i32, b: i32) -> i32 {
+        (a as i64 + b as i64).clamp(-self.accum_max, self.accum_max) as i32
+    }
+    /// rshift(a·K, F), clamped.
+    fn accum_mul(&self, a: i32, v: i64) -> i32 {
+        self.rshift(a as i64 * v, self.matrix_frac).clamp(-self.accum_max, self.accum_max) as i32
+    }
+    /// clamp(rdiv(K·a·M_f, 2^F·M_a), 0, M_f).
+    fn accum_return(&self, a: i32, v: i64) -> i32 {
+        let m = self.max[Slot::Fb as usize];
+        let x = self.rdiv(v * a as i64 * m, self.accum_max << self.matrix_frac);
+        x.clamp(0, m) as i32
+    }
+    fn accum_value(&self, a: i32) -> f64 {
+        a as f64 / self.accum_max as f64
+    }
+}
+
+// ------------------------------------------------------------------------------------------------
+// The float path
+
+/// The float types the float path computes in.
+pub trait Real:
+    Copy
+    + Send
+    + Sync
+    + Default
+    + PartialEq
+    + PartialOrd
+    + Debug
+    + 'static
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+{
+    const ZERO: Self;
+    const ONE: Self;
+    fn from_f64(v: f64) -> Self;
+    fn to_f64(self) -> f64;
+    fn floor(self) -> Self;
+}
+impl Real for f32 {
+    const ZERO: f32 = 0.0;
+    const ONE: f32 = 1.0;
+    fn from_f64(v: f64) -> f32 {
+        v as f32
+    }
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+    fn floor(self) -> f32 {
+        f32::floor(self)
+    }
+}
+impl Real for f64 {
+    const ZERO: f64 = 0.0;
+    const ONE: f64 = 1.0;
+    fn from_f64(v: f64) -> f64 {
+        v
+    }
+    fn to_f64(self) -> f64 {
+        self
+    }
+    fn floor(self) -> f64 {
+        f64::floor(self)
+    }
+}
+
+/// How a float-path slot stores values: clamped or not, and on which grid.
+#[derive(Clone, Copy, Debug)]
+struct FloatSlot<F> {
+    clamp: bool,
+    /// 2ᴺ−1 for an emulated unorm format.
+    grid: Option<F>,
+}
+
+/// Float arithmetic (f32 or f64) for every profile that is not all fixed point.
+#[derive(Clone, Debug)]
+pub struct Float<F> {
+    slots: [FloatSlot<F>; 4],
+    texcoord: FloatSlot<F>,
+    /// 2^F and the range, for coefficient formats that are fixed point in a float profile.
+    kernel: Option<(f64, f64, f64)>,
+    matrix: Option<(f64, f64, f64)>,
+    weight_grid: Option<F>,
+    /// 2^(N−1) − 1 for an emulated sN accumulation buffer.
+    accum_grid: Option<F>,
+    nearest: bool,
+}
+
+fn float_slot<F: Real>(f: Format) -> FloatSlot<F> {
+    match f {
+        Format::Unorm(n) => FloatSlot { clamp: true, grid: Some(F::from_f64(((1u64 << n) - 1) as f64)) },
+        // In a float transfer format nothing clamps between stages: GL clamps only at colour
+        // table indexing, histogram indexing and final conversion.
+        Format::F32 | Format::F64 => FloatSlot { clamp: false, grid: None },
+    }
+}
+
+/// Largest magnitude a float coefficient may have, so that no sum can overflow to infinity.
+pub const FLOAT_COEF_LIMIT: f64 = 1.0e6;
+
+impl<F: Real> Float<F> {
+    #[inline]
+    fn round(&self, x: F) -> F {
+        if self.nearest { (x + F::from_f64(0.5)).floor() } else { x.floor() }
+    }
+    #[inline]
+    fn clamp01(x: F) -> F {
+        if x < F::ZERO {
+            F::ZERO
+        } else if x > F::ONE {
+            F::ONE
+        } else {
+            x
+        }
+    }
+    #[inline]
+    fn put(&self, x: F, s: FloatSlot<F>) -> F {
+        let x = if s.clamp { Self::clamp01(x) } else { x };
+        match s.grid {
+            Some(m) => self.round(x * m) * (F::ONE / m),
+            None => x,
+        }
+    }
+    #[inline]
+    fn slot(&self, s: Slot) -> FloatSlot<F> {
+        self.slots[s as usize]
+    }
+}
+
+impl<F: Real> Arith for Float<F> {
+    type S = F;
+    type K = F;
+    type W = F;
+    type A = F;
+    type Wt = F;
+
+    fn new(p: &Profile) -> Self {
+        let coef = |c: CoefFormat| match c {
+            CoefFormat::Fixed { int_bits, frac_bits } => {
+                let scale = (1u64 << frac_bits) as f64;
+                let lim = (1u64 << (int_bits + frac_bits)) as f64;
+                Some((scale, -lim, lim - 1.0))
+            }
+            _ => None,
+        };
+        Float {
+            slots: [float_slot(p.transfer), float_slot(p.table), float_slot(p.texel), float_slot(p.fb)],
+            texcoord: float_slot(p.texcoord),
+            kernel: coef(p.kernel),
+            matrix: coef(p.matrix),
+            weight_grid: p.weight_bits.map(|b| F::from_f64((1u64 << b) as f64)),
+            accum_grid: match p.accum {
+                AccumFormat::Snorm(n) => Some(F::from_f64(((1u64 << (n - 1)) - 1) as f64)),
+                _ => None,
+            },
+            nearest: p.rounding == Rounding::Nearest,
+        }
+    }
+
+    fn store(&self, v: f64, slot: Slot) -> F {
+        // Host values entering the pipeline are in [0,1] (images, tables and texels are clamped
+        // at definition, as GL clamps them).
+        self.put(F::from_f64(v.clamp(0.0, 1.0)), FloatSlot { clamp: true, grid: self.slot(slot).grid })
+    }
+    fn value(&self, s: F, _slot: Slot) -> f64 {
+        s.to_f64()
+    }
+    fn convert(&self, s: F, _from: Slot, to: Slot) -> F {
+        self.put(s, self.slot(to))
+    }
+    fn one(&self, _slot: Slot) -> F {
+        F::ONE
+    }
+    fn transfer_clamps(&self) -> bool {
+        self.slots[Slot::Transfer as usize].clamp
+    }
+    fn clamp_unit(&self, s: F) -> F {
+        Self::clamp01(s)
+    }
+
+    fn coef(&self, v: f64, kind: CoefKind) -> Result<F, String> {
+        let fmt = match kind {
+            CoefKind::Kernel => self.kernel,
+            CoefKind::Matrix => self.matrix,
+        };
+        match fmt {
+            Some((scale, lo, hi)) => {
+                let k = if self.nearest { (v * scale + 0.5).floor() } else { (v * scale).floor() };
+                if !(lo..=hi).contains(&k) {
+                    return Err(format!("{v} is outside the coefficient range [{}, {}]", lo / scale, hi / scale));
+                }
+                Ok(F::from_f64(k / scale))
+            }
+            None => {
+                if !(v.abs() <= FLOAT_COEF_LIMIT) {
+                    return Err(format!("{v} is larger than the float coefficient limit {FLOAT_COEF_LIMIT:e}"));
+                }
+                Ok(F::from_f64(v))
+            }
+        }
+    }
+    fn coef_value(&self, k: F, _kind: CoefKind) -> f64 {
+        k.to_f64()
+    }
+
+    fn wide_zero(&self) -> F {
+        F::ZERO
+    }
+    #[inline]
+    fn mac(&self, w: F, s: F, k: F) -> F {
+        w + s * k
+    }
+    #[inline]
+    fn add_bias(&self, w: F, b: F) -> F {
+        w + b
+    }
+    #[inline]
+    fn finish(&self, w: F, _kind: CoefKind) -> F {
+        self.put(w, self.slot(Slot::Transfer))
+    }
+    fn finish_separable(&self, rows: &[F], column: &[F]) -> F {
+        let mut sum = F::ZERO;
+        for (&w, &k) in rows.iter().zip(column) {
+            sum = sum + w * k;
+        }
+        self.put(sum, self.slot(Slot::Transfer))
+    }
+
+    #[inline]
+    fn index(&self, s: F, width: usize) -> usize {
+        let x = Self::clamp01(s).to_f64() * (width - 1) as f64;
+        ((x + 0.5).floor() as usize).min(width - 1)
+    }
+
+    fn mul(&self, a: F, b: F) -> F {
+        self.put(a * b, self.slot(Slot::Transfer))
+    }
+    fn add_sat(&self, a: F, b: F) -> F {
+        let x = a + b;
+        self.put(if x > F::ONE { F::ONE } else { x }, self.slot(Slot::Transfer))
+    }
+
+    fn tex_axis(&self, s: F, size: u32, linear: bool, repeat: bool) -> (u32, u32, F) {
+        let c = self.put(s, FloatSlot { clamp: true, ..self.texcoord }).to_f64();
+        let n = size as i64;
+        let wrap = |i: i64| -> u32 { if repeat { i.rem_euclid(n) as u32 } else { i.clamp(0, n - 1) as u32 } };
+        let u = c * size as f64;
+        if linear {
+            let u = u - 0.5;
+            let i0 = u.floor();
+            let mut alpha = F::from_f64(u - i0);
+            if let Some(g) = self.weight_grid {
+                alpha = (alpha * g).floor() * (F::ONE / g);
+            }
+            (wrap(i0 as i64), wrap(i0 as i64 + 1), alpha)
+        } else {
+            let i = wrap(u.floor() as i64);
+            (i, i, F::ZERO)
+        }
+    }
+    fn wide_weight_zero(&self) -> F {
+        F::ZERO
+    }
+    fn tex_filter(&self, t: &[F], w: &[F]) -> F {
+        let mut sum = F::ZERO;
+        for (k, &tk) in t.iter().enumerate() {
+            let mut p = tk;
+            for (a, &wa) in w.iter().enumerate() {
+                p = p * if k >> a & 1 == 1 { wa } else { F::ONE - wa };
+            }
+            sum = sum + p;
+        }
+        self.put(sum, self.slot(Slot::Transfer))
+    }
+
+    fn one_minus(&self, f: F) -> F {
+        F::ONE - f
+    }
+    fn min(&self, a: F, b: F) -> F {
+        if b < a { b } else { a }
+    }
+    fn max(&self, a: F, b: F) -> F {
+        if b > a { b } else { a }
+    }
+    fn blend_sum(&self, s: F, fs: F, d: F, fd: F, subtract: bool) -> F {
+        let x = if subtract { s * fs - d * fd } else { s * fs + d * fd };
+        // Blending results are clamped to [0,1] in every profile (GL §4.1.6).
+        self.put(Self::clamp01(x), self.slot(Slot::Fb))
+    }
+
+    fn accum_scaled(&self, c: F, v: F) -> F {
+        self.accum_put(c * v)
+    }
+    fn accum_const(&self, v: f64) -> F {
+        self.accum_put(F::from_f64(v))
+    }
+    fn accum_add(&self, a: F, b: F) -> F {
+        self.accum_put(a + b)
+    }
+    fn accum_mul(&self, a: F, v: F) -> F {
+        self.accum_put(a * v)
+    }
+    fn accum_return(&self, a: F, v: F) -> F {
+        self.put(Self::clamp01(a * v), self.slot(Slot::Fb))
+    }
+    fn accum_value(&self, a: F) -> f64 {
+        a.to_f64()
+    }
+}
+
+impl<F: Real> Float<F> {
+    /// Accumulation-buffer values are kept in [−1, 1] (GL leaves overflow undefined; clamping is
+    /// the choice documented in docs/pipeline.md) and on the sN grid when the format is sN.
+    fn accum_put(&self, x: F) -> F {
+        let x = if x < F::from_f64(-1.0) {
+            F::from_f64(-1.0)
+        } else if x > F::ONE {
+            F::ONE
+        } else {
+            x
+        };
+        match self.accum_grid {
+            Some(m) => self.round(x * m) * (F::ONE / m),
+            None => x,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gl8() -> Fixed {
+        Fixed::new(&Profile::gl8())
+    }
+
+    #[test]
+    fn rounding_rules() {
+        let f = gl8();
+        assert_eq!(f.rdiv(5, 2), 3); // 2.5 → 3 (ties up)
+        assert_eq!(f.rdiv(-5, 2), -2); // −2.5 → −2 (ties toward +∞)
+        assert_eq!(f.rdiv(7, 3), 2);
+        assert_eq!(f.rshift(0x180, 8), 2); // 1.5 → 2
+        assert_eq!(f.rshift(-0x180, 8), -1); // −1.5 → −1
+        let t = Fixed::new(&Profile::parse("gl8,round=truncate").unwrap());
+        assert_eq!(t.rdiv(5, 2), 2);
+        assert_eq!(t.rshift(0x1ff, 8), 1);
+    }
+
+    #[test]
+    fn table_index_matches_gl_rounding() {
+        let f = gl8();
+        // width 2: index = round(q/255); 127 → 0, 128 → 1.
+        assert_eq!(f.index(127, 2), 0);
+        assert_eq!(f.index(128, 2), 1);
+        // width 1: always 0.
+        assert_eq!(f.index(255, 1), 0);
+        // width 256: identity.
+        for q in 0..=255 {
+            assert_eq!(f.index(q, 256), q as usize);
+        }
+        // width 16: round(q·15/255) = round(q/17).
+        assert_eq!(f.index(8, 16), 0);
+        assert_eq!(f.index(9, 16), 1); // 9/17 = 0.53
+        assert_eq!(f.index(255, 16), 15);
+    }
+
+    #[test]
+    fn scale_bias_formula() {
+        let f = gl8();
+        // 0.5·q + 0.25 with q = 100: 50 + 63.75 = 113.75 → 114.
+        let k = f.coef(0.5, CoefKind::Matrix).unwrap();
+        let b = f.coef(0.25, CoefKind::Matrix).unwrap();
+        let w = f.add_bias(f.mac(0, 100, k), b);
+        assert_eq!(f.finish(w, CoefKind::Matrix), 114);
+        // Negative results clamp to 0, large to 255.
+        let m1 = f.coef(-1.0, CoefKind::Matrix).unwrap();
+        assert_eq!(f.finish(f.mac(0, 100, m1), CoefKind::Matrix), 0);
+        let two = f.coef(2.0, CoefKind::Matrix).unwrap();
+        assert_eq!(f.finish(f.mac(0, 200, two), CoefKind::Matrix), 255);
+    }
+
+    #[test]
+    fn coefficient_range_is_enforced() {
+        let f = gl8();
+        assert!(f.coef(15.9, CoefKind::Kernel).is_ok());
+        assert!(f.coef(16.0, CoefKind::Kernel).is_err());
+        assert!(f.coef(-16.0, CoefKind::Kernel).is_ok());
+        let i: Float<f64> = Float::new(&Profile::ideal());
+        assert!(i.coef(1e7, CoefKind::Kernel).is_err());
+        assert!(i.coef(f64::NAN, CoefKind::Kernel).is_err());
+    }
+
+    #[test]
+    fn convert_between_widths() {
+        let p = Profile::parse("gl8,fb=unorm12").unwrap();
+        let f = Fixed::new(&p);
+        assert_eq!(f.convert(255, Slot::Transfer, Slot::Fb), 4095);
+        assert_eq!(f.convert(1, Slot::Transfer, Slot::Fb), 16); // 4095/255 = 16.06
+        assert_eq!(f.convert(4095, Slot::Fb, Slot::Transfer), 255);
+        assert_eq!(f.convert(8, Slot::Fb, Slot::Transfer), 0); // 0.498 → 0
+        assert_eq!(f.convert(9, Slot::Fb, Slot::Transfer), 1);
+    }
+
+    #[test]
+    fn texture_addressing_nearest_and_linear() {
+        let f = gl8();
+        // 4 texels, coordinate 1.0 → NEAREST clamps to the last texel, REPEAT wraps to 0.
+        assert_eq!(f.tex_axis(255, 4, false, false).0, 3);
+        assert_eq!(f.tex_axis(255, 4, false, true).0, 0);
+        assert_eq!(f.tex_axis(0, 4, false, false).0, 0);
+        // LINEAR near the centre of texel 1: q = 96 is 0.37647, u = rdiv(96·4·256, 255) = 386
+        // (1.5078 texels), minus half a texel: 258 → i0 = 1, α = 2/256.
+        let (i0, i1, a) = f.tex_axis(96, 4, true, false);
+        assert_eq!((i0, i1, a), (1, 2, 2));
+        // q = 128: u = rdiv(128·1024, 255) = 514, minus 128: 386 → i0 = 1, α = 130.
+        let (i0, i1, a) = f.tex_axis(128, 4, true, false);
+        assert_eq!((i0, i1), (1, 2));
+        assert_eq!(a, 130);
+        // Filtering 0 and 255 with weight 128/256 gives 127.5 → 128.
+        assert_eq!(f.tex_filter(&[0, 255], &[128]), 128);
+    }
+
+    #[test]
+    fn blend_and_accum_formulas() {
+        let f = gl8();
+        // src 200·(255−100)/255 + dst 50·100/255 → (31000 + 5000)/255 = 141.18 → 141.
+        assert_eq!(f.blend_sum(200, 155, 50, 100, false), 141);
+        assert_eq!(f.blend_sum(50, 255, 200, 255, true), 0);
+        // accum: load 1.0·128 → 128/255·32767 = 16447.6 → 16448.
+        let one = f.coef(1.0, CoefKind::Matrix).unwrap();
+        assert_eq!(f.accum_scaled(128, one), 16448);
+        let neg = f.coef(-0.5, CoefKind::Matrix).unwrap();
+        let a = f.accum_scaled(255, neg);
+        // −0.5·32767 = −16383.5: ties go toward +∞, so −16383.
+        assert_eq!(a, -16383);
+    }
+}

@@ -1,0 +1,179 @@
+//! Images: named RGBA buffers, stored at the precision of the slot they live in.
+
+use crate::arith::{Arith, Slot};
+use std::path::Path;
+
+/// An RGBA image in a VM run. Row 0 is the first row of a PNG (the top): fixedpipe uses
+/// image-row order for y everywhere (raster positions included), a consistent flip of GL's
+/// bottom-left origin that changes no arithmetic.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image<S> {
+    pub width: u32,
+    pub height: u32,
+    /// The format the samples are stored in (transfer for sources, fb for framebuffers).
+    pub slot: Slot,
+    pub data: Vec<[S; 4]>,
+}
+
+impl<S: Copy + Default> Image<S> {
+    pub fn filled(width: u32, height: u32, slot: Slot, px: [S; 4]) -> Self {
+        Image { width, height, slot, data: vec![px; width as usize * height as usize] }
+    }
+    #[inline]
+    pub fn at(&self, x: u32, y: u32) -> [S; 4] {
+        self.data[y as usize * self.width as usize + x as usize]
+    }
+    pub fn row(&self, y: u32) -> &[[S; 4]] {
+        let w = self.width as usize;
+        &self.data[y as usize * w..(y as usize + 1) * w]
+    }
+    pub fn len(&self) -> usize {
+        self.data.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+}
+
+impl<S: Copy + Default + Send + Sync> Image<S> {
+    /// Converts to host values (f64 per component).
+    pub fn to_host<Ar: Arith<S = S>>(&self, ar: &Ar) -> HostImage {
+        HostImage {
+            width: self.width,
+            height: self.height,
+            data: self.data.iter().map(|p| p.map(|s| ar.value(s, self.slot))).collect(),
+        }
+    }
+    /// Moves every sample to another slot.
+    pub fn to_slot<Ar: Arith<S = S>>(&self, ar: &Ar, slot: Slot) -> Image<S> {
+        if slot == self.slot {
+            return self.clone();
+        }
+        Image {
+            width: self.width,
+            height: self.height,
+            slot,
+            data: self.data.iter().map(|p| p.map(|s| ar.convert(s, self.slot, slot))).collect(),
+        }
+    }
+}
+
+/// An image of f64 values outside the VM: what is loaded, saved and compared.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostImage {
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<[f64; 4]>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ImageIoError {
+    #[error("cannot read image {path}: {why}")]
+    Read { path: String, why: String },
+    #[error("cannot write image {path}: {why}")]
+    Write { path: String, why: String },
+}
+
+impl HostImage {
+    pub fn new(width: u32, height: u32) -> Self {
+        HostImage { width, height, data: vec![[0.0; 4]; width as usize * height as usize] }
+    }
+    #[inline]
+    pub fn at(&self, x: u32, y: u32) -> [f64; 4] {
+        self.data[y as usize * self.width as usize + x as usize]
+    }
+
+    /// Stores host values in a slot of a run's arithmetic.
+    pub fn to_vm<Ar: Arith>(&self, ar: &Ar, slot: Slot) -> Image<Ar::S> {
+        Image {
+            width: self.width,
+            height: self.height,
+            slot,
+            data: self.data.iter().map(|p| p.map(|v| ar.store(v, slot))).collect(),
+        }
+    }
+
+    /// Reads the header only, so that a size limit can be checked before decoding.
+    pub fn dimensions(path: &Path) -> Result<(u32, u32), ImageIoError> {
+        image::image_dimensions(path)
+            .map_err(|e| ImageIoError::Read { path: path.display().to_string(), why: e.to_string() })
+    }
+
+    /// Loads a PNG (or anything `image` reads), 8 or 16 bits, as RGBA values in [0,1].
+    pub fn load(path: &Path) -> Result<HostImage, ImageIoError> {
+        let img = image::open(path)
+            .map_err(|e| ImageIoError::Read { path: path.display().to_string(), why: e.to_string() })?;
+        let rgba = img.to_rgba16();
+        let (w, h) = rgba.dimensions();
+        let data = rgba.pixels().map(|p| p.0.map(|c| c as f64 / 65535.0)).collect();
+        Ok(HostImage { width: w, height: h, data })
+    }
+
+    /// Writes a PNG of `bits` (8 or 16) per channel, or OpenEXR (f32) when the path ends in
+    /// `.exr`. `encode` maps a stored value to what is written (e.g. a display mapping); values
+    /// are clamped to [0,1] for PNG. The file is written to a temporary name and renamed, so a
+    /// failure never leaves a partial file.
+    pub fn save(&self, path: &Path, bits: u8) -> Result<(), ImageIoError> {
+        let werr = |why: String| ImageIoError::Write { path: path.display().to_string(), why };
+        let is_exr = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if !dir.is_dir() {
+            return Err(werr(format!("directory {} does not exist", dir.display())));
+        }
+        let name = path.file_name().ok_or_else(|| werr("not a file name".into()))?;
+        let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
+        let fmt = if is_exr { image::ImageFormat::OpenExr } else { image::ImageFormat::Png };
+        let result = if is_exr {
+            let buf = image::Rgba32FImage::from_fn(self.width, self.height, |x, y| {
+                image::Rgba(self.at(x, y).map(|v| v as f32))
+            });
+            image::DynamicImage::ImageRgba32F(buf).save_with_format(&tmp, fmt)
+        } else if bits == 16 {
+            let buf = image::ImageBuffer::<image::Rgba<u16>, _>::from_fn(self.width, self.height, |x, y| {
+                image::Rgba(self.at(x, y).map(|v| (v.clamp(0.0, 1.0) * 65535.0).round() as u16))
+            });
+            buf.save_with_format(&tmp, fmt)
+        } else {
+            let buf = image::RgbaImage::from_fn(self.width, self.height, |x, y| {
+                image::Rgba(self.at(x, y).map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8))
+            });
+            buf.save_with_format(&tmp, fmt)
+        };
+        if let Err(e) = result {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(werr(e.to_string()));
+        }
+        std::fs::rename(&tmp, path).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            werr(e.to_string())
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn png_round_trip_8_and_16_bit() {
+        let dir = std::env::temp_dir().join(format!("fixedpipe-img-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut img = HostImage::new(3, 2);
+        img.data[1] = [1.0, 0.5, 0.25, 1.0];
+        img.data[5] = [0.0, 1.0 / 255.0, 1.0, 0.0];
+        for bits in [8u8, 16] {
+            let p = dir.join(format!("t{bits}.png"));
+            img.save(&p, bits).unwrap();
+            let back = HostImage::load(&p).unwrap();
+            let lsb = if bits == 8 { 1.0 / 255.0 } else { 1.0 / 65535.0 };
+            for (a, b) in img.data.iter().zip(&back.data) {
+                for c in 0..4 {
+                    assert!((a[c] - b[c]).abs() <= 0.5 * lsb + 1e-12, "{bits}: {a:?} {b:?}");
+                }
+            }
+        }
+        // A missing directory is an error, and leaves nothing behind.
+        assert!(img.save(&dir.join("no/such/dir/x.png"), 8).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

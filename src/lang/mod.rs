@@ -1,0 +1,1 @@
+//! The pipeline-program language (front end).

@@ -1,0 +1,13 @@
+//! fixedpipe: a virtual machine for the OpenGL 1.2 imaging pipeline at any precision.
+//!
+//! Layout: [`precision`] (profiles) and [`arith`] (their arithmetic); one module per imaging
+//! stage in [`ops`]; [`pipeline`] fixes their order; [`backend::cpu`] runs them; [`vm`] runs
+//! programs that [`lang`] compiles.
+pub mod arith;
+pub mod backend;
+pub mod image;
+pub mod lang;
+pub mod ops;
+pub mod pipeline;
+pub mod precision;
+pub mod vm;

@@ -1,0 +1,108 @@
+//! The accumulation buffer (GL 1.2.1 §4.2.4): signed values in [−1, 1] at the profile's accum
+//! precision. LOAD A = v·C; ACCUM A += v·C; ADD A += v; MULT A ·= v; RETURN C = clamp(v·A) through
+//! the colour mask. Values are clamped to [−1, 1] after every operation (GL leaves overflow
+//! undefined; docs/pipeline.md records this choice).
+
+use crate::arith::{Arith, CoefKind};
+use crate::image::Image;
+use crate::vm::instr::AccumOp;
+use rayon::prelude::*;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct AccumBuffer<A> {
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<[A; 4]>,
+}
+
+impl<A: Copy + Default> AccumBuffer<A> {
+    pub fn new(width: u32, height: u32) -> Self {
+        AccumBuffer { width, height, data: vec![[A::default(); 4]; (width * height) as usize] }
+    }
+}
+
+/// Applies one glAccum operation between the framebuffer `fb` and the buffer `acc`.
+pub fn apply<Ar: Arith>(
+    ar: &Ar,
+    op: AccumOp,
+    value: f64,
+    acc: &mut AccumBuffer<Ar::A>,
+    fb: &mut Image<Ar::S>,
+    mask: [bool; 4],
+) -> Result<(), String> {
+    let v = ar.coef(value, CoefKind::Matrix)?;
+    match op {
+        AccumOp::Load | AccumOp::Accum => {
+            let load = op == AccumOp::Load;
+            acc.data.par_iter_mut().zip(fb.data.par_iter()).for_each(|(a, c)| {
+                for k in 0..4 {
+                    let x = ar.accum_scaled(c[k], v);
+                    a[k] = if load { x } else { ar.accum_add(a[k], x) };
+                }
+            });
+        }
+        AccumOp::Add => {
+            let x = ar.accum_const(value);
+            acc.data.par_iter_mut().for_each(|a| {
+                for k in a.iter_mut() {
+                    *k = ar.accum_add(*k, x);
+                }
+            });
+        }
+        AccumOp::Mult => acc.data.par_iter_mut().for_each(|a| {
+            for k in a.iter_mut() {
+                *k = ar.accum_mul(*k, v);
+            }
+        }),
+        AccumOp::Return => fb.data.par_iter_mut().zip(acc.data.par_iter()).for_each(|(c, a)| {
+            for k in 0..4 {
+                if mask[k] {
+                    c[k] = ar.accum_return(a[k], v);
+                }
+            }
+        }),
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arith::{Fixed, Float, Slot};
+    use crate::precision::Profile;
+
+    #[test]
+    fn negative_accumulation_gl8() {
+        let f = Fixed::new(&Profile::gl8());
+        let mut fb = Image { width: 1, height: 1, slot: Slot::Fb, data: vec![[255, 128, 0, 255]] };
+        let mut acc = AccumBuffer::new(1, 1);
+        apply(&f, AccumOp::Load, 0.5, &mut acc, &mut fb, [true; 4]).unwrap();
+        // rdiv(K·c·M_a, 2^F·M_f) with K = 2048: 0.5·32767 = 16383.5 → 16384 (ties up);
+        // 0.5·128/255·32767 = 8223.87 → 8224.
+        assert_eq!(acc.data[0], [16384, 8224, 0, 16384]);
+        apply(&f, AccumOp::Accum, -1.0, &mut acc, &mut fb, [true; 4]).unwrap();
+        // −1·32767 → 16384 − 32767 = −16383; −1·128/255·32767 = −16447.87 → −16448: 8224 − 16448 = −8224.
+        assert_eq!(acc.data[0], [-16383, -8224, 0, -16383]);
+        apply(&f, AccumOp::Add, 0.25, &mut acc, &mut fb, [true; 4]).unwrap();
+        // 0.25·32767 = 8191.75 → 8192.
+        assert_eq!(acc.data[0], [-8191, -32, 8192, -8191]);
+        apply(&f, AccumOp::Mult, -2.0, &mut acc, &mut fb, [true; 4]).unwrap();
+        assert_eq!(acc.data[0], [16382, 64, -16384, 16382]);
+        // RETURN clamps negatives to 0; mask keeps alpha.
+        apply(&f, AccumOp::Return, 1.0, &mut acc, &mut fb, [true, true, true, false]).unwrap();
+        // 16382/32767·255 = 127.48 → 127; 64/32767·255 = 0.498 → 0.
+        assert_eq!(fb.data[0], [127, 0, 0, 255]);
+    }
+
+    #[test]
+    fn ideal_accum_clamps_to_unit_interval() {
+        let i: Float<f64> = Float::new(&Profile::ideal());
+        let mut fb = Image { width: 1, height: 1, slot: Slot::Fb, data: vec![[1.0, 0.5, 0.0, 1.0]] };
+        let mut acc = AccumBuffer::new(1, 1);
+        apply(&i, AccumOp::Load, 1.0, &mut acc, &mut fb, [true; 4]).unwrap();
+        apply(&i, AccumOp::Accum, 1.0, &mut acc, &mut fb, [true; 4]).unwrap();
+        assert_eq!(acc.data[0], [1.0, 1.0, 0.0, 1.0]);
+        apply(&i, AccumOp::Add, -1.5, &mut acc, &mut fb, [true; 4]).unwrap();
+        assert_eq!(acc.data[0], [0.0, 0.0, -1.0, 0.0]);
+    }
+}

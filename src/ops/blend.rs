@@ -1,0 +1,172 @@
+//! Blending (GL 1.2.1 §4.1.6 with the imaging subset's BlendEquation and BlendColor) and the
+//! colour mask (§4.2.2). Source and destination are framebuffer samples: the fragment colour is
+//! converted to the framebuffer format before blending, as fixed-point hardware does.
+
+use crate::arith::{Arith, Slot};
+use crate::vm::instr::{BlendEq, BlendFactor};
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BlendState {
+    pub src: BlendFactor,
+    pub dst: BlendFactor,
+    pub equation: BlendEq,
+    /// BLEND_COLOR, clamped to [0,1] when set (GL 1.2).
+    pub color: [f64; 4],
+}
+
+impl Default for BlendState {
+    fn default() -> Self {
+        BlendState { src: BlendFactor::One, dst: BlendFactor::Zero, equation: BlendEq::Add, color: [0.0; 4] }
+    }
+}
+
+/// A blend stage with its constant colour in the framebuffer format.
+#[derive(Clone, Debug)]
+pub struct Blend<Ar: Arith> {
+    pub state: BlendState,
+    pub constant: [Ar::S; 4],
+}
+
+impl<Ar: Arith> Blend<Ar> {
+    pub fn prepare(ar: &Ar, state: &BlendState) -> Self {
+        Blend { state: *state, constant: state.color.map(|v| ar.store(v, Slot::Fb)) }
+    }
+
+    #[inline]
+    fn factor(&self, ar: &Ar, f: BlendFactor, c: usize, s: &[Ar::S; 4], d: &[Ar::S; 4]) -> Ar::S {
+        let k = &self.constant;
+        match f {
+            BlendFactor::Zero => ar.store(0.0, Slot::Fb),
+            BlendFactor::One => ar.one(Slot::Fb),
+            BlendFactor::SrcColor => s[c],
+            BlendFactor::OneMinusSrcColor => ar.one_minus(s[c]),
+            BlendFactor::DstColor => d[c],
+            BlendFactor::OneMinusDstColor => ar.one_minus(d[c]),
+            BlendFactor::SrcAlpha => s[3],
+            BlendFactor::OneMinusSrcAlpha => ar.one_minus(s[3]),
+            BlendFactor::DstAlpha => d[3],
+            BlendFactor::OneMinusDstAlpha => ar.one_minus(d[3]),
+            BlendFactor::ConstantColor => k[c],
+            BlendFactor::OneMinusConstantColor => ar.one_minus(k[c]),
+            BlendFactor::ConstantAlpha => k[3],
+            BlendFactor::OneMinusConstantAlpha => ar.one_minus(k[3]),
+            // (f, f, f, 1) with f = min(As, 1 − Ad).
+            BlendFactor::SrcAlphaSaturate => {
+                if c < 3 {
+                    ar.min(s[3], ar.one_minus(d[3]))
+                } else {
+                    ar.one(Slot::Fb)
+                }
+            }
+        }
+    }
+
+    /// The blended colour; MIN and MAX ignore the factors (EXT_blend_minmax).
+    #[inline]
+    pub fn apply(&self, ar: &Ar, s: &[Ar::S; 4], d: &[Ar::S; 4]) -> [Ar::S; 4] {
+        let mut out = *d;
+        for c in 0..4 {
+            out[c] = match self.state.equation {
+                BlendEq::Min => ar.min(s[c], d[c]),
+                BlendEq::Max => ar.max(s[c], d[c]),
+                eq => {
+                    let fs = self.factor(ar, self.state.src, c, s, d);
+                    let fd = self.factor(ar, self.state.dst, c, s, d);
+                    match eq {
+                        BlendEq::Add => ar.blend_sum(s[c], fs, d[c], fd, false),
+                        BlendEq::Subtract => ar.blend_sum(s[c], fs, d[c], fd, true),
+                        _ => ar.blend_sum(d[c], fd, s[c], fs, true),
+                    }
+                }
+            };
+        }
+        out
+    }
+}
+
+/// Writes `new` into `dst` through the colour mask.
+#[inline]
+pub fn masked_store<S: Copy>(dst: &mut [S; 4], new: [S; 4], mask: [bool; 4]) {
+    for c in 0..4 {
+        if mask[c] {
+            dst[c] = new[c];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arith::{Fixed, Float};
+    use crate::precision::Profile;
+
+    fn st(src: BlendFactor, dst: BlendFactor, equation: BlendEq) -> BlendState {
+        BlendState { src, dst, equation, color: [0.2, 0.4, 0.6, 0.8] }
+    }
+
+    #[test]
+    fn every_factor_ideal() {
+        use BlendFactor::*;
+        let i: Float<f64> = Float::new(&Profile::ideal());
+        let s = [0.5, 0.25, 1.0, 0.75];
+        let d = [0.25, 0.5, 0.0, 0.5];
+        // With dst factor ZERO, the result is s·f_src: read off every source factor.
+        let cases: [(BlendFactor, [f64; 4]); 15] = [
+            (Zero, [0.0; 4]),
+            (One, [1.0; 4]),
+            (SrcColor, s),
+            (OneMinusSrcColor, [0.5, 0.75, 0.0, 0.25]),
+            (DstColor, d),
+            (OneMinusDstColor, [0.75, 0.5, 1.0, 0.5]),
+            (SrcAlpha, [0.75; 4]),
+            (OneMinusSrcAlpha, [0.25; 4]),
+            (DstAlpha, [0.5; 4]),
+            (OneMinusDstAlpha, [0.5; 4]),
+            (ConstantColor, [0.2, 0.4, 0.6, 0.8]),
+            (OneMinusConstantColor, [0.8, 0.6, 0.4, 0.2]),
+            (ConstantAlpha, [0.8; 4]),
+            (OneMinusConstantAlpha, [0.2; 4]),
+            // f = min(As = 0.75, 1 − Ad = 0.5) = 0.5 for RGB; 1 for A.
+            (SrcAlphaSaturate, [0.5, 0.5, 0.5, 1.0]),
+        ];
+        for (f, fac) in cases {
+            let b = Blend::prepare(&i, &st(f, Zero, BlendEq::Add));
+            let out = b.apply(&i, &s, &d);
+            for c in 0..4 {
+                assert!((out[c] - s[c] * fac[c]).abs() < 1e-12, "{f:?} c{c}: {out:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn equations_gl8_by_hand() {
+        use BlendFactor::*;
+        let f = Fixed::new(&Profile::gl8());
+        let s = [200, 100, 0, 255];
+        let d = [100, 200, 255, 0];
+        let add = Blend::prepare(&f, &st(One, One, BlendEq::Add)).apply(&f, &s, &d);
+        assert_eq!(add, [255, 255, 255, 255]);
+        let sub = Blend::prepare(&f, &st(One, One, BlendEq::Subtract)).apply(&f, &s, &d);
+        assert_eq!(sub, [100, 0, 0, 255]);
+        let rsub = Blend::prepare(&f, &st(One, One, BlendEq::ReverseSubtract)).apply(&f, &s, &d);
+        assert_eq!(rsub, [0, 100, 255, 0]);
+        let mn = Blend::prepare(&f, &st(Zero, Zero, BlendEq::Min)).apply(&f, &s, &d);
+        assert_eq!(mn, [100, 100, 0, 0]);
+        let mx = Blend::prepare(&f, &st(Zero, Zero, BlendEq::Max)).apply(&f, &s, &d);
+        assert_eq!(mx, [200, 200, 255, 255]);
+        // Alpha blending: 200·255/255 … with As = 255: s; with SRC_ALPHA_SATURATE and Ad = 0:
+        // f = min(255, 255) = 255.
+        let sat = Blend::prepare(&f, &st(SrcAlphaSaturate, Zero, BlendEq::Add)).apply(&f, &s, &d);
+        assert_eq!(sat, [200, 100, 0, 255]);
+        // 100·(1 − 200/255) + 200·… : DST_COLOR·src: 200·100/255 = 78.4 → 78.
+        let m = Blend::prepare(&f, &st(DstColor, Zero, BlendEq::Add)).apply(&f, &s, &d);
+        assert_eq!(m[0], 78);
+    }
+
+    #[test]
+    fn mask_keeps_masked_components() {
+        let mut d = [1, 2, 3, 4];
+        masked_store(&mut d, [9, 9, 9, 9], [true, false, true, false]);
+        assert_eq!(d, [9, 2, 9, 4]);
+    }
+}

@@ -1,0 +1,158 @@
+//! SGIX_pixel_texture: a fragment's colour components become texture coordinates
+//! (s, t, r ← R, G, B), then an ordinary 1D/2D/3D texture lookup (NEAREST or LINEAR, CLAMP_TO_EDGE
+//! or REPEAT) and a texture environment (REPLACE, MODULATE, ADD; GL 1.2.1 table 3.22 and
+//! EXT_texture_env_add). This is how the pipeline evaluates functions of two or three variables.
+
+use super::{BaseFormat, expand};
+use crate::arith::{Arith, Slot};
+use crate::vm::instr::{TexEnv, TexFilter, Wrap};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Texture<Ar: Arith> {
+    pub dims: u8,
+    /// Width, height, depth (1 for unused axes).
+    pub size: [u32; 3],
+    pub format: BaseFormat,
+    /// Texels at texel precision, expanded to RGBA positions, s fastest.
+    pub texels: Vec<[Ar::S; 4]>,
+}
+
+impl<Ar: Arith> Texture<Ar> {
+    /// Texels from host values (each with `format.components()` values), clamped to [0,1].
+    pub fn define(ar: &Ar, dims: u8, size: [u32; 3], format: BaseFormat, entries: &[Vec<f64>]) -> Result<Self, String> {
+        let n = (size[0] * size[1] * size[2]) as usize;
+        if entries.len() != n {
+            return Err(format!("a {}×{}×{} texture needs {n} texels, got {}", size[0], size[1], size[2], entries.len()));
+        }
+        let k = format.components();
+        let mut texels = Vec::with_capacity(n);
+        for (t, e) in entries.iter().enumerate() {
+            if e.len() != k {
+                return Err(format!("texel {t} has {} components; a {} texture needs {k}", e.len(), format.name()));
+            }
+            let v: Vec<Ar::S> = e.iter().map(|&x| ar.store(x, Slot::Texel)).collect();
+            texels.push(expand(format, &v, ar.one(Slot::Texel)));
+        }
+        Ok(Texture { dims, size, format, texels })
+    }
+
+    /// The filtered texel for a fragment colour, in the transfer slot.
+    #[inline]
+    pub fn sample(&self, ar: &Ar, px: &[Ar::S; 4], filter: TexFilter, wrap: Wrap) -> [Ar::S; 4] {
+        let linear = filter == TexFilter::Linear;
+        let repeat = wrap == Wrap::Repeat;
+        let d = self.dims as usize;
+        let mut lo = [0u32; 3];
+        let mut hi = [0u32; 3];
+        let mut w = [ar.wide_weight_zero(); 3];
+        for a in 0..d {
+            let (i0, i1, wa) = ar.tex_axis(px[a], self.size[a], linear, repeat);
+            lo[a] = i0;
+            hi[a] = i1;
+            w[a] = wa;
+        }
+        let idx = |k: usize| -> usize {
+            let c = |a: usize| if k >> a & 1 == 1 { hi[a] } else { lo[a] } as usize;
+            let (x, y, z) = (c(0), if d > 1 { c(1) } else { 0 }, if d > 2 { c(2) } else { 0 });
+            (z * self.size[1] as usize + y) * self.size[0] as usize + x
+        };
+        let mut out = [Ar::S::default(); 4];
+        if linear {
+            let n = 1usize << d;
+            let mut t = [Ar::S::default(); 8];
+            for (c, o) in out.iter_mut().enumerate() {
+                for (k, tk) in t.iter_mut().enumerate().take(n) {
+                    *tk = self.texels[idx(k)][c];
+                }
+                *o = ar.tex_filter(&t[..n], &w[..d]);
+            }
+        } else {
+            let texel = self.texels[idx(0)];
+            for c in 0..4 {
+                out[c] = ar.tex_filter(&[texel[c]], &[]);
+            }
+        }
+        out
+    }
+}
+
+/// Which parts of the fragment a texture of this base format provides: (colour, alpha).
+fn provides(f: BaseFormat) -> (bool, bool) {
+    match f {
+        BaseFormat::Rgb | BaseFormat::Luminance => (true, false),
+        BaseFormat::Alpha => (false, true),
+        BaseFormat::Rgba | BaseFormat::LuminanceAlpha | BaseFormat::Intensity => (true, true),
+    }
+}
+
+/// The texture environment (all in the transfer slot).
+#[inline]
+pub fn combine<Ar: Arith>(ar: &Ar, env: TexEnv, format: BaseFormat, frag: [Ar::S; 4], tex: [Ar::S; 4]) -> [Ar::S; 4] {
+    let (color, alpha) = provides(format);
+    let mut out = frag;
+    for c in 0..4 {
+        let has = if c < 3 { color } else { alpha };
+        if !has {
+            continue;
+        }
+        out[c] = match env {
+            TexEnv::Replace => tex[c],
+            TexEnv::Modulate => ar.mul(frag[c], tex[c]),
+            // EXT_texture_env_add: colours add; alpha multiplies, except for INTENSITY, which adds.
+            TexEnv::Add => {
+                if c < 3 || format == BaseFormat::Intensity {
+                    ar.add_sat(frag[c], tex[c])
+                } else {
+                    ar.mul(frag[c], tex[c])
+                }
+            }
+        };
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arith::{Fixed, Float};
+    use crate::precision::Profile;
+
+    #[test]
+    fn nearest_2d_lookup_gl8() {
+        let f = Fixed::new(&Profile::gl8());
+        // 2×2 texture, texel (x,y) has R = (x + 2y)/3.
+        let e: Vec<Vec<f64>> = (0..4).map(|k| vec![k as f64 / 3.0, 0.0, 0.0, 1.0]).collect();
+        let t = Texture::define(&f, 2, [2, 2, 1], BaseFormat::Rgba, &e).unwrap();
+        // s = 0.75 (q=191), t = 0.75: texel (1,1) → R = 1.
+        let out = t.sample(&f, &[191, 191, 0, 255], TexFilter::Nearest, Wrap::ClampToEdge);
+        assert_eq!(out, [255, 0, 0, 255]);
+        let out = t.sample(&f, &[191, 0, 0, 255], TexFilter::Nearest, Wrap::ClampToEdge);
+        assert_eq!(out[0], 85); // texel (1,0): 1/3 → 85
+    }
+
+    #[test]
+    fn linear_1d_interpolates_ideal() {
+        let i: Float<f64> = Float::new(&Profile::ideal());
+        let t = Texture::define(&i, 1, [2, 1, 1], BaseFormat::Luminance, &[vec![0.0], vec![1.0]]).unwrap();
+        // s = 0.5 is half way between the texel centres 0.25 and 0.75.
+        let out = t.sample(&i, &[0.5, 0.0, 0.0, 0.3], TexFilter::Linear, Wrap::ClampToEdge);
+        assert!((out[0] - 0.5).abs() < 1e-12 && out[3] == 1.0);
+        // Clamp to edge below the first centre; REPEAT wraps to the last texel.
+        let c = t.sample(&i, &[0.1, 0.0, 0.0, 0.0], TexFilter::Linear, Wrap::ClampToEdge);
+        assert_eq!(c[0], 0.0);
+        let r = t.sample(&i, &[0.0, 0.0, 0.0, 0.0], TexFilter::Linear, Wrap::Repeat);
+        assert!((r[0] - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn environments() {
+        let i: Float<f64> = Float::new(&Profile::ideal());
+        let frag = [0.5, 0.5, 0.5, 0.5];
+        let tex = [0.4, 0.6, 0.8, 0.2];
+        assert_eq!(combine(&i, TexEnv::Replace, BaseFormat::Rgb, frag, tex), [0.4, 0.6, 0.8, 0.5]);
+        assert_eq!(combine(&i, TexEnv::Modulate, BaseFormat::Rgba, frag, tex), [0.2, 0.3, 0.4, 0.1]);
+        assert_eq!(combine(&i, TexEnv::Add, BaseFormat::Rgba, frag, tex), [0.9, 1.0, 1.0, 0.1]);
+        assert_eq!(combine(&i, TexEnv::Add, BaseFormat::Intensity, frag, [0.2; 4]), [0.7; 4]);
+        assert_eq!(combine(&i, TexEnv::Replace, BaseFormat::Alpha, frag, tex), [0.5, 0.5, 0.5, 0.2]);
+    }
+}

@@ -1,0 +1,202 @@
+//! The pixel-transfer pipeline: the one place that fixes the order of the imaging stages
+//! (GL 1.2.1 §3.6.5, figure 3.7 with the imaging subset):
+//!
+//! 1. scale and bias → 2. colour table → 3. convolution → post-convolution scale and bias →
+//! 4. post-convolution colour table → 5. colour matrix → post-colour-matrix scale and bias →
+//! 6. post-colour-matrix colour table → 7. histogram, minmax → 8. final clamp to [0,1].
+//!
+//! [`Transfer::compile`] turns the current GL state into the list of stages that actually run:
+//! disabled stages and identities (scale 1 bias 0, the identity matrix, a clamp the transfer
+//! format already applies) are not in the list.
+
+use crate::arith::Arith;
+use crate::ops::color_matrix::{ColorMatrix, IDENTITY};
+use crate::ops::color_table::ColorTable;
+use crate::ops::convolution::Filter;
+use crate::ops::scale_bias::{ScaleBias, ScaleBiasState};
+use crate::vm::instr::BorderMode;
+use std::sync::Arc;
+
+/// Why pixels pass through the transfer pipeline; it decides which convolution applies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Purpose {
+    /// glDrawPixels.
+    Draw,
+    /// glCopyPixels.
+    Copy,
+    /// glReadPixels.
+    Read,
+    /// glTexImage1D: only CONVOLUTION_1D applies.
+    Texture1D,
+    /// glTexImage2D: 2D and separable filters apply.
+    Texture2D,
+}
+
+/// The pixel-transfer part of the GL state.
+#[derive(Clone, Debug)]
+pub struct TransferState<Ar: Arith> {
+    pub scale_bias: ScaleBiasState,
+    pub post_convolution: ScaleBiasState,
+    pub post_color_matrix: ScaleBiasState,
+    /// COLOR_TABLE, POST_CONVOLUTION_COLOR_TABLE, POST_COLOR_MATRIX_COLOR_TABLE.
+    pub tables: [Option<Arc<ColorTable<Ar>>>; 3],
+    pub table_enabled: [bool; 3],
+    /// CONVOLUTION_1D, CONVOLUTION_2D, SEPARABLE_2D.
+    pub filters: [Option<Arc<Filter<Ar>>>; 3],
+    pub filter_enabled: [bool; 3],
+    pub border_mode: BorderMode,
+    pub border_color: [f64; 4],
+    pub color_matrix: [[f64; 4]; 4],
+    pub histogram: bool,
+    pub histogram_width: usize,
+    pub histogram_sink: bool,
+    pub minmax: bool,
+    pub minmax_sink: bool,
+}
+
+impl<Ar: Arith> Default for TransferState<Ar> {
+    fn default() -> Self {
+        TransferState {
+            scale_bias: ScaleBiasState::default(),
+            post_convolution: ScaleBiasState::default(),
+            post_color_matrix: ScaleBiasState::default(),
+            tables: [None, None, None],
+            table_enabled: [false; 3],
+            filters: [None, None, None],
+            filter_enabled: [false; 3],
+            border_mode: BorderMode::Reduce,
+            border_color: [0.0; 4],
+            color_matrix: IDENTITY,
+            histogram: false,
+            histogram_width: 256,
+            histogram_sink: false,
+            minmax: false,
+            minmax_sink: false,
+        }
+    }
+}
+
+/// A per-pixel stage.
+#[derive(Clone, Debug)]
+pub enum PointStage<Ar: Arith> {
+    ScaleBias(ScaleBias<Ar>, &'static str),
+    ColorTable(Arc<ColorTable<Ar>>, &'static str),
+    ColorMatrix(ColorMatrix<Ar>),
+}
+
+impl<Ar: Arith> PointStage<Ar> {
+    #[inline]
+    pub fn apply(&self, ar: &Ar, px: &mut [Ar::S; 4]) {
+        match self {
+            PointStage::ScaleBias(sb, _) => sb.apply(ar, px),
+            PointStage::ColorTable(t, _) => t.apply(ar, px),
+            PointStage::ColorMatrix(m) => m.apply(ar, px),
+        }
+    }
+    pub fn name(&self) -> String {
+        match self {
+            PointStage::ScaleBias(_, n) => n.to_string(),
+            PointStage::ColorTable(t, n) => format!("{n} ({} × {})", t.width, t.format.name()),
+            PointStage::ColorMatrix(_) => "color_matrix".into(),
+        }
+    }
+}
+
+/// The convolution stage of a compiled pipeline.
+#[derive(Clone, Debug)]
+pub struct ConvStage<Ar: Arith> {
+    pub filter: Arc<Filter<Ar>>,
+    pub mode: BorderMode,
+    pub border: [Ar::S; 4],
+    pub name: &'static str,
+}
+
+/// The stages that run for one draw, copy, read or texture definition, in GL order.
+#[derive(Clone, Debug)]
+pub struct Transfer<Ar: Arith> {
+    pub before_conv: Vec<PointStage<Ar>>,
+    pub conv: Option<ConvStage<Ar>>,
+    pub after_conv: Vec<PointStage<Ar>>,
+    pub histogram: Option<usize>,
+    pub minmax: bool,
+    /// Histogram or minmax sink: no pixels leave the pipeline.
+    pub sink: bool,
+    /// Final conversion: clamp to [0,1], after histogram and minmax.
+    pub final_clamp: bool,
+}
+
+impl<Ar: Arith> Transfer<Ar> {
+    pub fn compile(ar: &Ar, st: &TransferState<Ar>, purpose: Purpose) -> Result<Self, String> {
+        let scale_bias = |s: &ScaleBiasState, name| -> Result<Option<PointStage<Ar>>, String> {
+            Ok(if s.is_identity() { None } else { Some(PointStage::ScaleBias(ScaleBias::prepare(ar, s)?, name)) })
+        };
+        let table = |k: usize, name| -> Option<PointStage<Ar>> {
+            match (&st.tables[k], st.table_enabled[k]) {
+                (Some(t), true) => Some(PointStage::ColorTable(t.clone(), name)),
+                _ => None,
+            }
+        };
+        let mut before = Vec::new();
+        before.extend(scale_bias(&st.scale_bias, "scale_bias")?);
+        before.extend(table(0, "color_table"));
+
+        // Which filter applies: CONVOLUTION_1D only to 1D textures; for the rest 2D takes
+        // precedence over SEPARABLE_2D when both are enabled (docs/pipeline.md).
+        let pick = |k: usize| st.filters[k].as_ref().filter(|_| st.filter_enabled[k]);
+        let chosen = match purpose {
+            Purpose::Texture1D => pick(0).map(|f| (f, "convolution_1d")),
+            _ => pick(1).map(|f| (f, "convolution_2d")).or_else(|| pick(2).map(|f| (f, "separable_2d"))),
+        };
+        let conv = chosen.map(|(filter, name)| ConvStage {
+            filter: filter.clone(),
+            mode: st.border_mode,
+            border: st.border_color.map(|v| ar.store(v, crate::arith::Slot::Transfer)),
+            name,
+        });
+
+        let mut after = Vec::new();
+        // POST_CONVOLUTION scale/bias has no enable of its own: it applies whenever it is not an
+        // identity, whether or not a filter ran (as in Mesa; docs/pipeline.md).
+        after.extend(scale_bias(&st.post_convolution, "post_convolution_scale_bias")?);
+        after.extend(table(1, "post_convolution_color_table"));
+        if st.color_matrix != IDENTITY {
+            after.push(PointStage::ColorMatrix(ColorMatrix::prepare(ar, &st.color_matrix)?));
+        }
+        after.extend(scale_bias(&st.post_color_matrix, "post_color_matrix_scale_bias")?);
+        after.extend(table(2, "post_color_matrix_color_table"));
+        Ok(Transfer {
+            // A unorm transfer format has clamped after every stage already.
+            final_clamp: !ar.transfer_clamps(),
+            before_conv: before,
+            conv,
+            after_conv: after,
+            histogram: st.histogram.then_some(st.histogram_width),
+            minmax: st.minmax,
+            sink: (st.histogram && st.histogram_sink) || (st.minmax && st.minmax_sink),
+        })
+    }
+
+    /// Stage names in execution order, for `--explain` and timings.
+    pub fn stage_names(&self) -> Vec<String> {
+        let mut v: Vec<String> = self.before_conv.iter().map(PointStage::name).collect();
+        if let Some(c) = &self.conv {
+            v.push(format!("{} ({}×{} {}, {:?})", c.name, c.filter.width, c.filter.height, c.filter.format.name(), c.mode));
+        }
+        v.extend(self.after_conv.iter().map(PointStage::name));
+        if let Some(w) = self.histogram {
+            v.push(format!("histogram ({w})"));
+        }
+        if self.minmax {
+            v.push("minmax".into());
+        }
+        if self.final_clamp {
+            v.push("final_clamp".into());
+        }
+        v
+    }
+
+    /// True when nothing in the list changes a pixel.
+    pub fn is_empty(&self) -> bool {
+        self.before_conv.is_empty() && self.conv.is_none() && self.after_conv.is_empty() && !self.final_clamp
+    }
+}

@@ -1,0 +1,439 @@
+//! Precision profiles: a number format for every place the pipeline stores or rounds a value.
+//!
+//! See `docs/precision.md`. A profile is chosen per run; the op list is the same for all of them.
+//! When every format in a profile is fixed point (`unormN`, `sI.F`, `sN`), the VM runs its
+//! integer path ([`crate::arith::Fixed`]) and every operation is one documented integer formula —
+//! the GPU backend reproduces those bit for bit. Otherwise it runs the float path
+//! ([`crate::arith::Float`]) in f32 or f64, emulating any unorm stores by rounding.
+
+use serde::Serialize;
+use std::fmt;
+
+/// A format for colour values (transfer intermediates, table entries, texels, texture
+/// coordinates, the framebuffer).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+pub enum Format {
+    /// Unsigned normalised N-bit: clamp to [0,1], store round(x·(2ᴺ−1)). 1 ≤ N ≤ 16.
+    Unorm(u32),
+    /// IEEE single; clamped only where GL clamps.
+    F32,
+    /// IEEE double; clamped only where GL clamps.
+    F64,
+}
+
+/// A format for coefficients: scale, bias, kernel taps, colour-matrix entries, accum values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+pub enum CoefFormat {
+    /// Signed two's-complement fixed point `sI.F`: value = k / 2^F, range [−2^I, 2^I − 2^−F].
+    Fixed { int_bits: u32, frac_bits: u32 },
+    F32,
+    F64,
+}
+
+/// A format for the accumulation buffer, whose values lie in [−1, 1].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+pub enum AccumFormat {
+    /// Signed normalised N-bit: value = k / (2^(N−1) − 1), k in [−(2^(N−1)−1), 2^(N−1)−1].
+    Snorm(u32),
+    F32,
+    F64,
+}
+
+/// How a fixed-point result is brought back to its format when it falls between two codes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+pub enum Rounding {
+    /// Round to nearest, ties toward +∞: ⌊x + ½⌋. (Exact halves are rare at these precisions
+    /// and the rule is cheap in integers: add half, shift.)
+    Nearest,
+    /// Truncate toward −∞: ⌊x⌋, as much hardware did.
+    Truncate,
+}
+
+/// Resource limits, enforced before anything is allocated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct Limits {
+    /// Largest image width or height.
+    pub max_side: u32,
+    /// Largest image pixel count (width × height).
+    pub max_pixels: u64,
+    /// Largest convolution filter width or height (GL MAX_CONVOLUTION_WIDTH/HEIGHT).
+    pub max_kernel: u32,
+    /// Widest colour table and histogram (GL MAX_COLOR_TABLE_WIDTH / histogram width).
+    pub max_table: u32,
+    /// Largest 1D/2D texture side.
+    pub max_texture: u32,
+    /// Largest 3D texture side (GL MAX_3D_TEXTURE_SIZE).
+    pub max_3d: u32,
+}
+
+impl Limits {
+    pub const DEFAULT: Limits = Limits {
+        max_side: 8192,
+        max_pixels: 1 << 24,
+        max_kernel: 31,
+        max_table: 4096,
+        max_texture: 4096,
+        max_3d: 256,
+    };
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Profile {
+    pub name: String,
+    /// After each pixel-transfer stage.
+    pub transfer: Format,
+    /// Colour-table entries.
+    pub table: Format,
+    /// Convolution filter taps.
+    pub kernel: CoefFormat,
+    /// Colour-matrix entries, scale/bias values and accum operands.
+    pub matrix: CoefFormat,
+    /// Texture coordinates taken from colour components (SGIX pixel texture).
+    pub texcoord: Format,
+    /// Stored texels.
+    pub texel: Format,
+    /// LINEAR filter weight bits (None: exact weights).
+    pub weight_bits: Option<u32>,
+    /// Framebuffer (blending happens here).
+    pub fb: Format,
+    pub accum: AccumFormat,
+    pub rounding: Rounding,
+    pub limits: Limits,
+}
+
+/// The names of the presets, in the order `fixedpipe precisions` lists them.
+pub const PRESETS: &[&str] = &["gl8", "gl10", "gl12", "gl16", "spec", "f32", "ideal"];
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("precision profile `{text}`: {why}")]
+pub struct ProfileError {
+    pub text: String,
+    pub why: String,
+}
+
+impl Profile {
+    /// The `glN` presets: everything N-bit clamped, as on the thesis's hardware (N = 8) and the
+    /// high-end machines of 2000 (N = 12). Coefficients get N + 4 fraction bits and 4 integer bits.
+    fn gl(n: u32) -> Profile {
+        Profile {
+            name: format!("gl{n}"),
+            transfer: Format::Unorm(n),
+            table: Format::Unorm(n),
+            kernel: CoefFormat::Fixed { int_bits: 4, frac_bits: n + 4 },
+            matrix: CoefFormat::Fixed { int_bits: 4, frac_bits: n + 4 },
+            texcoord: Format::Unorm(n),
+            texel: Format::Unorm(n),
+            weight_bits: Some(n),
+            fb: Format::Unorm(n),
+            accum: AccumFormat::Snorm(2 * n),
+            rounding: Rounding::Nearest,
+            limits: Limits::DEFAULT,
+        }
+    }
+
+    /// Looks up a preset by name.
+    pub fn preset(name: &str) -> Option<Profile> {
+        Some(match name {
+            "gl8" => Profile::gl(8),
+            "gl10" => Profile::gl(10),
+            "gl12" => Profile::gl(12),
+            "gl16" => Profile::gl(16),
+            // A conformant float software GL: float intermediates, clamped only where the spec
+            // clamps; 8-bit framebuffer and texels, 16-bit accumulation buffer.
+            "spec" => Profile {
+                name: "spec".into(),
+                transfer: Format::F32,
+                table: Format::F32,
+                kernel: CoefFormat::F32,
+                matrix: CoefFormat::F32,
+                texcoord: Format::F32,
+                texel: Format::Unorm(8),
+                weight_bits: None,
+                fb: Format::Unorm(8),
+                accum: AccumFormat::Snorm(16),
+                rounding: Rounding::Nearest,
+                limits: Limits::DEFAULT,
+            },
+            "f32" => Profile::float("f32", Format::F32, CoefFormat::F32, AccumFormat::F32),
+            "ideal" => Profile::float("ideal", Format::F64, CoefFormat::F64, AccumFormat::F64),
+            _ => return None,
+        })
+    }
+
+    fn float(name: &str, f: Format, c: CoefFormat, a: AccumFormat) -> Profile {
+        Profile {
+            name: name.into(),
+            transfer: f,
+            table: f,
+            kernel: c,
+            matrix: c,
+            texcoord: f,
+            texel: f,
+            weight_bits: None,
+            fb: f,
+            accum: a,
+            rounding: Rounding::Nearest,
+            limits: Limits::DEFAULT,
+        }
+    }
+
+    pub fn ideal() -> Profile {
+        Profile::preset("ideal").unwrap()
+    }
+    pub fn gl8() -> Profile {
+        Profile::preset("gl8").unwrap()
+    }
+
+    /// Parses a preset name or a custom profile: `[PRESET,]key=value[,key=value]…`.
+    /// Without a leading preset, keys override `gl8`. Keys: transfer, table, texcoord, texel, fb
+    /// (`unormN` | `f32` | `f64`); kernel, matrix (`sI.F` | `f32` | `f64`); accum (`sN` | `f32` |
+    /// `f64`); weight (bits, or `exact`); round (`nearest` | `truncate`); maxside, maxpixels,
+    /// maxkernel, maxtable, maxtexture, max3d (integers).
+    pub fn parse(text: &str) -> Result<Profile, ProfileError> {
+        let err = |why: String| ProfileError { text: text.to_string(), why };
+        let text_t = text.trim();
+        if text_t.is_empty() {
+            return Err(err("empty profile; try one of gl8, gl10, gl12, gl16, spec, f32, ideal".into()));
+        }
+        let mut parts = text_t.split(',').map(str::trim).peekable();
+        let first = *parts.peek().unwrap();
+        let mut p = if !first.contains('=') {
+            parts.next();
+            Profile::preset(first).ok_or_else(|| {
+                err(format!("unknown preset `{first}`; the presets are {}", PRESETS.join(", ")))
+            })?
+        } else {
+            Profile::gl8()
+        };
+        let mut custom = false;
+        for part in parts {
+            let Some((key, value)) = part.split_once('=') else {
+                return Err(err(format!("`{part}` is not key=value (a preset may only come first)")));
+            };
+            let (key, value) = (key.trim(), value.trim());
+            let e = |why: String| err(format!("{key}={value}: {why}"));
+            custom = true;
+            match key {
+                "transfer" => p.transfer = parse_format(value).map_err(e)?,
+                "table" => p.table = parse_format(value).map_err(e)?,
+                "texcoord" => p.texcoord = parse_format(value).map_err(e)?,
+                "texel" => p.texel = parse_format(value).map_err(e)?,
+                "fb" | "framebuffer" => p.fb = parse_format(value).map_err(e)?,
+                "kernel" => p.kernel = parse_coef(value).map_err(e)?,
+                "matrix" => p.matrix = parse_coef(value).map_err(e)?,
+                "accum" => p.accum = parse_accum(value).map_err(e)?,
+                "weight" => {
+                    p.weight_bits = if value == "exact" {
+                        None
+                    } else {
+                        Some(parse_int(value, 1, 16).map_err(e)?)
+                    }
+                }
+                "round" => {
+                    p.rounding = match value {
+                        "nearest" => Rounding::Nearest,
+                        "truncate" | "trunc" => Rounding::Truncate,
+                        _ => return Err(e("expected `nearest` or `truncate`".into())),
+                    }
+                }
+                "maxside" => p.limits.max_side = parse_int(value, 1, 1 << 16).map_err(e)?,
+                "maxpixels" => p.limits.max_pixels = parse_int(value, 1, 1 << 28).map_err(e)? as u64,
+                "maxkernel" => p.limits.max_kernel = parse_int(value, 1, 255).map_err(e)?,
+                "maxtable" => p.limits.max_table = parse_int(value, 1, 1 << 16).map_err(e)?,
+                "maxtexture" => p.limits.max_texture = parse_int(value, 1, 1 << 14).map_err(e)?,
+                "max3d" => p.limits.max_3d = parse_int(value, 1, 1024).map_err(e)?,
+                _ => {
+                    return Err(err(format!(
+                        "unknown key `{key}`; keys are transfer, table, kernel, matrix, texcoord, texel, \
+                         weight, fb, accum, round, maxside, maxpixels, maxkernel, maxtable, maxtexture, max3d"
+                    )));
+                }
+            }
+        }
+        if custom {
+            p.name = text_t.to_string();
+        }
+        p.validate().map_err(err)?;
+        Ok(p)
+    }
+
+    /// Cross-field rules: integer arithmetic must fit in 64 bits (and in the GPU's emulated
+    /// 64-bit integers).
+    fn validate(&self) -> Result<(), String> {
+        if let CoefFormat::Fixed { int_bits, frac_bits } = self.kernel.max_fixed(self.matrix) {
+            if int_bits + frac_bits > 30 {
+                return Err(format!("coefficients s{int_bits}.{frac_bits} exceed 31 bits with sign"));
+            }
+        }
+        Ok(())
+    }
+
+    /// True when every format is fixed point, so the integer path runs (bit-exact on GPU).
+    pub fn is_fixed(&self) -> bool {
+        let u = |f: Format| matches!(f, Format::Unorm(_));
+        u(self.transfer)
+            && u(self.table)
+            && u(self.texcoord)
+            && u(self.texel)
+            && u(self.fb)
+            && matches!(self.kernel, CoefFormat::Fixed { .. })
+            && matches!(self.matrix, CoefFormat::Fixed { .. })
+            && matches!(self.accum, AccumFormat::Snorm(_))
+            && self.weight_bits.is_some()
+    }
+
+    /// True when the float path should compute in f64 (any f64 format).
+    pub fn wants_f64(&self) -> bool {
+        [self.transfer, self.table, self.texcoord, self.texel, self.fb].contains(&Format::F64)
+            || self.kernel == CoefFormat::F64
+            || self.matrix == CoefFormat::F64
+            || self.accum == AccumFormat::F64
+    }
+
+    /// One line per format, for `fixedpipe precisions`.
+    pub fn describe(&self) -> Vec<(&'static str, String)> {
+        vec![
+            ("transfer", self.transfer.to_string()),
+            ("table", self.table.to_string()),
+            ("kernel", self.kernel.to_string()),
+            ("matrix", self.matrix.to_string()),
+            ("texcoord", self.texcoord.to_string()),
+            ("texel", self.texel.to_string()),
+            ("weight", self.weight_bits.map_or("exact".into(), |b| format!("{b} bits"))),
+            ("fb", self.fb.to_string()),
+            ("accum", self.accum.to_string()),
+            ("round", format!("{:?}", self.rounding).to_lowercase()),
+            ("path", if self.is_fixed() { "integer".into() } else if self.wants_f64() { "f64".into() } else { "f32".into() }),
+        ]
+    }
+}
+
+impl CoefFormat {
+    fn max_fixed(self, other: CoefFormat) -> CoefFormat {
+        match (self, other) {
+            (CoefFormat::Fixed { int_bits: a, frac_bits: b }, CoefFormat::Fixed { int_bits: c, frac_bits: d }) => {
+                if a + b >= c + d { self } else { other }
+            }
+            (CoefFormat::Fixed { .. }, _) => self,
+            _ => other,
+        }
+    }
+}
+
+fn parse_int(v: &str, lo: u32, hi: u32) -> Result<u32, String> {
+    let n: u32 = v.parse().map_err(|_| format!("`{v}` is not a whole number"))?;
+    if n < lo || n > hi {
+        return Err(format!("{n} is outside {lo}..={hi}"));
+    }
+    Ok(n)
+}
+
+fn parse_format(v: &str) -> Result<Format, String> {
+    match v {
+        "f32" => Ok(Format::F32),
+        "f64" => Ok(Format::F64),
+        _ => match v.strip_prefix("unorm") {
+            Some(bits) => Ok(Format::Unorm(parse_int(bits, 1, 16)?)),
+            None => Err("expected unormN (N = 1..16), f32 or f64".into()),
+        },
+    }
+}
+
+fn parse_coef(v: &str) -> Result<CoefFormat, String> {
+    match v {
+        "f32" => Ok(CoefFormat::F32),
+        "f64" => Ok(CoefFormat::F64),
+        _ => {
+            let bad = || "expected sI.F (e.g. s4.12: sign, 4 integer bits, 12 fraction bits), f32 or f64".to_string();
+            let rest = v.strip_prefix('s').ok_or_else(bad)?;
+            let (i, f) = rest.split_once('.').ok_or_else(bad)?;
+            let int_bits = parse_int(i, 0, 16)?;
+            let frac_bits = parse_int(f, 1, 28)?;
+            Ok(CoefFormat::Fixed { int_bits, frac_bits })
+        }
+    }
+}
+
+fn parse_accum(v: &str) -> Result<AccumFormat, String> {
+    match v {
+        "f32" => Ok(AccumFormat::F32),
+        "f64" => Ok(AccumFormat::F64),
+        _ => match v.strip_prefix('s') {
+            Some(bits) => Ok(AccumFormat::Snorm(parse_int(bits, 2, 32)?)),
+            None => Err("expected sN (N = 2..32), f32 or f64".into()),
+        },
+    }
+}
+
+impl fmt::Display for Format {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Format::Unorm(n) => write!(f, "unorm{n}"),
+            Format::F32 => f.write_str("f32"),
+            Format::F64 => f.write_str("f64"),
+        }
+    }
+}
+impl fmt::Display for CoefFormat {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            CoefFormat::Fixed { int_bits, frac_bits } => write!(f, "s{int_bits}.{frac_bits}"),
+            CoefFormat::F32 => f.write_str("f32"),
+            CoefFormat::F64 => f.write_str("f64"),
+        }
+    }
+}
+impl fmt::Display for AccumFormat {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            AccumFormat::Snorm(n) => write!(f, "s{n}"),
+            AccumFormat::F32 => f.write_str("f32"),
+            AccumFormat::F64 => f.write_str("f64"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_parse_and_gl_presets_are_fixed() {
+        for name in PRESETS {
+            let p = Profile::parse(name).unwrap();
+            assert_eq!(&p.name, name);
+            assert_eq!(p.is_fixed(), name.starts_with("gl"), "{name}");
+        }
+        assert!(Profile::ideal().wants_f64());
+        assert!(!Profile::preset("f32").unwrap().wants_f64());
+    }
+
+    #[test]
+    fn custom_profile_overrides_keys() {
+        let p = Profile::parse("transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12").unwrap();
+        assert_eq!(p.transfer, Format::Unorm(10));
+        assert_eq!(p.table, Format::Unorm(12));
+        assert_eq!(p.kernel, CoefFormat::Fixed { int_bits: 4, frac_bits: 12 });
+        assert!(p.is_fixed());
+        let p = Profile::parse("gl12, maxtable=256, round=truncate").unwrap();
+        assert_eq!(p.limits.max_table, 256);
+        assert_eq!(p.rounding, Rounding::Truncate);
+        assert_eq!(p.transfer, Format::Unorm(12));
+    }
+
+    #[test]
+    fn bad_profiles_name_the_offending_part() {
+        for (text, needle) in [
+            ("gl9", "unknown preset `gl9`"),
+            ("transfer=unorm17", "transfer=unorm17"),
+            ("kernel=s4", "kernel=s4"),
+            ("colour=unorm8", "unknown key `colour`"),
+            ("gl8,gl12", "not key=value"),
+            ("kernel=s16.20", "exceed 31 bits"),
+            ("", "empty"),
+        ] {
+            let e = Profile::parse(text).unwrap_err().to_string();
+            assert!(e.contains(needle), "{text}: {e}");
+        }
+    }
+}

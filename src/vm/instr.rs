@@ -1,0 +1,299 @@
+//! The VM's instruction set: one variant per GL state setting or command of the imaging subset.
+//!
+//! This is what a pipeline program expands into (`fixedpipe expand` prints it). Every numeric
+//! argument is an [`Expr`]; the front end folds constants, so most are literals, and the rest read
+//! run-time results (minmax, histogram, image sizes) when the instruction executes.
+
+use super::expr::Expr;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Where an instruction came from, for run-time error messages.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Span {
+    pub file: Arc<str>,
+    pub line: u32,
+    pub col: u32,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Located {
+    pub instr: Instr,
+    pub span: Span,
+    /// The innermost `stage "name"` label in force, used for per-stage timing and attribution.
+    pub stage: Option<Arc<str>>,
+}
+
+/// A whole expanded program.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Program {
+    pub instrs: Vec<Located>,
+}
+
+/// Colour components, in GL order.
+pub const R: usize = 0;
+pub const G: usize = 1;
+pub const B: usize = 2;
+pub const A: usize = 3;
+
+/// The pixel-transfer scale/bias pairs (glPixelTransfer *_SCALE / *_BIAS).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ScaleBiasStage {
+    /// RED_SCALE … ALPHA_BIAS: the first transfer stage.
+    Transfer,
+    /// POST_CONVOLUTION_*_SCALE/BIAS.
+    PostConvolution,
+    /// POST_COLOR_MATRIX_*_SCALE/BIAS.
+    PostColorMatrix,
+}
+
+/// The three colour-table targets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum TableTarget {
+    ColorTable,
+    PostConvolution,
+    PostColorMatrix,
+}
+
+/// Base internal formats of colour tables and convolution filters (GL 1.2.1 tables 3.15–3.17).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Format {
+    Rgba,
+    Rgb,
+    Alpha,
+    Luminance,
+    LuminanceAlpha,
+    Intensity,
+}
+
+impl Format {
+    /// Number of components an entry of this format has (the length of each list entry).
+    pub fn components(self) -> usize {
+        match self {
+            Format::Rgba => 4,
+            Format::Rgb => 3,
+            Format::Alpha | Format::Luminance | Format::Intensity => 1,
+            Format::LuminanceAlpha => 2,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Rgba => "rgba",
+            Format::Rgb => "rgb",
+            Format::Alpha => "alpha",
+            Format::Luminance => "luminance",
+            Format::LuminanceAlpha => "luminance_alpha",
+            Format::Intensity => "intensity",
+        }
+    }
+}
+
+/// Contents of a table, kernel or texture: explicit entries or an expression per component.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Body {
+    /// Entries in order; each entry has `format.components()` values. For kernels the order is
+    /// row by row (j outer, i inner); for textures s fastest, then t, then r.
+    List(Vec<Vec<Expr>>),
+    /// One expression per component of the format, over the body's coordinates
+    /// (x for tables; i, j for kernels; u, v, w for textures).
+    Expr(Vec<Expr>),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum BorderMode {
+    /// GL_REDUCE: the output shrinks by (filter size − 1).
+    Reduce,
+    /// GL_CONSTANT_BORDER: samples outside the image are the border colour.
+    Constant,
+    /// GL_REPLICATE_BORDER: samples outside the image are the nearest edge pixel.
+    Replicate,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ConvTarget {
+    Convolution1D,
+    Convolution2D,
+    Separable2D,
+}
+
+/// glEnable / glDisable capabilities of the imaging subset.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Cap {
+    ColorTable,
+    PostConvolutionColorTable,
+    PostColorMatrixColorTable,
+    Convolution1D,
+    Convolution2D,
+    Separable2D,
+    Histogram,
+    Minmax,
+    PixelTexture,
+    Blend,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum TexFilter {
+    Nearest,
+    Linear,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Wrap {
+    ClampToEdge,
+    Repeat,
+}
+
+/// Texture environment modes (glTexEnv TEXTURE_ENV_MODE).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum TexEnv {
+    Replace,
+    Modulate,
+    Add,
+}
+
+/// Blend equations (glBlendEquation, imaging subset).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum BlendEq {
+    Add,
+    Subtract,
+    ReverseSubtract,
+    Min,
+    Max,
+}
+
+/// Blend factors (glBlendFunc with the imaging subset's constant-colour factors).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum BlendFactor {
+    Zero,
+    One,
+    SrcColor,
+    OneMinusSrcColor,
+    DstColor,
+    OneMinusDstColor,
+    SrcAlpha,
+    OneMinusSrcAlpha,
+    DstAlpha,
+    OneMinusDstAlpha,
+    ConstantColor,
+    OneMinusConstantColor,
+    ConstantAlpha,
+    OneMinusConstantAlpha,
+    SrcAlphaSaturate,
+}
+
+/// glAccum operations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum AccumOp {
+    Load,
+    Accum,
+    Add,
+    Mult,
+    Return,
+}
+
+/// How an image is filled when it is created.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ImageSource {
+    /// Every pixel the same RGBA value (values are clamped to [0,1]).
+    Constant([Expr; 4]),
+    /// R=G=B=A = x/(W−1) along the row (0 for W = 1).
+    RampX,
+    /// R=G=B=A = y/(H−1) down the columns.
+    RampY,
+    /// A height field h(x,y) = Σ Aᵢ sin(2π(mᵢ x + nᵢ y)/L − ωᵢ t + φᵢ), ωᵢ = √(g|kᵢ|), sampled at
+    /// cell centres ((ix+½)L/W, (iy+½)L/H) in f64, encoded as R=G=B = offset + scale·h, A = 1,
+    /// then stored at the profile's transfer precision. An input, not a computation.
+    Waves { extent: Expr, time: Expr, scale: Expr, offset: Expr, waves: Vec<Wave> },
+    /// A PNG (8- or 16-bit, any colour type; converted to RGBA) loaded from disk.
+    Load(PathBuf),
+    /// Deterministic pseudo-random values in [0,1] from a seed (for tests and studies).
+    Noise { seed: u64 },
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Wave {
+    pub amplitude: Expr,
+    pub m: Expr,
+    pub n: Expr,
+    pub phase: Expr,
+}
+
+/// One VM instruction.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Instr {
+    // ---- resources -------------------------------------------------------------------------
+    /// Create (or replace) a named image of the given size.
+    Image { name: String, width: Expr, height: Expr, source: ImageSource },
+    /// Define a named colour table (entries get `scale`/`bias` then clamp to [0,1], then are
+    /// stored at the profile's `table` precision).
+    Table { name: String, width: Expr, format: Format, body: Body, scale: [Expr; 4], bias: [Expr; 4] },
+    /// Define a named convolution filter (entries get `scale`/`bias`, no clamp, then are stored at
+    /// the profile's `kernel` precision). `height` is 1 for 1D filters.
+    Kernel { name: String, width: Expr, height: Expr, format: Format, body: Body, scale: [Expr; 4], bias: [Expr; 4] },
+    /// Define a named separable filter: a row filter of `width` and a column filter of `height`.
+    Separable {
+        name: String,
+        width: Expr,
+        height: Expr,
+        format: Format,
+        row: Body,
+        column: Body,
+        scale: [Expr; 4],
+        bias: [Expr; 4],
+    },
+    /// Define a named 1D/2D/3D texture from per-texel expressions of (u,v,w) or a list. Texels
+    /// are clamped to [0,1] and stored at the profile's `texel` precision.
+    Texture { name: String, size: [Expr; 3], dims: u8, format: Format, body: Body },
+    /// glTexImage2D (or 1D, height 1) from an image: the image passes through the enabled
+    /// pixel-transfer stages, as in GL, and the result becomes the texture.
+    TextureFromImage { name: String, image: String, dims: u8 },
+
+    // ---- state ---------------------------------------------------------------------------
+    Enable(Cap, bool),
+    /// Set some components of a scale/bias pair; `None` leaves that component unchanged.
+    ScaleBias { stage: ScaleBiasStage, scale: [Option<Expr>; 4], bias: [Option<Expr>; 4] },
+    /// Bind a named table to a colour-table target (glColorTable copies; so does this).
+    BindTable { target: TableTarget, table: String },
+    /// Bind a named kernel to a convolution target.
+    BindKernel { target: ConvTarget, kernel: String },
+    /// CONVOLUTION_BORDER_MODE and CONVOLUTION_BORDER_COLOR, for all filters.
+    ConvolutionBorder { mode: BorderMode, color: [Expr; 4] },
+    /// Load the colour matrix, row-major: row r gives output component r.
+    ColorMatrix([[Expr; 4]; 4]),
+    /// Histogram width (power of two in GL; here any width ≥ 1 up to the table limit) and sink.
+    HistogramParams { width: Expr, sink: bool },
+    MinmaxParams { sink: bool },
+    ResetHistogram,
+    ResetMinmax,
+    /// Pixel texture (SGIX): which texture, environment, and the texture's filter and wrap.
+    PixelTexture { texture: String, env: TexEnv, filter: TexFilter, wrap: Wrap },
+    BlendFunc { src: BlendFactor, dst: BlendFactor },
+    BlendEquation(BlendEq),
+    BlendColor([Expr; 4]),
+    ColorMask([bool; 4]),
+    /// Select the draw (and read) target: the current framebuffer.
+    Target(String),
+    /// glWindowPos: integer offset where the next draw or copy lands (pixel (0,0) of the source).
+    RasterPos { x: Expr, y: Expr },
+
+    // ---- commands ------------------------------------------------------------------------
+    /// glDrawPixels of an image through pixel transfer and fragment operations.
+    Draw { image: String },
+    /// glCopyPixels of a framebuffer region to the raster position.
+    Copy { x: Expr, y: Expr, width: Expr, height: Expr },
+    /// glReadPixels of a framebuffer region through pixel transfer into a (new) image.
+    Read { x: Expr, y: Expr, width: Expr, height: Expr, into: String },
+    /// glClear of the colour buffer with the given colour (through the colour mask, as in GL).
+    Clear([Expr; 4]),
+    /// glClear of the accumulation buffer with a colour in [−1,1].
+    ClearAccum([Expr; 4]),
+    Accum { op: AccumOp, value: Expr },
+    /// Write an image to disk (PNG 8/16-bit or EXR by extension). `scale`/`bias` declare the
+    /// encoding of its values: physical value = scale·stored + bias (reported by `run --json`).
+    Save { image: String, path: PathBuf, bits: u8, scale: Expr, bias: Expr },
+    /// Evaluate a scalar now and keep it in a named run-time register (read back by
+    /// `Query::Register`), e.g. a range measured by minmax before the next draw resets it.
+    Let { name: String, value: Expr },
+    /// Make a named scalar available to the host (reported by `run --json`), e.g. a measured range.
+    Report { name: String, value: Expr },
+}

@@ -1,0 +1,880 @@
+//! The interpreter: runs a [`Program`] on a GL-like state machine with one profile's arithmetic.
+
+use super::expr::{Coord, CoordEnv, Env, Expr, Query};
+use super::instr::*;
+use crate::arith::{Arith, Slot};
+use crate::backend::cpu::{self, Fragment, PixelTexture};
+use crate::image::{HostImage, Image};
+use crate::ops::accum::{self, AccumBuffer};
+use crate::ops::blend::{Blend, BlendState};
+use crate::ops::color_table::ColorTable;
+use crate::ops::convolution::Filter;
+use crate::ops::histogram::{Histogram, Minmax};
+use crate::ops::pixel_texture::Texture;
+use crate::pipeline::{Purpose, Transfer, TransferState};
+use crate::precision::{Limits, Profile};
+use std::collections::HashMap;
+use std::fmt;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// A run-time error, located at the instruction that raised it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub struct RunError {
+    pub span: Span,
+    pub stage: Option<Arc<str>>,
+    pub message: String,
+}
+
+impl fmt::Display for RunError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}:{}:{}: error: {}", self.span.file, self.span.line, self.span.col, self.message)
+    }
+}
+
+/// An image the program saved, with the encoding of its stored values.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Saved {
+    pub image: String,
+    pub path: PathBuf,
+    pub width: u32,
+    pub height: u32,
+    pub bits: u8,
+    /// physical value = scale · stored + bias.
+    pub scale: f64,
+    pub bias: f64,
+}
+
+/// Counters for what ran, what was skipped and what was reused.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Stats {
+    pub instructions: u64,
+    pub draws: u64,
+    pub copies: u64,
+    pub pixels_transferred: u64,
+    pub tables_built: u64,
+    pub tables_reused: u64,
+    pub kernels_built: u64,
+    pub kernels_reused: u64,
+    pub textures_built: u64,
+    pub textures_reused: u64,
+}
+
+/// Wall time of one instruction.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Timing {
+    pub index: usize,
+    pub line: u32,
+    pub stage: Option<String>,
+    pub what: &'static str,
+    pub seconds: f64,
+}
+
+/// One line of `run --explain`: what an instruction did and why.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Explain {
+    pub index: usize,
+    pub line: u32,
+    pub text: String,
+}
+
+/// A cached resource: the instruction and evaluated contents it was built from.
+struct Cached<T> {
+    instr: Instr,
+    values: Vec<f64>,
+    value: Arc<T>,
+}
+
+/// The VM for one arithmetic.
+pub struct Machine<Ar: Arith> {
+    pub ar: Ar,
+    pub profile: Profile,
+    pub images: HashMap<String, Image<Ar::S>>,
+    tables: HashMap<String, Cached<ColorTable<Ar>>>,
+    kernels: HashMap<String, Cached<Filter<Ar>>>,
+    textures: HashMap<String, Cached<Texture<Ar>>>,
+    transfer: TransferState<Ar>,
+    pixel_texture: Option<PixelTexture<Ar>>,
+    pixel_texture_enabled: bool,
+    blend: BlendState,
+    blend_enabled: bool,
+    mask: [bool; 4],
+    target: Option<String>,
+    raster: (i64, i64),
+    accum: HashMap<String, AccumBuffer<Ar::A>>,
+    pub histogram: Option<Histogram>,
+    pub minmax: Minmax,
+    pub registers: HashMap<String, f64>,
+    pub reports: Vec<(String, f64)>,
+    pub saved: Vec<Saved>,
+    pub stats: Stats,
+    pub timings: Vec<Timing>,
+    /// When `Some`, every instruction appends what it did.
+    pub explain: Option<Vec<Explain>>,
+    /// When false, `save` records the image but writes nothing (tests and studies).
+    pub write_files: bool,
+    /// Snapshots of every image after each instruction, when set (for divergence searches).
+    pub on_step: Option<Box<dyn FnMut(usize, &Machine<Ar>) + Send>>,
+}
+
+fn name_of(what: &str, name: &str) -> String {
+    format!("{what} `{name}`")
+}
+
+impl<Ar: Arith> Machine<Ar> {
+    pub fn new(profile: &Profile) -> Self {
+        Machine {
+            ar: Ar::new(profile),
+            profile: profile.clone(),
+            images: HashMap::new(),
+            tables: HashMap::new(),
+            kernels: HashMap::new(),
+            textures: HashMap::new(),
+            transfer: TransferState::default(),
+            pixel_texture: None,
+            pixel_texture_enabled: false,
+            blend: BlendState::default(),
+            blend_enabled: false,
+            mask: [true; 4],
+            target: None,
+            raster: (0, 0),
+            accum: HashMap::new(),
+            histogram: None,
+            minmax: Minmax::default(),
+            registers: HashMap::new(),
+            reports: Vec::new(),
+            saved: Vec::new(),
+            stats: Stats::default(),
+            timings: Vec::new(),
+            explain: None,
+            write_files: true,
+            on_step: None,
+        }
+    }
+
+    /// Clears per-frame results but keeps images, tables, kernels and textures (and their
+    /// caches), so that the next frame of an animation rebuilds only what changed.
+    pub fn begin_frame(&mut self) {
+        self.transfer = TransferState::default();
+        self.pixel_texture = None;
+        self.pixel_texture_enabled = false;
+        self.blend = BlendState::default();
+        self.blend_enabled = false;
+        self.mask = [true; 4];
+        self.target = None;
+        self.raster = (0, 0);
+        self.histogram = None;
+        self.minmax = Minmax::default();
+        self.registers.clear();
+        self.reports.clear();
+        self.saved.clear();
+        self.stats = Stats::default();
+        self.timings.clear();
+        if let Some(e) = &mut self.explain {
+            e.clear();
+        }
+    }
+
+    fn limits(&self) -> Limits {
+        self.profile.limits
+    }
+
+    /// Runs every instruction in order.
+    pub fn run(&mut self, program: &Program) -> Result<(), RunError> {
+        for (index, li) in program.instrs.iter().enumerate() {
+            let start = Instant::now();
+            self.step(index, &li.instr).map_err(|message| RunError {
+                span: li.span.clone(),
+                stage: li.stage.clone(),
+                message,
+            })?;
+            self.stats.instructions += 1;
+            self.timings.push(Timing {
+                index,
+                line: li.span.line,
+                stage: li.stage.as_deref().map(str::to_string),
+                what: instr_name(&li.instr),
+                seconds: Duration::as_secs_f64(&start.elapsed()),
+            });
+            if let Some(mut f) = self.on_step.take() {
+                f(index, self);
+                self.on_step = Some(f);
+            }
+        }
+        Ok(())
+    }
+
+    fn note(&mut self, index: usize, text: impl FnOnce() -> String) {
+        if let Some(e) = &mut self.explain {
+            e.push(Explain { index, line: 0, text: text() });
+        }
+    }
+
+    fn eval(&self, e: &Expr) -> Result<f64, String> {
+        e.eval(&MachineEnv { m: self })
+    }
+    fn eval4(&self, e: &[Expr; 4]) -> Result<[f64; 4], String> {
+        Ok([self.eval(&e[0])?, self.eval(&e[1])?, self.eval(&e[2])?, self.eval(&e[3])?])
+    }
+    /// Evaluates a size: a whole number in 1..=max.
+    fn size(&self, e: &Expr, what: &str, max: u64) -> Result<u32, String> {
+        let v = self.eval(e)?;
+        if v.fract() != 0.0 || v < 1.0 {
+            return Err(format!("{what} must be a whole number ≥ 1, got {v}"));
+        }
+        if v > max as f64 {
+            return Err(format!("{what} {v} exceeds the profile limit {max}"));
+        }
+        Ok(v as u32)
+    }
+    fn int(&self, e: &Expr, what: &str) -> Result<i64, String> {
+        let v = self.eval(e)?;
+        if v.fract() != 0.0 || v.abs() > 1e9 {
+            return Err(format!("{what} must be a whole number, got {v}"));
+        }
+        Ok(v as i64)
+    }
+
+    fn check_image_size(&self, w: u32, h: u32) -> Result<(), String> {
+        let l = self.limits();
+        if w as u64 * h as u64 > l.max_pixels {
+            return Err(format!("a {w}×{h} image has {} pixels, over the profile limit of {}", w as u64 * h as u64, l.max_pixels));
+        }
+        Ok(())
+    }
+
+    fn image(&self, name: &str) -> Result<&Image<Ar::S>, String> {
+        self.images.get(name).ok_or_else(|| format!("no image named `{name}`"))
+    }
+
+    fn target_name(&self) -> Result<String, String> {
+        self.target.clone().ok_or_else(|| "no framebuffer: select one with `target NAME` first".to_string())
+    }
+
+    /// The contents of a table/kernel/texture body as host values.
+    fn eval_body(&self, body: &Body, n: usize, comps: usize, coords: impl Fn(usize) -> [Option<f64>; 6]) -> Result<Vec<Vec<f64>>, String> {
+        match body {
+            Body::List(entries) => {
+                if entries.len() != n {
+                    return Err(format!("the list has {} entries; {n} are needed", entries.len()));
+                }
+                entries
+                    .iter()
+                    .enumerate()
+                    .map(|(k, e)| {
+                        if e.len() != comps {
+                            return Err(format!("entry {k} has {} components; {comps} are needed", e.len()));
+                        }
+                        e.iter().map(|x| self.eval(x)).collect()
+                    })
+                    .collect()
+            }
+            Body::Expr(exprs) => {
+                if exprs.len() != comps {
+                    return Err(format!("the body has {} expressions; the format needs {comps}", exprs.len()));
+                }
+                let base = MachineEnv { m: self };
+                (0..n)
+                    .map(|k| {
+                        let env = CoordEnv { base: &base, vals: coords(k) };
+                        exprs.iter().map(|e| e.eval(&env)).collect()
+                    })
+                    .collect()
+            }
+        }
+    }
+
+    fn step(&mut self, index: usize, instr: &Instr) -> Result<(), String> {
+        let lim = self.limits();
+        match instr {
+            Instr::Image { name, width, height, source } => {
+                let img = self.make_image(width, height, source, &lim)?;
+                self.note(index, || format!("image {name}: {}×{}", img.width, img.height));
+                self.images.insert(name.clone(), img);
+            }
+            Instr::Table { name, width, format, body, scale, bias } => {
+                let w = self.size(width, "table width", lim.max_table as u64)? as usize;
+                let (scale, bias) = (self.eval4(scale)?, self.eval4(bias)?);
+                if self.reuse(&self.tables, name, instr) {
+                    self.stats.tables_reused += 1;
+                    self.note(index, || format!("table {name}: reused (definition unchanged)"));
+                    return Ok(());
+                }
+                let x = |k: usize| -> [Option<f64>; 6] {
+                    [Some(if w == 1 { 0.0 } else { k as f64 / (w - 1) as f64 }), None, None, None, None, None]
+                };
+                let entries = self.eval_body(body, w, format.components(), x)?;
+                let values = flat(&entries, &scale, &bias);
+                if let Some(c) = self.tables.get_mut(name).filter(|c| c.values == values) {
+                    c.instr = instr.clone();
+                    self.stats.tables_reused += 1;
+                    self.note(index, || format!("table {name}: reused (same entries)"));
+                    return Ok(());
+                }
+                let t = ColorTable::define(&self.ar, *format, &entries, scale, bias)?;
+                self.stats.tables_built += 1;
+                self.note(index, || format!("table {name}: built ({w} × {})", format.name()));
+                self.tables.insert(name.clone(), Cached { instr: instr.clone(), values, value: Arc::new(t) });
+            }
+            Instr::Kernel { name, width, height, format, body, scale, bias } => {
+                let w = self.size(width, "kernel width", lim.max_kernel as u64)?;
+                let h = self.size(height, "kernel height", lim.max_kernel as u64)?;
+                let (scale, bias) = (self.eval4(scale)?, self.eval4(bias)?);
+                if self.reuse(&self.kernels, name, instr) {
+                    self.stats.kernels_reused += 1;
+                    self.note(index, || format!("kernel {name}: reused"));
+                    return Ok(());
+                }
+                let (cx, cy) = ((w / 2) as f64, (h / 2) as f64);
+                let ij = |k: usize| -> [Option<f64>; 6] {
+                    let (i, j) = ((k % w as usize) as f64 - cx, (k / w as usize) as f64 - cy);
+                    [None, None, None, None, Some(i), Some(j)]
+                };
+                let entries = self.eval_body(body, (w * h) as usize, format.components(), ij)?;
+                let values = flat(&entries, &scale, &bias);
+                let f = Filter::full(&self.ar, *format, w, h, &entries, scale, bias)?;
+                self.stats.kernels_built += 1;
+                self.note(index, || format!("kernel {name}: built ({w}×{h})"));
+                self.kernels.insert(name.clone(), Cached { instr: instr.clone(), values, value: Arc::new(f) });
+            }
+            Instr::Separable { name, width, height, format, row, column, scale, bias } => {
+                let w = self.size(width, "kernel width", lim.max_kernel as u64)? as usize;
+                let h = self.size(height, "kernel height", lim.max_kernel as u64)? as usize;
+                let (scale, bias) = (self.eval4(scale)?, self.eval4(bias)?);
+                if self.reuse(&self.kernels, name, instr) {
+                    self.stats.kernels_reused += 1;
+                    return Ok(());
+                }
+                let i_of = |c: usize| {
+                    move |k: usize| -> [Option<f64>; 6] { [None, None, None, None, Some(k as f64 - (c / 2) as f64), Some(0.0)] }
+                };
+                let j_of = |c: usize| {
+                    move |k: usize| -> [Option<f64>; 6] { [None, None, None, None, Some(0.0), Some(k as f64 - (c / 2) as f64)] }
+                };
+                let r = self.eval_body(row, w, format.components(), i_of(w))?;
+                let c = self.eval_body(column, h, format.components(), j_of(h))?;
+                let mut values = flat(&r, &scale, &bias);
+                values.extend(flat(&c, &[0.0; 4], &[0.0; 4]));
+                let f = Filter::separable(&self.ar, *format, &r, &c, scale, bias)?;
+                self.stats.kernels_built += 1;
+                self.kernels.insert(name.clone(), Cached { instr: instr.clone(), values, value: Arc::new(f) });
+            }
+            Instr::Texture { name, size, dims, format, body } => {
+                if !(1..=3).contains(dims) {
+                    return Err(format!("textures are 1D, 2D or 3D, not {dims}D"));
+                }
+                let max = if *dims == 3 { lim.max_3d } else { lim.max_texture } as u64;
+                let mut sz = [1u32; 3];
+                for a in 0..*dims as usize {
+                    sz[a] = self.size(&size[a], "texture size", max)?;
+                }
+                let n = sz.iter().map(|&s| s as u64).product::<u64>();
+                if n > lim.max_pixels {
+                    return Err(format!("a texture of {n} texels is over the profile limit of {}", lim.max_pixels));
+                }
+                if self.reuse(&self.textures, name, instr) {
+                    self.stats.textures_reused += 1;
+                    self.note(index, || format!("texture {name}: reused"));
+                    return Ok(());
+                }
+                let uvw = |k: usize| -> [Option<f64>; 6] {
+                    let (x, y, z) = (k % sz[0] as usize, (k / sz[0] as usize) % sz[1] as usize, k / (sz[0] * sz[1]) as usize);
+                    let c = |i: usize, s: u32| Some((i as f64 + 0.5) / s as f64);
+                    [None, c(x, sz[0]), c(y, sz[1]), c(z, sz[2]), None, None]
+                };
+                let entries = self.eval_body(body, n as usize, format.components(), uvw)?;
+                let values = flat(&entries, &[1.0; 4], &[0.0; 4]);
+                if let Some(c) = self.textures.get_mut(name).filter(|c| c.values == values) {
+                    c.instr = instr.clone();
+                    self.stats.textures_reused += 1;
+                    return Ok(());
+                }
+                let t = Texture::define(&self.ar, *dims, sz, *format, &entries)?;
+                self.stats.textures_built += 1;
+                self.note(index, || format!("texture {name}: built ({}×{}×{})", sz[0], sz[1], sz[2]));
+                self.textures.insert(name.clone(), Cached { instr: instr.clone(), values, value: Arc::new(t) });
+            }
+            Instr::TextureFromImage { name, image, dims } => {
+                let src = self.image(image)?.to_slot(&self.ar, Slot::Transfer);
+                let purpose = match dims {
+                    1 => Purpose::Texture1D,
+                    2 => Purpose::Texture2D,
+                    _ => return Err("texture_from makes 1D or 2D textures".into()),
+                };
+                if *dims == 1 && src.height != 1 {
+                    return Err(format!("a 1D texture needs an image of height 1; `{image}` is {} high", src.height));
+                }
+                let out = self.transfer(index, src, purpose)?;
+                let Some(img) = out else { return Ok(()) };
+                let texels = img.data.iter().map(|p| p.map(|s| self.ar.convert(s, Slot::Transfer, Slot::Texel))).collect();
+                let t = Texture { dims: *dims, size: [img.width, img.height, 1], format: Format::Rgba, texels };
+                self.stats.textures_built += 1;
+                self.textures.insert(name.clone(), Cached { instr: instr.clone(), values: vec![f64::NAN], value: Arc::new(t) });
+            }
+            Instr::Enable(cap, on) => {
+                let on = *on;
+                let st = &mut self.transfer;
+                match cap {
+                    Cap::ColorTable => st.table_enabled[0] = on,
+                    Cap::PostConvolutionColorTable => st.table_enabled[1] = on,
+                    Cap::PostColorMatrixColorTable => st.table_enabled[2] = on,
+                    Cap::Convolution1D => st.filter_enabled[0] = on,
+                    Cap::Convolution2D => st.filter_enabled[1] = on,
+                    Cap::Separable2D => st.filter_enabled[2] = on,
+                    Cap::Histogram => st.histogram = on,
+                    Cap::Minmax => st.minmax = on,
+                    Cap::PixelTexture => self.pixel_texture_enabled = on,
+                    Cap::Blend => self.blend_enabled = on,
+                }
+            }
+            Instr::ScaleBias { stage, scale, bias } => {
+                let mut new = *match stage {
+                    ScaleBiasStage::Transfer => &self.transfer.scale_bias,
+                    ScaleBiasStage::PostConvolution => &self.transfer.post_convolution,
+                    ScaleBiasStage::PostColorMatrix => &self.transfer.post_color_matrix,
+                };
+                for c in 0..4 {
+                    if let Some(e) = &scale[c] {
+                        new.scale[c] = self.eval(e)?;
+                    }
+                    if let Some(e) = &bias[c] {
+                        new.bias[c] = self.eval(e)?;
+                    }
+                }
+                // Reject coefficients the profile cannot hold here, where the program set them.
+                crate::ops::scale_bias::ScaleBias::prepare(&self.ar, &new)?;
+                *match stage {
+                    ScaleBiasStage::Transfer => &mut self.transfer.scale_bias,
+                    ScaleBiasStage::PostConvolution => &mut self.transfer.post_convolution,
+                    ScaleBiasStage::PostColorMatrix => &mut self.transfer.post_color_matrix,
+                } = new;
+            }
+            Instr::BindTable { target, table } => {
+                let t = self.tables.get(table).ok_or_else(|| format!("no table named `{table}`"))?.value.clone();
+                let k = match target {
+                    TableTarget::ColorTable => 0,
+                    TableTarget::PostConvolution => 1,
+                    TableTarget::PostColorMatrix => 2,
+                };
+                self.transfer.tables[k] = Some(t);
+            }
+            Instr::BindKernel { target, kernel } => {
+                let f = self.kernels.get(kernel).ok_or_else(|| format!("no kernel named `{kernel}`"))?.value.clone();
+                let k = match target {
+                    ConvTarget::Convolution1D => 0,
+                    ConvTarget::Convolution2D => 1,
+                    ConvTarget::Separable2D => 2,
+                };
+                let separable = matches!(f.taps, crate::ops::convolution::Taps::Separable { .. });
+                if separable != (k == 2) {
+                    return Err(format!(
+                        "kernel `{kernel}` is {}; bind it to {}",
+                        if separable { "separable" } else { "not separable" },
+                        if separable { "separable_2d" } else { "convolution_1d or convolution_2d" }
+                    ));
+                }
+                if k == 0 && f.height != 1 {
+                    return Err(format!("convolution_1d needs a 1-row kernel; `{kernel}` has {} rows", f.height));
+                }
+                self.transfer.filters[k] = Some(f);
+            }
+            Instr::ConvolutionBorder { mode, color } => {
+                self.transfer.border_mode = *mode;
+                self.transfer.border_color = self.eval4(color)?.map(|v| v.clamp(0.0, 1.0));
+            }
+            Instr::ColorMatrix(m) => {
+                let mut v = [[0.0; 4]; 4];
+                for r in 0..4 {
+                    v[r] = self.eval4(&m[r])?;
+                }
+                crate::ops::color_matrix::ColorMatrix::prepare(&self.ar, &v)?;
+                self.transfer.color_matrix = v;
+            }
+            Instr::HistogramParams { width, sink } => {
+                let w = self.size(width, "histogram width", lim.max_table as u64)? as usize;
+                self.transfer.histogram_width = w;
+                self.transfer.histogram_sink = *sink;
+                self.histogram = Some(Histogram::new(w));
+            }
+            Instr::MinmaxParams { sink } => {
+                self.transfer.minmax_sink = *sink;
+                self.minmax = Minmax::default();
+            }
+            Instr::ResetHistogram => {
+                self.histogram = Some(Histogram::new(self.transfer.histogram_width));
+            }
+            Instr::ResetMinmax => self.minmax = Minmax::default(),
+            Instr::PixelTexture { texture, env, filter, wrap } => {
+                let t = self.textures.get(texture).ok_or_else(|| format!("no texture named `{texture}`"))?.value.clone();
+                self.pixel_texture = Some(PixelTexture { texture: t, env: *env, filter: *filter, wrap: *wrap });
+            }
+            Instr::BlendFunc { src, dst } => {
+                if *dst == BlendFactor::SrcAlphaSaturate {
+                    return Err("src_alpha_saturate is a source factor only (GL 1.2.1 table 4.2)".into());
+                }
+                self.blend.src = *src;
+                self.blend.dst = *dst;
+            }
+            Instr::BlendEquation(eq) => self.blend.equation = *eq,
+            Instr::BlendColor(c) => self.blend.color = self.eval4(c)?.map(|v| v.clamp(0.0, 1.0)),
+            Instr::ColorMask(m) => self.mask = *m,
+            Instr::Target(name) => {
+                let img = self.images.get_mut(name).ok_or_else(|| format!("no image named `{name}`"))?;
+                if img.slot != Slot::Fb {
+                    *img = img.to_slot(&self.ar, Slot::Fb);
+                }
+                self.target = Some(name.clone());
+            }
+            Instr::RasterPos { x, y } => self.raster = (self.int(x, "raster x")?, self.int(y, "raster y")?),
+            Instr::Draw { image } => {
+                let src = self.image(image)?.to_slot(&self.ar, Slot::Transfer);
+                self.stats.draws += 1;
+                let target = self.target_name()?;
+                if let Some(out) = self.transfer(index, src, Purpose::Draw)? {
+                    self.fragments(index, &target, &out)?;
+                }
+            }
+            Instr::Copy { x, y, width, height } => {
+                let target = self.target_name()?;
+                let (x, y) = (self.int(x, "copy x")?, self.int(y, "copy y")?);
+                let (w, h) = (self.int(width, "copy width")?, self.int(height, "copy height")?);
+                if w < 0 || h < 0 {
+                    return Err(format!("copy size {w}×{h} is negative"));
+                }
+                self.stats.copies += 1;
+                let fb = self.image(&target)?;
+                // The source region is clipped to the framebuffer; pixels that survive keep their
+                // offset from the raster position (docs/pipeline.md).
+                let (xa, ya) = (x.max(0), y.max(0));
+                let (xb, yb) = ((x + w).min(fb.width as i64), (y + h).min(fb.height as i64));
+                if xa >= xb || ya >= yb {
+                    self.note(index, || "copy: source region is outside the framebuffer; nothing drawn".into());
+                    return Ok(());
+                }
+                let region = crop(fb, xa as u32, ya as u32, (xb - xa) as u32, (yb - ya) as u32).to_slot(&self.ar, Slot::Transfer);
+                let saved_raster = self.raster;
+                if let Some(out) = self.transfer(index, region, Purpose::Copy)? {
+                    self.raster = (saved_raster.0 + (xa - x), saved_raster.1 + (ya - y));
+                    let r = self.fragments(index, &target, &out);
+                    self.raster = saved_raster;
+                    r?;
+                }
+            }
+            Instr::Read { x, y, width, height, into } => {
+                let target = self.target_name()?;
+                let (x, y) = (self.int(x, "read x")?, self.int(y, "read y")?);
+                let w = self.size(width, "read width", lim.max_side as u64)?;
+                let h = self.size(height, "read height", lim.max_side as u64)?;
+                let fb = self.image(&target)?;
+                if x < 0 || y < 0 || x + w as i64 > fb.width as i64 || y + h as i64 > fb.height as i64 {
+                    return Err(format!("read region {w}×{h} at ({x},{y}) is outside the {}×{} framebuffer `{target}`", fb.width, fb.height));
+                }
+                let region = crop(fb, x as u32, y as u32, w, h).to_slot(&self.ar, Slot::Transfer);
+                if let Some(img) = self.transfer(index, region, Purpose::Read)? {
+                    self.images.insert(into.clone(), img);
+                }
+            }
+            Instr::Clear(c) => {
+                let target = self.target_name()?;
+                let c = self.eval4(c)?.map(|v| self.ar.store(v, Slot::Fb));
+                let mask = self.mask;
+                let fb = self.images.get_mut(&target).unwrap();
+                for px in &mut fb.data {
+                    crate::ops::blend::masked_store(px, c, mask);
+                }
+            }
+            Instr::ClearAccum(c) => {
+                let target = self.target_name()?;
+                let c = self.eval4(c)?;
+                let (w, h) = {
+                    let fb = self.image(&target)?;
+                    (fb.width, fb.height)
+                };
+                let v = c.map(|x| self.ar.accum_const(x));
+                let mut buf = AccumBuffer::new(w, h);
+                buf.data.iter_mut().for_each(|p| *p = v);
+                self.accum.insert(target, buf);
+            }
+            Instr::Accum { op, value } => {
+                let target = self.target_name()?;
+                let v = self.eval(value)?;
+                let mut fb = self.images.remove(&target).unwrap();
+                let buf = self.accum.entry(target.clone()).or_insert_with(|| AccumBuffer::new(fb.width, fb.height));
+                let r = if (buf.width, buf.height) != (fb.width, fb.height) {
+                    Err(format!("the accumulation buffer is {}×{} but `{target}` is {}×{}; clear_accum first", buf.width, buf.height, fb.width, fb.height))
+                } else {
+                    accum::apply(&self.ar, *op, v, buf, &mut fb, self.mask)
+                };
+                self.images.insert(target, fb);
+                r?;
+            }
+            Instr::Save { image, path, bits, scale, bias } => {
+                let img = self.image(image)?;
+                let (scale, bias) = (self.eval(scale)?, self.eval(bias)?);
+                if *bits != 8 && *bits != 16 {
+                    return Err(format!("save bits must be 8 or 16, got {bits}"));
+                }
+                let host = img.to_host(&self.ar);
+                let is_exr = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+                if self.write_files {
+                    if is_exr {
+                        // EXR holds floats: write physical values, so its encoding is the identity.
+                        let mut phys = host.clone();
+                        phys.data.iter_mut().for_each(|p| p.iter_mut().take(3).for_each(|v| *v = scale * *v + bias));
+                        phys.save(path, 32).map_err(|e| e.to_string())?;
+                    } else {
+                        host.save(path, *bits).map_err(|e| e.to_string())?;
+                    }
+                }
+                let (scale, bias) = if is_exr { (1.0, 0.0) } else { (scale, bias) };
+                self.saved.push(Saved { image: image.clone(), path: path.clone(), width: host.width, height: host.height, bits: if is_exr { 32 } else { *bits }, scale, bias });
+            }
+            Instr::Let { name, value } => {
+                let v = self.eval(value)?;
+                self.registers.insert(name.clone(), v);
+            }
+            Instr::Report { name, value } => {
+                let v = self.eval(value)?;
+                self.reports.push((name.clone(), v));
+            }
+        }
+        Ok(())
+    }
+
+    /// True when `name` was built by an identical instruction whose value cannot have changed.
+    fn reuse<T>(&self, cache: &HashMap<String, Cached<T>>, name: &str, instr: &Instr) -> bool {
+        cache.get(name).is_some_and(|c| &c.instr == instr && !instr_has_query(instr))
+    }
+
+    fn make_image(&self, width: &Expr, height: &Expr, source: &ImageSource, lim: &Limits) -> Result<Image<Ar::S>, String> {
+        if let ImageSource::Load(path) = source {
+            let (w, h) = HostImage::dimensions(path).map_err(|e| e.to_string())?;
+            if w > lim.max_side || h > lim.max_side {
+                return Err(format!("{} is {w}×{h}, over the profile's largest side {}", path.display(), lim.max_side));
+            }
+            self.check_image_size(w, h)?;
+            let host = HostImage::load(path).map_err(|e| e.to_string())?;
+            return Ok(host.to_vm(&self.ar, Slot::Transfer));
+        }
+        let w = self.size(width, "image width", lim.max_side as u64)?;
+        let h = self.size(height, "image height", lim.max_side as u64)?;
+        self.check_image_size(w, h)?;
+        let ar = &self.ar;
+        let st = |v: f64| ar.store(v, Slot::Transfer);
+        Ok(match source {
+            ImageSource::Constant(c) => {
+                let c = self.eval4(c)?;
+                Image::filled(w, h, Slot::Transfer, c.map(st))
+            }
+            ImageSource::RampX | ImageSource::RampY => {
+                let mut img = Image::filled(w, h, Slot::Transfer, [st(0.0); 4]);
+                let x_axis = matches!(source, ImageSource::RampX);
+                let n = if x_axis { w } else { h };
+                for (k, px) in img.data.iter_mut().enumerate() {
+                    let i = if x_axis { k % w as usize } else { k / w as usize };
+                    let v = if n == 1 { 0.0 } else { i as f64 / (n - 1) as f64 };
+                    *px = [st(v); 4];
+                }
+                img
+            }
+            ImageSource::Noise { seed } => {
+                let mut img = Image::filled(w, h, Slot::Transfer, [st(0.0); 4]);
+                let mut s = *seed ^ 0x9E37_79B9_7F4A_7C15;
+                for px in img.data.iter_mut() {
+                    for c in px.iter_mut() {
+                        // splitmix64: deterministic on every platform.
+                        s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+                        let mut z = s;
+                        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+                        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+                        z ^= z >> 31;
+                        *c = st((z >> 11) as f64 / (1u64 << 53) as f64);
+                    }
+                }
+                img
+            }
+            ImageSource::Waves { extent, time, scale, offset, waves } => {
+                let (l, t, sc, off) = (self.eval(extent)?, self.eval(time)?, self.eval(scale)?, self.eval(offset)?);
+                if !(l > 0.0) {
+                    return Err(format!("wave extent must be > 0, got {l}"));
+                }
+                let mut ws = Vec::with_capacity(waves.len());
+                for wv in waves {
+                    ws.push([self.eval(&wv.amplitude)?, self.eval(&wv.m)?, self.eval(&wv.n)?, self.eval(&wv.phase)?]);
+                }
+                let mut img = Image::filled(w, h, Slot::Transfer, [st(0.0); 4]);
+                for (k, px) in img.data.iter_mut().enumerate() {
+                    let (ix, iy) = ((k % w as usize) as f64, (k / w as usize) as f64);
+                    let (x, y) = ((ix + 0.5) * l / w as f64, (iy + 0.5) * l / h as f64);
+                    let hgt = wave_height(&ws, l, x, y, t);
+                    let v = st(off + sc * hgt);
+                    *px = [v, v, v, st(1.0)];
+                }
+                img
+            }
+            ImageSource::Load(_) => unreachable!(),
+        })
+    }
+
+    /// Runs pixel transfer; records histogram/minmax; `None` when a sink swallowed the pixels.
+    fn transfer(&mut self, index: usize, src: Image<Ar::S>, purpose: Purpose) -> Result<Option<Image<Ar::S>>, String> {
+        let t = Transfer::compile(&self.ar, &self.transfer, purpose)?;
+        self.note(index, || {
+            let names = t.stage_names();
+            if names.is_empty() { "transfer: no stage enabled (pixels pass unchanged)".into() } else { format!("transfer: {}", names.join(" → ")) }
+        });
+        self.stats.pixels_transferred += src.len() as u64;
+        let r = cpu::run_transfer(&self.ar, &t, src);
+        if let Some(h) = r.histogram {
+            match &mut self.histogram {
+                Some(acc) if acc.width == h.width => acc.merge(&h),
+                slot => *slot = Some(h),
+            }
+        }
+        if let Some(m) = r.minmax {
+            self.minmax.merge(&m);
+        }
+        Ok(if t.sink { None } else { Some(r.image) })
+    }
+
+    fn fragments(&mut self, index: usize, target: &str, img: &Image<Ar::S>) -> Result<(), String> {
+        let frag = Fragment {
+            pixel_texture: if self.pixel_texture_enabled {
+                Some(self.pixel_texture.clone().ok_or("pixel_texture is enabled but no texture is bound")?)
+            } else {
+                None
+            },
+            blend: self.blend_enabled.then(|| Blend::prepare(&self.ar, &self.blend)),
+            mask: self.mask,
+        };
+        let (x0, y0) = self.raster;
+        self.note(index, || {
+            let n = frag.stage_names();
+            format!("fragments at ({x0}, {y0}): {}", if n.is_empty() { "store".into() } else { n.join(" → ") })
+        });
+        let fb = self.images.get_mut(target).ok_or_else(|| format!("no image named `{target}`"))?;
+        cpu::rasterize(&self.ar, &frag, img, x0, y0, fb);
+        Ok(())
+    }
+
+    /// A host copy of an image (values as stored).
+    pub fn host_image(&self, name: &str) -> Option<HostImage> {
+        self.images.get(name).map(|i| i.to_host(&self.ar))
+    }
+}
+
+/// h(x,y,t) = Σ A sin(2π(m x + n y)/L − ω t + φ), ω = √(g|k|).
+pub fn wave_height(waves: &[[f64; 4]], extent: f64, x: f64, y: f64, t: f64) -> f64 {
+    const G: f64 = 9.81;
+    waves
+        .iter()
+        .map(|&[a, m, n, phase]| {
+            let (kx, ky) = (2.0 * std::f64::consts::PI * m / extent, 2.0 * std::f64::consts::PI * n / extent);
+            let omega = (G * (kx * kx + ky * ky).sqrt()).sqrt();
+            a * (kx * x + ky * y - omega * t + phase).sin()
+        })
+        .sum()
+}
+
+fn crop<S: Copy + Default>(img: &Image<S>, x: u32, y: u32, w: u32, h: u32) -> Image<S> {
+    let mut data = Vec::with_capacity((w * h) as usize);
+    for r in y..y + h {
+        data.extend_from_slice(&img.row(r)[x as usize..(x + w) as usize]);
+    }
+    Image { width: w, height: h, slot: img.slot, data }
+}
+
+fn flat(entries: &[Vec<f64>], scale: &[f64; 4], bias: &[f64; 4]) -> Vec<f64> {
+    let mut v: Vec<f64> = entries.iter().flatten().copied().collect();
+    v.extend_from_slice(scale);
+    v.extend_from_slice(bias);
+    v
+}
+
+fn instr_has_query(i: &Instr) -> bool {
+    // Conservative: any expression anywhere in the instruction that reads the machine.
+    format!("{i:?}").contains("Query(")
+}
+
+/// A short name of an instruction, for timings.
+pub fn instr_name(i: &Instr) -> &'static str {
+    match i {
+        Instr::Image { .. } => "image",
+        Instr::Table { .. } => "table",
+        Instr::Kernel { .. } => "kernel",
+        Instr::Separable { .. } => "separable",
+        Instr::Texture { .. } => "texture",
+        Instr::TextureFromImage { .. } => "texture_from",
+        Instr::Enable(..) => "enable",
+        Instr::ScaleBias { .. } => "pixel_transfer",
+        Instr::BindTable { .. } => "color_table",
+        Instr::BindKernel { .. } => "convolution_filter",
+        Instr::ConvolutionBorder { .. } => "convolution_border",
+        Instr::ColorMatrix(_) => "color_matrix",
+        Instr::HistogramParams { .. } => "histogram",
+        Instr::MinmaxParams { .. } => "minmax",
+        Instr::ResetHistogram => "reset_histogram",
+        Instr::ResetMinmax => "reset_minmax",
+        Instr::PixelTexture { .. } => "pixel_texture",
+        Instr::BlendFunc { .. } => "blend_func",
+        Instr::BlendEquation(_) => "blend_equation",
+        Instr::BlendColor(_) => "blend_color",
+        Instr::ColorMask(_) => "color_mask",
+        Instr::Target(_) => "target",
+        Instr::RasterPos { .. } => "raster_pos",
+        Instr::Draw { .. } => "draw",
+        Instr::Copy { .. } => "copy",
+        Instr::Read { .. } => "read",
+        Instr::Clear(_) => "clear",
+        Instr::ClearAccum(_) => "clear_accum",
+        Instr::Accum { .. } => "accum",
+        Instr::Save { .. } => "save",
+        Instr::Let { .. } => "set",
+        Instr::Report { .. } => "report",
+    }
+}
+
+/// What expressions can read from a running machine.
+struct MachineEnv<'a, Ar: Arith> {
+    m: &'a Machine<Ar>,
+}
+
+impl<Ar: Arith> Env for MachineEnv<'_, Ar> {
+    fn coord(&self, _: Coord) -> Option<f64> {
+        None
+    }
+    fn query(&self, q: &Query, eval: &dyn Fn(&Expr) -> Result<f64, String>) -> Result<f64, String> {
+        let m = self.m;
+        let comp = |c: usize| -> Result<usize, String> { if c < 4 { Ok(c) } else { Err(format!("component {c} is not r, g, b or a")) } };
+        match q {
+            Query::MinmaxMin(c) | Query::MinmaxMax(c) => {
+                let c = comp(*c)?;
+                if m.minmax.count == 0 {
+                    return Err(format!("{q}: no pixels have passed minmax since it was last reset (enable minmax before the draw)"));
+                }
+                Ok(if matches!(q, Query::MinmaxMin(_)) { m.minmax.min[c] } else { m.minmax.max[c] })
+            }
+            Query::Histogram { component, bin } => {
+                let c = comp(*component)?;
+                let h = m.histogram.as_ref().ok_or_else(|| format!("{q}: no histogram has been collected"))?;
+                let b = eval(bin)?;
+                if b.fract() != 0.0 || b < 0.0 || b >= h.width as f64 {
+                    return Err(format!("{q}: bin {b} is outside 0..{}", h.width));
+                }
+                Ok(h.counts[b as usize][c] as f64)
+            }
+            Query::Register(n) => m.registers.get(n).copied().ok_or_else(|| format!("register `{n}` has not been set")),
+            Query::ImageWidth(n) => m.images.get(n).map(|i| i.width as f64).ok_or_else(|| name_of("no image", n)),
+            Query::ImageHeight(n) => m.images.get(n).map(|i| i.height as f64).ok_or_else(|| name_of("no image", n)),
+            Query::Pixel { image, x, y, component } => {
+                let img = m.images.get(image).ok_or_else(|| name_of("no image", image))?;
+                let (x, y) = (eval(x)?, eval(y)?);
+                if x.fract() != 0.0 || y.fract() != 0.0 || x < 0.0 || y < 0.0 || x >= img.width as f64 || y >= img.height as f64 {
+                    return Err(format!("{q}: ({x}, {y}) is outside the {}×{} image", img.width, img.height));
+                }
+                Ok(m.ar.value(img.at(x as u32, y as u32)[comp(*component)?], img.slot))
+            }
+        }
+    }
+}

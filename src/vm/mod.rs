@@ -1,0 +1,5 @@
+//! The virtual machine: instructions, expressions and the interpreter that runs them.
+pub mod expr;
+pub mod instr;
+pub mod machine;
+pub mod run;

@@ -1,0 +1,101 @@
+//! Choosing the arithmetic for a profile at run time.
+
+use super::instr::Program;
+use super::machine::{Explain, Machine, RunError, Saved, Stats, Timing};
+use crate::arith::{Fixed, Float};
+use crate::image::HostImage;
+use crate::ops::histogram::{Histogram, Minmax};
+use crate::precision::Profile;
+
+/// A machine running one of the three arithmetics a profile can need.
+pub enum AnyMachine {
+    /// Every format fixed point: integer formulas (bit-exact with the GPU backend).
+    Fixed(Machine<Fixed>),
+    F32(Machine<Float<f32>>),
+    F64(Machine<Float<f64>>),
+}
+
+macro_rules! each {
+    ($self:expr, $m:ident => $body:expr) => {
+        match $self {
+            AnyMachine::Fixed($m) => $body,
+            AnyMachine::F32($m) => $body,
+            AnyMachine::F64($m) => $body,
+        }
+    };
+}
+
+impl AnyMachine {
+    pub fn new(profile: &Profile) -> Self {
+        if profile.is_fixed() {
+            AnyMachine::Fixed(Machine::new(profile))
+        } else if profile.wants_f64() {
+            AnyMachine::F64(Machine::new(profile))
+        } else {
+            AnyMachine::F32(Machine::new(profile))
+        }
+    }
+    pub fn profile(&self) -> &Profile {
+        each!(self, m => &m.profile)
+    }
+    /// The arithmetic in words: "integer", "f32" or "f64".
+    pub fn arithmetic(&self) -> &'static str {
+        match self {
+            AnyMachine::Fixed(_) => "integer",
+            AnyMachine::F32(_) => "f32",
+            AnyMachine::F64(_) => "f64",
+        }
+    }
+    pub fn run(&mut self, p: &Program) -> Result<(), RunError> {
+        each!(self, m => m.run(p))
+    }
+    pub fn begin_frame(&mut self) {
+        each!(self, m => m.begin_frame())
+    }
+    pub fn set_write_files(&mut self, on: bool) {
+        each!(self, m => m.write_files = on)
+    }
+    pub fn set_explain(&mut self, on: bool) {
+        each!(self, m => m.explain = if on { Some(Vec::new()) } else { None })
+    }
+    pub fn host_image(&self, name: &str) -> Option<HostImage> {
+        each!(self, m => m.host_image(name))
+    }
+    pub fn image_names(&self) -> Vec<String> {
+        let mut v: Vec<String> = each!(self, m => m.images.keys().cloned().collect());
+        v.sort();
+        v
+    }
+    pub fn saved(&self) -> &[Saved] {
+        each!(self, m => &m.saved)
+    }
+    pub fn reports(&self) -> &[(String, f64)] {
+        each!(self, m => &m.reports)
+    }
+    pub fn register(&self, name: &str) -> Option<f64> {
+        each!(self, m => m.registers.get(name).copied())
+    }
+    pub fn stats(&self) -> &Stats {
+        each!(self, m => &m.stats)
+    }
+    pub fn timings(&self) -> &[Timing] {
+        each!(self, m => &m.timings)
+    }
+    pub fn explain(&self) -> &[Explain] {
+        each!(self, m => m.explain.as_deref().unwrap_or(&[]))
+    }
+    pub fn histogram(&self) -> Option<&Histogram> {
+        each!(self, m => m.histogram.as_ref())
+    }
+    pub fn minmax(&self) -> &Minmax {
+        each!(self, m => &m.minmax)
+    }
+}
+
+/// Runs a program once under a profile without writing files; returns the machine.
+pub fn run_in_memory(profile: &Profile, program: &Program) -> Result<AnyMachine, RunError> {
+    let mut m = AnyMachine::new(profile);
+    m.set_write_files(false);
+    m.run(program)?;
+    Ok(m)
+}
