@@ -173,6 +173,10 @@ impl Fixed {
         }
     }
     #[inline]
+    fn rdiv128(&self, n: i128, d: i128) -> i128 {
+        if self.nearest { (2 * n + d).div_euclid(2 * d) } else { n.div_euclid(d) }
+    }
+    #[inline]
     fn rshift128(&self, x: i128, f: u32) -> i128 {
         if f == 0 {
             x
@@ -373,11 +377,11 @@ impl Arith for Fixed {
         self.rdiv(x.max(0), m).min(m) as i32
     }
 
-    /// rdiv(K·c·M_a, 2^F·M_f), clamped to ±M_a.
+    /// rdiv(K·c·M_a, 2^F·M_f), clamped to ±M_a (in 128 bits: s32 buffers overflow 64).
     fn accum_scaled(&self, c: i32, v: i64) -> i32 {
-        let m = self.max[Slot::Fb as usize];
-        let x = self.rdiv(v * c as i64 * self.accum_max, m << self.matrix_frac);
-        x.clamp(-self.accum_max, self.accum_max) as i32
+        let m = self.max[Slot::Fb as usize] as i128;
+        let x = self.rdiv128(v as i128 * c as i128 * self.accum_max as i128, m << self.matrix_frac);
+        x.clamp(-self.accum_max as i128, self.accum_max as i128) as i32
     }
     fn accum_const(&self, v: f64) -> i32 {
         let x = v.clamp(-1.0, 1.0) * self.accum_max as f64;
@@ -392,8 +396,8 @@ impl Arith for Fixed {
     }
     /// clamp(rdiv(K·a·M_f, 2^F·M_a), 0, M_f).
     fn accum_return(&self, a: i32, v: i64) -> i32 {
-        let m = self.max[Slot::Fb as usize];
-        let x = self.rdiv(v * a as i64 * m, self.accum_max << self.matrix_frac);
+        let m = self.max[Slot::Fb as usize] as i128;
+        let x = self.rdiv128(v as i128 * a as i128 * m, (self.accum_max as i128) << self.matrix_frac);
         x.clamp(0, m) as i32
     }
     fn accum_value(&self, a: i32) -> f64 {

@@ -10,4 +10,6 @@ pub mod lang;
 pub mod ops;
 pub mod pipeline;
 pub mod precision;
+pub mod reference;
+pub mod scene;
 pub mod vm;

@@ -183,6 +183,12 @@ impl Env for CoordEnv<'_> {
     }
 }
 
+impl Default for Expr {
+    fn default() -> Self {
+        Expr::Lit(0.0)
+    }
+}
+
 impl Expr {
     pub fn lit(v: f64) -> Expr {
         Expr::Lit(v)
