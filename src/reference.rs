@@ -23,9 +23,14 @@
 //! frequency). The same holds for each Gaussian offset, so diffusion keeps flat water at 1.
 //!
 //! Why the mean is 1 with Fresnel off and κ = 0: c·√(1+|∇h|²) = −ℓ·(−hₓ, −h_y, 1)
-//! = sin e − ℓₓhₓ − ℓ_y h_y … with ℓₓ, ℓ_y constants, and the regular photon lattice of M = N·p
+//! = sin e + ℓₓhₓ + ℓ_y h_y with ℓₓ, ℓ_y constants, and the regular photon lattice of M = N·p
 //! points per axis averages cos(k·x + φ) to exactly 0 for any wave with (m, n) not a multiple of
 //! M, so the total power is L₀ sin e L² = E_flat L² (up to rounding).
+//!
+//! Not modelled (as in BRIEF §6): one wave shadowing another, light reflected inside the water or
+//! by the bottom, refraction on the way out. A photon whose facet faces away from the sun (c ≤ 0)
+//! or whose refracted ray does not go down is dropped and counted in [`TraceStats::skipped`];
+//! none are for the shipped scenes.
 //!
 //! Determinism: photons are traced in parallel a batch of rows at a time, but every photon's
 //! deposit is added to the field sequentially in row-major photon order, so the result is
@@ -53,7 +58,11 @@ pub mod physics {
             return None;
         }
         let b = eta * c - k.sqrt();
-        Some([eta * l[0] + b * n[0], eta * l[1] + b * n[1], eta * l[2] + b * n[2]])
+        Some([
+            eta * l[0] + b * n[0],
+            eta * l[1] + b * n[1],
+            eta * l[2] + b * n[2],
+        ])
     }
 
     /// Unpolarised Fresnel transmittance from air into a medium of index `ior` at
@@ -288,12 +297,18 @@ pub fn trace_photon(scene: &Scene, ior: f64, x: f64, y: f64) -> Option<Photon> {
 /// (1 − f, f) on cells ⌊u⌋, ⌊u⌋ + 1. Every offset moves the whole deposit rigidly, so a shifted
 /// regular lattice of photons still deposits a uniform field.
 pub fn splat_weights(u: f64, sigma: f64, out: &mut Vec<f64>) -> i64 {
+    splat_weights_f64(u, sigma, out) as i64
+}
+
+/// [`splat_weights`] returning the first cell index as an integer-valued f64, so that wrapping
+/// it (`rem_euclid`) stays exact for any finite landing point.
+fn splat_weights_f64(u: f64, sigma: f64, out: &mut Vec<f64>) -> f64 {
     out.clear();
     if sigma <= 0.0 {
         let fl = u.floor();
         let f = u - fl;
         out.extend_from_slice(&[1.0 - f, f]);
-        return fl as i64;
+        return fl;
     }
     let h = (0.5 * sigma).min(1.0);
     let k = (3.0 * sigma / h).ceil() as i64;
@@ -313,7 +328,7 @@ pub fn splat_weights(u: f64, sigma: f64, out: &mut Vec<f64>) -> i64 {
         out[j] += g * (1.0 - f);
         out[j + 1] += g * f;
     }
-    first as i64
+    first
 }
 
 /// Statistics of one reference trace.
@@ -363,8 +378,13 @@ fn empty_stats() -> TraceStats {
 }
 
 /// The reference bottom irradiance for `scene` with `water.ior` (dispersion is ignored; see
-/// [`reference_rgb`]). `photons_per_axis` = p gives p² photons per cell; 4 is plenty for smooth
-/// fields, 8 for sharp caustics.
+/// [`reference_rgb`]). `photons_per_axis` = p gives p² photons per cell.
+///
+/// Choosing p: the regular photon lattice aliases against the one-cell tent wherever the light is
+/// stretched or compressed, an error that falls as 1/p². Measured against the exact
+/// (tent-averaged) answer below focus: ≈ 3–4 % at p = 4, 0.8–1 % at p = 8, 0.2 % at p = 16. Use
+/// p ≥ 8 when judging a model to 1 %, p = 16 for 0.2 %; p = 4 for pictures. Flat water, energy
+/// conservation and determinism are exact at any p.
 pub fn reference(scene: &Scene, photons_per_axis: usize) -> Result<Field, ReferenceError> {
     Ok(reference_for_ior(scene, photons_per_axis, scene.water.ior)?.0)
 }
@@ -442,11 +462,11 @@ pub fn reference_for_ior(
                     st.path_range[1] = st.path_range[1].max(ph.path);
                     let sigma = beta * ph.path;
                     st.max_sigma = st.max_sigma.max(sigma);
-                    let x0 = splat_weights(ph.landing[0] / cell - 0.5, sigma / cell, &mut wx);
-                    let y0 = splat_weights(ph.landing[1] / cell - 0.5, sigma / cell, &mut wy);
+                    let x0 = splat_weights_f64(ph.landing[0] / cell - 0.5, sigma / cell, &mut wx);
+                    let y0 = splat_weights_f64(ph.landing[1] / cell - 0.5, sigma / cell, &mut wy);
                     out.splats.push(Splat {
-                        x0: x0.rem_euclid(n as i64) as usize,
-                        y0: y0.rem_euclid(n as i64) as usize,
+                        x0: x0.rem_euclid(n as f64) as usize,
+                        y0: y0.rem_euclid(n as f64) as usize,
                         nx: wx.len() as u32,
                         ny: wy.len() as u32,
                         power: ph.irradiance * photon_area,
@@ -534,7 +554,7 @@ pub fn focal_depth(scene: &Scene) -> f64 {
 /// **surface** point the light enters at: its light lands at X = x + (d/f)·cos(kx + φ)/k (the
 /// paraxial displacement d(1 − 1/ior)hₓ), which is half a radian of phase at d = f/2 whatever A
 /// is. So this formula evaluated at a bottom cell's own x is *not* the bottom irradiance there
-/// (≈ 30 % off at d = f/2, except at the crest and trough, which do not move); compare a bottom
+/// (up to ≈ 25 % off at d = f/2, except at the crest and trough, which do not move); compare a bottom
 /// field with [`paraxial_sine_bottom`]. Panics unless the scene has exactly one wave with n = 0.
 pub fn paraxial_sine(scene: &Scene, x: f64) -> f64 {
     let (_, k, phi, f) = sine_wave(scene);
@@ -667,7 +687,10 @@ mod tests {
             let rs = ((ti - tt).sin() / (ti + tt).sin()).powi(2);
             let rp = ((ti - tt).tan() / (ti + tt).tan()).powi(2);
             let t = 1.0 - 0.5 * (rs + rp);
-            assert!((fresnel_transmittance(ti.cos(), ior) - t).abs() < 1e-12, "{deg}");
+            assert!(
+                (fresnel_transmittance(ti.cos(), ior) - t).abs() < 1e-12,
+                "{deg}"
+            );
         }
     }
 

@@ -153,9 +153,10 @@ impl Default for Grid {
 pub struct Wave {
     /// A: amplitude in world units (finite; may be negative or 0). Default 0.004.
     pub amplitude: f64,
-    /// m: number of periods across the domain along x. Default 1.
+    /// m: number of periods across the domain along x; |m| < N/2 (below the grid's Nyquist
+    /// limit), and m, n not both 0. Default 1.
     pub m: i32,
-    /// n: number of periods across the domain along y. Default 2.
+    /// n: number of periods across the domain along y; |n| < N/2. Default 2.
     pub n: i32,
     /// Phase offset in radians (finite). Default 0.
     pub phase: f64,
@@ -448,25 +449,43 @@ impl Scene {
             return Err(invalid(
                 "water.depth",
                 w.depth,
-                &format!("must exceed the sum of |amplitude| ({amp_sum}) so the surface stays above the bottom"),
+                &format!(
+                    "must exceed the sum of |amplitude| ({amp_sum}) so the surface stays above the bottom"
+                ),
             ));
         }
         let l = &self.light;
         if !(l.elevation > 0.0 && l.elevation <= 90.0) {
-            return Err(invalid("light.elevation", l.elevation, "must be in (0, 90] degrees"));
+            return Err(invalid(
+                "light.elevation",
+                l.elevation,
+                "must be in (0, 90] degrees",
+            ));
         }
         if !l.azimuth.is_finite() {
             return Err(invalid("light.azimuth", l.azimuth, "must be finite"));
         }
         if !(l.intensity.is_finite() && l.intensity > 0.0) {
-            return Err(invalid("light.intensity", l.intensity, "must be finite and > 0"));
+            return Err(invalid(
+                "light.intensity",
+                l.intensity,
+                "must be finite and > 0",
+            ));
         }
         let e = &self.effects;
         if !(e.extinction.is_finite() && e.extinction >= 0.0) {
-            return Err(invalid("effects.extinction", e.extinction, "must be finite and >= 0"));
+            return Err(invalid(
+                "effects.extinction",
+                e.extinction,
+                "must be finite and >= 0",
+            ));
         }
         if !(e.diffusion.is_finite() && e.diffusion >= 0.0) {
-            return Err(invalid("effects.diffusion", e.diffusion, "must be finite and >= 0"));
+            return Err(invalid(
+                "effects.diffusion",
+                e.diffusion,
+                "must be finite and >= 0",
+            ));
         }
         let t = &self.time;
         if !t.t.is_finite() {
@@ -669,7 +688,10 @@ mod tests {
             ("[light]\nelevation = 0.0", "light.elevation"),
             ("[light]\nelevation = 91.0", "light.elevation"),
             ("[light]\nintensity = 0.0", "light.intensity"),
-            ("[[water.waves]]\namplitude = nan", "water.waves[0].amplitude"),
+            (
+                "[[water.waves]]\namplitude = nan",
+                "water.waves[0].amplitude",
+            ),
             (
                 "[[water.waves]]\n[[water.waves]]\nm = 0\nn = 0",
                 "water.waves[1].m",

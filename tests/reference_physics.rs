@@ -131,7 +131,10 @@ fn paraxial_sine_at_half_the_focal_depth() {
         }
     }
     println!("paraxial: max rel err {worst:.3e}, naive {naive_worst:.3}");
-    assert!(worst < 0.03, "max relative error vs paraxial formula {worst}");
+    assert!(
+        worst < 0.03,
+        "max relative error vs paraxial formula {worst}"
+    );
     // The formula is in terms of the surface point: read at the bottom point it is far off.
     assert!(naive_worst > 0.2, "naive {naive_worst}");
     // Peak under the crest, where sin(kx + φ) = 1 and the peak is 1/(1 − d/f) = 2.
@@ -250,12 +253,21 @@ fn agrees_with_the_jacobian_formula_below_focus() {
             .fold(0.0, f64::max)
     };
     let worst = rel(&e, &want);
-    println!("vs tent-averaged Jacobian: max rel err {worst:.2e}; vs sharp {:.2e}", rel(&e, &at_centre));
+    println!(
+        "vs tent-averaged Jacobian: max rel err {worst:.2e}; vs sharp {:.2e}",
+        rel(&e, &at_centre)
+    );
     assert!(e.max() > 2.0 && e.min() < 0.8, "some contrast");
-    assert!(worst < 0.004, "max relative error vs tent-averaged Jacobian formula {worst}");
+    assert!(
+        worst < 0.004,
+        "max relative error vs tent-averaged Jacobian formula {worst}"
+    );
     // The sharp value at the cell centre differs by the tent's smoothing of the peaks.
     let smoothing = rel(&e, &at_centre);
-    assert!(smoothing < 0.05, "vs sharp value at cell centres {smoothing}");
+    assert!(
+        smoothing < 0.05,
+        "vs sharp value at cell centres {smoothing}"
+    );
     assert!(e.pearson(&at_centre) > 0.999);
 }
 
@@ -366,7 +378,10 @@ fn scene_file_errors_name_the_file_and_field() {
     let err = Scene::load(&typo).unwrap_err();
     let msg = err.to_string();
     assert!(matches!(err, SceneError::Parse { .. }));
-    assert!(msg.contains("typo.toml") && msg.contains("elevaton"), "{msg}");
+    assert!(
+        msg.contains("typo.toml") && msg.contains("elevaton"),
+        "{msg}"
+    );
     assert!(msg.contains("line 5"), "{msg}");
 
     let range = dir.join("range.toml");
@@ -424,7 +439,10 @@ fn measure_figures() {
     let mut s = Scene::default_pool();
     s.effects.fresnel = false;
     let f = reference(&s, 4).unwrap();
-    println!("default pool, fresnel off: mean E - 1 = {:e}", f.mean() - 1.0);
+    println!(
+        "default pool, fresnel off: mean E - 1 = {:e}",
+        f.mean() - 1.0
+    );
     let f8 = reference(&s, 8).unwrap();
     println!(
         "default pool p=4 vs p=8: pearson {:.6}, max diff {:.4}",
@@ -432,4 +450,3 @@ fn measure_figures() {
         f.max_abs_diff(&f8)
     );
 }
-
