@@ -5,6 +5,8 @@
 //! programs that [`lang`] compiles.
 pub mod arith;
 pub mod backend;
+// pub mod cli; (enabled once the language front end lands)
+pub mod compare;
 pub mod image;
 pub mod lang;
 pub mod ops;

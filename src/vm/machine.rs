@@ -3,9 +3,10 @@
 use super::expr::{Coord, CoordEnv, Env, Expr, Query};
 use super::instr::*;
 use crate::arith::{Arith, Slot};
-use crate::backend::cpu::{self, Fragment, PixelTexture};
+use crate::backend::cpu::{Fragment, PixelTexture};
+use crate::backend::{Cpu, Executor};
 use crate::image::{HostImage, Image};
-use crate::ops::accum::{self, AccumBuffer};
+use crate::ops::accum::AccumBuffer;
 use crate::ops::blend::{Blend, BlendState};
 use crate::ops::color_table::ColorTable;
 use crate::ops::convolution::Filter;
@@ -114,8 +115,10 @@ pub struct Machine<Ar: Arith> {
     pub explain: Option<Vec<Explain>>,
     /// When false, `save` records the image but writes nothing (tests and studies).
     pub write_files: bool,
-    /// Snapshots of every image after each instruction, when set (for divergence searches).
+    /// Called after each instruction, when set (for divergence searches).
     pub on_step: Option<Box<dyn FnMut(usize, &Machine<Ar>) + Send>>,
+    /// What runs the pixels: the CPU reference unless a GPU executor is installed.
+    pub executor: Box<dyn Executor<Ar>>,
 }
 
 fn name_of(what: &str, name: &str) -> String {
@@ -150,6 +153,7 @@ impl<Ar: Arith> Machine<Ar> {
             explain: None,
             write_files: true,
             on_step: None,
+            executor: Box::new(Cpu),
         }
     }
 
@@ -604,7 +608,7 @@ impl<Ar: Arith> Machine<Ar> {
                 let r = if (buf.width, buf.height) != (fb.width, fb.height) {
                     Err(format!("the accumulation buffer is {}×{} but `{target}` is {}×{}; clear_accum first", buf.width, buf.height, fb.width, fb.height))
                 } else {
-                    accum::apply(&self.ar, *op, v, buf, &mut fb, self.mask)
+                    self.executor.accum(&self.ar, *op, v, buf, &mut fb, self.mask)
                 };
                 self.images.insert(target, fb);
                 r?;
@@ -725,7 +729,7 @@ impl<Ar: Arith> Machine<Ar> {
             if names.is_empty() { "transfer: no stage enabled (pixels pass unchanged)".into() } else { format!("transfer: {}", names.join(" → ")) }
         });
         self.stats.pixels_transferred += src.len() as u64;
-        let r = cpu::run_transfer(&self.ar, &t, src);
+        let r = self.executor.transfer(&self.ar, &t, src)?;
         if let Some(h) = r.histogram {
             match &mut self.histogram {
                 Some(acc) if acc.width == h.width => acc.merge(&h),
@@ -754,8 +758,7 @@ impl<Ar: Arith> Machine<Ar> {
             format!("fragments at ({x0}, {y0}): {}", if n.is_empty() { "store".into() } else { n.join(" → ") })
         });
         let fb = self.images.get_mut(target).ok_or_else(|| format!("no image named `{target}`"))?;
-        cpu::rasterize(&self.ar, &frag, img, x0, y0, fb);
-        Ok(())
+        self.executor.rasterize(&self.ar, &frag, img, x0, y0, fb)
     }
 
     /// A host copy of an image (values as stored).

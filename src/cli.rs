@@ -1,0 +1,561 @@
+//! The `fixedpipe` command line. Exit codes: 0 ok, 1 run-time error, 2 usage or program error.
+
+use crate::compare;
+use crate::image::HostImage;
+use crate::lang::{self, CompileOptions, ParamValue};
+use crate::precision::{PRESETS, Profile};
+use crate::scene::Scene;
+use crate::vm::instr::{Instr, Program};
+use crate::vm::run::AnyMachine;
+use clap::{Parser, Subcommand, ValueEnum};
+use serde_json::json;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+#[derive(Parser, Debug)]
+#[command(name = "fixedpipe", version, about = "A virtual machine for the OpenGL 1.2 imaging pipeline, at any precision")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Backend {
+    Cpu,
+    Wgpu,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct ProgramArgs {
+    /// The pipeline program (.pipe).
+    pub program: PathBuf,
+    /// Precision profile: a preset (gl8, gl10, gl12, gl16, spec, f32, ideal) or
+    /// `[preset,]key=value,...` (see `fixedpipe precisions`).
+    #[arg(long, short = 'p', default_value = "gl8")]
+    pub precision: String,
+    /// Override a `param`: NAME=NUMBER or NAME=[list]. Repeatable.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    pub set: Vec<String>,
+    /// Bind a scene (TOML) to the program's params.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run a program and write the images it saves.
+    Run {
+        #[command(flatten)]
+        args: ProgramArgs,
+        /// Where the program's last `save` writes (PNG; `.exr` for float data; `.gif` with --frames).
+        #[arg(long, short = 'o')]
+        out: Option<PathBuf>,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: Backend,
+        /// Run N frames of an animation (param `t` advances by 1/fps per frame).
+        #[arg(long, default_value_t = 1)]
+        frames: u32,
+        /// Frames per second for --frames (default: the scene's `time.fps`, else 24).
+        #[arg(long)]
+        fps: Option<f64>,
+        /// Print what ran, what was skipped or reused, and why.
+        #[arg(long)]
+        explain: bool,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Parse and check a program without running it.
+    Check {
+        #[command(flatten)]
+        args: ProgramArgs,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print the program expanded into VM instructions (loops unrolled, params substituted).
+    Expand {
+        #[command(flatten)]
+        args: ProgramArgs,
+    },
+    /// Compare two images: max/RMS error in 8-bit LSBs, PSNR, differing pixels.
+    Compare {
+        a: PathBuf,
+        b: PathBuf,
+        /// Write A | B | error heat map side by side.
+        #[arg(long)]
+        picture: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the precision presets with their formats and limits.
+    Precisions {
+        #[arg(long)]
+        json: bool,
+    },
+    /// The physical reference (f64 forward photon tracing, outside the VM) for a scene.
+    Reference {
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        #[arg(long, short = 'o')]
+        out: PathBuf,
+        /// Photons per cell along each axis.
+        #[arg(long, default_value_t = 4)]
+        photons: usize,
+        /// E is written as stored = E / range (PNG), so values up to `range` are kept.
+        #[arg(long, default_value_t = 4.0)]
+        range: f64,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// A failure with its exit code.
+pub struct Failure {
+    pub code: i32,
+    pub message: String,
+}
+
+impl Failure {
+    fn usage(m: impl Into<String>) -> Self {
+        Failure { code: 2, message: m.into() }
+    }
+    fn runtime(m: impl Into<String>) -> Self {
+        Failure { code: 1, message: m.into() }
+    }
+}
+
+pub fn main() -> i32 {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { 2 } else { 0 };
+        }
+    };
+    match dispatch(cli.command) {
+        Ok(()) => 0,
+        Err(f) => {
+            eprintln!("{}", f.message);
+            f.code
+        }
+    }
+}
+
+fn dispatch(cmd: Command) -> Result<(), Failure> {
+    match cmd {
+        Command::Precisions { json } => precisions(json),
+        Command::Check { args, json } => {
+            let (prog, profile) = compile(&args, None, None)?;
+            if json {
+                println!("{}", json!({"ok": true, "program": args.program, "instructions": prog.instrs.len(), "precision": profile.name}));
+            } else {
+                println!("{}: ok ({} instructions)", args.program.display(), prog.instrs.len());
+            }
+            Ok(())
+        }
+        Command::Expand { args } => {
+            let (prog, _) = compile(&args, None, None)?;
+            print!("{}", lang::print_program(&prog));
+            Ok(())
+        }
+        Command::Compare { a, b, picture, json } => compare_cmd(&a, &b, picture.as_deref(), json),
+        Command::Run { args, out, backend, frames, fps, explain, threads, json } => {
+            if let Some(n) = threads {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n.max(1))
+                    .build_global()
+                    .map_err(|e| Failure::usage(format!("--threads: {e}")))?;
+            }
+            if backend == Backend::Wgpu {
+                return Err(Failure::usage("--backend wgpu: the wgpu backend is not built yet (issue 5); use --backend cpu"));
+            }
+            run_cmd(&args, out.as_deref(), frames, fps, explain, json)
+        }
+        Command::Reference { scene, out, photons, range, json } => reference_cmd(scene.as_deref(), &out, photons, range, json),
+    }
+}
+
+fn precisions(json: bool) -> Result<(), Failure> {
+    let profiles: Vec<Profile> = PRESETS.iter().map(|n| Profile::preset(n).unwrap()).collect();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&profiles).unwrap());
+        return Ok(());
+    }
+    for p in &profiles {
+        println!("{}", p.name);
+        for (k, v) in p.describe() {
+            println!("  {k:<9} {v}");
+        }
+        let l = p.limits;
+        println!(
+            "  limits    side {} · pixels {} · kernel {} · table {} · texture {} · 3d {}",
+            l.max_side, l.max_pixels, l.max_kernel, l.max_table, l.max_texture, l.max_3d
+        );
+    }
+    println!("\ncustom: [PRESET,]key=value,...  e.g. --precision transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12");
+    Ok(())
+}
+
+/// Parses `NAME=VALUE` where VALUE is a number or a bracketed list of numbers/lists.
+pub fn parse_set(s: &str) -> Result<(String, ParamValue), String> {
+    let (name, value) = s.split_once('=').ok_or_else(|| format!("--set {s}: expected NAME=VALUE"))?;
+    let name = name.trim();
+    if name.is_empty() || !name.chars().all(|c| c.is_alphanumeric() || c == '_') {
+        return Err(format!("--set {s}: `{name}` is not a param name"));
+    }
+    let mut chars = value.trim().chars().peekable();
+    let v = parse_value(&mut chars).map_err(|e| format!("--set {s}: {e}"))?;
+    if chars.any(|c| !c.is_whitespace()) {
+        return Err(format!("--set {s}: unexpected text after the value"));
+    }
+    Ok((name.to_string(), v))
+}
+
+fn parse_value(it: &mut std::iter::Peekable<std::str::Chars>) -> Result<ParamValue, String> {
+    while it.peek().is_some_and(|c| c.is_whitespace()) {
+        it.next();
+    }
+    if it.peek() == Some(&'[') {
+        it.next();
+        let mut items = Vec::new();
+        loop {
+            while it.peek().is_some_and(|c| c.is_whitespace() || *c == ',') {
+                it.next();
+            }
+            match it.peek() {
+                Some(']') => {
+                    it.next();
+                    return Ok(ParamValue::List(items));
+                }
+                None => return Err("unterminated list".into()),
+                _ => items.push(parse_value(it)?),
+            }
+        }
+    }
+    let mut t = String::new();
+    while it.peek().is_some_and(|c| !c.is_whitespace() && *c != ',' && *c != ']') {
+        t.push(it.next().unwrap());
+    }
+    let v: f64 = match t.as_str() {
+        "true" => 1.0,
+        "false" => 0.0,
+        _ => t.parse().map_err(|_| format!("`{t}` is not a number"))?,
+    };
+    if !v.is_finite() {
+        return Err(format!("`{t}` is not finite"));
+    }
+    Ok(ParamValue::Num(v))
+}
+
+/// The params a scene binds (names the shipped programs declare).
+pub fn scene_params(s: &Scene) -> Vec<(String, ParamValue)> {
+    let n = |v: f64| ParamValue::Num(v);
+    let waves = s
+        .water
+        .waves
+        .iter()
+        .map(|w| ParamValue::List(vec![n(w.amplitude), n(w.m as f64), n(w.n as f64), n(w.phase)]))
+        .collect();
+    vec![
+        ("size".into(), n(s.grid.size as f64)),
+        ("extent".into(), n(s.grid.extent)),
+        ("depth".into(), n(s.water.depth)),
+        ("ior".into(), n(s.water.ior)),
+        ("ior_r".into(), n(s.water.ior_r)),
+        ("ior_g".into(), n(s.water.ior_g)),
+        ("ior_b".into(), n(s.water.ior_b)),
+        ("waves".into(), ParamValue::List(waves)),
+        ("elevation".into(), n(s.light.elevation)),
+        ("azimuth".into(), n(s.light.azimuth)),
+        ("intensity".into(), n(s.light.intensity)),
+        ("fresnel".into(), n(if s.effects.fresnel { 1.0 } else { 0.0 })),
+        ("extinction".into(), n(s.effects.extinction)),
+        ("diffusion".into(), n(s.effects.diffusion)),
+        ("dispersion".into(), n(if s.effects.dispersion { 1.0 } else { 0.0 })),
+        ("t".into(), n(s.time.t)),
+    ]
+}
+
+fn read_file(p: &Path) -> std::io::Result<String> {
+    std::fs::read_to_string(p)
+}
+
+/// Compiles a program with its overrides: `--scene` first, then `--set`, then `extra`
+/// (e.g. the frame time). Only params the program declares are bound from a scene.
+pub fn compile(args: &ProgramArgs, extra: Option<(String, ParamValue)>, scene: Option<&Scene>) -> Result<(Program, Profile), Failure> {
+    let profile = Profile::parse(&args.precision).map_err(|e| Failure::usage(format!("error: {e}")))?;
+    let source = std::fs::read_to_string(&args.program)
+        .map_err(|e| Failure::usage(format!("error: cannot read {}: {e}", args.program.display())))?;
+    let mut overrides: Vec<(String, ParamValue)> = Vec::new();
+    let loaded;
+    let scene = match (scene, &args.scene) {
+        (Some(s), _) => Some(s),
+        (None, Some(path)) => {
+            loaded = Scene::load(path).map_err(|e| Failure::usage(format!("error: {e}")))?;
+            Some(&loaded)
+        }
+        (None, None) => None,
+    };
+    let base = CompileOptions { overrides: Vec::new(), limits: profile.limits, read_file: &read_file };
+    if let Some(s) = scene {
+        let declared = lang::params_of(&source, &args.program, &base).map_err(|d| Failure::usage(d.to_string()))?;
+        let names: Vec<&str> = declared.iter().map(|(n, _)| n.as_str()).collect();
+        let bound: Vec<_> = scene_params(s).into_iter().filter(|(n, _)| names.contains(&n.as_str())).collect();
+        if bound.is_empty() {
+            return Err(Failure::usage(format!(
+                "error: --scene: {} declares none of the scene's params (size, extent, depth, ior, waves, elevation, …)",
+                args.program.display()
+            )));
+        }
+        overrides.extend(bound);
+    }
+    for s in &args.set {
+        overrides.push(parse_set(s).map_err(|e| Failure::usage(format!("error: {e}")))?);
+    }
+    overrides.extend(extra);
+    let opts = CompileOptions { overrides, limits: profile.limits, read_file: &read_file };
+    let prog = lang::compile(&source, &args.program, &opts).map_err(|d| Failure::usage(d.to_string()))?;
+    Ok((prog, profile))
+}
+
+/// Redirects the program's last `save` to `out`.
+fn redirect_output(prog: &mut Program, out: &Path) -> Result<(), Failure> {
+    let last = prog.instrs.iter_mut().rev().find(|li| matches!(li.instr, Instr::Save { .. }));
+    match last {
+        Some(li) => {
+            if let Instr::Save { path, .. } = &mut li.instr {
+                *path = out.to_path_buf();
+            }
+            Ok(())
+        }
+        None => Err(Failure::usage("error: --out: the program saves no image")),
+    }
+}
+
+fn numbered(path: &Path, frame: u32) -> PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+    let ext = path.extension().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "png".into());
+    path.with_file_name(format!("{stem}_{frame:04}.{ext}"))
+}
+
+fn run_cmd(args: &ProgramArgs, out: Option<&Path>, frames: u32, fps: Option<f64>, explain: bool, json: bool) -> Result<(), Failure> {
+    if frames == 0 {
+        return Err(Failure::usage("error: --frames must be at least 1"));
+    }
+    let scene = match &args.scene {
+        Some(p) => Some(Scene::load(p).map_err(|e| Failure::usage(format!("error: {e}")))?),
+        None => None,
+    };
+    let fps = fps.or(scene.as_ref().map(|s| s.time.fps)).unwrap_or(24.0);
+    if !(fps > 0.0 && fps.is_finite()) {
+        return Err(Failure::usage(format!("error: --fps must be positive, got {fps}")));
+    }
+    let t0 = scene.as_ref().map_or(0.0, |s| s.time.t);
+    let gif = out.is_some_and(|o| o.extension().is_some_and(|e| e.eq_ignore_ascii_case("gif")));
+    if gif && frames < 2 {
+        return Err(Failure::usage("error: a .gif output needs --frames N with N ≥ 2"));
+    }
+    let tmpdir = gif.then(|| std::env::temp_dir().join(format!("fixedpipe-gif-{}", std::process::id())));
+    if let Some(d) = &tmpdir {
+        std::fs::create_dir_all(d).map_err(|e| Failure::runtime(format!("error: {e}")))?;
+    }
+    let progress = (frames > 1 && std::io::stderr().is_terminal()).then(|| {
+        let pb = indicatif::ProgressBar::new(frames as u64);
+        pb.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {eta}").unwrap());
+        pb
+    });
+    let mut machine: Option<AnyMachine> = None;
+    let mut frame_reports = Vec::new();
+    let mut gif_frames = Vec::new();
+    for f in 0..frames {
+        let extra = (frames > 1).then(|| ("t".to_string(), ParamValue::Num(t0 + f as f64 / fps)));
+        let (mut prog, profile) = compile(args, extra, scene.as_ref())?;
+        if let Some(o) = out {
+            let path = match (&tmpdir, frames > 1) {
+                (Some(d), _) => d.join(format!("frame_{f:04}.png")),
+                (None, true) => numbered(o, f),
+                (None, false) => o.to_path_buf(),
+            };
+            redirect_output(&mut prog, &path)?;
+        } else if frames > 1 {
+            for li in prog.instrs.iter_mut() {
+                if let Instr::Save { path, .. } = &mut li.instr {
+                    *path = numbered(path, f);
+                }
+            }
+        }
+        let m = machine.get_or_insert_with(|| {
+            let mut m = AnyMachine::new(&profile);
+            m.set_explain(explain);
+            m
+        });
+        m.begin_frame();
+        m.run(&prog).map_err(|e| Failure::runtime(e.to_string()))?;
+        if tmpdir.is_some() {
+            if let Some(s) = m.saved().last() {
+                gif_frames.push(s.path.clone());
+            }
+        }
+        frame_reports.push(frame_json(m));
+        if explain && !json {
+            println!("# frame {f}");
+            for e in m.explain() {
+                println!("[{}] {}", e.index, e.text);
+            }
+        }
+        if let Some(pb) = &progress {
+            pb.inc(1);
+        }
+    }
+    if let Some(pb) = progress {
+        pb.finish_and_clear();
+    }
+    if let (Some(dir), Some(o)) = (&tmpdir, out) {
+        let r = write_gif(&gif_frames, o, fps);
+        let _ = std::fs::remove_dir_all(dir);
+        r?;
+    }
+    let m = machine.unwrap();
+    if json {
+        let v = json!({
+            "program": args.program,
+            "precision": m.profile().name,
+            "arithmetic": m.arithmetic(),
+            "frames": frame_reports,
+            "gif": if gif { json!(out) } else { json!(null) },
+        });
+        println!("{}", serde_json::to_string_pretty(&v).unwrap());
+    } else {
+        for s in m.saved() {
+            println!("wrote {} ({}×{}, {}-bit; value = {}·stored + {})", s.path.display(), s.width, s.height, s.bits, s.scale, s.bias);
+        }
+        if gif {
+            println!("wrote {} ({frames} frames)", out.unwrap().display());
+        }
+        for (k, v) in m.reports() {
+            println!("{k} = {v}");
+        }
+    }
+    Ok(())
+}
+
+fn frame_json(m: &AnyMachine) -> serde_json::Value {
+    json!({
+        "saved": m.saved().iter().map(|s| json!({
+            "image": s.image, "path": s.path, "width": s.width, "height": s.height, "bits": s.bits,
+            "encoding": {"scale": s.scale, "bias": s.bias},
+        })).collect::<Vec<_>>(),
+        "reports": m.reports().iter().map(|(k, v)| json!({"name": k, "value": v})).collect::<Vec<_>>(),
+        "stats": m.stats(),
+        "timings": m.timings(),
+        "explain": m.explain(),
+    })
+}
+
+fn write_gif(frames: &[PathBuf], out: &Path, fps: f64) -> Result<(), Failure> {
+    use image::codecs::gif::{GifEncoder, Repeat};
+    let err = |e: String| Failure::runtime(format!("error: writing {}: {e}", out.display()));
+    let dir = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let tmp = dir.join(format!(".{}.tmp{}", out.file_name().unwrap_or_default().to_string_lossy(), std::process::id()));
+    let result = (|| -> Result<(), String> {
+        let file = std::fs::File::create(&tmp).map_err(|e| e.to_string())?;
+        let mut enc = GifEncoder::new(file);
+        enc.set_repeat(Repeat::Infinite).map_err(|e| e.to_string())?;
+        let delay = image::Delay::from_numer_denom_ms((1000.0 / fps).round() as u32, 1);
+        for f in frames {
+            let img = image::open(f).map_err(|e| e.to_string())?.to_rgba8();
+            enc.encode_frame(image::Frame::from_parts(img, 0, 0, delay)).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    })();
+    match result {
+        Ok(()) => std::fs::rename(&tmp, out).map_err(|e| err(e.to_string())),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(err(e))
+        }
+    }
+}
+
+fn load_any(p: &Path) -> Result<HostImage, Failure> {
+    HostImage::load(p).map_err(|e| Failure::usage(format!("error: {e}")))
+}
+
+fn compare_cmd(a: &Path, b: &Path, picture: Option<&Path>, json: bool) -> Result<(), Failure> {
+    let (ia, ib) = (load_any(a)?, load_any(b)?);
+    let c = compare::compare(&ia, &ib, 0.0).map_err(|e| Failure::usage(format!("error: {e}")))?;
+    if let Some(p) = picture {
+        let pic = compare::picture(&ia, &ib, c.max_lsb.max(1.0)).unwrap();
+        pic.save(p, 8).map_err(|e| Failure::runtime(format!("error: {e}")))?;
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&c).unwrap());
+    } else {
+        println!(
+            "{}×{}: max {:.3} LSB, RMS {:.4} LSB, PSNR {:.2} dB, {} differing pixels",
+            c.width, c.height, c.max_lsb, c.rms_lsb, c.psnr_db, c.differing_pixels
+        );
+        if let Some(f) = &c.first_difference {
+            println!("first difference at ({}, {}): {:?} vs {:?}", f.x, f.y, f.a, f.b);
+        }
+    }
+    Ok(())
+}
+
+fn reference_cmd(scene: Option<&Path>, out: &Path, photons: usize, range: f64, json: bool) -> Result<(), Failure> {
+    let s = match scene {
+        Some(p) => Scene::load(p).map_err(|e| Failure::usage(format!("error: {e}")))?,
+        None => Scene::default_pool(),
+    };
+    if photons == 0 || photons > 64 {
+        return Err(Failure::usage(format!("error: --photons must be in 1..=64, got {photons}")));
+    }
+    if !(range > 0.0 && range.is_finite()) {
+        return Err(Failure::usage(format!("error: --range must be positive, got {range}")));
+    }
+    let start = std::time::Instant::now();
+    let field = crate::reference::reference(&s, photons).map_err(|e| Failure::usage(format!("error: {e}")))?;
+    let seconds = start.elapsed().as_secs_f64();
+    let n = field.n as u32;
+    let is_exr = out.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+    let scale = if is_exr { 1.0 } else { range };
+    let mut img = HostImage::new(n, n);
+    for (p, &e) in img.data.iter_mut().zip(&field.data) {
+        let v = e / scale;
+        *p = [v, v, v, 1.0];
+    }
+    img.save(out, 16).map_err(|e| Failure::runtime(format!("error: {e}")))?;
+    if json {
+        println!(
+            "{}",
+            json!({"path": out, "width": n, "height": n, "encoding": {"scale": scale, "bias": 0.0},
+                   "mean": field.mean(), "max": field.max(), "seconds": seconds})
+        );
+    } else {
+        println!("wrote {} ({n}×{n}; E = {scale}·stored); mean E {:.6}, max E {:.4}, {seconds:.2} s", out.display(), field.mean(), field.max());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn set_values_parse() {
+        assert_eq!(parse_set("size=128").unwrap(), ("size".into(), ParamValue::Num(128.0)));
+        let (_, v) = parse_set("waves=[[0.1, 1, 2, 0], [0.2,3,4,5]]").unwrap();
+        assert_eq!(
+            v,
+            ParamValue::List(vec![
+                ParamValue::List(vec![ParamValue::Num(0.1), ParamValue::Num(1.0), ParamValue::Num(2.0), ParamValue::Num(0.0)]),
+                ParamValue::List(vec![ParamValue::Num(0.2), ParamValue::Num(3.0), ParamValue::Num(4.0), ParamValue::Num(5.0)]),
+            ])
+        );
+        for bad in ["size", "=3", "size=abc", "size=[1,2", "size=1 2", "size=inf", "a-b=1"] {
+            assert!(parse_set(bad).is_err(), "{bad}");
+        }
+    }
+}
