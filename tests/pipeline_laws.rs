@@ -392,3 +392,22 @@ proptest! {
         }
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, .. ProptestConfig::default() })]
+    /// Culling pixels before transfer (when nothing can observe them) gives the same framebuffer
+    /// as transferring everything and clipping fragments (minmax on forces the latter path).
+    #[test]
+    fn early_clipping_is_invisible(w in 1u32..9, h in 1u32..9, x in -10i64..10, y in -10i64..10, seed in any::<u64>(), pi in 0..PROFILES.len()) {
+        let p = PROFILES[pi];
+        let state = |observe: bool| {
+            let mut v = vec![
+                Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: some4([0.7; 4]), bias: some4([0.1; 4]) },
+                Instr::RasterPos { x: lit(x as f64), y: lit(y as f64) },
+            ];
+            if observe { v.push(Instr::Enable(Cap::Minmax, true)); }
+            v
+        };
+        prop_assert_eq!(draw_with(p, w, h, seed, state(false)), draw_with(p, w, h, seed, state(true)));
+    }
+}

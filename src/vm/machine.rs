@@ -532,11 +532,33 @@ impl<Ar: Arith> Machine<Ar> {
             }
             Instr::RasterPos { x, y } => self.raster = (self.int(x, "raster x")?, self.int(y, "raster y")?),
             Instr::Draw { image } => {
-                let src = self.image(image)?.to_slot(&self.ar, Slot::Transfer);
                 self.stats.draws += 1;
                 let target = self.target_name()?;
+                let src = self.image(image)?;
+                let (fw, fh) = { let fb = self.image(&target)?; (fb.width as i64, fb.height as i64) };
+                // Pixels that will be clipped need no transfer when nothing before the
+                // rasteriser can see them: no convolution (neighbours), no histogram or minmax
+                // (which count every pixel, clipped or not).
+                let st = &self.transfer;
+                let observed = st.histogram || st.minmax || st.filter_enabled[1] || st.filter_enabled[2];
+                let (rx, ry) = self.raster;
+                let (xa, ya) = (rx.max(0), ry.max(0));
+                let (xb, yb) = ((rx + src.width as i64).min(fw), (ry + src.height as i64).min(fh));
+                let src = if observed || (xa == rx && ya == ry && xb - rx == src.width as i64 && yb - ry == src.height as i64) {
+                    src.to_slot(&self.ar, Slot::Transfer)
+                } else if xa >= xb || ya >= yb {
+                    self.note(index, || format!("draw {image}: entirely outside the framebuffer; culled"));
+                    return Ok(());
+                } else {
+                    crop(src, (xa - rx) as u32, (ya - ry) as u32, (xb - xa) as u32, (yb - ya) as u32).to_slot(&self.ar, Slot::Transfer)
+                };
+                let (ox, oy) = if observed { (0, 0) } else { (xa.max(rx) - rx, ya.max(ry) - ry) };
                 if let Some(out) = self.transfer(index, src, Purpose::Draw)? {
-                    self.fragments(index, &target, &out)?;
+                    let saved = self.raster;
+                    self.raster = (rx + ox, ry + oy);
+                    let r = self.fragments(index, &target, &out);
+                    self.raster = saved;
+                    r?;
                 }
             }
             Instr::Copy { x, y, width, height } => {
