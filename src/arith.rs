@@ -775,9 +775,11 @@ mod tests {
     #[test]
     fn coefficient_range_is_enforced() {
         let f = gl8();
-        assert!(f.coef(15.9, CoefKind::Kernel).is_ok());
-        assert!(f.coef(16.0, CoefKind::Kernel).is_err());
-        assert!(f.coef(-16.0, CoefKind::Kernel).is_ok());
+        // gl8 coefficients are s8.12: [−256, 256 − 2^−12].
+        assert!(f.coef(255.9, CoefKind::Kernel).is_ok());
+        assert!(f.coef(256.0, CoefKind::Kernel).is_err());
+        assert!(f.coef(-256.0, CoefKind::Kernel).is_ok());
+        assert!(f.coef(-256.001, CoefKind::Kernel).is_err());
         let i: Float<f64> = Float::new(&Profile::ideal());
         assert!(i.coef(1e7, CoefKind::Kernel).is_err());
         assert!(i.coef(f64::NAN, CoefKind::Kernel).is_err());

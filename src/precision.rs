@@ -113,14 +113,15 @@ pub struct ProfileError {
 
 impl Profile {
     /// The `glN` presets: everything N-bit clamped, as on the thesis's hardware (N = 8) and the
-    /// high-end machines of 2000 (N = 12). Coefficients get N + 4 fraction bits and 4 integer bits.
+    /// high-end machines of 2000 (N = 12). Coefficients get N + 4 fraction bits and 8 integer
+    /// bits (range ±256: a derivative kernel scaled by 1/Δ needs tens).
     fn gl(n: u32) -> Profile {
         Profile {
             name: format!("gl{n}"),
             transfer: Format::Unorm(n),
             table: Format::Unorm(n),
-            kernel: CoefFormat::Fixed { int_bits: 4, frac_bits: n + 4 },
-            matrix: CoefFormat::Fixed { int_bits: 4, frac_bits: n + 4 },
+            kernel: CoefFormat::Fixed { int_bits: 8, frac_bits: n + 4 },
+            matrix: CoefFormat::Fixed { int_bits: 8, frac_bits: n + 4 },
             texcoord: Format::Unorm(n),
             texel: Format::Unorm(n),
             weight_bits: Some(n),
