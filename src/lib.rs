@@ -5,8 +5,10 @@
 //! programs that [`lang`] compiles.
 pub mod arith;
 pub mod backend;
-// pub mod cli; (enabled once the language front end lands)
+pub mod cli;
 pub mod compare;
+#[cfg(feature = "gpu")]
+pub mod crosscheck;
 pub mod image;
 pub mod lang;
 pub mod ops;

@@ -32,27 +32,30 @@ pub(crate) type Res<T> = Result<T, Box<Error>>;
 
 impl Error {
     pub fn new(pos: Pos, msg: impl Into<String>) -> Box<Error> {
-        Box::new(Error { pos, msg: msg.into(), help: None, silent: false })
+        Box::new(Error {
+            pos,
+            msg: msg.into(),
+            help: None,
+            silent: false,
+        })
     }
     pub fn silent(pos: Pos) -> Box<Error> {
-        Box::new(Error { pos, msg: String::new(), help: None, silent: true })
+        Box::new(Error {
+            pos,
+            msg: String::new(),
+            help: None,
+            silent: true,
+        })
     }
 }
 
 /// Adds a help line to a boxed error, builder style: `Error::new(..).with_help(..)`.
 pub(crate) trait WithHelp {
     fn with_help(self, help: impl Into<String>) -> Self;
-    fn with_help_opt(self, help: Option<String>) -> Self;
 }
 impl WithHelp for Box<Error> {
     fn with_help(mut self, help: impl Into<String>) -> Self {
         self.help = Some(help.into());
-        self
-    }
-    fn with_help_opt(mut self, help: Option<String>) -> Self {
-        if help.is_some() {
-            self.help = help;
-        }
         self
     }
 }
@@ -66,16 +69,18 @@ pub(crate) struct SourceFile {
     pub text: String,
     /// Byte offset where each line starts.
     line_starts: Vec<usize>,
-    /// The file's directory relative to the main program's directory ("" for the main program).
-    /// Paths in `load` and `save` are rewritten to be relative to the main program.
-    pub rel_dir: PathBuf,
 }
 
 impl SourceFile {
-    pub fn new(path: &Path, text: String, rel_dir: PathBuf) -> SourceFile {
+    pub fn new(path: &Path, text: String) -> SourceFile {
         let mut line_starts = vec![0];
         line_starts.extend(text.match_indices('\n').map(|(k, _)| k + 1));
-        SourceFile { path: path.to_path_buf(), name: Arc::from(path.display().to_string()), text, line_starts, rel_dir }
+        SourceFile {
+            path: path.to_path_buf(),
+            name: Arc::from(path.display().to_string()),
+            text,
+            line_starts,
+        }
     }
 
     /// The text of 1-based line `line`, without its line ending ("" past the end).
@@ -83,7 +88,11 @@ impl SourceFile {
         let Some(&start) = self.line_starts.get((line as usize).wrapping_sub(1)) else {
             return "";
         };
-        let end = self.line_starts.get(line as usize).copied().unwrap_or(self.text.len());
+        let end = self
+            .line_starts
+            .get(line as usize)
+            .copied()
+            .unwrap_or(self.text.len());
         self.text[start..end].trim_end_matches(['\n', '\r'])
     }
 }
@@ -139,10 +148,18 @@ fn caret_width(line: &[char], col: usize) -> usize {
     };
     let word = |c: char| c.is_alphanumeric() || c == '_' || c == '.';
     let n = if first == '"' {
-        line[col + 1..].iter().position(|&c| c == '"').map_or(line.len() - col, |k| k + 2)
+        line[col + 1..]
+            .iter()
+            .position(|&c| c == '"')
+            .map_or(line.len() - col, |k| k + 2)
     } else if word(first) {
         line[col..].iter().take_while(|&&c| word(c)).count()
-    } else if col + 1 < line.len() && matches!((first, line[col + 1]), ('.', '.') | ('<' | '>' | '=' | '!', '=')) {
+    } else if col + 1 < line.len()
+        && matches!(
+            (first, line[col + 1]),
+            ('.', '.') | ('<' | '>' | '=' | '!', '=')
+        )
+    {
         2
     } else {
         1
@@ -156,13 +173,29 @@ impl fmt::Display for Diagnostic {
         let num = self.line.to_string();
         let pad = " ".repeat(num.len());
         writeln!(f, "error: {}", self.message)?;
-        write!(f, "{pad}--> {}:{}:{}", self.file.display(), self.line, self.col)?;
+        write!(
+            f,
+            "{pad}--> {}:{}:{}",
+            self.file.display(),
+            self.line,
+            self.col
+        )?;
         if !self.source_line.is_empty() {
             // Tabs would misplace the caret; show them as single spaces.
-            let chars: Vec<char> = self.source_line.chars().map(|c| if c == '\t' { ' ' } else { c }).collect();
+            let chars: Vec<char> = self
+                .source_line
+                .chars()
+                .map(|c| if c == '\t' { ' ' } else { c })
+                .collect();
             let col0 = (self.col as usize - 1).min(chars.len());
             let text: String = chars.iter().collect();
-            write!(f, "\n{pad} |\n{num} | {}\n{pad} | {}{}", text.trim_end(), " ".repeat(col0), "^".repeat(caret_width(&chars, col0)))?;
+            write!(
+                f,
+                "\n{pad} |\n{num} | {}\n{pad} | {}{}",
+                text.trim_end(),
+                " ".repeat(col0),
+                "^".repeat(caret_width(&chars, col0))
+            )?;
         }
         if let Some(help) = &self.help {
             write!(f, "\n{pad} = help: {help}")?;
@@ -219,7 +252,7 @@ mod tests {
 
     #[test]
     fn line_text_handles_crlf_and_out_of_range() {
-        let f = SourceFile::new(Path::new("x"), "a\r\nbb\nccc".into(), PathBuf::new());
+        let f = SourceFile::new(Path::new("x"), "a\r\nbb\nccc".into());
         assert_eq!(f.line_text(1), "a");
         assert_eq!(f.line_text(2), "bb");
         assert_eq!(f.line_text(3), "ccc");

@@ -105,8 +105,12 @@ fn is_ident_char(c: char) -> bool {
 
 /// Splits `text` into tokens; the list always ends with `Eof`. Unreadable text becomes an
 /// `Error` token plus an entry in the returned errors.
-pub fn lex(text: &str, file: u32) -> (Vec<Token>, Vec<Box<Error>>) {
-    let chars: Vec<char> = text.strip_prefix('\u{feff}').unwrap_or(text).chars().collect();
+pub fn lex(text: &str, file: u32) -> (Vec<Token>, Vec<Error>) {
+    let chars: Vec<char> = text
+        .strip_prefix('\u{feff}')
+        .unwrap_or(text)
+        .chars()
+        .collect();
     let mut toks = Vec::new();
     let mut errors = Vec::new();
     let (mut k, mut line, mut col) = (0usize, 1u32, 1u32);
@@ -115,8 +119,12 @@ pub fn lex(text: &str, file: u32) -> (Vec<Token>, Vec<Box<Error>>) {
         let c = chars[k];
         let pos = Pos { file, line, col };
         let start = k;
-        let mut push = |toks: &mut Vec<Token>, tok: Tok, space: &mut bool| {
-            toks.push(Token { tok, pos, space_before: *space });
+        let push = |toks: &mut Vec<Token>, tok: Tok, space: &mut bool| {
+            toks.push(Token {
+                tok,
+                pos,
+                space_before: *space,
+            });
             *space = false;
         };
         match c {
@@ -157,10 +165,17 @@ pub fn lex(text: &str, file: u32) -> (Vec<Token>, Vec<Box<Error>>) {
                                 'n' => s.push('\n'),
                                 't' => s.push('\t'),
                                 _ => {
-                                    let at = Pos { file, line, col: col + (k - start) as u32 };
+                                    let at = Pos {
+                                        file,
+                                        line,
+                                        col: col + (k - start) as u32,
+                                    };
                                     errors.push(
-                                        Error::new(at, format!("unknown escape `\\{esc}` in a string"))
-                                            .with_help("the escapes are \\\" \\\\ \\n and \\t"),
+                                        *Error::new(
+                                            at,
+                                            format!("unknown escape `\\{esc}` in a string"),
+                                        )
+                                        .with_help("the escapes are \\\" \\\\ \\n and \\t"),
                                     );
                                 }
                             }
@@ -176,19 +191,22 @@ pub fn lex(text: &str, file: u32) -> (Vec<Token>, Vec<Box<Error>>) {
                     push(&mut toks, Tok::Str(s), &mut space);
                 } else {
                     errors.push(
-                        Error::new(pos, "unterminated string")
+                        *Error::new(pos, "unterminated string")
                             .with_help("close the string with `\"` on the same line"),
                     );
                     push(&mut toks, Tok::Error, &mut space);
                 }
             }
-            c if c.is_ascii_digit() || (c == '.' && chars.get(k + 1).is_some_and(char::is_ascii_digit)) => {
+            c if c.is_ascii_digit()
+                || (c == '.' && chars.get(k + 1).is_some_and(char::is_ascii_digit)) =>
+            {
                 let (tok, end) = lex_number(&chars, k);
                 k = end;
                 match tok {
                     Ok(tok) => push(&mut toks, tok, &mut space),
                     Err((text, why)) => {
-                        errors.push(Error::new(pos, format!("bad number `{text}`")).with_help(why));
+                        errors
+                            .push(*Error::new(pos, format!("bad number `{text}`")).with_help(why));
                         push(&mut toks, Tok::Error, &mut space);
                     }
                 }
@@ -197,7 +215,11 @@ pub fn lex(text: &str, file: u32) -> (Vec<Token>, Vec<Box<Error>>) {
                 while k < chars.len() && is_ident_char(chars[k]) {
                     k += 1;
                 }
-                push(&mut toks, Tok::Ident(chars[start..k].iter().collect()), &mut space);
+                push(
+                    &mut toks,
+                    Tok::Ident(chars[start..k].iter().collect()),
+                    &mut space,
+                );
             }
             _ => {
                 let next = chars.get(k + 1).copied();
@@ -236,9 +258,16 @@ pub fn lex(text: &str, file: u32) -> (Vec<Token>, Vec<Box<Error>>) {
                             '&' | '|' => "write `and` / `or`",
                             '%' => "there is no remainder operator; use `x - m * floor(x / m)`",
                             '\\' => "statements continue over several lines only inside brackets",
+                            '\'' => "strings are written in double quotes: \"out.png\"",
                             _ => "remove it (comments start with `#`)",
                         };
-                        errors.push(Error::new(pos, format!("unexpected character `{}`", c.escape_default())).with_help(help));
+                        errors.push(
+                            *Error::new(
+                                pos,
+                                format!("unexpected character `{}`", c.escape_default()),
+                            )
+                            .with_help(help),
+                        );
                         push(&mut toks, Tok::Error, &mut space);
                     }
                 }
@@ -246,7 +275,11 @@ pub fn lex(text: &str, file: u32) -> (Vec<Token>, Vec<Box<Error>>) {
         }
         col += (k - start) as u32;
     }
-    toks.push(Token { tok: Tok::Eof, pos: Pos { file, line, col }, space_before: true });
+    toks.push(Token {
+        tok: Tok::Eof,
+        pos: Pos { file, line, col },
+        space_before: true,
+    });
     (toks, errors)
 }
 
@@ -272,10 +305,17 @@ fn lex_number(chars: &[char], start: usize) -> (Result<Tok, (String, &'static st
         }
     }
     // A texture dimension word: a single digit 1-3 followed by `d` and nothing word-like.
-    if k == start + 1 && matches!(chars[start], '1' | '2' | '3') && at(k) == Some('d') && !at(k + 1).is_some_and(is_ident_char) {
+    if k == start + 1
+        && matches!(chars[start], '1' | '2' | '3')
+        && at(k) == Some('d')
+        && !at(k + 1).is_some_and(is_ident_char)
+    {
         return (Ok(Tok::Ident(format!("{}d", chars[start]))), k + 1);
     }
-    let glued = |k: usize| at(k).is_some_and(is_ident_char) || (at(k) == Some('.') && at(k + 1).is_some_and(|c| c.is_ascii_digit()));
+    let glued = |k: usize| {
+        at(k).is_some_and(is_ident_char)
+            || (at(k) == Some('.') && at(k + 1).is_some_and(|c| c.is_ascii_digit()))
+    };
     if glued(k) {
         // Swallow the whole run so one typo gives one error.
         while glued(k) || (at(k) == Some('.') && at(k + 1) != Some('.')) {
@@ -323,7 +363,10 @@ mod tests {
                 Tok::Eof
             ]
         );
-        assert_eq!(kinds("0..8")[..3], [Tok::Num(0.0), Tok::Punct(DotDot), Tok::Num(8.0)]);
+        assert_eq!(
+            kinds("0..8")[..3],
+            [Tok::Num(0.0), Tok::Punct(DotDot), Tok::Num(8.0)]
+        );
         assert_eq!(kinds("0..=8")[1], Tok::Punct(DotDotEq));
     }
 
@@ -337,19 +380,49 @@ mod tests {
     #[test]
     fn positions_comments_and_spacing() {
         let (toks, _) = lex("draw h  # comment\n  copy -1", 0);
-        assert_eq!(toks[0].pos, Pos { file: 0, line: 1, col: 1 });
-        assert_eq!(toks[1].pos, Pos { file: 0, line: 1, col: 6 });
+        assert_eq!(
+            toks[0].pos,
+            Pos {
+                file: 0,
+                line: 1,
+                col: 1
+            }
+        );
+        assert_eq!(
+            toks[1].pos,
+            Pos {
+                file: 0,
+                line: 1,
+                col: 6
+            }
+        );
         assert_eq!(toks[2].tok, Tok::Newline);
-        assert_eq!(toks[3].pos, Pos { file: 0, line: 2, col: 3 });
-        assert!(toks[4].space_before && !toks[5].space_before, "`-1`: space before `-`, none before `1`");
+        assert_eq!(
+            toks[3].pos,
+            Pos {
+                file: 0,
+                line: 2,
+                col: 3
+            }
+        );
+        assert!(
+            toks[4].space_before && !toks[5].space_before,
+            "`-1`: space before `-`, none before `1`"
+        );
     }
 
     #[test]
     fn lexical_errors_are_located() {
         let (toks, errs) = lex("x = 1.2.3 + \"abc\n@", 0);
         assert_eq!(errs.len(), 3);
-        assert_eq!((errs[0].pos.col, errs[0].msg.as_str()), (5, "bad number `1.2.3`"));
-        assert_eq!((errs[1].pos.line, errs[1].pos.col, errs[1].msg.as_str()), (1, 13, "unterminated string"));
+        assert_eq!(
+            (errs[0].pos.col, errs[0].msg.as_str()),
+            (5, "bad number `1.2.3`")
+        );
+        assert_eq!(
+            (errs[1].pos.line, errs[1].pos.col, errs[1].msg.as_str()),
+            (1, 13, "unterminated string")
+        );
         assert_eq!((errs[2].pos.line, errs[2].pos.col), (2, 1));
         assert!(toks.iter().filter(|t| t.tok == Tok::Error).count() == 3);
         let (_, errs) = lex("12abc 0x10 1e999", 0);

@@ -2,7 +2,8 @@
 //! mean" suggestions for misspellings.
 
 use crate::vm::instr::{
-    AccumOp, BlendEq, BlendFactor, BorderMode, Cap, ConvTarget, Format, TableTarget, TexEnv, TexFilter, Wrap,
+    AccumOp, BlendEq, BlendFactor, BorderMode, Cap, ConvTarget, Format, TableTarget, TexEnv,
+    TexFilter, Wrap,
 };
 
 /// Every statement keyword, for "unknown statement" suggestions.
@@ -56,8 +57,14 @@ pub const RESERVED: &[&str] = &["pi", "true", "false", "and", "or", "not", "in"]
 
 pub const CAPS: &[(&str, Cap)] = &[
     ("color_table", Cap::ColorTable),
-    ("post_convolution_color_table", Cap::PostConvolutionColorTable),
-    ("post_color_matrix_color_table", Cap::PostColorMatrixColorTable),
+    (
+        "post_convolution_color_table",
+        Cap::PostConvolutionColorTable,
+    ),
+    (
+        "post_color_matrix_color_table",
+        Cap::PostColorMatrixColorTable,
+    ),
     ("convolution_1d", Cap::Convolution1D),
     ("convolution_2d", Cap::Convolution2D),
     ("separable_2d", Cap::Separable2D),
@@ -70,7 +77,10 @@ pub const CAPS: &[(&str, Cap)] = &[
 pub const TABLE_TARGETS: &[(&str, TableTarget)] = &[
     ("color_table", TableTarget::ColorTable),
     ("post_convolution_color_table", TableTarget::PostConvolution),
-    ("post_color_matrix_color_table", TableTarget::PostColorMatrix),
+    (
+        "post_color_matrix_color_table",
+        TableTarget::PostColorMatrix,
+    ),
 ];
 
 pub const CONV_TARGETS: &[(&str, ConvTarget)] = &[
@@ -106,9 +116,15 @@ pub const FACTORS: &[(&str, BlendFactor)] = &[
     ("dst_alpha", BlendFactor::DstAlpha),
     ("one_minus_dst_alpha", BlendFactor::OneMinusDstAlpha),
     ("constant_color", BlendFactor::ConstantColor),
-    ("one_minus_constant_color", BlendFactor::OneMinusConstantColor),
+    (
+        "one_minus_constant_color",
+        BlendFactor::OneMinusConstantColor,
+    ),
     ("constant_alpha", BlendFactor::ConstantAlpha),
-    ("one_minus_constant_alpha", BlendFactor::OneMinusConstantAlpha),
+    (
+        "one_minus_constant_alpha",
+        BlendFactor::OneMinusConstantAlpha,
+    ),
     ("src_alpha_saturate", BlendFactor::SrcAlphaSaturate),
 ];
 
@@ -124,9 +140,19 @@ pub const EQUATIONS: &[(&str, BlendEq)] = &[
     ("reverse_subtract", BlendEq::ReverseSubtract),
 ];
 
-pub const ENVS: &[(&str, TexEnv)] = &[("replace", TexEnv::Replace), ("modulate", TexEnv::Modulate), ("add", TexEnv::Add)];
-pub const FILTERS: &[(&str, TexFilter)] = &[("nearest", TexFilter::Nearest), ("linear", TexFilter::Linear)];
-pub const WRAPS: &[(&str, Wrap)] = &[("clamp_to_edge", Wrap::ClampToEdge), ("repeat", Wrap::Repeat)];
+pub const ENVS: &[(&str, TexEnv)] = &[
+    ("replace", TexEnv::Replace),
+    ("modulate", TexEnv::Modulate),
+    ("add", TexEnv::Add),
+];
+pub const FILTERS: &[(&str, TexFilter)] = &[
+    ("nearest", TexFilter::Nearest),
+    ("linear", TexFilter::Linear),
+];
+pub const WRAPS: &[(&str, Wrap)] = &[
+    ("clamp_to_edge", Wrap::ClampToEdge),
+    ("repeat", Wrap::Repeat),
+];
 
 pub const ACCUM_OPS: &[(&str, AccumOp)] = &[
     ("load", AccumOp::Load),
@@ -137,20 +163,48 @@ pub const ACCUM_OPS: &[(&str, AccumOp)] = &[
 ];
 
 /// Colour components as written in queries: `minmax_min(r)`.
-pub const COMPONENTS: &[(&str, usize)] =
-    &[("r", 0), ("g", 1), ("b", 2), ("a", 3), ("red", 0), ("green", 1), ("blue", 2), ("alpha", 3)];
+pub const COMPONENTS: &[(&str, usize)] = &[
+    ("r", 0),
+    ("g", 1),
+    ("b", 2),
+    ("a", 3),
+    ("red", 0),
+    ("green", 1),
+    ("blue", 2),
+    ("alpha", 3),
+];
+
+/// The functions of `vm::expr::Func`, for suggestions.
+pub const MATH_FUNCTIONS: &[&str] = &[
+    "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "exp", "log", "sqrt", "abs", "min",
+    "max", "clamp", "floor", "ceil", "round", "sign",
+];
 
 /// Functions that are not in `vm::expr::Func`: list length, choice and run-time queries.
-pub const SPECIAL_FUNCTIONS: &[&str] =
-    &["len", "select", "minmax_min", "minmax_max", "histogram", "width", "height", "pixel"];
+pub const SPECIAL_FUNCTIONS: &[&str] = &[
+    "len",
+    "select",
+    "minmax_min",
+    "minmax_max",
+    "histogram",
+    "width",
+    "height",
+    "pixel",
+];
 
 pub fn lookup<T: Copy>(table: &[(&str, T)], word: &str) -> Option<T> {
-    table.iter().find(|(name, _)| *name == word).map(|&(_, v)| v)
+    table
+        .iter()
+        .find(|(name, _)| *name == word)
+        .map(|&(_, v)| v)
 }
 
 /// The canonical (first) name of a value in a table.
 pub fn name_of<T: PartialEq>(table: &[(&'static str, T)], value: T) -> &'static str {
-    table.iter().find(|(_, v)| *v == value).map_or("?", |(name, _)| name)
+    table
+        .iter()
+        .find(|(_, v)| *v == value)
+        .map_or("?", |(name, _)| name)
 }
 
 /// "`a`, `b` or `c`" from a table's names (aliases included).
@@ -175,13 +229,15 @@ fn edit_distance(a: &str, b: &str) -> usize {
     for (i, row) in d.iter_mut().enumerate() {
         row[0] = i;
     }
-    for j in 0..=b.len() {
-        d[0][j] = j;
+    for (j, cell) in d[0].iter_mut().enumerate() {
+        *cell = j;
     }
     for i in 1..=a.len() {
         for j in 1..=b.len() {
             let cost = usize::from(a[i - 1] != b[j - 1]);
-            let mut best = (d[i - 1][j] + 1).min(d[i][j - 1] + 1).min(d[i - 1][j - 1] + cost);
+            let mut best = (d[i - 1][j] + 1)
+                .min(d[i][j - 1] + 1)
+                .min(d[i - 1][j - 1] + cost);
             if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
                 best = best.min(d[i - 2][j - 2] + 1);
             }
@@ -208,7 +264,10 @@ pub fn suggest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) ->
 }
 
 /// "did you mean `x`?" or nothing.
-pub fn did_you_mean<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<String> {
+pub fn did_you_mean<'a>(
+    word: &str,
+    candidates: impl IntoIterator<Item = &'a str>,
+) -> Option<String> {
     suggest(word, candidates).map(|s| format!("did you mean `{s}`?"))
 }
 
@@ -228,9 +287,18 @@ mod tests {
     #[test]
     fn suggestions_catch_typos_but_not_unrelated_words() {
         assert_eq!(suggest("blnd", CAPS.iter().map(|c| c.0)), Some("blend"));
-        assert_eq!(suggest("colour_table", CAPS.iter().map(|c| c.0)), Some("color_table"));
-        assert_eq!(suggest("one_minus_src_aplha", FACTORS.iter().map(|c| c.0)), Some("one_minus_src_alpha"));
-        assert_eq!(suggest("enabel", STATEMENTS.iter().copied()), Some("enable"));
+        assert_eq!(
+            suggest("colour_table", CAPS.iter().map(|c| c.0)),
+            Some("color_table")
+        );
+        assert_eq!(
+            suggest("one_minus_src_aplha", FACTORS.iter().map(|c| c.0)),
+            Some("one_minus_src_alpha")
+        );
+        assert_eq!(
+            suggest("enabel", STATEMENTS.iter().copied()),
+            Some("enable")
+        );
         assert_eq!(suggest("zzzzzz", STATEMENTS.iter().copied()), None);
     }
 

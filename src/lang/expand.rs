@@ -1,0 +1,3027 @@
+//! Expansion: walks the syntax tree in program order, unrolling loops, resolving `if`s,
+//! inlining blocks and splicing `use`d files, folding every compile-time value, checking
+//! names, kinds, arities and sizes, and emitting the VM's instruction list.
+
+use super::ast::{self, Arg, ArgKind, DefKind, ExprKind, Iter, Name, Stmt, StmtKind};
+use super::diag::{Diagnostic, Diagnostics, Error, Pos, Res, SourceFile, WithHelp};
+use super::names::{self, did_you_mean, help_for, list_words, lookup};
+use super::value::{Item, List, MAX_LIST_DEPTH, Val};
+use super::{
+    MAX_CALL_DEPTH, MAX_INCLUDE_DEPTH, MAX_LOOP_ITERATIONS, MAX_STEPS, MAX_VALUES, ParamValue,
+    instruction_limit,
+};
+use super::{lexer, parser, print::print_expr};
+use crate::precision::Limits;
+use crate::vm::expr::{BinOp, Coord, Expr, Func, NoEnv, Query};
+use crate::vm::instr::*;
+use std::collections::HashMap;
+use std::path::{Component, Path, PathBuf};
+use std::rc::Rc;
+use std::sync::Arc;
+
+/// What may follow `image NAME =`.
+const IMAGE_SOURCES: &[&str] = &["new", "load", "ramp_x", "ramp_y", "noise", "waves"];
+
+/// Expansion stops after this many errors.
+const MAX_ERRORS: usize = 30;
+/// Deepest nesting of blocks, loops, calls and includes together while expanding.
+const MAX_DYNAMIC_NESTING: u32 = 1000;
+
+/// What to compile.
+#[derive(Clone, Copy)]
+pub struct Job<'a> {
+    pub source: &'a str,
+    pub file: &'a Path,
+    pub overrides: &'a [(String, ParamValue)],
+    pub limits: Limits,
+}
+
+pub struct Outcome {
+    pub program: Program,
+    /// Declared params with their defaults, in declaration order.
+    pub params: Vec<(String, ParamValue)>,
+}
+
+pub type Reader<'r> = &'r mut dyn FnMut(&Path) -> std::io::Result<String>;
+
+/// Compiles one program. `read` reads `use`d files.
+pub fn run(job: Job, read: Reader) -> Result<Outcome, Diagnostics> {
+    let mut x = Expander::new(job, read);
+    let main = x.add_file(job.file, job.source.to_string());
+    x.include_stack.push(normalize(job.file));
+    if let Some(stmts) = x.parse_file(main) {
+        x.exec_block(&stmts, false);
+    }
+    if !x.abort {
+        x.check_overrides();
+    }
+    x.finish()
+}
+
+// ---- bookkeeping types ----------------------------------------------------------------------
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum BindKind {
+    Param,
+    Let,
+    LoopVar,
+    BlockParam,
+}
+
+impl BindKind {
+    fn noun(self) -> &'static str {
+        match self {
+            BindKind::Param => "a param",
+            BindKind::Let => "a `let` constant",
+            BindKind::LoopVar => "a loop variable",
+            BindKind::BlockParam => "a block parameter",
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Binding {
+    val: Val,
+    pos: Pos,
+    kind: BindKind,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum ResKind {
+    Image,
+    Table,
+    Kernel,
+    Separable,
+    Texture,
+}
+
+impl ResKind {
+    fn word(self) -> &'static str {
+        match self {
+            ResKind::Image => "image",
+            ResKind::Table => "table",
+            ResKind::Kernel => "kernel",
+            ResKind::Separable => "separable filter",
+            ResKind::Texture => "texture",
+        }
+    }
+    fn noun(self) -> String {
+        let w = self.word();
+        if w.starts_with(['a', 'e', 'i', 'o', 'u']) {
+            format!("an {w}")
+        } else {
+            format!("a {w}")
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Resource {
+    kind: ResKind,
+    pos: Pos,
+    /// Filter height, where known at compile time (CONVOLUTION_1D needs height 1).
+    height: Option<u64>,
+}
+
+struct BlockDef {
+    params: Vec<Name>,
+    body: ast::Block,
+    pos: Pos,
+}
+
+/// Which coordinate variables an expression body defines.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum BodyKind {
+    Table,
+    Kernel,
+    /// The row filter of a separable filter (tap offset `i`).
+    Row,
+    /// The column filter (tap offset `j`).
+    Column,
+    Texture(u8),
+}
+
+impl BodyKind {
+    fn coord(self, name: &str) -> Option<Coord> {
+        match (self, name) {
+            (BodyKind::Table, "x") => Some(Coord::X),
+            (BodyKind::Kernel | BodyKind::Row, "i") => Some(Coord::I),
+            (BodyKind::Kernel | BodyKind::Column, "j") => Some(Coord::J),
+            (BodyKind::Texture(_), "u") => Some(Coord::U),
+            (BodyKind::Texture(d), "v") if d >= 2 => Some(Coord::V),
+            (BodyKind::Texture(3), "w") => Some(Coord::W),
+            _ => None,
+        }
+    }
+    fn describe(self) -> &'static str {
+        match self {
+            BodyKind::Table => "a table body has `x`",
+            BodyKind::Kernel => "a kernel body has `i` and `j`",
+            BodyKind::Row => "a row filter has `i`",
+            BodyKind::Column => "a column filter has `j`",
+            BodyKind::Texture(1) => "a 1d texture body has `u`",
+            BodyKind::Texture(2) => "a 2d texture body has `u` and `v`",
+            BodyKind::Texture(_) => "a 3d texture body has `u`, `v` and `w`",
+        }
+    }
+}
+
+/// The coordinate names and where each one is defined.
+const COORD_HOMES: &[(&str, &str)] = &[
+    (
+        "x",
+        "the table coordinate, defined only inside a table body `{ … }`",
+    ),
+    (
+        "i",
+        "a kernel tap offset, defined only inside a kernel body `{ … }`",
+    ),
+    (
+        "j",
+        "a kernel tap offset, defined only inside a kernel body `{ … }`",
+    ),
+    (
+        "u",
+        "a texture coordinate, defined only inside a texture body `{ … }`",
+    ),
+    (
+        "v",
+        "a texture coordinate, defined only inside a 2d or 3d texture body",
+    ),
+    (
+        "w",
+        "a texture coordinate, defined only inside a 3d texture body",
+    ),
+];
+
+/// How an expression is evaluated.
+#[derive(Clone, Copy, Default)]
+struct Ctx {
+    /// Inside a table/kernel/texture body: coordinates are variables.
+    body: Option<BodyKind>,
+    /// An undefined bare name is a name value rather than an error (block arguments and list
+    /// items may name images that a block defines or that are chosen in a loop).
+    names_ok: bool,
+}
+
+impl Ctx {
+    fn names(self) -> Ctx {
+        Ctx {
+            names_ok: true,
+            ..self
+        }
+    }
+    fn strict(self) -> Ctx {
+        Ctx {
+            names_ok: false,
+            ..self
+        }
+    }
+    fn body(kind: BodyKind) -> Ctx {
+        Ctx {
+            body: Some(kind),
+            names_ok: false,
+        }
+    }
+}
+
+// ---- the expander ---------------------------------------------------------------------------
+
+struct Expander<'r> {
+    files: Vec<SourceFile>,
+    /// Parsed `use`d files by normalised path.
+    parsed: HashMap<PathBuf, ast::Block>,
+    read: Reader<'r>,
+    limits: Limits,
+    overrides: Vec<(String, ParamValue, bool)>,
+
+    out: Vec<Located>,
+    errors: Vec<Error>,
+    abort: bool,
+
+    globals: HashMap<String, Binding>,
+    /// Scopes of the blocks being expanded, innermost last; a block call starts a fresh stack.
+    locals: Vec<HashMap<String, Binding>>,
+    params: Vec<(String, ParamValue)>,
+    resources: HashMap<String, Resource>,
+    registers: HashMap<String, Pos>,
+    blocks: HashMap<String, Rc<BlockDef>>,
+
+    stage: Option<Arc<str>>,
+    include_stack: Vec<PathBuf>,
+    /// Active block calls: name and call site (for "called from" notes).
+    calls: Vec<(String, Pos)>,
+    /// Active loops and calls, outermost first (a runaway is reported at the outermost).
+    frames: Vec<Pos>,
+    nesting: u32,
+    steps: u64,
+    values: u64,
+    target_set: bool,
+    /// Inside the `{ }` of a `waves` image: where `wave` statements go.
+    waves: Option<Vec<Wave>>,
+}
+
+/// A cursor over a statement's arguments.
+struct Args<'a> {
+    list: &'a [Arg],
+    i: usize,
+    /// The statement keyword, for "missing argument" errors.
+    at: Pos,
+    what: &'static str,
+}
+
+impl<'a> Args<'a> {
+    fn new(list: &'a [Arg], at: Pos, what: &'static str) -> Args<'a> {
+        Args {
+            list,
+            i: 0,
+            at,
+            what,
+        }
+    }
+    fn peek(&self) -> Option<&'a Arg> {
+        self.list.get(self.i)
+    }
+    fn next(&mut self) -> Option<&'a Arg> {
+        let a = self.list.get(self.i);
+        self.i += usize::from(a.is_some());
+        a
+    }
+    fn remaining(&self) -> usize {
+        self.list.len() - self.i
+    }
+    /// The next argument if it is a bare word.
+    fn peek_word(&self) -> Option<(&'a str, Pos)> {
+        match &self.peek()?.kind {
+            ArgKind::Expr(ast::Expr {
+                kind: ExprKind::Ident(w),
+                pos,
+            }) => Some((w.as_str(), *pos)),
+            _ => None,
+        }
+    }
+    fn take_word(&mut self, word: &str) -> bool {
+        let yes = self.peek_word().is_some_and(|(w, _)| w == word);
+        self.i += usize::from(yes);
+        yes
+    }
+    fn missing(&self, what: &str) -> Box<Error> {
+        let at = self
+            .list
+            .get(self.i.wrapping_sub(1))
+            .map_or(self.at, |a| a.pos);
+        Error::new(at, format!("`{}` is missing {what}", self.what)).with_help(format!(
+            "see the `{}` statement in docs/language.md",
+            self.what
+        ))
+    }
+    fn end(&self) -> Res<()> {
+        match self.peek() {
+            None => Ok(()),
+            Some(a) => Err(Error::new(
+                a.pos,
+                format!(
+                    "unexpected {} after the arguments of `{}`",
+                    describe_arg(a),
+                    self.what
+                ),
+            )
+            .with_help("see docs/language.md for this statement's form")),
+        }
+    }
+}
+
+fn describe_arg(a: &Arg) -> String {
+    match &a.kind {
+        ArgKind::Expr(ast::Expr {
+            kind: ExprKind::Ident(w),
+            ..
+        }) => format!("`{w}`"),
+        ArgKind::Expr(_) => "value".into(),
+        ArgKind::Str(s) => format!("string \"{s}\""),
+        ArgKind::Body(_) | ArgKind::Block(_) => "`{ … }`".into(),
+    }
+}
+
+/// Removes `.` and `a/..` from a path without touching the file system (files may be virtual).
+fn normalize(p: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir
+                if matches!(out.components().next_back(), Some(Component::Normal(_))) =>
+            {
+                out.pop();
+            }
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+fn is_whole(v: f64) -> bool {
+    v.is_finite() && v.fract() == 0.0 && v.abs() <= 9.0e15
+}
+
+impl<'r> Expander<'r> {
+    fn new(job: Job, read: Reader<'r>) -> Expander<'r> {
+        Expander {
+            files: Vec::new(),
+            parsed: HashMap::new(),
+            read,
+            limits: job.limits,
+            overrides: job
+                .overrides
+                .iter()
+                .map(|(n, v)| (n.clone(), v.clone(), false))
+                .collect(),
+            out: Vec::new(),
+            errors: Vec::new(),
+            abort: false,
+            globals: HashMap::new(),
+            locals: Vec::new(),
+            params: Vec::new(),
+            resources: HashMap::new(),
+            registers: HashMap::new(),
+            blocks: HashMap::new(),
+            stage: None,
+            include_stack: Vec::new(),
+            calls: Vec::new(),
+            frames: Vec::new(),
+            nesting: 0,
+            steps: 0,
+            values: 0,
+            target_set: false,
+            waves: None,
+        }
+    }
+
+    fn add_file(&mut self, path: &Path, text: String) -> u32 {
+        self.files.push(SourceFile::new(path, text));
+        (self.files.len() - 1) as u32
+    }
+
+    /// Lexes and parses a file; on syntax errors records them, stops expansion and gives None.
+    fn parse_file(&mut self, file: u32) -> Option<ast::Block> {
+        let (toks, mut errs) = lexer::lex(&self.files[file as usize].text, file);
+        let (stmts, parse_errs) = parser::parse(&toks);
+        errs.extend(parse_errs.into_iter().filter(|e| !e.silent));
+        if errs.is_empty() {
+            return Some(Rc::new(stmts));
+        }
+        errs.sort_by_key(|e| e.pos);
+        for e in errs {
+            self.record(e);
+        }
+        self.abort = true;
+        None
+    }
+
+    fn record(&mut self, mut e: Error) {
+        if e.silent
+            || self
+                .errors
+                .iter()
+                .any(|old| old.pos == e.pos && old.msg == e.msg)
+        {
+            return;
+        }
+        if let Some((name, at)) = self.calls.last() {
+            let note = format!("in block `{name}` called at {}", self.place(*at));
+            e.help = Some(match e.help.take() {
+                Some(h) => format!("{h} ({note})"),
+                None => note,
+            });
+        }
+        self.errors.push(e);
+        if self.errors.len() >= MAX_ERRORS {
+            self.abort = true;
+        }
+    }
+
+    /// `file:line:col` for messages.
+    fn place(&self, p: Pos) -> String {
+        let file = self.files.get(p.file as usize).map_or("?", |f| &*f.name);
+        format!("{file}:{}:{}", p.line, p.col)
+    }
+
+    fn finish(self) -> Result<Outcome, Diagnostics> {
+        if self.errors.is_empty() {
+            return Ok(Outcome {
+                program: Program { instrs: self.out },
+                params: self.params,
+            });
+        }
+        Err(Diagnostics(
+            self.errors
+                .iter()
+                .map(|e| Diagnostic::from_error(e, &self.files))
+                .collect(),
+        ))
+    }
+
+    fn check_overrides(&mut self) {
+        let declared: Vec<&str> = self.params.iter().map(|p| p.0.as_str()).collect();
+        let mut errs = Vec::new();
+        for (name, _, used) in &self.overrides {
+            if *used {
+                continue;
+            }
+            let help = if declared.is_empty() {
+                "the program declares no params".to_string()
+            } else {
+                let mut h = format!(
+                    "the declared params are {}",
+                    list_words(declared.iter().copied())
+                );
+                if let Some(s) = names::suggest(name, declared.iter().copied()) {
+                    h = format!("did you mean `{s}`? {h}");
+                }
+                h
+            };
+            errs.push(
+                Error::new(
+                    Pos {
+                        file: 0,
+                        line: 1,
+                        col: 1,
+                    },
+                    format!("`--set {name}`: the program has no param `{name}`"),
+                )
+                .with_help(help),
+            );
+        }
+        // Command-line mistakes come first: they are the likeliest cause of anything else.
+        for (k, e) in errs.into_iter().enumerate() {
+            self.errors.insert(k, *e);
+        }
+    }
+
+    fn runaway(&mut self, at: Pos, msg: String, help: &str) -> Box<Error> {
+        self.abort = true;
+        let at = self.frames.first().copied().unwrap_or(at);
+        Error::new(at, format!("runaway loop: {msg}")).with_help(help.to_string())
+    }
+
+    fn emit(&mut self, instr: Instr, pos: Pos) -> Res<()> {
+        if self.waves.is_some() {
+            return Err(Error::new(pos, "only `wave` statements (and `for`, `if`, `let`, `call`) may appear in a waves body")
+                .with_help("move this statement after the image definition"));
+        }
+        let limit = instruction_limit();
+        if self.out.len() >= limit {
+            return Err(self.runaway(
+                pos,
+                format!("the program expands to more than {limit} instructions"),
+                "reduce the loop bounds (or the params they depend on)",
+            ));
+        }
+        // Grow geometrically but never past the limit, so a runaway stops at the limit's memory.
+        if self.out.len() == self.out.capacity() {
+            let extra = self.out.capacity().max(256).min(limit - self.out.len());
+            self.out.reserve_exact(extra);
+        }
+        let span = Span {
+            file: self.files[pos.file as usize].name.clone(),
+            line: pos.line,
+            col: pos.col,
+        };
+        self.out.push(Located {
+            instr,
+            span,
+            stage: self.stage.clone(),
+        });
+        Ok(())
+    }
+
+    /// Accounts for `n` table/kernel/texture/wave values before they are built.
+    fn spend(&mut self, n: u64, pos: Pos) -> Res<()> {
+        self.values = self.values.saturating_add(n);
+        if self.values > MAX_VALUES {
+            return Err(self.runaway(
+                pos,
+                format!("the program's tables, kernels and textures hold more than {MAX_VALUES} values in total"),
+                "define large resources once, outside loops",
+            ));
+        }
+        Ok(())
+    }
+
+    // ---- scopes -------------------------------------------------------------------------------
+
+    fn lookup(&self, name: &str) -> Option<&Binding> {
+        self.locals
+            .iter()
+            .rev()
+            .find_map(|s| s.get(name))
+            .or_else(|| self.globals.get(name))
+    }
+
+    fn check_new_name(&self, name: &Name, what: &str) -> Res<()> {
+        if names::RESERVED.contains(&name.text.as_str()) {
+            return Err(Error::new(
+                name.pos,
+                format!("`{}` is a reserved word and cannot name {what}", name.text),
+            )
+            .with_help(format!(
+                "the reserved words are {}; choose another name",
+                names::RESERVED.join(", ")
+            )));
+        }
+        Ok(())
+    }
+
+    /// Binds a compile-time name in the innermost scope (globals at the top level).
+    fn bind(&mut self, name: &Name, val: Val, kind: BindKind) -> Res<()> {
+        self.check_new_name(name, "a value")?;
+        if let Some(at) = self.registers.get(&name.text) {
+            return Err(Error::new(
+                name.pos,
+                format!(
+                    "`{}` is already a run-time register (set at {})",
+                    name.text,
+                    self.place(*at)
+                ),
+            )
+            .with_help("choose another name"));
+        }
+        if let Some(r) = self.resources.get(&name.text)
+            && !matches!(kind, BindKind::LoopVar | BindKind::BlockParam)
+        {
+            return Err(Error::new(
+                name.pos,
+                format!(
+                    "`{}` is already {} (defined at {})",
+                    name.text,
+                    r.kind.noun(),
+                    self.place(r.pos)
+                ),
+            )
+            .with_help("choose another name"));
+        }
+        let to_globals = self.locals.is_empty() || kind == BindKind::Param;
+        let scope = if to_globals {
+            &mut self.globals
+        } else {
+            self.locals.last_mut().expect("a scope")
+        };
+        if let Some(old) = scope.get(&name.text) {
+            let (kind_old, pos_old) = (old.kind, old.pos);
+            return Err(Error::new(
+                name.pos,
+                format!(
+                    "`{}` is already defined here as {} (at {})",
+                    name.text,
+                    kind_old.noun(),
+                    self.place(pos_old)
+                ),
+            )
+            .with_help("use another name; a value cannot be changed once defined"));
+        }
+        scope.insert(
+            name.text.clone(),
+            Binding {
+                val,
+                pos: name.pos,
+                kind,
+            },
+        );
+        Ok(())
+    }
+
+    /// The name a definition, `set` or `read … into` writes: a block parameter bound to a name
+    /// stands for that name.
+    fn target_name(&self, name: &Name, what: &str) -> Res<String> {
+        match self.lookup(&name.text) {
+            Some(Binding {
+                val: Val::Name(n), ..
+            }) => Ok(n.to_string()),
+            Some(b) => Err(Error::new(
+                name.pos,
+                format!(
+                    "`{}` is already {} ({}), so it cannot name {what}",
+                    name.text,
+                    b.kind.noun(),
+                    b.val.describe()
+                ),
+            )
+            .with_help(format!(
+                "choose another name (defined at {})",
+                self.place(b.pos)
+            ))),
+            None => {
+                self.check_new_name(name, what)?;
+                Ok(name.text.clone())
+            }
+        }
+    }
+
+    /// Checks that `name` may be (re)defined as a resource of `kind`.
+    fn check_definable(&self, name: &str, pos: Pos, kind: ResKind) -> Res<()> {
+        if let Some(r) = self.resources.get(name)
+            && r.kind != kind
+        {
+            return Err(Error::new(
+                pos,
+                format!(
+                    "`{name}` is already {} (defined at {})",
+                    r.kind.noun(),
+                    self.place(r.pos)
+                ),
+            )
+            .with_help(format!("use another name for the {}", kind.word())));
+        }
+        if let Some(at) = self.registers.get(name) {
+            return Err(Error::new(
+                pos,
+                format!(
+                    "`{name}` is already a run-time register (set at {})",
+                    self.place(*at)
+                ),
+            )
+            .with_help(format!("use another name for the {}", kind.word())));
+        }
+        Ok(())
+    }
+
+    fn declare(&mut self, name: &str, pos: Pos, kind: ResKind, height: Option<u64>) {
+        match self.resources.get_mut(name) {
+            Some(r) if r.kind == kind => r.height = height,
+            Some(_) => {}
+            None => {
+                self.resources
+                    .insert(name.to_string(), Resource { kind, pos, height });
+            }
+        }
+    }
+
+    /// Looks up a resource that a statement uses, checking its kind.
+    fn expect_kind(&self, name: &str, pos: Pos, kind: ResKind) -> Res<&Resource> {
+        match self.resources.get(name) {
+            Some(r) if r.kind == kind => Ok(r),
+            Some(r) => Err(Error::new(
+                pos,
+                format!("`{name}` is {}, not {}", r.kind.noun(), kind.noun()),
+            )
+            .with_help(format!("`{name}` was defined at {}", self.place(r.pos)))),
+            None => {
+                let mut same: Vec<&str> = self
+                    .resources
+                    .iter()
+                    .filter(|(_, r)| r.kind == kind)
+                    .map(|(n, _)| n.as_str())
+                    .collect();
+                same.sort_unstable();
+                let help = if let Some(s) = names::suggest(name, same.iter().copied()) {
+                    format!("did you mean `{s}`?")
+                } else if same.is_empty() {
+                    format!(
+                        "no {} is defined before this line; define it first",
+                        kind.word()
+                    )
+                } else if same.len() <= 8 {
+                    format!(
+                        "the {}s defined so far are {}",
+                        kind.word(),
+                        list_words(same.iter().copied())
+                    )
+                } else {
+                    format!("define the {} before this line", kind.word())
+                };
+                Err(Error::new(pos, format!("unknown {} `{name}`", kind.word())).with_help(help))
+            }
+        }
+    }
+
+    fn need_target(&self, pos: Pos, what: &str) -> Res<()> {
+        if self.target_set {
+            return Ok(());
+        }
+        Err(Error::new(
+            pos,
+            format!("`{what}` needs a framebuffer, and no `target` has been set"),
+        )
+        .with_help("select the framebuffer first: `target NAME`"))
+    }
+
+    // ---- statements -----------------------------------------------------------------------------
+
+    fn exec_block(&mut self, stmts: &[Stmt], new_scope: bool) {
+        if new_scope {
+            self.locals.push(HashMap::new());
+        }
+        for s in stmts {
+            if self.abort {
+                break;
+            }
+            if let Err(e) = self.exec_stmt(s) {
+                self.record(*e);
+            }
+        }
+        if new_scope {
+            self.locals.pop();
+        }
+    }
+
+    /// Runs a nested block in its own scope, guarding the nesting depth.
+    fn nested(&mut self, body: &[Stmt], at: Pos) -> Res<()> {
+        self.enter(at)?;
+        self.exec_block(body, true);
+        self.nesting -= 1;
+        Ok(())
+    }
+
+    fn enter(&mut self, at: Pos) -> Res<()> {
+        if self.nesting >= MAX_DYNAMIC_NESTING {
+            self.abort = true;
+            return Err(Error::new(
+                at,
+                format!(
+                    "blocks, loops, calls and includes nested more than {MAX_DYNAMIC_NESTING} deep"
+                ),
+            )
+            .with_help("flatten the program's structure"));
+        }
+        self.nesting += 1;
+        Ok(())
+    }
+
+    fn step(&mut self, at: Pos) -> Res<()> {
+        self.steps += 1;
+        if self.steps > MAX_STEPS {
+            return Err(self.runaway(
+                at,
+                format!("expansion takes more than {MAX_STEPS} steps"),
+                "reduce the loop bounds or the depth of recursive block calls",
+            ));
+        }
+        Ok(())
+    }
+
+    fn exec_stmt(&mut self, s: &Stmt) -> Res<()> {
+        self.step(s.pos)?;
+        match &s.kind {
+            StmtKind::Param { name, value } => self.param(name, value),
+            StmtKind::Let { name, value } => {
+                let v = self.eval(value, Ctx::default())?;
+                if let Val::Dyn(_) = v {
+                    return Err(Error::new(value.pos, format!("`let {}` needs a value known at compile time, but this is only known when the program runs", name.text))
+                        .with_help(format!("use `set {} = …` to keep a run-time value in a register", name.text)));
+                }
+                self.bind(name, v, BindKind::Let)
+            }
+            StmtKind::Set { name, value } => {
+                let v = self.eval(value, Ctx::default())?;
+                let value = self.numeric(&v, value.pos, "a register")?;
+                let reg = self.target_name(name, "a register")?;
+                if COORD_HOMES.iter().any(|(c, _)| *c == reg) {
+                    return Err(Error::new(
+                        name.pos,
+                        format!("a register cannot be called `{reg}`: that is a body coordinate"),
+                    )
+                    .with_help("choose another name"));
+                }
+                if let Some(r) = self.resources.get(&reg) {
+                    return Err(Error::new(
+                        name.pos,
+                        format!(
+                            "`{reg}` is already {} (defined at {})",
+                            r.kind.noun(),
+                            self.place(r.pos)
+                        ),
+                    )
+                    .with_help(
+                        "registers and resources share one namespace; choose another name",
+                    ));
+                }
+                self.registers.entry(reg.clone()).or_insert(name.pos);
+                self.emit(Instr::Let { name: reg, value }, s.pos)
+            }
+            StmtKind::Report { name, value } => {
+                let v = self.eval(value, Ctx::default())?;
+                let value = self.numeric(&v, value.pos, "a report")?;
+                let label = match self.lookup(&name.text) {
+                    Some(Binding {
+                        val: Val::Name(n), ..
+                    }) => n.to_string(),
+                    _ => name.text.clone(),
+                };
+                self.emit(Instr::Report { name: label, value }, s.pos)
+            }
+            StmtKind::Define { kind, name, args } => self.define(*kind, name, args, s.pos),
+            StmtKind::Command { keyword, args } => self.command(keyword, args, s.pos),
+            StmtKind::For {
+                var,
+                iter,
+                iter_pos,
+                body,
+            } => self.for_loop(var, iter, *iter_pos, body, s.pos),
+            StmtKind::If { arms, otherwise } => {
+                for (cond, body) in arms {
+                    if self.condition(cond, "if")? {
+                        return self.nested(body, s.pos);
+                    }
+                }
+                match otherwise {
+                    Some(body) => self.nested(body, s.pos),
+                    None => Ok(()),
+                }
+            }
+            StmtKind::Stage { label, body } => {
+                let saved = self.stage.replace(Arc::from(label.as_str()));
+                let r = self.nested(body, s.pos);
+                self.stage = saved;
+                r
+            }
+            StmtKind::BlockDef { name, params, body } => {
+                if let Some(old) = self.blocks.get(&name.text) {
+                    return Err(Error::new(
+                        name.pos,
+                        format!(
+                            "block `{}` is already defined (at {})",
+                            name.text,
+                            self.place(old.pos)
+                        ),
+                    )
+                    .with_help(
+                        "rename one of them (a file `use`d twice defines its blocks twice)",
+                    ));
+                }
+                for (k, p) in params.iter().enumerate() {
+                    self.check_new_name(p, "a block parameter")?;
+                    if params[..k].iter().any(|q| q.text == p.text) {
+                        return Err(Error::new(
+                            p.pos,
+                            format!("block parameter `{}` is listed twice", p.text),
+                        )
+                        .with_help("give each parameter its own name"));
+                    }
+                }
+                self.blocks.insert(
+                    name.text.clone(),
+                    Rc::new(BlockDef {
+                        params: params.clone(),
+                        body: body.clone(),
+                        pos: name.pos,
+                    }),
+                );
+                Ok(())
+            }
+            StmtKind::Call { name, args } => self.call(name, args, s.pos),
+            StmtKind::Use { path } => self.include(path, s.pos),
+            StmtKind::Assert { cond, message } => {
+                if self.condition(cond, "assert")? {
+                    return Ok(());
+                }
+                let msg = message.clone().unwrap_or_else(|| "assertion failed".into());
+                Err(Error::new(cond.pos, msg)
+                    .with_help("this `assert` is false for the current params"))
+            }
+        }
+    }
+
+    fn param(&mut self, name: &Name, value: &ast::Expr) -> Res<()> {
+        let default = self.eval(value, Ctx::default())?;
+        let pv = to_param_value(&default, value.pos)?;
+        let mut val = default;
+        let mut mismatch = None;
+        if let Some(ov) = self.overrides.iter_mut().find(|o| o.0 == name.text) {
+            ov.2 = true;
+            let kind = |p: &ParamValue| {
+                if matches!(p, ParamValue::Num(_)) {
+                    "a number"
+                } else {
+                    "a list"
+                }
+            };
+            if kind(&pv) == kind(&ov.1) {
+                val = from_param_value(&ov.1, name.pos, 0)?;
+            } else {
+                mismatch = Some(
+                    Error::new(
+                        name.pos,
+                        format!(
+                            "`--set {}` gives {}, but the param is {} (default `{pv}`)",
+                            name.text,
+                            kind(&ov.1),
+                            kind(&pv)
+                        ),
+                    )
+                    .with_help(format!("pass {} like the default", kind(&pv))),
+                );
+            }
+        }
+        self.bind(name, val, BindKind::Param)?;
+        self.params.push((name.text.clone(), pv));
+        mismatch.map_or(Ok(()), Err)
+    }
+
+    fn for_loop(
+        &mut self,
+        var: &Name,
+        iter: &Iter,
+        iter_pos: Pos,
+        body: &ast::Block,
+        at: Pos,
+    ) -> Res<()> {
+        let values: Vec<Val> = match iter {
+            Iter::Range {
+                lo,
+                hi,
+                inclusive,
+                step,
+            } => {
+                let a = i128::from(self.const_int(lo, "a loop bound")?);
+                let b = i128::from(self.const_int(hi, "a loop bound")?);
+                let s = match step {
+                    Some(e) => i128::from(self.const_int(e, "a loop step")?),
+                    None => 1,
+                };
+                if s == 0 {
+                    let pos = step.as_ref().map_or(iter_pos, |e| e.pos);
+                    return Err(Error::new(pos, "a loop step cannot be 0").with_help(
+                        "use a positive step to count up, a negative one to count down",
+                    ));
+                }
+                // The last value the loop may take, then how many steps reach it.
+                let last = if *inclusive { b } else { b - s.signum() };
+                let n = if (last - a) * s.signum() < 0 {
+                    0
+                } else {
+                    (last - a) / s + 1
+                };
+                if n > i128::from(MAX_LOOP_ITERATIONS) {
+                    self.abort = true;
+                    return Err(Error::new(iter_pos, format!("runaway loop: {n} iterations, more than the limit of {MAX_LOOP_ITERATIONS}"))
+                        .with_help("a loop may run at most 100000 times; reduce its bounds"));
+                }
+                (0..n).map(|k| Val::Num((a + k * s) as f64)).collect()
+            }
+            Iter::List(e) => match self.eval(e, Ctx::default().names())? {
+                Val::List(l) => {
+                    if l.items.len() as u64 > MAX_LOOP_ITERATIONS {
+                        self.abort = true;
+                        return Err(Error::new(iter_pos, format!("runaway loop: {} iterations, more than the limit of {MAX_LOOP_ITERATIONS}", l.items.len()))
+                            .with_help("a loop may run at most 100000 times"));
+                    }
+                    l.items.iter().map(|it| it.val.clone()).collect()
+                }
+                other => {
+                    return Err(Error::new(
+                        e.pos,
+                        format!(
+                            "`for` needs a range `a..b` or a list, found {}",
+                            other.describe()
+                        ),
+                    )
+                    .with_help("write `for k in 0..n { … }` or `for w in waves { … }`"));
+                }
+            },
+        };
+        self.enter(at)?;
+        self.frames.push(at);
+        let mut result = Ok(());
+        for v in values {
+            if self.abort {
+                break;
+            }
+            if let Err(e) = self.step(at) {
+                result = Err(e);
+                break;
+            }
+            self.locals.push(HashMap::new());
+            match self.bind(var, v, BindKind::LoopVar) {
+                Ok(()) => self.exec_block(body, false),
+                Err(e) => {
+                    result = Err(e);
+                    self.locals.pop();
+                    break;
+                }
+            }
+            self.locals.pop();
+        }
+        self.frames.pop();
+        self.nesting -= 1;
+        result
+    }
+
+    fn condition(&mut self, cond: &ast::Expr, what: &str) -> Res<bool> {
+        match self.eval(cond, Ctx::default())? {
+            Val::Num(v) => Ok(v != 0.0),
+            Val::Dyn(_) => Err(Error::new(cond.pos, format!("the condition of `{what}` must be known at compile time, but it depends on a run-time value"))
+                .with_help(if what == "if" {
+                    "an `if` chooses statements while the program is expanded; for a run-time choice of value use select(cond, a, b)"
+                } else {
+                    "`assert` checks params and constants while the program is expanded; it cannot test run-time values"
+                })),
+            other => Err(Error::new(cond.pos, format!("the condition of `{what}` must be a number, found {}", other.describe()))
+                .with_help("a condition is a number (0 is false) such as `n > 2 and fresnel`")),
+        }
+    }
+
+    fn call(&mut self, name: &Name, args: &[ast::Expr], at: Pos) -> Res<()> {
+        let Some(def) = self.blocks.get(&name.text).cloned() else {
+            let help = did_you_mean(&name.text, self.blocks.keys().map(String::as_str))
+                .unwrap_or_else(|| "define it with `block NAME(…) { … }` before calling it".into());
+            return Err(
+                Error::new(name.pos, format!("unknown block `{}`", name.text)).with_help(help),
+            );
+        };
+        if args.len() != def.params.len() {
+            let list: Vec<&str> = def.params.iter().map(|p| p.text.as_str()).collect();
+            return Err(Error::new(
+                name.pos,
+                format!(
+                    "block `{}` takes {} argument{} ({}), got {}",
+                    name.text,
+                    list.len(),
+                    if list.len() == 1 { "" } else { "s" },
+                    list.join(", "),
+                    args.len()
+                ),
+            )
+            .with_help(format!("defined at {}", self.place(def.pos))));
+        }
+        if self.calls.len() >= MAX_CALL_DEPTH {
+            return Err(Error::new(
+                at,
+                format!("block calls nested more than {MAX_CALL_DEPTH} deep"),
+            )
+            .with_help("a block that calls itself needs an `if` that ends the recursion"));
+        }
+        let mut scope = HashMap::new();
+        for (p, a) in def.params.iter().zip(args) {
+            let val = self.eval(a, Ctx::default().names())?;
+            scope.insert(
+                p.text.clone(),
+                Binding {
+                    val,
+                    pos: p.pos,
+                    kind: BindKind::BlockParam,
+                },
+            );
+        }
+        self.enter(at)?;
+        let saved = std::mem::replace(&mut self.locals, vec![scope]);
+        self.calls.push((name.text.clone(), at));
+        self.frames.push(at);
+        self.exec_block(&def.body, false);
+        self.frames.pop();
+        self.calls.pop();
+        self.locals = saved;
+        self.nesting -= 1;
+        Ok(())
+    }
+
+    fn include(&mut self, path: &str, at: Pos) -> Res<()> {
+        if self.include_stack.len() > MAX_INCLUDE_DEPTH {
+            return Err(Error::new(
+                at,
+                format!("`use` nested more than {MAX_INCLUDE_DEPTH} files deep"),
+            )
+            .with_help("flatten the chain of included files"));
+        }
+        let including = &self.files[at.file as usize];
+        let written = Path::new(path);
+        let resolved = normalize(
+            &including
+                .path
+                .parent()
+                .unwrap_or(Path::new(""))
+                .join(written),
+        );
+        if let Some(k) = self.include_stack.iter().position(|p| *p == resolved) {
+            let chain: Vec<String> = self.include_stack[k..]
+                .iter()
+                .chain([&resolved])
+                .map(|p| p.display().to_string())
+                .collect();
+            return Err(
+                Error::new(at, format!("include cycle: {}", chain.join(" → ")))
+                    .with_help("a file cannot `use` itself, directly or through other files"),
+            );
+        }
+        let stmts = match self.parsed.get(&resolved) {
+            Some(stmts) => stmts.clone(),
+            None => {
+                let text = (self.read)(&resolved).map_err(|e| {
+                    Error::new(at, format!("cannot read `{}`: {e}", resolved.display()))
+                        .with_help("`use` paths are relative to the file that contains the `use`")
+                })?;
+                let file = self.add_file(&resolved, text);
+                let Some(stmts) = self.parse_file(file) else {
+                    return Ok(());
+                };
+                self.parsed.insert(resolved.clone(), stmts.clone());
+                stmts
+            }
+        };
+        self.enter(at)?;
+        self.include_stack.push(resolved);
+        self.exec_block(&stmts, false);
+        self.include_stack.pop();
+        self.nesting -= 1;
+        Ok(())
+    }
+
+    // ---- definitions -----------------------------------------------------------------------
+
+    fn define(&mut self, kind: DefKind, name: &Name, args: &[Arg], at: Pos) -> Res<()> {
+        let rkind = match kind {
+            DefKind::Image => ResKind::Image,
+            DefKind::Table => ResKind::Table,
+            DefKind::Kernel => ResKind::Kernel,
+            DefKind::Separable => ResKind::Separable,
+            DefKind::Texture => ResKind::Texture,
+        };
+        let what = rkind.noun();
+        let rname = self.target_name(name, &what)?;
+        self.check_definable(&rname, name.pos, rkind)?;
+        let result = match kind {
+            DefKind::Image => self.image(&rname, args, at),
+            DefKind::Table => self.table(&rname, args, at),
+            DefKind::Kernel => self.kernel(&rname, args, at),
+            DefKind::Separable => self.separable(&rname, args, at),
+            DefKind::Texture => self.texture(&rname, args, at),
+        };
+        // Defined even when its definition is broken, so later uses do not add errors.
+        match result {
+            Ok((instr, height)) => {
+                self.emit(instr, at)?;
+                self.declare(&rname, name.pos, rkind, height);
+                Ok(())
+            }
+            Err(e) => {
+                self.declare(&rname, name.pos, rkind, None);
+                Err(e)
+            }
+        }
+    }
+
+    fn image(&mut self, name: &str, args: &[Arg], at: Pos) -> Res<(Instr, Option<u64>)> {
+        let mut a = Args::new(args, at, "image");
+        let (src, src_pos) = self.word(
+            &mut a,
+            "an image source (new, load, ramp_x, ramp_y, noise or waves)",
+        )?;
+        let name = name.to_string();
+        let instr = match src {
+            "new" => {
+                let (width, height) = self.image_size(&mut a, "image")?;
+                let color = if a.take_word("color") {
+                    self.vec4(&mut a, "a fill colour")?
+                } else {
+                    zero4()
+                };
+                a.end()?;
+                Instr::Image {
+                    name,
+                    width,
+                    height,
+                    source: ImageSource::Constant(color),
+                }
+            }
+            "ramp_x" | "ramp_y" => {
+                let (width, height) = self.image_size(&mut a, "image")?;
+                a.end()?;
+                let source = if src == "ramp_x" {
+                    ImageSource::RampX
+                } else {
+                    ImageSource::RampY
+                };
+                Instr::Image {
+                    name,
+                    width,
+                    height,
+                    source,
+                }
+            }
+            "noise" => {
+                let (width, height) = self.image_size(&mut a, "image")?;
+                let seed = if a.take_word("seed") {
+                    let (v, pos) = self.const_num(&mut a, "a seed")?;
+                    if !is_whole(v) || v < 0.0 {
+                        return Err(Error::new(
+                            pos,
+                            format!("a noise seed is a whole number ≥ 0, got {v}"),
+                        )
+                        .with_help("write e.g. `seed 7`"));
+                    }
+                    v as u64
+                } else {
+                    0
+                };
+                a.end()?;
+                Instr::Image {
+                    name,
+                    width,
+                    height,
+                    source: ImageSource::Noise { seed },
+                }
+            }
+            "waves" => {
+                let (width, height) = self.image_size(&mut a, "image")?;
+                let mut opts: [Option<Expr>; 4] = Default::default();
+                const KEYS: [&str; 4] = ["extent", "time", "scale", "offset"];
+                while let Some((w, pos)) = a.peek_word() {
+                    let Some(k) = KEYS.iter().position(|key| *key == w) else {
+                        return Err(Error::new(pos, format!("unknown waves option `{w}`"))
+                            .with_help(did_you_mean(w, KEYS).unwrap_or_else(|| {
+                                "the options are extent, time, scale and offset".into()
+                            })));
+                    };
+                    a.next();
+                    if opts[k].is_some() {
+                        return Err(Error::new(pos, format!("`{w}` is given twice"))
+                            .with_help("give each option once"));
+                    }
+                    opts[k] = Some(self.num_arg(&mut a, KEYS[k])?.0);
+                }
+                let Some(Arg {
+                    kind: ArgKind::Block(body),
+                    ..
+                }) = a.next()
+                else {
+                    return Err(a.missing("its wave list `{ wave A M N PHASE … }`"));
+                };
+                a.end()?;
+                let waves = self.wave_list(body, at)?;
+                let [extent, time, scale, offset] = opts;
+                Instr::Image {
+                    name,
+                    width,
+                    height,
+                    source: ImageSource::Waves {
+                        extent: extent.unwrap_or(Expr::Lit(1.0)),
+                        time: time.unwrap_or(Expr::Lit(0.0)),
+                        scale: scale.unwrap_or(Expr::Lit(1.0)),
+                        offset: offset.unwrap_or(Expr::Lit(0.5)),
+                        waves,
+                    },
+                }
+            }
+            "load" => {
+                let (path, _) = self.string(&mut a, "a file name in quotes")?;
+                a.end()?;
+                // The size comes from the file; 0 × 0 says so.
+                Instr::Image {
+                    name,
+                    width: Expr::Lit(0.0),
+                    height: Expr::Lit(0.0),
+                    source: ImageSource::Load(PathBuf::from(path)),
+                }
+            }
+            other => {
+                return Err(
+                    Error::new(src_pos, format!("unknown image source `{other}`")).with_help(
+                        did_you_mean(other, IMAGE_SOURCES.iter().copied()).unwrap_or_else(|| {
+                            format!(
+                                "the sources are {}",
+                                list_words(IMAGE_SOURCES.iter().copied())
+                            )
+                        }),
+                    ),
+                );
+            }
+        };
+        Ok((instr, None))
+    }
+
+    /// Runs a waves body, collecting its `wave` statements.
+    fn wave_list(&mut self, body: &[Stmt], at: Pos) -> Res<Vec<Wave>> {
+        if self.waves.is_some() {
+            return Err(Error::new(
+                at,
+                "a waves image cannot be defined inside another waves body",
+            )
+            .with_help("define the image before or after this one"));
+        }
+        self.waves = Some(Vec::new());
+        let r = self.nested(body, at);
+        let waves = self.waves.take().unwrap_or_default();
+        r.map(|()| waves)
+    }
+
+    fn table(&mut self, name: &str, args: &[Arg], at: Pos) -> Res<(Instr, Option<u64>)> {
+        let mut a = Args::new(args, at, "table");
+        a.take_word("table");
+        let max = self.limits.max_table;
+        let (width, w) = self.dimension(&mut a, "table width", max, "max_table", "maxtable")?;
+        let (format, _) = self.keyword(&mut a, names::FORMATS, "table format")?;
+        let body = self.body(&mut a, BodyKind::Table, format, w, "table")?;
+        let (scale, bias) = self.scale_bias(&mut a)?;
+        a.end()?;
+        Ok((
+            Instr::Table {
+                name: name.to_string(),
+                width,
+                format,
+                body,
+                scale,
+                bias,
+            },
+            None,
+        ))
+    }
+
+    fn kernel(&mut self, name: &str, args: &[Arg], at: Pos) -> Res<(Instr, Option<u64>)> {
+        let mut a = Args::new(args, at, "kernel");
+        a.take_word("kernel");
+        let max = self.limits.max_kernel;
+        let (width, w) = self.dimension(&mut a, "kernel width", max, "max_kernel", "maxkernel")?;
+        // The height may be left out for a 1D filter: `kernel 3 luminance [...]`.
+        let (height, h) = match a.peek_word() {
+            Some((word, _)) if lookup(names::FORMATS, word).is_some() => (Expr::Lit(1.0), Some(1)),
+            _ => self.dimension(&mut a, "kernel height", max, "max_kernel", "maxkernel")?,
+        };
+        let (format, _) = self.keyword(&mut a, names::FORMATS, "filter format")?;
+        let count = w.zip(h).map(|(w, h)| w * h);
+        let body = self.body(&mut a, BodyKind::Kernel, format, count, "kernel")?;
+        let (scale, bias) = self.scale_bias(&mut a)?;
+        a.end()?;
+        Ok((
+            Instr::Kernel {
+                name: name.to_string(),
+                width,
+                height,
+                format,
+                body,
+                scale,
+                bias,
+            },
+            h,
+        ))
+    }
+
+    fn separable(&mut self, name: &str, args: &[Arg], at: Pos) -> Res<(Instr, Option<u64>)> {
+        let mut a = Args::new(args, at, "separable");
+        a.take_word("separable");
+        let max = self.limits.max_kernel;
+        let (width, w) = self.dimension(&mut a, "filter width", max, "max_kernel", "maxkernel")?;
+        let (height, h) =
+            self.dimension(&mut a, "filter height", max, "max_kernel", "maxkernel")?;
+        let (format, _) = self.keyword(&mut a, names::FORMATS, "filter format")?;
+        self.expect_word(&mut a, "row", "the row filter: `row [ … ]`")?;
+        let row = self.body(&mut a, BodyKind::Row, format, w, "row filter")?;
+        self.expect_word(&mut a, "column", "the column filter: `column [ … ]`")?;
+        let column = self.body(&mut a, BodyKind::Column, format, h, "column filter")?;
+        let (scale, bias) = self.scale_bias(&mut a)?;
+        a.end()?;
+        Ok((
+            Instr::Separable {
+                name: name.to_string(),
+                width,
+                height,
+                format,
+                row,
+                column,
+                scale,
+                bias,
+            },
+            h,
+        ))
+    }
+
+    fn texture(&mut self, name: &str, args: &[Arg], at: Pos) -> Res<(Instr, Option<u64>)> {
+        let mut a = Args::new(args, at, "texture");
+        let name = name.to_string();
+        if a.take_word("texture_from") {
+            let (image, _) = self.resource(&mut a, ResKind::Image)?;
+            let dims = match a.peek_word() {
+                Some(("1d", _)) => 1,
+                Some(("2d", _)) => 2,
+                Some(("3d", pos)) => {
+                    return Err(Error::new(pos, "`texture_from` makes a 1d or 2d texture (an image is 2D)")
+                        .with_help("write `texture_from IMAGE 2d`, or define a 3d texture with `texture 3d W H D …`"));
+                }
+                _ => 0,
+            };
+            if dims > 0 {
+                a.next();
+            }
+            a.end()?;
+            return Ok((
+                Instr::TextureFromImage {
+                    name,
+                    image,
+                    dims: if dims == 0 { 2 } else { dims },
+                },
+                None,
+            ));
+        }
+        a.take_word("texture");
+        let (dims, dpos) = match a.peek_word() {
+            Some(("1d", p)) => (1u8, p),
+            Some(("2d", p)) => (2, p),
+            Some(("3d", p)) => (3, p),
+            _ => {
+                let at = a.peek().map_or(at, |x| x.pos);
+                return Err(Error::new(at, "expected the texture's dimensions: `1d`, `2d` or `3d`")
+                    .with_help("write `texture NAME = texture 2d 64 64 rgba { u, v, 0, 1 }` or `texture NAME = texture_from IMAGE 2d`"));
+            }
+        };
+        a.next();
+        let (max, limit, key) = if dims == 3 {
+            (self.limits.max_3d, "max_3d", "max3d")
+        } else {
+            (self.limits.max_texture, "max_texture", "maxtexture")
+        };
+        let mut size = [Expr::Lit(1.0), Expr::Lit(1.0), Expr::Lit(1.0)];
+        let mut count = Some(1u64);
+        for (k, axis) in ["texture width", "texture height", "texture depth"]
+            .iter()
+            .take(dims as usize)
+            .enumerate()
+        {
+            let (e, n) = self.dimension(&mut a, axis, max, limit, key)?;
+            size[k] = e;
+            count = count.zip(n).map(|(c, n)| c * n);
+        }
+        if let Some(n) = count
+            && n > self.limits.max_pixels
+        {
+            return Err(Error::new(
+                dpos,
+                format!(
+                    "a texture of {n} texels is over the limit max_pixels = {}",
+                    self.limits.max_pixels
+                ),
+            )
+            .with_help(
+                "use a smaller texture, or raise the limit with a custom profile (maxpixels=…)",
+            ));
+        }
+        let (format, _) = self.keyword(&mut a, names::FORMATS, "texture format")?;
+        let body = self.body(&mut a, BodyKind::Texture(dims), format, count, "texture")?;
+        a.end()?;
+        Ok((
+            Instr::Texture {
+                name,
+                size,
+                dims,
+                format,
+                body,
+            },
+            None,
+        ))
+    }
+
+    /// `scale r g b a` and `bias r g b a`, each optional (defaults 1 and 0).
+    fn scale_bias(&mut self, a: &mut Args) -> Res<([Expr; 4], [Expr; 4])> {
+        let (mut scale, mut bias): (Option<[Expr; 4]>, Option<[Expr; 4]>) = (None, None);
+        while let Some((w, pos)) = a.peek_word() {
+            let is_scale = match w {
+                "scale" => true,
+                "bias" => false,
+                _ => break,
+            };
+            if (is_scale && scale.is_some()) || (!is_scale && bias.is_some()) {
+                return Err(Error::new(pos, format!("`{w}` is given twice"))
+                    .with_help("give each option once"));
+            }
+            a.next();
+            let v = self.vec4(a, w)?;
+            if is_scale {
+                scale = Some(v);
+            } else {
+                bias = Some(v);
+            }
+        }
+        Ok((scale.unwrap_or_else(one4), bias.unwrap_or_else(zero4)))
+    }
+
+    /// A size: a whole number from 1 to `max` when known at compile time (else the VM checks).
+    fn dimension(
+        &mut self,
+        a: &mut Args,
+        what: &str,
+        max: u32,
+        limit: &str,
+        key: &str,
+    ) -> Res<(Expr, Option<u64>)> {
+        let (e, pos) = self.num_arg(a, what)?;
+        let Expr::Lit(n) = e else {
+            return Ok((e, None));
+        };
+        if !is_whole(n) || n < 1.0 {
+            return Err(
+                Error::new(pos, format!("{what} must be a whole number ≥ 1, got {n}")).with_help(
+                    format!("sizes count pixels or entries; the largest allowed is {max}"),
+                ),
+            );
+        }
+        if n > f64::from(max) {
+            return Err(Error::new(pos, format!("{what} {n} is over the limit {limit} = {max}"))
+                .with_help(format!("use at most {max}, or raise the limit with a custom precision profile ({key}=…)")));
+        }
+        Ok((e, Some(n as u64)))
+    }
+
+    /// Image width and height, checked against max_side and max_pixels before anything exists.
+    fn image_size(&mut self, a: &mut Args, what: &str) -> Res<(Expr, Expr)> {
+        let pos = a.peek().map_or(a.at, |x| x.pos);
+        let side = self.limits.max_side;
+        let (w, wn) = self.dimension(a, &format!("{what} width"), side, "max_side", "maxside")?;
+        let (h, hn) = self.dimension(a, &format!("{what} height"), side, "max_side", "maxside")?;
+        if let (Some(wn), Some(hn)) = (wn, hn) {
+            let max = self.limits.max_pixels;
+            if wn * hn > max {
+                return Err(Error::new(pos, format!("an image of {wn} × {hn} = {} pixels is over the limit max_pixels = {max}", wn * hn))
+                    .with_help("use a smaller image, or raise the limit with a custom precision profile (maxpixels=…)"));
+            }
+        }
+        Ok((w, h))
+    }
+
+    /// A table, kernel or texture body: `{ expr per component }` or a list of entries.
+    fn body(
+        &mut self,
+        a: &mut Args,
+        kind: BodyKind,
+        format: Format,
+        count: Option<u64>,
+        what: &str,
+    ) -> Res<Body> {
+        let Some(arg) = a.next() else {
+            return Err(a.missing(&format!(
+                "the {what}'s contents: `{{ expression }}` or `[ entries ]`"
+            )));
+        };
+        let comps = format.components();
+        match &arg.kind {
+            ArgKind::Body(exprs) => {
+                if exprs.len() != 1 && exprs.len() != comps {
+                    return Err(Error::new(arg.pos, format!(
+                        "{} {what} body needs {comps} expressions (one per component) or 1 for all components, got {}",
+                        article(format.name()),
+                        exprs.len()
+                    ))
+                    .with_help("separate the component expressions with commas: `{ u, v, 0, 1 }`"));
+                }
+                let mut out = Vec::with_capacity(comps);
+                for e in exprs {
+                    let v = self.eval(e, Ctx::body(kind))?;
+                    out.push(self.numeric(&v, e.pos, "a body expression")?);
+                }
+                if out.len() == 1 && comps > 1 {
+                    out = vec![out[0].clone(); comps];
+                }
+                self.spend(comps as u64, arg.pos)?;
+                Ok(Body::Expr(out))
+            }
+            ArgKind::Expr(e) => {
+                let v = self.eval(e, Ctx::default())?;
+                let Val::List(list) = &v else {
+                    return Err(Error::new(arg.pos, format!("expected the {what}'s contents, `{{ expression }}` or `[ entries ]`, found {}", v.describe()))
+                        .with_help("write an expression body `{ x * x }` or a list `[0 0.5 1]`"));
+                };
+                let Some(n) = count else {
+                    return Err(Error::new(
+                        arg.pos,
+                        format!("a list of entries needs the {what}'s size known at compile time"),
+                    )
+                    .with_help("use an expression body `{ … }` instead"));
+                };
+                self.entries(list, comps, n, arg.pos, format, what)
+                    .map(Body::List)
+            }
+            ArgKind::Str(_) | ArgKind::Block(_) => Err(Error::new(
+                arg.pos,
+                format!(
+                    "expected the {what}'s contents, `{{ expression }}` or `[ entries ]`, found {}",
+                    describe_arg(arg)
+                ),
+            )
+            .with_help("write an expression body `{ x * x }` or a list `[0 0.5 1]`")),
+        }
+    }
+
+    /// Splits a list into `n` entries of `comps` values: either a flat list of n·comps values
+    /// or n comma-separated (or bracketed) entries of `comps` values each.
+    fn entries(
+        &mut self,
+        list: &List,
+        comps: usize,
+        n: u64,
+        pos: Pos,
+        format: Format,
+        what: &str,
+    ) -> Res<Vec<Vec<Expr>>> {
+        let fmt = format.name();
+        let grouped = comps > 1 && list.items.iter().any(|it| matches!(it.val, Val::List(_)));
+        if !grouped {
+            let need = n * comps as u64;
+            if list.leaves != need {
+                let (msg, help) = if comps > 1 {
+                    (
+                        format!(
+                            "the {what} needs {need} values ({n} entries × {comps} components), got {}",
+                            list.leaves
+                        ),
+                        format!(
+                            "{fmt} entries have {comps} values; separate the values with spaces and the entries with commas: `[0 0 0 1, 1 1 1 1]`"
+                        ),
+                    )
+                } else {
+                    (
+                        format!("the {what} needs {n} values, got {}", list.leaves),
+                        if what == "kernel" {
+                            "a kernel lists its taps row by row: width × height values".to_string()
+                        } else {
+                            format!("{} {what} has one value per entry", article(fmt))
+                        },
+                    )
+                };
+                return Err(Error::new(pos, msg).with_help(help));
+            }
+            self.spend(need, pos)?;
+            let flat = list.flatten();
+            let mut out = Vec::with_capacity(n as usize);
+            for chunk in flat.chunks(comps) {
+                out.push(
+                    chunk
+                        .iter()
+                        .map(|it| self.numeric(&it.val, it.pos, "an entry"))
+                        .collect::<Res<Vec<_>>>()?,
+                );
+            }
+            return Ok(out);
+        }
+        if list.items.len() as u64 != n {
+            return Err(Error::new(
+                pos,
+                format!("the {what} needs {n} entries, got {}", list.items.len()),
+            )
+            .with_help(format!(
+                "write {n} entries of {comps} values, separated by commas"
+            )));
+        }
+        self.spend(n * comps as u64, pos)?;
+        let mut out = Vec::with_capacity(n as usize);
+        for (k, it) in list.items.iter().enumerate() {
+            let vals: Vec<&Item> = match &it.val {
+                Val::List(l) if l.leaves <= comps as u64 => l.flatten(),
+                Val::List(l) => {
+                    return Err(Error::new(
+                        it.pos,
+                        format!(
+                            "entry {} has {} components; {fmt} entries have {comps}",
+                            k + 1,
+                            l.leaves
+                        ),
+                    )
+                    .with_help(format!("give every entry {comps} values")));
+                }
+                _ => vec![it],
+            };
+            if vals.len() != comps {
+                return Err(Error::new(
+                    it.pos,
+                    format!(
+                        "entry {} has {} component{}; {fmt} entries have {comps}",
+                        k + 1,
+                        vals.len(),
+                        if vals.len() == 1 { "" } else { "s" }
+                    ),
+                )
+                .with_help(format!(
+                    "give every entry {comps} values, or choose the format that matches them"
+                )));
+            }
+            out.push(
+                vals.iter()
+                    .map(|v| self.numeric(&v.val, v.pos, "an entry"))
+                    .collect::<Res<Vec<_>>>()?,
+            );
+        }
+        Ok(out)
+    }
+
+    // ---- commands ---------------------------------------------------------------------------
+
+    fn command(&mut self, keyword: &Name, args: &[Arg], at: Pos) -> Res<()> {
+        let what: &'static str = names::STATEMENTS
+            .iter()
+            .find(|s| **s == keyword.text)
+            .copied()
+            .unwrap_or("command");
+        let mut a = Args::new(args, at, what);
+        let a = &mut a;
+        match what {
+            "enable" | "disable" => {
+                if a.remaining() == 0 {
+                    return Err(a
+                        .missing("a capability such as `blend`")
+                        .with_help(format!("expected {}", names::one_of(names::CAPS))));
+                }
+                let mut caps = Vec::new();
+                while a.peek().is_some() {
+                    caps.push(self.keyword(a, names::CAPS, "capability")?.0);
+                }
+                for cap in caps {
+                    self.emit(Instr::Enable(cap, what == "enable"), at)?;
+                }
+                Ok(())
+            }
+            "color_table" => {
+                let (target, _) = self.keyword(a, names::TABLE_TARGETS, "colour-table target")?;
+                let (table, _) = self.resource(a, ResKind::Table)?;
+                a.end()?;
+                self.emit(Instr::BindTable { target, table }, at)
+            }
+            "convolution_filter" => {
+                let (target, _) = self.keyword(a, names::CONV_TARGETS, "convolution target")?;
+                let want = if target == ConvTarget::Separable2D {
+                    ResKind::Separable
+                } else {
+                    ResKind::Kernel
+                };
+                let (kernel, pos) = self.name_arg(a, &want.noun())?;
+                let r = self.expect_kind(&kernel, pos, want).map_err(|e| {
+                    let help = if want == ResKind::Separable {
+                        "separable_2d takes a filter defined with `separable`"
+                    } else {
+                        "separable filters are bound to separable_2d; convolution_1d and convolution_2d take a `kernel`"
+                    };
+                    if e.msg.starts_with("unknown") { e } else { e.with_help(help) }
+                })?;
+                if let (ConvTarget::Convolution1D, Some(h)) = (target, r.height)
+                    && h != 1
+                {
+                    return Err(Error::new(
+                        pos,
+                        format!(
+                            "convolution_1d needs a filter of height 1; `{kernel}` has height {h}"
+                        ),
+                    )
+                    .with_help("bind 2D kernels to convolution_2d"));
+                }
+                a.end()?;
+                self.emit(Instr::BindKernel { target, kernel }, at)
+            }
+            "pixel_transfer" => self.pixel_transfer(a, at),
+            "convolution_border" => {
+                let (mode, _) = self.keyword(a, names::BORDERS, "border mode")?;
+                let color = if mode == BorderMode::Constant && a.remaining() > 0 {
+                    self.vec4(a, "the border colour")?
+                } else {
+                    zero4()
+                };
+                a.end()?;
+                self.emit(Instr::ConvolutionBorder { mode, color }, at)
+            }
+            "color_matrix" => {
+                let m = if a.take_word("identity") {
+                    std::array::from_fn(|r| {
+                        std::array::from_fn(|c| Expr::Lit(if r == c { 1.0 } else { 0.0 }))
+                    })
+                } else {
+                    self.matrix(a)?
+                };
+                a.end()?;
+                self.emit(Instr::ColorMatrix(m), at)
+            }
+            "histogram" => {
+                let max = self.limits.max_table;
+                let (width, _) =
+                    self.dimension(a, "histogram width", max, "max_table", "maxtable")?;
+                let sink = a.take_word("sink");
+                a.end()?;
+                self.emit(Instr::HistogramParams { width, sink }, at)
+            }
+            "minmax" => {
+                let sink = a.take_word("sink");
+                a.end()?;
+                self.emit(Instr::MinmaxParams { sink }, at)
+            }
+            "reset_histogram" | "reset_minmax" => {
+                a.end()?;
+                self.emit(
+                    if what == "reset_histogram" {
+                        Instr::ResetHistogram
+                    } else {
+                        Instr::ResetMinmax
+                    },
+                    at,
+                )
+            }
+            "pixel_texture" => self.pixel_texture(a, at),
+            "blend_func" => {
+                let (src, _) = self.keyword(a, names::FACTORS, "source blend factor")?;
+                let (dst, dpos) = self.keyword(a, names::FACTORS, "destination blend factor")?;
+                if dst == BlendFactor::SrcAlphaSaturate {
+                    return Err(
+                        Error::new(dpos, "src_alpha_saturate is only a source factor").with_help(
+                            "GL 1.2.1 (table 4.2) does not allow it as the destination factor",
+                        ),
+                    );
+                }
+                a.end()?;
+                self.emit(Instr::BlendFunc { src, dst }, at)
+            }
+            "blend_equation" => {
+                let (eq, _) = self.keyword(a, names::EQUATIONS, "blend equation")?;
+                a.end()?;
+                self.emit(Instr::BlendEquation(eq), at)
+            }
+            "blend_color" => {
+                let c = self.vec4(a, "the blend colour")?;
+                a.end()?;
+                self.emit(Instr::BlendColor(c), at)
+            }
+            "color_mask" => {
+                let pos = a.peek().map_or(at, |x| x.pos);
+                let v = self.vec4(a, "the colour mask")?;
+                a.end()?;
+                let mut mask = [true; 4];
+                for (k, e) in v.iter().enumerate() {
+                    mask[k] = match e {
+                        Expr::Lit(x) if *x == 0.0 || *x == 1.0 => *x == 1.0,
+                        _ => {
+                            return Err(Error::new(
+                                pos,
+                                "a colour mask is four compile-time values, each 0 or 1",
+                            )
+                            .with_help(
+                                "write e.g. `color_mask 1 1 1 0` (1 lets the component be written)",
+                            ));
+                        }
+                    };
+                }
+                self.emit(Instr::ColorMask(mask), at)
+            }
+            "target" => {
+                let (image, _) = self.resource(a, ResKind::Image)?;
+                a.end()?;
+                self.target_set = true;
+                self.emit(Instr::Target(image), at)
+            }
+            "raster_pos" => {
+                let x = self.int_arg(a, "the raster x position")?;
+                let y = self.int_arg(a, "the raster y position")?;
+                a.end()?;
+                self.emit(Instr::RasterPos { x, y }, at)
+            }
+            "draw" => {
+                let (image, _) = self.resource(a, ResKind::Image)?;
+                a.end()?;
+                self.need_target(at, what)?;
+                self.emit(Instr::Draw { image }, at)
+            }
+            "copy" => {
+                let [x, y, width, height] = self.region(a, false)?;
+                a.end()?;
+                self.need_target(at, what)?;
+                self.emit(
+                    Instr::Copy {
+                        x,
+                        y,
+                        width,
+                        height,
+                    },
+                    at,
+                )
+            }
+            "read" => {
+                let [x, y, width, height] = self.region(a, true)?;
+                if !a.take_word("into") {
+                    return Err(match a.peek() {
+                        Some(arg) => Error::new(
+                            arg.pos,
+                            format!("expected `into`, found {}", describe_arg(arg)),
+                        ),
+                        None => a.missing("`into NAME`"),
+                    }
+                    .with_help("write `read X Y W H into NAME`"));
+                }
+                let (into, pos) = match a.next() {
+                    Some(Arg {
+                        kind:
+                            ArgKind::Expr(ast::Expr {
+                                kind: ExprKind::Ident(n),
+                                pos,
+                            }),
+                        ..
+                    }) => (
+                        self.target_name(
+                            &Name {
+                                text: n.clone(),
+                                pos: *pos,
+                            },
+                            "an image",
+                        )?,
+                        *pos,
+                    ),
+                    Some(arg) => {
+                        return Err(Error::new(
+                            arg.pos,
+                            format!(
+                                "expected the name of the new image, found {}",
+                                describe_arg(arg)
+                            ),
+                        )
+                        .with_help("write `read X Y W H into NAME`"));
+                    }
+                    None => return Err(a.missing("the name of the image to read into")),
+                };
+                a.end()?;
+                self.need_target(at, what)?;
+                self.check_definable(&into, pos, ResKind::Image)?;
+                self.emit(
+                    Instr::Read {
+                        x,
+                        y,
+                        width,
+                        height,
+                        into: into.clone(),
+                    },
+                    at,
+                )?;
+                self.declare(&into, pos, ResKind::Image, None);
+                Ok(())
+            }
+            "clear" | "clear_accum" => {
+                let c = if a.remaining() > 0 {
+                    self.vec4(a, "the clear colour")?
+                } else {
+                    zero4()
+                };
+                a.end()?;
+                // The accumulation buffer belongs to the target image (docs/pipeline.md).
+                self.need_target(at, what)?;
+                self.emit(
+                    if what == "clear" {
+                        Instr::Clear(c)
+                    } else {
+                        Instr::ClearAccum(c)
+                    },
+                    at,
+                )
+            }
+            "accum" => {
+                let (op, _) = self.keyword(a, names::ACCUM_OPS, "accumulation operation")?;
+                let (value, _) = self.num_arg(a, "the accum value")?;
+                a.end()?;
+                self.need_target(at, what)?;
+                self.emit(Instr::Accum { op, value }, at)
+            }
+            "save" => self.save(a, at),
+            "wave" => self.wave(a, at),
+            _ => Err(Error::new(
+                keyword.pos,
+                format!("`{}` cannot be used here", keyword.text),
+            )
+            .with_help("see docs/language.md")),
+        }
+    }
+
+    /// `x y w h` of copy/read: whole numbers; sizes ≥ 0 (copy) or ≥ 1 within limits (read).
+    fn region(&mut self, a: &mut Args, read: bool) -> Res<[Expr; 4]> {
+        let x = self.int_arg(a, "the region's x")?;
+        let y = self.int_arg(a, "the region's y")?;
+        if read {
+            let (w, h) = self.image_size(a, "read")?;
+            return Ok([x, y, w, h]);
+        }
+        let mut wh = Vec::new();
+        for what in ["the region's width", "the region's height"] {
+            let pos = a.peek().map_or(a.at, |x| x.pos);
+            let e = self.int_arg(a, what)?;
+            if let Expr::Lit(v) = e
+                && v < 0.0
+            {
+                return Err(
+                    Error::new(pos, format!("{what} cannot be negative, got {v}"))
+                        .with_help("a region is x y width height with width, height ≥ 0"),
+                );
+            }
+            wh.push(e);
+        }
+        let h = wh.pop().expect("height");
+        let w = wh.pop().expect("width");
+        Ok([x, y, w, h])
+    }
+
+    fn pixel_transfer(&mut self, a: &mut Args, at: Pos) -> Res<()> {
+        if a.remaining() == 0 {
+            return Err(a.missing("a setting such as `red_scale 2`"));
+        }
+        type Pair = ([Option<Expr>; 4], [Option<Expr>; 4]);
+        let mut stages: Vec<(ScaleBiasStage, Pair)> = Vec::new();
+        while let Some(arg) = a.peek() {
+            let Some((w, pos)) = a.peek_word() else {
+                return Err(Error::new(
+                    arg.pos,
+                    format!(
+                        "expected a pixel-transfer setting such as `red_scale`, found {}",
+                        describe_arg(arg)
+                    ),
+                )
+                .with_help("settings come in pairs: `pixel_transfer red_scale 2 red_bias -0.5`"));
+            };
+            let Some((stage, comp, is_bias)) = transfer_key(w) else {
+                let keys = transfer_keys();
+                return Err(Error::new(pos, format!("unknown pixel-transfer setting `{w}`")).with_help(
+                    did_you_mean(w, keys.iter().map(String::as_str))
+                        .unwrap_or_else(|| "settings are [post_convolution_|post_color_matrix_](red|green|blue|alpha)_(scale|bias), or scale/bias with 4 values".into()),
+                ));
+            };
+            a.next();
+            let values: Vec<(usize, Expr)> = match comp {
+                Some(c) => vec![(c, self.num_arg(a, w)?.0)],
+                None => self.vec4(a, w)?.into_iter().enumerate().collect(),
+            };
+            let k = match stages.iter().position(|s| s.0 == stage) {
+                Some(k) => k,
+                None => {
+                    stages.push((stage, Default::default()));
+                    stages.len() - 1
+                }
+            };
+            for (c, e) in values {
+                let slot = if is_bias {
+                    &mut stages[k].1.1[c]
+                } else {
+                    &mut stages[k].1.0[c]
+                };
+                if slot.is_some() {
+                    return Err(Error::new(
+                        pos,
+                        format!("`{w}` sets a value this statement already set"),
+                    )
+                    .with_help("set each component once per statement"));
+                }
+                *slot = Some(e);
+            }
+        }
+        for (stage, (scale, bias)) in stages {
+            self.emit(Instr::ScaleBias { stage, scale, bias }, at)?;
+        }
+        Ok(())
+    }
+
+    fn pixel_texture(&mut self, a: &mut Args, at: Pos) -> Res<()> {
+        let (texture, _) = self.resource(a, ResKind::Texture)?;
+        let (mut env, mut filter, mut wrap) = (None, None, None);
+        while let Some(arg) = a.peek() {
+            let Some((w, pos)) = a.peek_word() else {
+                return Err(Error::new(
+                    arg.pos,
+                    format!(
+                        "expected a texture environment, filter or wrap mode, found {}",
+                        describe_arg(arg)
+                    ),
+                )
+                .with_help("write e.g. `pixel_texture NAME replace linear clamp_to_edge`"));
+            };
+            a.next();
+            let twice = || {
+                Error::new(pos, format!("`{w}` sets a mode this statement already set"))
+                    .with_help("give one environment, one filter and one wrap mode")
+            };
+            if let Some(v) = lookup(names::ENVS, w) {
+                if env.replace(v).is_some() {
+                    return Err(twice());
+                }
+            } else if let Some(v) = lookup(names::FILTERS, w) {
+                if filter.replace(v).is_some() {
+                    return Err(twice());
+                }
+            } else if let Some(v) = lookup(names::WRAPS, w) {
+                if wrap.replace(v).is_some() {
+                    return Err(twice());
+                }
+            } else {
+                let all = names::ENVS
+                    .iter()
+                    .map(|e| e.0)
+                    .chain(names::FILTERS.iter().map(|e| e.0))
+                    .chain(names::WRAPS.iter().map(|e| e.0));
+                let hint = did_you_mean(w, all)
+                    .map(|s| format!("{s} "))
+                    .unwrap_or_default();
+                return Err(Error::new(pos, format!("unknown pixel-texture mode `{w}`"))
+                    .with_help(format!("{hint}(environment replace|modulate|add, filter nearest|linear, wrap clamp_to_edge|repeat)")));
+            }
+        }
+        self.emit(
+            Instr::PixelTexture {
+                texture,
+                env: env.unwrap_or(TexEnv::Replace),
+                filter: filter.unwrap_or(TexFilter::Nearest),
+                wrap: wrap.unwrap_or(Wrap::ClampToEdge),
+            },
+            at,
+        )
+    }
+
+    fn save(&mut self, a: &mut Args, at: Pos) -> Res<()> {
+        let (image, _) = self.resource(a, ResKind::Image)?;
+        let (path, ppos) = self.string(a, "a file name in quotes")?;
+        if path.is_empty() {
+            return Err(Error::new(ppos, "the file name is empty")
+                .with_help("write e.g. `save fb \"out.png\"`"));
+        }
+        let (mut bits, mut scale, mut bias) = (None, None, None);
+        while let Some(arg) = a.peek() {
+            let Some((w, pos)) = a.peek_word() else {
+                return Err(Error::new(
+                    arg.pos,
+                    format!("unexpected {} in `save`", describe_arg(arg)),
+                )
+                .with_help("options are bits N, encoding scale S bias B"));
+            };
+            a.next();
+            let twice = || {
+                Error::new(pos, format!("`{w}` is given twice")).with_help("give each option once")
+            };
+            match w {
+                "bits" => {
+                    let (v, vpos) = self.const_num(a, "the bit depth")?;
+                    if v != 8.0 && v != 16.0 {
+                        return Err(Error::new(vpos, format!("bits must be 8 or 16, got {v}"))
+                            .with_help("PNG files hold 8 or 16 bits per component"));
+                    }
+                    if bits.replace(v as u8).is_some() {
+                        return Err(twice());
+                    }
+                }
+                "encoding" => {}
+                "scale" | "bias" => {
+                    let (e, _) = self.num_arg(a, w)?;
+                    let slot = if w == "scale" { &mut scale } else { &mut bias };
+                    if slot.replace(e).is_some() {
+                        return Err(twice());
+                    }
+                }
+                _ => {
+                    return Err(
+                        Error::new(pos, format!("unknown save option `{w}`")).with_help(
+                            did_you_mean(w, ["bits", "encoding", "scale", "bias"]).unwrap_or_else(
+                                || "options are bits N, encoding scale S bias B".into(),
+                            ),
+                        ),
+                    );
+                }
+            }
+        }
+        let path = PathBuf::from(path);
+        self.emit(
+            Instr::Save {
+                image,
+                path,
+                bits: bits.unwrap_or(8),
+                scale: scale.unwrap_or(Expr::Lit(1.0)),
+                bias: bias.unwrap_or(Expr::Lit(0.0)),
+            },
+            at,
+        )
+    }
+
+    fn wave(&mut self, a: &mut Args, at: Pos) -> Res<()> {
+        if self.waves.is_none() {
+            return Err(Error::new(
+                at,
+                "`wave` is only allowed inside the `{ }` of `image NAME = waves …`",
+            )
+            .with_help("write `image h = waves 256 256 { wave A M N PHASE }`"));
+        }
+        let vals: Vec<Expr> = if a.remaining() == 1 {
+            let (v, pos) = self.expr_arg(a, "a wave")?;
+            match &v {
+                Val::List(l) if l.items.len() == 4 => l
+                    .items
+                    .iter()
+                    .map(|it| self.numeric(&it.val, it.pos, "a wave value"))
+                    .collect::<Res<_>>()?,
+                _ => {
+                    return Err(Error::new(
+                        pos,
+                        format!(
+                            "a wave is 4 values (amplitude m n phase), found {}",
+                            v.describe()
+                        ),
+                    )
+                    .with_help("write `wave A M N PHASE` or `wave w` with w a list of 4"));
+                }
+            }
+        } else {
+            let mut v = Vec::new();
+            for what in [
+                "the wave amplitude",
+                "the wave's m",
+                "the wave's n",
+                "the wave phase",
+            ] {
+                v.push(self.num_arg(a, what)?.0);
+            }
+            a.end()?;
+            v
+        };
+        self.spend(4, at)?;
+        let [amplitude, m, n, phase]: [Expr; 4] = vals.try_into().expect("four values");
+        self.waves.as_mut().expect("in a waves body").push(Wave {
+            amplitude,
+            m,
+            n,
+            phase,
+        });
+        Ok(())
+    }
+
+    // ---- argument readers -----------------------------------------------------------------
+
+    fn expr_arg(&mut self, a: &mut Args, what: &str) -> Res<(Val, Pos)> {
+        let Some(arg) = a.next() else {
+            return Err(a.missing(what));
+        };
+        match &arg.kind {
+            ArgKind::Expr(e) => Ok((self.eval(e, Ctx::default())?, arg.pos)),
+            _ => Err(Error::new(
+                arg.pos,
+                format!("expected {what}, found {}", describe_arg(arg)),
+            )
+            .with_help("write a number or an expression")),
+        }
+    }
+
+    fn num_arg(&mut self, a: &mut Args, what: &str) -> Res<(Expr, Pos)> {
+        let (v, pos) = self.expr_arg(a, what)?;
+        Ok((self.numeric(&v, pos, what)?, pos))
+    }
+
+    fn const_num(&mut self, a: &mut Args, what: &str) -> Res<(f64, Pos)> {
+        let (v, pos) = self.expr_arg(a, what)?;
+        match v {
+            Val::Num(x) => Ok((x, pos)),
+            Val::Dyn(_) => Err(
+                Error::new(pos, format!("{what} must be known at compile time"))
+                    .with_help("it cannot depend on run-time values such as registers or queries"),
+            ),
+            other => Err(self.not_a_number(&other, pos, what)),
+        }
+    }
+
+    /// A whole number of pixels (checked when known at compile time).
+    fn int_arg(&mut self, a: &mut Args, what: &str) -> Res<Expr> {
+        let (e, pos) = self.num_arg(a, what)?;
+        if let Expr::Lit(v) = e
+            && !is_whole(v)
+        {
+            return Err(Error::new(
+                pos,
+                format!("{what} must be a whole number of pixels, got {v}"),
+            )
+            .with_help("use floor(…) or round(…)"));
+        }
+        Ok(e)
+    }
+
+    fn string(&mut self, a: &mut Args, what: &str) -> Res<(String, Pos)> {
+        match a.next() {
+            Some(Arg {
+                kind: ArgKind::Str(s),
+                pos,
+            }) => Ok((s.clone(), *pos)),
+            Some(arg) => Err(Error::new(
+                arg.pos,
+                format!("expected {what}, found {}", describe_arg(arg)),
+            )
+            .with_help("file names are written in quotes")),
+            None => Err(a.missing(what)),
+        }
+    }
+
+    fn word<'a>(&self, a: &mut Args<'a>, expected: &str) -> Res<(&'a str, Pos)> {
+        match a.peek_word() {
+            Some(w) => {
+                a.next();
+                Ok(w)
+            }
+            None => Err(match a.peek() {
+                Some(arg) => Error::new(
+                    arg.pos,
+                    format!("expected {expected}, found {}", describe_arg(arg)),
+                )
+                .with_help("see docs/language.md for this statement"),
+                None => a.missing(expected),
+            }),
+        }
+    }
+
+    fn expect_word(&self, a: &mut Args, word: &str, what: &str) -> Res<()> {
+        if a.take_word(word) {
+            return Ok(());
+        }
+        Err(match a.peek() {
+            Some(arg) => Error::new(
+                arg.pos,
+                format!("expected `{word}`, found {}", describe_arg(arg)),
+            )
+            .with_help(format!("write {what}")),
+            None => a.missing(what),
+        })
+    }
+
+    /// A word from one of the fixed vocabularies, with a suggestion when misspelt.
+    fn keyword<T: Copy>(&self, a: &mut Args, table: &[(&str, T)], noun: &str) -> Res<(T, Pos)> {
+        let Some(arg) = a.next() else {
+            return Err(a
+                .missing(&article(noun))
+                .with_help(format!("expected {}", names::one_of(table))));
+        };
+        let ArgKind::Expr(ast::Expr {
+            kind: ExprKind::Ident(w),
+            ..
+        }) = &arg.kind
+        else {
+            return Err(Error::new(
+                arg.pos,
+                format!("expected {}, found {}", article(noun), describe_arg(arg)),
+            )
+            .with_help(format!("expected {}", names::one_of(table))));
+        };
+        lookup(table, w).map(|v| (v, arg.pos)).ok_or_else(|| {
+            Error::new(arg.pos, format!("unknown {noun} `{w}`")).with_help(help_for(w, table))
+        })
+    }
+
+    fn resource(&mut self, a: &mut Args, kind: ResKind) -> Res<(String, Pos)> {
+        let (name, pos) = self.name_arg(a, &kind.noun())?;
+        self.expect_kind(&name, pos, kind)?;
+        Ok((name, pos))
+    }
+
+    fn name_arg(&mut self, a: &mut Args, what: &str) -> Res<(String, Pos)> {
+        match a.next() {
+            Some(Arg {
+                kind: ArgKind::Expr(e),
+                pos,
+            }) => Ok((self.name_expr(e, what)?, *pos)),
+            Some(arg) => Err(Error::new(
+                arg.pos,
+                format!("expected {what}, found {}", describe_arg(arg)),
+            )
+            .with_help("names are written bare, without quotes")),
+            None => Err(a.missing(what)),
+        }
+    }
+
+    /// The resource name an expression stands for: a bare word (or a block parameter or loop
+    /// variable holding a name), or an expression that evaluates to a name (`images[k]`).
+    fn name_expr(&mut self, e: &ast::Expr, what: &str) -> Res<String> {
+        if let ExprKind::Ident(n) = &e.kind {
+            return match self.lookup(n) {
+                Some(Binding {
+                    val: Val::Name(x), ..
+                }) => Ok(x.to_string()),
+                Some(b) => Err(Error::new(
+                    e.pos,
+                    format!(
+                        "expected {what}, but `{n}` is {} holding {}",
+                        b.kind.noun(),
+                        b.val.describe()
+                    ),
+                )
+                .with_help(format!("`{n}` is defined at {}", self.place(b.pos)))),
+                None if names::RESERVED.contains(&n.as_str()) => Err(Error::new(
+                    e.pos,
+                    format!("expected {what}, found the reserved word `{n}`"),
+                )
+                .with_help("reserved words cannot name images, tables, kernels or textures")),
+                None => Ok(n.clone()),
+            };
+        }
+        match self.eval(e, Ctx::default().names())? {
+            Val::Name(x) => Ok(x.to_string()),
+            other => Err(Error::new(
+                e.pos,
+                format!("expected {what}, found {}", other.describe()),
+            )
+            .with_help("write the name itself")),
+        }
+    }
+
+    /// Four values: `r g b a`, or one list of four.
+    fn vec4(&mut self, a: &mut Args, what: &str) -> Res<[Expr; 4]> {
+        self.values_n::<4>(a, what, "4 values (r g b a)")
+    }
+
+    /// The colour matrix: 16 values row by row, or one list of them (flat or 4 rows of 4).
+    fn matrix(&mut self, a: &mut Args) -> Res<[[Expr; 4]; 4]> {
+        let v: [Expr; 16] = self.values_n::<16>(
+            a,
+            "the colour matrix",
+            "16 numbers (4 rows of 4, row-major)",
+        )?;
+        let mut it = v.into_iter();
+        Ok(std::array::from_fn(|_| {
+            std::array::from_fn(|_| it.next().expect("16 values"))
+        }))
+    }
+
+    fn values_n<const N: usize>(&mut self, a: &mut Args, what: &str, need: &str) -> Res<[Expr; N]> {
+        let (first, pos) = self.expr_arg(a, what)?;
+        let out: Vec<Expr> = if let Val::List(l) = &first {
+            if l.leaves != N as u64 {
+                return Err(Error::new(
+                    pos,
+                    format!("{what} needs {need}, the list has {}", l.leaves),
+                )
+                .with_help(format!("give exactly {N} values")));
+            }
+            l.flatten()
+                .iter()
+                .map(|it| self.numeric(&it.val, it.pos, what))
+                .collect::<Res<_>>()?
+        } else {
+            let mut out = vec![self.numeric(&first, pos, what)?];
+            let mut last = pos;
+            while out.len() < N {
+                // A word that names nothing is the next option, not a value: too few values.
+                let next_is_option = a.peek_word().is_some_and(|(w, _)| {
+                    self.lookup(w).is_none()
+                        && !self.registers.contains_key(w)
+                        && !matches!(w, "pi" | "true" | "false")
+                });
+                if a.peek().is_none()
+                    || next_is_option
+                    || !matches!(a.peek().map(|x| &x.kind), Some(ArgKind::Expr(_)))
+                {
+                    return Err(Error::new(
+                        last,
+                        format!("{what} needs {need}, got {}", out.len()),
+                    )
+                    .with_help(format!("give exactly {N} values, or one list of {N}")));
+                }
+                let (v, p) = self.expr_arg(a, what)?;
+                out.push(self.numeric(&v, p, what)?);
+                last = p;
+            }
+            out
+        };
+        Ok(out.try_into().unwrap_or_else(|_| unreachable!("N values")))
+    }
+
+    // ---- expressions ----------------------------------------------------------------------
+
+    fn eval(&mut self, e: &ast::Expr, cx: Ctx) -> Res<Val> {
+        match &e.kind {
+            ExprKind::Num(v) => Ok(Val::Num(*v)),
+            ExprKind::Ident(name) => self.ident(name, e.pos, cx),
+            ExprKind::Neg(x) => {
+                let v = self.eval(x, cx.strict())?;
+                match v {
+                    Val::Num(n) => Ok(Val::Num(-n)),
+                    Val::Dyn(ref d) => {
+                        Val::dyn_expr(Expr::Neg(Box::new(d.expr.clone())), &[v.size()], e.pos)
+                    }
+                    other => Err(self.not_a_number(&other, x.pos, "`-`")),
+                }
+            }
+            ExprKind::Not(x) => {
+                let v = self.eval(x, cx.strict())?;
+                match v {
+                    Val::Num(n) => Ok(Val::Num(if n == 0.0 { 1.0 } else { 0.0 })),
+                    Val::Dyn(ref d) => Val::dyn_expr(
+                        Expr::Bin(
+                            BinOp::Eq,
+                            Box::new(d.expr.clone()),
+                            Box::new(Expr::Lit(0.0)),
+                        ),
+                        &[v.size(), (1, 1)],
+                        e.pos,
+                    ),
+                    other => Err(self.not_a_number(&other, x.pos, "`not`")),
+                }
+            }
+            ExprKind::Bin(op, l, r) => {
+                let lv = self.eval(l, cx.strict())?;
+                // A compile-time left side decides `and`/`or` alone, so `len(w) > 0 and w[0] > 1`
+                // is safe on an empty list.
+                if let Val::Num(x) = lv {
+                    match op {
+                        BinOp::And if x == 0.0 => return Ok(Val::Num(0.0)),
+                        BinOp::Or if x != 0.0 => return Ok(Val::Num(1.0)),
+                        _ => {}
+                    }
+                }
+                let rv = self.eval(r, cx.strict())?;
+                let le = self.numeric(&lv, l.pos, "an operand")?;
+                let re = self.numeric(&rv, r.pos, "an operand")?;
+                let node = Expr::Bin(*op, Box::new(le), Box::new(re));
+                if matches!((&lv, &rv), (Val::Num(_), Val::Num(_))) {
+                    return self.fold(node, e.pos);
+                }
+                Val::dyn_expr(node, &[lv.size(), rv.size()], e.pos)
+            }
+            ExprKind::Call { name, args } => self.call_fn(name, args, e.pos, cx),
+            ExprKind::Index(base, index) => {
+                let b = self.eval(base, cx)?;
+                let i = self.eval(index, Ctx::default())?;
+                let Val::List(l) = &b else {
+                    return Err(Error::new(
+                        base.pos,
+                        format!("only lists can be indexed; this is {}", b.describe()),
+                    )
+                    .with_help("index a list param or `let`: `waves[0]`"));
+                };
+                let k = match i {
+                    Val::Num(v) if is_whole(v) => v,
+                    Val::Dyn(_) => {
+                        return Err(Error::new(
+                            index.pos,
+                            "a list index must be known at compile time",
+                        )
+                        .with_help("lists exist only while the program is expanded"));
+                    }
+                    other => {
+                        return Err(Error::new(
+                            index.pos,
+                            format!(
+                                "a list index must be a whole number, found {}",
+                                other.describe()
+                            ),
+                        )
+                        .with_help("indices are 0, 1, 2, …"));
+                    }
+                };
+                let len = l.items.len();
+                if k < 0.0 || k >= len as f64 {
+                    return Err(Error::new(
+                        index.pos,
+                        format!(
+                            "index {k} is out of range: the list has {len} item{}",
+                            if len == 1 { "" } else { "s" }
+                        ),
+                    )
+                    .with_help(if len == 0 {
+                        "the list is empty".to_string()
+                    } else {
+                        format!("indices go from 0 to {}", len - 1)
+                    }));
+                }
+                Ok(l.items[k as usize].val.clone())
+            }
+            ExprKind::List { rows, commas } => {
+                let item_cx = cx.names();
+                let mut items = Vec::new();
+                if !commas {
+                    for x in rows.iter().flatten() {
+                        items.push(Item {
+                            val: self.eval(x, item_cx)?,
+                            pos: x.pos,
+                        });
+                    }
+                } else {
+                    for row in rows {
+                        let pos = row[0].pos;
+                        if row.len() == 1 {
+                            items.push(Item {
+                                val: self.eval(&row[0], item_cx)?,
+                                pos,
+                            });
+                        } else {
+                            let mut sub = Vec::with_capacity(row.len());
+                            for x in row {
+                                sub.push(Item {
+                                    val: self.eval(x, item_cx)?,
+                                    pos: x.pos,
+                                });
+                            }
+                            items.push(Item {
+                                val: Val::list(sub, pos)?,
+                                pos,
+                            });
+                        }
+                    }
+                }
+                Val::list(items, e.pos)
+            }
+        }
+    }
+
+    /// Evaluates a constant node with the VM's own evaluator, so folding means exactly what
+    /// running would.
+    fn fold(&self, node: Expr, pos: Pos) -> Res<Val> {
+        node.eval(&NoEnv).map(Val::Num).map_err(|_| {
+            Error::new(pos, format!("arithmetic error: `{}` has no finite value", print_expr(&node)))
+                .with_help("compile-time arithmetic must give a finite number (no division by 0, log or sqrt of a negative)")
+        })
+    }
+
+    fn numeric(&self, v: &Val, pos: Pos, what: &str) -> Res<Expr> {
+        v.to_expr().ok_or_else(|| self.not_a_number(v, pos, what))
+    }
+
+    fn not_a_number(&self, v: &Val, pos: Pos, what: &str) -> Box<Error> {
+        match v {
+            Val::Name(n) => match self.resources.get(&**n) {
+                Some(r) => Error::new(pos, format!("`{n}` is {}, not a number", r.kind.noun()))
+                    .with_help(format!(
+                        "use width({n}), height({n}) or pixel({n}, x, y, r) for its properties"
+                    )),
+                None => self.unknown_name(n, pos, Ctx::default()),
+            },
+            Val::List(_) => Error::new(
+                pos,
+                format!("expected a number for {what}, found {}", v.describe()),
+            )
+            .with_help("pick one item with `list[k]`"),
+            _ => Error::new(
+                pos,
+                format!("expected a number for {what}, found {}", v.describe()),
+            )
+            .with_help("write a number or an expression"),
+        }
+    }
+
+    fn ident(&self, name: &str, pos: Pos, cx: Ctx) -> Res<Val> {
+        if let Some(body) = cx.body
+            && let Some(c) = body.coord(name)
+        {
+            if let Some(b) = self.lookup(name) {
+                return Err(Error::new(pos, format!("`{name}` is ambiguous: it is a coordinate of this body and also {} (defined at {})", b.kind.noun(), self.place(b.pos)))
+                    .with_help(format!("rename the {}; inside a body `{name}` is the coordinate", b.kind.noun().trim_start_matches("a ").trim_start_matches("an "))));
+            }
+            return Val::dyn_expr(Expr::Var(c), &[], pos);
+        }
+        match name {
+            "pi" => return Ok(Val::Num(std::f64::consts::PI)),
+            "true" => return Ok(Val::Num(1.0)),
+            "false" => return Ok(Val::Num(0.0)),
+            _ => {}
+        }
+        if let Some(b) = self.lookup(name) {
+            return Ok(b.val.clone());
+        }
+        if self.registers.contains_key(name) {
+            return Val::dyn_expr(Expr::Query(Query::Register(name.to_string())), &[], pos);
+        }
+        if cx.names_ok || self.resources.contains_key(name) {
+            return Ok(Val::Name(Rc::from(name)));
+        }
+        Err(self.unknown_name(name, pos, cx))
+    }
+
+    fn unknown_name(&self, name: &str, pos: Pos, cx: Ctx) -> Box<Error> {
+        if let Some((_, home)) = COORD_HOMES.iter().find(|(c, _)| *c == name) {
+            let help = match cx.body {
+                Some(b) => format!("`{name}` is {home}; {}", b.describe()),
+                None => format!("`{name}` is {home}"),
+            };
+            return Error::new(pos, format!("`{name}` is not defined here")).with_help(help);
+        }
+        if self.blocks.contains_key(name) {
+            return Error::new(pos, format!("`{name}` is a block, not a value"))
+                .with_help(format!("run it with `call {name}(…)`"));
+        }
+        let mut visible: Vec<&str> = self
+            .locals
+            .iter()
+            .flat_map(|s| s.keys())
+            .chain(self.globals.keys())
+            .map(String::as_str)
+            .collect();
+        visible.extend(self.registers.keys().map(String::as_str));
+        visible.extend(self.resources.keys().map(String::as_str));
+        visible.push("pi");
+        visible.sort_unstable();
+        let help = did_you_mean(name, visible.iter().copied())
+            .unwrap_or_else(|| "define it before this line with `let`, `param` or `set`".into());
+        Error::new(pos, format!("unknown name `{name}`")).with_help(help)
+    }
+
+    fn call_fn(&mut self, name: &str, args: &[ast::Expr], pos: Pos, cx: Ctx) -> Res<Val> {
+        let arity = |n: usize| -> Res<()> {
+            if args.len() == n {
+                return Ok(());
+            }
+            Err(Error::new(
+                pos,
+                format!(
+                    "`{name}` takes {n} argument{}, got {}",
+                    if n == 1 { "" } else { "s" },
+                    args.len()
+                ),
+            )
+            .with_help(format!("write {}", signature(name))))
+        };
+        let cx = cx.strict();
+        match name {
+            "len" => {
+                arity(1)?;
+                match self.eval(&args[0], cx.names())? {
+                    Val::List(l) => Ok(Val::Num(l.items.len() as f64)),
+                    other => Err(Error::new(
+                        args[0].pos,
+                        format!("len() needs a list, found {}", other.describe()),
+                    )
+                    .with_help("write `len(list)`")),
+                }
+            }
+            "select" => {
+                arity(3)?;
+                let c = self.eval(&args[0], cx)?;
+                match c {
+                    Val::Num(v) => self.eval(&args[if v != 0.0 { 1 } else { 2 }], cx),
+                    Val::Dyn(ref d) => {
+                        let a = self.eval(&args[1], cx)?;
+                        let b = self.eval(&args[2], cx)?;
+                        let node = Expr::Select(
+                            Box::new(d.expr.clone()),
+                            Box::new(self.numeric(&a, args[1].pos, "select")?),
+                            Box::new(self.numeric(&b, args[2].pos, "select")?),
+                        );
+                        Val::dyn_expr(node, &[c.size(), a.size(), b.size()], pos)
+                    }
+                    other => Err(self.not_a_number(&other, args[0].pos, "the condition of select")),
+                }
+            }
+            "minmax_min" | "minmax_max" => {
+                arity(1)?;
+                let c = self.component(&args[0])?;
+                let q = if name == "minmax_min" {
+                    Query::MinmaxMin(c)
+                } else {
+                    Query::MinmaxMax(c)
+                };
+                Val::dyn_expr(Expr::Query(q), &[], pos)
+            }
+            "histogram" => {
+                arity(2)?;
+                let component = self.component(&args[0])?;
+                let bin = self.eval(&args[1], cx)?;
+                let e = self.numeric(&bin, args[1].pos, "the histogram bin")?;
+                Val::dyn_expr(
+                    Expr::Query(Query::Histogram {
+                        component,
+                        bin: Box::new(e),
+                    }),
+                    &[bin.size()],
+                    pos,
+                )
+            }
+            "width" | "height" => {
+                arity(1)?;
+                let image = self.image_ref(&args[0])?;
+                let q = if name == "width" {
+                    Query::ImageWidth(image)
+                } else {
+                    Query::ImageHeight(image)
+                };
+                Val::dyn_expr(Expr::Query(q), &[], pos)
+            }
+            "pixel" => {
+                arity(4)?;
+                let image = self.image_ref(&args[0])?;
+                let x = self.eval(&args[1], cx)?;
+                let y = self.eval(&args[2], cx)?;
+                let component = self.component(&args[3])?;
+                let q = Query::Pixel {
+                    image,
+                    x: Box::new(self.numeric(&x, args[1].pos, "the pixel's x")?),
+                    y: Box::new(self.numeric(&y, args[2].pos, "the pixel's y")?),
+                    component,
+                };
+                Val::dyn_expr(Expr::Query(q), &[x.size(), y.size()], pos)
+            }
+            _ => {
+                let Some(f) = Func::from_name(name) else {
+                    let help = if self.blocks.contains_key(name) {
+                        format!("`{name}` is a block; run it with `call {name}(…)`")
+                    } else {
+                        did_you_mean(
+                            name,
+                            names::MATH_FUNCTIONS
+                                .iter()
+                                .chain(names::SPECIAL_FUNCTIONS)
+                                .copied(),
+                        )
+                        .unwrap_or_else(|| "see docs/language.md for the functions".into())
+                    };
+                    return Err(
+                        Error::new(pos, format!("unknown function `{name}`")).with_help(help)
+                    );
+                };
+                arity(f.arity())?;
+                let mut vals = Vec::with_capacity(args.len());
+                let mut exprs = Vec::with_capacity(args.len());
+                for a in args {
+                    let v = self.eval(a, cx)?;
+                    exprs.push(self.numeric(&v, a.pos, &format!("an argument of {name}"))?);
+                    vals.push(v);
+                }
+                let node = Expr::Call(f, exprs);
+                if vals.iter().all(|v| matches!(v, Val::Num(_))) {
+                    return self.fold(node, pos);
+                }
+                let sizes: Vec<(u32, u32)> = vals.iter().map(Val::size).collect();
+                Val::dyn_expr(node, &sizes, pos)
+            }
+        }
+    }
+
+    /// A colour component in a query: `r`, `g`, `b`, `a` (or red…alpha, or 0–3).
+    fn component(&mut self, e: &ast::Expr) -> Res<usize> {
+        if let ExprKind::Ident(w) = &e.kind
+            && let Some(c) = lookup(names::COMPONENTS, w)
+        {
+            return Ok(c);
+        }
+        match self.eval(e, Ctx::default()) {
+            Ok(Val::Num(x)) if is_whole(x) && (0.0..=3.0).contains(&x) => Ok(x as usize),
+            _ => Err(
+                Error::new(e.pos, "expected a colour component: r, g, b or a")
+                    .with_help("write e.g. `minmax_min(r)`"),
+            ),
+        }
+    }
+
+    fn image_ref(&mut self, e: &ast::Expr) -> Res<String> {
+        let name = self.name_expr(e, "an image")?;
+        self.expect_kind(&name, e.pos, ResKind::Image)?;
+        Ok(name)
+    }
+
+    fn const_int(&mut self, e: &ast::Expr, what: &str) -> Res<i64> {
+        match self.eval(e, Ctx::default())? {
+            Val::Num(v) if is_whole(v) => Ok(v as i64),
+            Val::Num(v) => Err(Error::new(
+                e.pos,
+                format!("{what} must be a whole number, got {v}"),
+            )
+            .with_help("use floor(…) or round(…)")),
+            Val::Dyn(_) => Err(
+                Error::new(e.pos, format!("{what} must be known at compile time")).with_help(
+                    "loop bounds cannot depend on run-time values such as registers or queries",
+                ),
+            ),
+            other => Err(Error::new(
+                e.pos,
+                format!("{what} must be a number, found {}", other.describe()),
+            )
+            .with_help("write a whole number or an expression")),
+        }
+    }
+}
+
+/// How a function is called, for arity errors.
+fn signature(name: &str) -> String {
+    let params = match name {
+        "len" => "list",
+        "select" => "condition, if_true, if_false",
+        "minmax_min" | "minmax_max" => "component",
+        "histogram" => "component, bin",
+        "width" | "height" => "image",
+        "pixel" => "image, x, y, component",
+        "atan2" => "y, x",
+        "min" | "max" => "a, b",
+        "clamp" => "x, lo, hi",
+        _ => "x",
+    };
+    format!("`{name}({params})`")
+}
+
+fn zero4() -> [Expr; 4] {
+    std::array::from_fn(|_| Expr::Lit(0.0))
+}
+fn one4() -> [Expr; 4] {
+    std::array::from_fn(|_| Expr::Lit(1.0))
+}
+
+fn article(noun: &str) -> String {
+    if noun.starts_with(['a', 'e', 'i', 'o', 'u']) {
+        format!("an {noun}")
+    } else {
+        format!("a {noun}")
+    }
+}
+
+const TRANSFER_STAGES: [(&str, ScaleBiasStage); 3] = [
+    ("", ScaleBiasStage::Transfer),
+    ("post_convolution_", ScaleBiasStage::PostConvolution),
+    ("post_color_matrix_", ScaleBiasStage::PostColorMatrix),
+];
+const COMPONENT_WORDS: [&str; 4] = ["red", "green", "blue", "alpha"];
+
+/// `red_scale` → (Transfer, Some(0), false); `post_convolution_bias` → (PostConvolution, None, true).
+fn transfer_key(word: &str) -> Option<(ScaleBiasStage, Option<usize>, bool)> {
+    let (stage, rest) = TRANSFER_STAGES
+        .iter()
+        .rev()
+        .find_map(|(prefix, stage)| word.strip_prefix(prefix).map(|r| (*stage, r)))?;
+    let (comp, kind) = match rest.split_once('_') {
+        Some((c, k)) => (Some(COMPONENT_WORDS.iter().position(|w| *w == c)?), k),
+        None => (None, rest),
+    };
+    match kind {
+        "scale" => Some((stage, comp, false)),
+        "bias" => Some((stage, comp, true)),
+        _ => None,
+    }
+}
+
+/// Every pixel-transfer setting name, for suggestions.
+pub(crate) fn transfer_keys() -> Vec<String> {
+    let mut keys = Vec::new();
+    for (prefix, _) in TRANSFER_STAGES {
+        for kind in ["scale", "bias"] {
+            keys.push(format!("{prefix}{kind}"));
+            for c in COMPONENT_WORDS {
+                keys.push(format!("{prefix}{c}_{kind}"));
+            }
+        }
+    }
+    keys
+}
+
+pub(crate) fn to_param_value(v: &Val, pos: Pos) -> Res<ParamValue> {
+    match v {
+        Val::Num(x) => Ok(ParamValue::Num(*x)),
+        Val::List(l) => l
+            .items
+            .iter()
+            .map(|it| to_param_value(&it.val, it.pos))
+            .collect::<Res<Vec<_>>>()
+            .map(ParamValue::List),
+        Val::Name(n) => Err(Error::new(
+            pos,
+            format!("a param is a number or a list of numbers; `{n}` is not a number"),
+        )
+        .with_help("params hold numbers; images and tables are defined with their own statements")),
+        Val::Dyn(_) => Err(Error::new(pos, "a param must be known at compile time")
+            .with_help("params cannot read run-time values such as registers or queries")),
+    }
+}
+
+fn from_param_value(p: &ParamValue, pos: Pos, depth: u32) -> Res<Val> {
+    match p {
+        ParamValue::Num(x) if x.is_finite() => Ok(Val::Num(*x)),
+        ParamValue::Num(x) => Err(Error::new(
+            pos,
+            format!("the `--set` value {x} is not a finite number"),
+        )
+        .with_help("pass a finite number")),
+        ParamValue::List(items) => {
+            if depth >= MAX_LIST_DEPTH {
+                return Err(Error::new(
+                    pos,
+                    format!("the `--set` list is nested more than {MAX_LIST_DEPTH} deep"),
+                )
+                .with_help("flatten the list"));
+            }
+            let items = items
+                .iter()
+                .map(|q| {
+                    Ok(Item {
+                        val: from_param_value(q, pos, depth + 1)?,
+                        pos,
+                    })
+                })
+                .collect::<Res<Vec<_>>>()?;
+            Val::list(items, pos)
+        }
+    }
+}

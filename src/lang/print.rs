@@ -1,0 +1,523 @@
+//! Printing an expanded program back in the language itself: one instruction per line, no
+//! params, loops or blocks, each line tagged `# file:line:col` with where it came from.
+//! Parsing the output gives the same instructions and stage labels (only spans differ).
+
+use super::names;
+use crate::vm::expr::{BinOp, Expr, Query};
+use crate::vm::instr::*;
+use std::fmt::Write;
+
+/// A number as the language writes it: whole numbers without a fraction, others in Rust's
+/// shortest round-trip form (`0.1`, `1e-7`), so that reading it back gives the same f64.
+pub(crate) fn fmt_num(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e15 {
+        format!("{}", v as i64)
+    } else {
+        format!("{v:?}")
+    }
+}
+
+// Precedence levels, loosest first; an operand is parenthesised when it binds looser than its
+// position requires.
+const OR: u8 = 1;
+const AND: u8 = 2;
+const CMP: u8 = 4;
+const ADD: u8 = 5;
+const MUL: u8 = 6;
+const UNARY: u8 = 7;
+const ATOM: u8 = 9;
+
+fn prec(e: &Expr) -> u8 {
+    match e {
+        Expr::Lit(v) if *v < 0.0 => UNARY,
+        Expr::Lit(_) | Expr::Var(_) | Expr::Query(_) | Expr::Call(..) | Expr::Select(..) => ATOM,
+        Expr::Neg(_) => UNARY,
+        Expr::Bin(op, ..) => match op {
+            BinOp::Or => OR,
+            BinOp::And => AND,
+            BinOp::Lt | BinOp::Le | BinOp::Gt | BinOp::Ge | BinOp::Eq | BinOp::Ne => CMP,
+            BinOp::Add | BinOp::Sub => ADD,
+            BinOp::Mul | BinOp::Div => MUL,
+            BinOp::Pow => 8,
+        },
+    }
+}
+
+fn op_text(op: BinOp) -> &'static str {
+    match op {
+        BinOp::Add => "+",
+        BinOp::Sub => "-",
+        BinOp::Mul => "*",
+        BinOp::Div => "/",
+        BinOp::Pow => "^",
+        BinOp::Lt => "<",
+        BinOp::Le => "<=",
+        BinOp::Gt => ">",
+        BinOp::Ge => ">=",
+        BinOp::Eq => "==",
+        BinOp::Ne => "!=",
+        BinOp::And => "and",
+        BinOp::Or => "or",
+    }
+}
+
+/// An expression in the language's syntax with as few parentheses as its meaning allows.
+pub fn print_expr(e: &Expr) -> String {
+    let mut s = String::new();
+    write_expr(&mut s, e, 0);
+    s
+}
+
+fn write_expr(out: &mut String, e: &Expr, min: u8) {
+    let p = prec(e);
+    if p < min {
+        out.push('(');
+    }
+    match e {
+        Expr::Lit(v) => out.push_str(&fmt_num(*v)),
+        Expr::Var(c) => {
+            let _ = write!(out, "{c}");
+        }
+        Expr::Query(q) => write_query(out, q),
+        Expr::Neg(a) => {
+            out.push('-');
+            write_expr(out, a, UNARY);
+        }
+        Expr::Bin(op, a, b) => {
+            let (lmin, rmin) = match op {
+                BinOp::Pow => (ATOM, UNARY), // right-associative; the exponent may be signed
+                BinOp::Lt | BinOp::Le | BinOp::Gt | BinOp::Ge | BinOp::Eq | BinOp::Ne => (ADD, ADD),
+                _ => (p, p + 1),
+            };
+            write_expr(out, a, lmin);
+            let _ = write!(out, " {} ", op_text(*op));
+            write_expr(out, b, rmin);
+        }
+        Expr::Call(f, args) => {
+            out.push_str(f.name());
+            write_args(out, args.iter());
+        }
+        Expr::Select(c, a, b) => {
+            out.push_str("select");
+            write_args(out, [&**c, &**a, &**b].into_iter());
+        }
+    }
+    if p < min {
+        out.push(')');
+    }
+}
+
+fn write_args<'a>(out: &mut String, args: impl Iterator<Item = &'a Expr>) {
+    out.push('(');
+    for (k, a) in args.enumerate() {
+        if k > 0 {
+            out.push_str(", ");
+        }
+        write_expr(out, a, 0);
+    }
+    out.push(')');
+}
+
+fn component(c: usize) -> &'static str {
+    ["r", "g", "b", "a"].get(c).copied().unwrap_or("?")
+}
+
+fn write_query(out: &mut String, q: &Query) {
+    match q {
+        Query::MinmaxMin(c) => {
+            let _ = write!(out, "minmax_min({})", component(*c));
+        }
+        Query::MinmaxMax(c) => {
+            let _ = write!(out, "minmax_max({})", component(*c));
+        }
+        Query::Histogram { component: c, bin } => {
+            let _ = write!(out, "histogram({}, {})", component(*c), print_expr(bin));
+        }
+        Query::Register(n) => out.push_str(n),
+        Query::ImageWidth(n) => {
+            let _ = write!(out, "width({n})");
+        }
+        Query::ImageHeight(n) => {
+            let _ = write!(out, "height({n})");
+        }
+        Query::Pixel {
+            image,
+            x,
+            y,
+            component: c,
+        } => {
+            let _ = write!(
+                out,
+                "pixel({image}, {}, {}, {})",
+                print_expr(x),
+                print_expr(y),
+                component(*c)
+            );
+        }
+    }
+}
+
+/// An expression as one space-separated argument: atoms and signed numbers bare, anything
+/// else in parentheses.
+fn arg(e: &Expr) -> String {
+    match e {
+        Expr::Lit(_) | Expr::Var(_) | Expr::Query(_) | Expr::Call(..) | Expr::Select(..) => {
+            print_expr(e)
+        }
+        _ => format!("({})", print_expr(e)),
+    }
+}
+
+fn args(es: &[Expr]) -> String {
+    es.iter().map(arg).collect::<Vec<_>>().join(" ")
+}
+
+fn quote(s: &str) -> String {
+    let mut q = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => q.push_str("\\\""),
+            '\\' => q.push_str("\\\\"),
+            '\n' => q.push_str("\\n"),
+            '\t' => q.push_str("\\t"),
+            c => q.push(c),
+        }
+    }
+    q.push('"');
+    q
+}
+
+fn body(b: &Body) -> String {
+    match b {
+        Body::Expr(es) => format!(
+            "{{ {} }}",
+            es.iter().map(print_expr).collect::<Vec<_>>().join(", ")
+        ),
+        Body::List(entries) => {
+            // Single values read best space-separated, `[-0.5 0 0.5]`; entries of several
+            // components are separated by commas, `[0 0 0 1, 1 1 1 1]`.
+            let sep = if entries.iter().all(|e| e.len() == 1) {
+                " "
+            } else {
+                ", "
+            };
+            let mut s = String::from("[");
+            for (k, entry) in entries.iter().enumerate() {
+                if k > 0 {
+                    s.push_str(if k % 16 == 0 { sep.trim_end() } else { sep });
+                    if k % 16 == 0 {
+                        s.push_str("\n    ");
+                    }
+                }
+                s.push_str(&args(entry));
+            }
+            s.push(']');
+            s
+        }
+    }
+}
+
+fn is_lit(es: &[Expr], v: f64) -> bool {
+    es.iter().all(|e| *e == Expr::Lit(v))
+}
+
+fn scale_bias(scale: &[Expr; 4], bias: &[Expr; 4]) -> String {
+    let mut s = String::new();
+    if !is_lit(scale, 1.0) {
+        let _ = write!(s, " scale {}", args(scale));
+    }
+    if !is_lit(bias, 0.0) {
+        let _ = write!(s, " bias {}", args(bias));
+    }
+    s
+}
+
+/// One instruction as source text (more than one line only for wave lists and long lists).
+fn instr_text(i: &Instr) -> String {
+    let dims = |d: u8| format!("{d}d");
+    match i {
+        Instr::Image {
+            name,
+            width,
+            height,
+            source,
+        } => {
+            let size = format!("{} {}", arg(width), arg(height));
+            match source {
+                ImageSource::Constant(c) => format!("image {name} = new {size} color {}", args(c)),
+                ImageSource::RampX => format!("image {name} = ramp_x {size}"),
+                ImageSource::RampY => format!("image {name} = ramp_y {size}"),
+                ImageSource::Noise { seed } => format!("image {name} = noise {size} seed {seed}"),
+                ImageSource::Load(p) => {
+                    format!("image {name} = load {}", quote(&p.to_string_lossy()))
+                }
+                ImageSource::Waves {
+                    extent,
+                    time,
+                    scale,
+                    offset,
+                    waves,
+                } => {
+                    let mut s = format!(
+                        "image {name} = waves {size} extent {} time {} scale {} offset {} {{",
+                        arg(extent),
+                        arg(time),
+                        arg(scale),
+                        arg(offset)
+                    );
+                    for w in waves {
+                        let _ = write!(
+                            s,
+                            "\n  wave {} {} {} {}",
+                            arg(&w.amplitude),
+                            arg(&w.m),
+                            arg(&w.n),
+                            arg(&w.phase)
+                        );
+                    }
+                    s.push_str("\n}");
+                    s
+                }
+            }
+        }
+        Instr::Table {
+            name,
+            width,
+            format,
+            body: b,
+            scale,
+            bias,
+        } => {
+            format!(
+                "table {name} = table {} {} {}{}",
+                arg(width),
+                format.name(),
+                body(b),
+                scale_bias(scale, bias)
+            )
+        }
+        Instr::Kernel {
+            name,
+            width,
+            height,
+            format,
+            body: b,
+            scale,
+            bias,
+        } => {
+            format!(
+                "kernel {name} = kernel {} {} {} {}{}",
+                arg(width),
+                arg(height),
+                format.name(),
+                body(b),
+                scale_bias(scale, bias)
+            )
+        }
+        Instr::Separable {
+            name,
+            width,
+            height,
+            format,
+            row,
+            column,
+            scale,
+            bias,
+        } => format!(
+            "separable {name} = separable {} {} {} row {} column {}{}",
+            arg(width),
+            arg(height),
+            format.name(),
+            body(row),
+            body(column),
+            scale_bias(scale, bias)
+        ),
+        Instr::Texture {
+            name,
+            size,
+            dims: d,
+            format,
+            body: b,
+        } => {
+            let n = (*d as usize).clamp(1, 3);
+            format!(
+                "texture {name} = texture {} {} {} {}",
+                dims(*d),
+                args(&size[..n]),
+                format.name(),
+                body(b)
+            )
+        }
+        Instr::TextureFromImage {
+            name,
+            image,
+            dims: d,
+        } => format!("texture {name} = texture_from {image} {}", dims(*d)),
+        Instr::Enable(cap, on) => format!(
+            "{} {}",
+            if *on { "enable" } else { "disable" },
+            names::name_of(names::CAPS, *cap)
+        ),
+        Instr::ScaleBias { stage, scale, bias } => {
+            let prefix = match stage {
+                ScaleBiasStage::Transfer => "",
+                ScaleBiasStage::PostConvolution => "post_convolution_",
+                ScaleBiasStage::PostColorMatrix => "post_color_matrix_",
+            };
+            let mut s = String::from("pixel_transfer");
+            for (kind, vals) in [("scale", scale), ("bias", bias)] {
+                for (c, v) in vals.iter().enumerate() {
+                    if let Some(v) = v {
+                        let _ = write!(
+                            s,
+                            " {prefix}{}_{kind} {}",
+                            ["red", "green", "blue", "alpha"][c],
+                            arg(v)
+                        );
+                    }
+                }
+            }
+            s
+        }
+        Instr::BindTable { target, table } => format!(
+            "color_table {} {table}",
+            names::name_of(names::TABLE_TARGETS, *target)
+        ),
+        Instr::BindKernel { target, kernel } => format!(
+            "convolution_filter {} {kernel}",
+            names::name_of(names::CONV_TARGETS, *target)
+        ),
+        Instr::ConvolutionBorder { mode, color } => match mode {
+            BorderMode::Constant => format!("convolution_border constant_border {}", args(color)),
+            _ => format!(
+                "convolution_border {}",
+                names::name_of(names::BORDERS, *mode)
+            ),
+        },
+        Instr::ColorMatrix(m) => {
+            let rows: Vec<String> = m.iter().map(|r| args(r)).collect();
+            format!("color_matrix [{}]", rows.join(", "))
+        }
+        Instr::HistogramParams { width, sink } => format!(
+            "histogram {}{}",
+            arg(width),
+            if *sink { " sink" } else { "" }
+        ),
+        Instr::MinmaxParams { sink } => format!("minmax{}", if *sink { " sink" } else { "" }),
+        Instr::ResetHistogram => "reset_histogram".into(),
+        Instr::ResetMinmax => "reset_minmax".into(),
+        Instr::PixelTexture {
+            texture,
+            env,
+            filter,
+            wrap,
+        } => format!(
+            "pixel_texture {texture} {} {} {}",
+            names::name_of(names::ENVS, *env),
+            names::name_of(names::FILTERS, *filter),
+            names::name_of(names::WRAPS, *wrap)
+        ),
+        Instr::BlendFunc { src, dst } => {
+            format!(
+                "blend_func {} {}",
+                names::name_of(names::FACTORS, *src),
+                names::name_of(names::FACTORS, *dst)
+            )
+        }
+        Instr::BlendEquation(eq) => {
+            format!("blend_equation {}", names::name_of(names::EQUATIONS, *eq))
+        }
+        Instr::BlendColor(c) => format!("blend_color {}", args(c)),
+        Instr::ColorMask(m) => {
+            format!(
+                "color_mask {}",
+                m.iter()
+                    .map(|&b| if b { "1" } else { "0" })
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            )
+        }
+        Instr::Target(n) => format!("target {n}"),
+        Instr::RasterPos { x, y } => format!("raster_pos {} {}", arg(x), arg(y)),
+        Instr::Draw { image } => format!("draw {image}"),
+        Instr::Copy {
+            x,
+            y,
+            width,
+            height,
+        } => format!("copy {} {} {} {}", arg(x), arg(y), arg(width), arg(height)),
+        Instr::Read {
+            x,
+            y,
+            width,
+            height,
+            into,
+        } => {
+            format!(
+                "read {} {} {} {} into {into}",
+                arg(x),
+                arg(y),
+                arg(width),
+                arg(height)
+            )
+        }
+        Instr::Clear(c) => format!("clear {}", args(c)),
+        Instr::ClearAccum(c) => format!("clear_accum {}", args(c)),
+        Instr::Accum { op, value } => format!(
+            "accum {} {}",
+            names::name_of(names::ACCUM_OPS, *op),
+            arg(value)
+        ),
+        Instr::Save {
+            image,
+            path,
+            bits,
+            scale,
+            bias,
+        } => {
+            let mut s = format!(
+                "save {image} {} bits {bits}",
+                quote(&path.to_string_lossy())
+            );
+            if *scale != Expr::Lit(1.0) || *bias != Expr::Lit(0.0) {
+                let _ = write!(s, " encoding scale {} bias {}", arg(scale), arg(bias));
+            }
+            s
+        }
+        Instr::Let { name, value } => format!("set {name} = {}", print_expr(value)),
+        Instr::Report { name, value } => format!("report {name} = {}", print_expr(value)),
+    }
+}
+
+/// The expanded program in the surface language, one instruction per line with its origin as a
+/// `# file:line:col` comment, consecutive instructions of one stage grouped in `stage "…" { }`.
+pub fn print_program(p: &Program) -> String {
+    let mut out = format!("# expanded program: {} instructions\n", p.instrs.len());
+    let mut stage: Option<&str> = None;
+    for l in &p.instrs {
+        let this = l.stage.as_deref();
+        if this != stage {
+            if stage.is_some() {
+                out.push_str("}\n");
+            }
+            if let Some(s) = this {
+                let _ = writeln!(out, "stage {} {{", quote(s));
+            }
+            stage = this;
+        }
+        let indent = if stage.is_some() { "  " } else { "" };
+        let text = instr_text(&l.instr);
+        for (k, line) in text.lines().enumerate() {
+            out.push_str(indent);
+            out.push_str(line);
+            if k == 0 {
+                let _ = write!(out, "  # {}:{}:{}", l.span.file, l.span.line, l.span.col);
+            }
+            out.push('\n');
+        }
+    }
+    if stage.is_some() {
+        out.push_str("}\n");
+    }
+    out
+}

@@ -1,0 +1,898 @@
+//! Expansion tests: folding, loops, `if`, blocks, `use`, spans, stages, params, checks, and
+//! the print round trip.
+
+use super::*;
+use crate::vm::expr::{BinOp, Coord, Expr, Query};
+use crate::vm::instr::*;
+use std::collections::HashMap;
+use std::io;
+use std::path::PathBuf;
+
+const COMMON: &str = include_str!("samples/common.pipe");
+const SKETCH: &str = include_str!("samples/caustics_sketch.pipe");
+const FEATURES: &str = include_str!("samples/features.pipe");
+
+/// Reads from an in-memory file system.
+fn vfs(files: &[(&str, &str)]) -> impl Fn(&Path) -> io::Result<String> {
+    let map: HashMap<PathBuf, String> = files
+        .iter()
+        .map(|(p, t)| (PathBuf::from(p), t.to_string()))
+        .collect();
+    move |p: &Path| {
+        map.get(p)
+            .cloned()
+            .ok_or_else(|| io::Error::new(io::ErrorKind::NotFound, "no such file"))
+    }
+}
+
+fn compile_with(
+    src: &str,
+    files: &[(&str, &str)],
+    overrides: &[(&str, ParamValue)],
+) -> Result<Program, Diagnostics> {
+    let read = vfs(files);
+    let opts = CompileOptions {
+        overrides: overrides
+            .iter()
+            .map(|(n, v)| (n.to_string(), v.clone()))
+            .collect(),
+        read_file: &read,
+        ..Default::default()
+    };
+    compile(src, Path::new("main.pipe"), &opts)
+}
+
+fn ok(src: &str) -> Program {
+    compile_with(src, &[], &[]).unwrap_or_else(|d| panic!("{d}"))
+}
+
+fn instrs(src: &str) -> Vec<Instr> {
+    ok(src).instrs.into_iter().map(|l| l.instr).collect()
+}
+
+fn first_error(src: &str) -> Diagnostic {
+    match compile_with(src, &[], &[]) {
+        Ok(_) => panic!("expected an error from:\n{src}"),
+        Err(d) => d.0[0].clone(),
+    }
+}
+
+fn lit(v: f64) -> Expr {
+    Expr::Lit(v)
+}
+
+/// Prints, re-parses and compares instructions and stage labels (spans differ).
+fn assert_round_trip(p: &Program) {
+    let text = print_program(p);
+    let again = compile(
+        &text,
+        Path::new("expanded.pipe"),
+        &CompileOptions::default(),
+    )
+    .unwrap_or_else(|d| panic!("{d}\n--- printed:\n{text}"));
+    assert_eq!(p.instrs.len(), again.instrs.len(), "{text}");
+    for (a, b) in p.instrs.iter().zip(&again.instrs) {
+        assert_eq!(
+            (&a.instr, &a.stage),
+            (&b.instr, &b.stage),
+            "\n--- printed:\n{text}"
+        );
+    }
+}
+
+const HEADER: &str = "image fb = new 8 8\ntarget fb\n";
+
+#[test]
+fn constants_fold_to_literals() {
+    let is = instrs(&format!(
+        "{HEADER}param size = 256\nlet half = size / 2\nraster_pos half -half\nraster_pos (-2^2) 2^-1*4\ncopy 0 0 max(1, 3) floor(pi)"
+    ));
+    assert_eq!(
+        is[2],
+        Instr::RasterPos {
+            x: lit(128.0),
+            y: lit(-128.0)
+        }
+    );
+    assert_eq!(
+        is[3],
+        Instr::RasterPos {
+            x: lit(-4.0),
+            y: lit(2.0)
+        }
+    );
+    assert_eq!(
+        is[4],
+        Instr::Copy {
+            x: lit(0.0),
+            y: lit(0.0),
+            width: lit(3.0),
+            height: lit(3.0)
+        }
+    );
+}
+
+#[test]
+fn run_time_parts_stay_trees() {
+    let is = instrs(
+        "set lo = minmax_min(r)\nset range = minmax_max(red) - lo + 2 * 3\nreport r = histogram(b, 4 + 1)",
+    );
+    assert_eq!(
+        is[0],
+        Instr::Let {
+            name: "lo".into(),
+            value: Expr::Query(Query::MinmaxMin(0))
+        }
+    );
+    let expect = Expr::Bin(
+        BinOp::Add,
+        Box::new(Expr::Bin(
+            BinOp::Sub,
+            Box::new(Expr::Query(Query::MinmaxMax(0))),
+            Box::new(Expr::Query(Query::Register("lo".into()))),
+        )),
+        Box::new(lit(6.0)),
+    );
+    assert_eq!(
+        is[1],
+        Instr::Let {
+            name: "range".into(),
+            value: expect
+        }
+    );
+    assert_eq!(
+        is[2],
+        Instr::Report {
+            name: "r".into(),
+            value: Expr::Query(Query::Histogram {
+                component: 2,
+                bin: Box::new(lit(5.0))
+            })
+        }
+    );
+}
+
+#[test]
+fn bodies_use_coordinates_and_lists_group_entries() {
+    let is = instrs(
+        "table sq = table 4 luminance { x * x }\ntable c = table 2 rgba { x }\ntable l = table 2 rgba [0 0 0 1, 1 1 1 1]\n\
+         table f = table 2 rgba [0 0 0 1 1 1 1 1]\nkernel k = kernel 3 1 luminance [-0.5 0 0.5]\ntexture t = texture 2d 2 2 luminance_alpha { u, v }",
+    );
+    let xx = Expr::Bin(
+        BinOp::Mul,
+        Box::new(Expr::Var(Coord::X)),
+        Box::new(Expr::Var(Coord::X)),
+    );
+    let Instr::Table {
+        body: Body::Expr(e),
+        width,
+        ..
+    } = &is[0]
+    else {
+        panic!()
+    };
+    assert_eq!((e.as_slice(), width), (&[xx][..], &lit(4.0)));
+    let Instr::Table {
+        body: Body::Expr(e),
+        ..
+    } = &is[1]
+    else {
+        panic!()
+    };
+    assert_eq!(e.len(), 4, "one expression serves every component");
+    let entries = vec![
+        vec![lit(0.0), lit(0.0), lit(0.0), lit(1.0)],
+        vec![lit(1.0); 4],
+    ];
+    assert!(matches!(&is[2], Instr::Table { body: Body::List(l), .. } if *l == entries));
+    assert!(matches!(&is[3], Instr::Table { body: Body::List(l), .. } if *l == entries));
+    assert!(
+        matches!(&is[4], Instr::Kernel { body: Body::List(l), height, .. } if l.len() == 3 && *height == lit(1.0))
+    );
+    assert!(
+        matches!(&is[5], Instr::Texture { dims: 2, body: Body::Expr(e), .. } if e[1] == Expr::Var(Coord::V))
+    );
+}
+
+#[test]
+fn loops_unroll_with_spans_of_the_body() {
+    let p = ok(&format!(
+        "{HEADER}for k in 0..3 {{\n  raster_pos k 0\n}}\nfor w in [[1, 2], [3, 4]] {{ raster_pos w[0] w[1] }}\nfor k in 2..=2 {{ draw fb }}\nfor k in 3..0 {{ draw fb }}"
+    ));
+    let xs: Vec<(Instr, u32, u32)> = p.instrs[2..]
+        .iter()
+        .map(|l| (l.instr.clone(), l.span.line, l.span.col))
+        .collect();
+    assert_eq!(xs.len(), 6);
+    for (k, x) in xs.iter().take(3).enumerate() {
+        assert_eq!(
+            *x,
+            (
+                Instr::RasterPos {
+                    x: lit(k as f64),
+                    y: lit(0.0)
+                },
+                4,
+                3
+            )
+        );
+    }
+    assert_eq!(
+        xs[4].0,
+        Instr::RasterPos {
+            x: lit(3.0),
+            y: lit(4.0)
+        }
+    );
+    assert_eq!(xs[5].0, Instr::Draw { image: "fb".into() });
+    assert_eq!(&*p.instrs[0].span.file, "main.pipe");
+}
+
+#[test]
+fn ranges_step_up_and_down() {
+    let xs = |src: &str| -> Vec<f64> {
+        instrs(&format!("for k in {src} {{ set r = k }}"))
+            .into_iter()
+            .map(|i| match i {
+                Instr::Let {
+                    value: Expr::Lit(v),
+                    ..
+                } => v,
+                other => panic!("{other:?}"),
+            })
+            .collect()
+    };
+    assert_eq!(xs("0..3"), [0.0, 1.0, 2.0]);
+    assert_eq!(xs("0..=3"), [0.0, 1.0, 2.0, 3.0]);
+    assert_eq!(xs("0..7 step 3"), [0.0, 3.0, 6.0]);
+    assert_eq!(xs("0..=6 step 3"), [0.0, 3.0, 6.0]);
+    assert_eq!(xs("5..0 step -2"), [5.0, 3.0, 1.0]);
+    assert_eq!(xs("5..=1 step -2"), [5.0, 3.0, 1.0]);
+    assert_eq!(xs("3..0"), Vec::<f64>::new());
+    assert_eq!(xs("0..3 step -1"), Vec::<f64>::new());
+    assert!(
+        first_error("for k in 0..3 step 0 { }")
+            .message
+            .contains("step cannot be 0")
+    );
+    assert!(
+        first_error("for k in 0..1000000000 step 2 { }")
+            .message
+            .contains("runaway loop: 500000000 iterations")
+    );
+}
+
+#[test]
+fn ifs_resolve_at_compile_time() {
+    let src = |n: i32| {
+        format!(
+            "{HEADER}param n = {n}\nif n > 2 {{ raster_pos 1 0 }} else if n == 2 or n < 0 {{ raster_pos 2 0 }}\nelse {{ raster_pos 3 0 }}"
+        )
+    };
+    for (n, x) in [(5, 1.0), (2, 2.0), (-1, 2.0), (0, 3.0)] {
+        assert_eq!(
+            instrs(&src(n))[2],
+            Instr::RasterPos {
+                x: lit(x),
+                y: lit(0.0)
+            },
+            "n = {n}"
+        );
+    }
+    // The left side of `and` decides alone, so the right side may be invalid.
+    assert_eq!(
+        instrs("let l = []\nif len(l) > 0 and l[0] > 1 { set a = 1 }").len(),
+        0
+    );
+}
+
+#[test]
+fn blocks_substitute_names_and_numbers() {
+    let p = ok(&format!(
+        "{HEADER}image src = ramp_x 8 8\nblock blit(img, dx) {{\n  raster_pos dx 0\n  draw img\n  image out = new dx 1\n}}\ncall blit(src, 3)\ncall blit(fb, 2)\ncall blit(src, 1)"
+    ));
+    let is: Vec<&Instr> = p.instrs.iter().map(|l| &l.instr).collect();
+    assert_eq!(
+        is[3],
+        &Instr::RasterPos {
+            x: lit(3.0),
+            y: lit(0.0)
+        }
+    );
+    assert_eq!(
+        is[4],
+        &Instr::Draw {
+            image: "src".into()
+        }
+    );
+    assert!(
+        matches!(is[5], Instr::Image { name, width, .. } if name == "out" && *width == lit(3.0))
+    );
+    assert_eq!(is[7], &Instr::Draw { image: "fb".into() });
+    assert_eq!(
+        (p.instrs[4].span.line, p.instrs[4].span.col),
+        (6, 3),
+        "spans point into the block"
+    );
+    // A block parameter bound to a name defines that name.
+    let is = instrs(
+        "block make(name, v) { image name = new 2 2 color v v v 1 }\ncall make(a, 0.5)\ncall make(b, 1)\ntarget b\ndraw a",
+    );
+    assert!(matches!(&is[0], Instr::Image { name, .. } if name == "a"));
+    assert_eq!(is[3], Instr::Draw { image: "a".into() });
+}
+
+#[test]
+fn recursion_is_bounded_and_reported() {
+    let d = first_error("block f(n) { if n > 0 { call f(n - 1) } }\ncall f(1000)");
+    assert!(
+        d.message.contains("nested more than 64 deep"),
+        "{}",
+        d.message
+    );
+    assert_eq!((d.line, d.col), (1, 25));
+    // Exponential recursion that emits nothing still ends, with a runaway error.
+    let d = first_error("block f(n) { if n > 0 { call f(n - 1)\n call f(n - 1) } }\ncall f(60)");
+    assert!(d.message.starts_with("runaway loop"), "{}", d.message);
+    // Recursion with a compile-time end is fine.
+    assert_eq!(
+        instrs("block f(n) { if n > 0 { set r = n\n call f(n - 1) } }\ncall f(10)").len(),
+        10
+    );
+}
+
+#[test]
+fn use_splices_files_relative_to_the_includer() {
+    let files = [
+        (
+            "lib/common.pipe",
+            "param gain = 2\nuse \"inner/leaf.pipe\"\nblock show(img) { draw img }",
+        ),
+        (
+            "lib/inner/leaf.pipe",
+            "image tex = load \"tex.png\"\nlet leaf = 7",
+        ),
+    ];
+    let p = compile_with(&format!("use \"lib/common.pipe\"\n{HEADER}call show(tex)\nraster_pos gain leaf\nsave fb \"out.png\""), &files, &[]).unwrap_or_else(|d| panic!("{d}"));
+    let Instr::Image {
+        source: ImageSource::Load(path),
+        ..
+    } = &p.instrs[0].instr
+    else {
+        panic!()
+    };
+    assert_eq!(
+        path,
+        Path::new("tex.png"),
+        "load paths are kept as written (the VM opens them from the working directory)"
+    );
+    assert_eq!(&*p.instrs[0].span.file, "lib/inner/leaf.pipe");
+    assert_eq!(
+        p.instrs[3].instr,
+        Instr::Draw {
+            image: "tex".into()
+        }
+    );
+    assert_eq!(&*p.instrs[3].span.file, "lib/common.pipe");
+    assert_eq!(
+        p.instrs[4].instr,
+        Instr::RasterPos {
+            x: lit(2.0),
+            y: lit(7.0)
+        }
+    );
+    assert!(matches!(&p.instrs[5].instr, Instr::Save { path, .. } if path == Path::new("out.png")));
+    let params = params_of(
+        "use \"lib/common.pipe\"\nparam size = 8",
+        Path::new("main.pipe"),
+        &CompileOptions {
+            read_file: &vfs(&files),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        params,
+        vec![
+            ("gain".into(), ParamValue::Num(2.0)),
+            ("size".into(), ParamValue::Num(8.0))
+        ]
+    );
+}
+
+#[test]
+fn include_cycles_and_missing_files_are_located() {
+    let files = [
+        ("a.pipe", "let a = 1\nuse \"b.pipe\""),
+        ("b.pipe", "\n  use \"a.pipe\""),
+    ];
+    let d = compile_with("use \"a.pipe\"", &files, &[])
+        .unwrap_err()
+        .0
+        .remove(0);
+    assert!(
+        d.message
+            .starts_with("include cycle: a.pipe → b.pipe → a.pipe"),
+        "{}",
+        d.message
+    );
+    assert_eq!(
+        (d.file.as_path(), d.line, d.col),
+        (Path::new("b.pipe"), 2, 3)
+    );
+    let d = compile_with("let x = 1\nuse \"main.pipe\"", &[], &[])
+        .unwrap_err()
+        .0
+        .remove(0);
+    assert!(d.message.starts_with("include cycle"), "{}", d.message);
+    let d = compile_with("use \"nope.pipe\"", &[], &[])
+        .unwrap_err()
+        .0
+        .remove(0);
+    assert!(
+        d.message.contains("cannot read `nope.pipe`"),
+        "{}",
+        d.message
+    );
+    // Syntax errors in a used file are reported in that file.
+    let d = compile_with("use \"bad.pipe\"", &[("bad.pipe", "let x = (1")], &[])
+        .unwrap_err()
+        .0
+        .remove(0);
+    assert_eq!(
+        (d.file.as_path(), d.line, d.col, d.message.as_str()),
+        (Path::new("bad.pipe"), 1, 9, "unclosed `(`")
+    );
+}
+
+#[test]
+fn stages_label_instructions_innermost_first() {
+    let p = ok(&format!(
+        "{HEADER}stage \"A\" {{\n draw fb\n stage \"B\" {{ draw fb }}\n draw fb\n}}\ndraw fb"
+    ));
+    let labels: Vec<Option<&str>> = p.instrs.iter().map(|l| l.stage.as_deref()).collect();
+    assert_eq!(labels, [None, None, Some("A"), Some("B"), Some("A"), None]);
+}
+
+#[test]
+fn overrides_replace_defaults_and_are_checked() {
+    let src = "param size = 4\nparam waves = [1, 2]\nimage a = new size len(waves)";
+    let p = compile_with(
+        src,
+        &[],
+        &[
+            ("size", ParamValue::Num(16.0)),
+            ("waves", ParamValue::List(vec![ParamValue::Num(1.0); 3])),
+        ],
+    )
+    .unwrap();
+    assert!(
+        matches!(&p.instrs[0].instr, Instr::Image { width, height, .. } if *width == lit(16.0) && *height == lit(3.0))
+    );
+    let d = compile_with(src, &[], &[("sise", ParamValue::Num(1.0))])
+        .unwrap_err()
+        .0
+        .remove(0);
+    assert_eq!(d.message, "`--set sise`: the program has no param `sise`");
+    assert_eq!(
+        d.help.as_deref(),
+        Some("did you mean `size`? the declared params are `size` or `waves`")
+    );
+    let d = compile_with(src, &[], &[("size", ParamValue::List(vec![]))])
+        .unwrap_err()
+        .0
+        .remove(0);
+    assert!(
+        d.message
+            .contains("gives a list, but the param is a number"),
+        "{}",
+        d.message
+    );
+    assert_eq!(
+        params_of(src, Path::new("x"), &CompileOptions::default()).unwrap()[1],
+        (
+            "waves".into(),
+            ParamValue::List(vec![ParamValue::Num(1.0), ParamValue::Num(2.0)])
+        )
+    );
+}
+
+#[test]
+fn overrides_parse_from_the_command_line() {
+    assert_eq!(
+        parse_override("size=128"),
+        Ok(("size".into(), ParamValue::Num(128.0)))
+    );
+    assert_eq!(
+        parse_override("waves=[[0.5, 1], [2 -3]]"),
+        Ok((
+            "waves".into(),
+            ParamValue::List(vec![
+                ParamValue::List(vec![ParamValue::Num(0.5), ParamValue::Num(1.0)]),
+                ParamValue::List(vec![ParamValue::Num(2.0), ParamValue::Num(-3.0)])
+            ])
+        ))
+    );
+    assert_eq!(parse_override("d = 2 * pi").map(|p| p.0), Ok("d".into()));
+    assert!(parse_override("size").is_err());
+    assert!(parse_override("size=[1").unwrap_err().contains("unclosed"));
+    assert_eq!(
+        ParamValue::List(vec![ParamValue::Num(0.25), ParamValue::List(vec![])]).to_string(),
+        "[0.25, []]"
+    );
+}
+
+#[test]
+fn semantic_errors_name_the_problem_and_the_place() {
+    let cases: &[(&str, (u32, u32), &str)] = &[
+        (
+            "table t = table 4 luminance { x }\ncolor_table color_table tt",
+            (2, 25),
+            "unknown table `tt`",
+        ),
+        (
+            "image src = new 2 2\ncolor_table color_table src",
+            (2, 25),
+            "`src` is an image, not a table",
+        ),
+        (
+            "image big = new 100000 100000",
+            (1, 17),
+            "image width 100000 is over the limit max_side = 8192",
+        ),
+        (
+            "image big = new 8000 8000",
+            (1, 17),
+            "over the limit max_pixels = 16777216",
+        ),
+        ("let a = min(1)", (1, 9), "`min` takes 2 arguments, got 1"),
+        (
+            "table t = table 2 rgba [0 0 0 1, 1 1 1]",
+            (1, 34),
+            "entry 2 has 3 components; rgba entries have 4",
+        ),
+        (
+            "kernel k = kernel 3 3 luminance [1 2 3]",
+            (1, 33),
+            "needs 9 values, got 3",
+        ),
+        ("color_matrix [1 0 0 1]", (1, 14), "needs 16 numbers"),
+        ("enable blnd", (1, 8), "unknown capability `blnd`"),
+        (
+            "image a = new 2 2\ntarget a\nsave a \"x.png\" bits 12",
+            (3, 21),
+            "bits must be 8 or 16",
+        ),
+        ("for k in 0..1000000 { }", (1, 10), "runaway loop"),
+        ("draw x", (1, 6), "unknown image `x`"),
+        (
+            "image a = new 2 2\ndraw a",
+            (2, 1),
+            "no `target` has been set",
+        ),
+        (
+            "set lo = minmax_min(r)\nfor k in 0..lo { }",
+            (2, 13),
+            "must be known at compile time",
+        ),
+        ("let t = table", (1, 9), "unknown name `table`"),
+        (
+            "table t = table 4 luminance { u }",
+            (1, 31),
+            "`u` is not defined here",
+        ),
+        (
+            "param x = 1\ntable t = table 4 luminance { x }",
+            (2, 31),
+            "ambiguous",
+        ),
+        (
+            "kernel k = kernel 40 1 luminance { 1 }",
+            (1, 19),
+            "over the limit max_kernel = 31",
+        ),
+        (
+            "texture t = texture 3d 512 4 4 rgba { 1 }",
+            (1, 24),
+            "over the limit max_3d = 256",
+        ),
+        (
+            "let a = [1, 2]\nlet b = a[2]",
+            (2, 11),
+            "index 2 is out of range",
+        ),
+        ("let a = 1 / 0", (1, 9), "arithmetic error"),
+        (
+            "block b(x) { }\nblock b(y) { }",
+            (2, 7),
+            "block `b` is already defined",
+        ),
+        ("call nothing(1)", (1, 6), "unknown block `nothing`"),
+        (
+            "block b(x) { }\ncall b(1, 2)",
+            (2, 6),
+            "takes 1 argument (x), got 2",
+        ),
+        (
+            "blend_func one src_alpha_saturate",
+            (1, 16),
+            "only a source factor",
+        ),
+        (
+            "blend_equation func_ad",
+            (1, 16),
+            "unknown blend equation `func_ad`",
+        ),
+        (
+            "image a = new 4 4\ntable a = table 2 luminance { x }",
+            (2, 7),
+            "`a` is already an image",
+        ),
+        (
+            "let lst = [1, 2]\nraster_pos lst 0",
+            (2, 12),
+            "found a list of 2 items",
+        ),
+        (
+            "assert 1 > 2 \"one is not more than two\"",
+            (1, 8),
+            "one is not more than two",
+        ),
+        ("wave 1 2 3 4", (1, 1), "only allowed inside"),
+    ];
+    for (src, (line, col), fragment) in cases {
+        let d = first_error(src);
+        assert!(
+            d.message.contains(fragment),
+            "{src}\n  got: {}\n  want: {fragment}",
+            d.message
+        );
+        assert_eq!((d.line, d.col), (*line, *col), "{src}: {}", d.message);
+        assert!(d.help.is_some(), "{src}: no help for {}", d.message);
+    }
+    assert_eq!(
+        first_error("enable blnd")
+            .help
+            .as_deref()
+            .map(|h| h.starts_with("did you mean `blend`?")),
+        Some(true)
+    );
+}
+
+#[test]
+fn several_errors_are_collected_and_rendered() {
+    let d = compile_with(
+        "image a = new 0 4\ndraw a\ncolor_table color_table nope\nenable blnd",
+        &[],
+        &[],
+    )
+    .unwrap_err();
+    assert_eq!(d.0.len(), 4, "{d}");
+    // The broken image is still defined, so only its size is reported, not its uses.
+    assert!(d.0[0].message.contains("must be a whole number ≥ 1"));
+    assert!(d.0[1].message.contains("no `target`"));
+    let text = d.to_string();
+    assert!(
+        text.contains(" --> main.pipe:1:15\n  |\n1 | image a = new 0 4\n  |               ^\n"),
+        "{text}"
+    );
+    assert!(text.ends_with("error: 4 errors"));
+}
+
+#[test]
+fn resources_are_checked_before_allocation() {
+    // A list body is checked against its declared size before any entry is built.
+    let d = first_error("table t = table 5000 luminance { x }");
+    assert!(d.message.contains("over the limit max_table = 4096"));
+    let mut limits = Limits::DEFAULT;
+    limits.max_table = 16;
+    let opts = CompileOptions {
+        limits,
+        ..Default::default()
+    };
+    let d = compile("histogram 32", Path::new("m"), &opts).unwrap_err();
+    assert!(
+        d.0[0].message.contains("max_table = 16"),
+        "{}",
+        d.0[0].message
+    );
+    // Runaway nested loops stop at the instruction limit, reported at the outermost loop.
+    let d = first_error(
+        "image a = new 2 2\ntarget a\nfor i in 0..10000 {\n for j in 0..10000 { draw a } }",
+    );
+    assert!(
+        d.message
+            .contains(&format!("more than {} instructions", instruction_limit())),
+        "{}",
+        d.message
+    );
+    assert_eq!((d.line, d.col), (3, 1));
+}
+
+#[test]
+fn run_time_sizes_and_registers() {
+    let is = instrs(
+        "image a = new 4 4\nimage b = new width(a) height(a) * 2\ntarget b\nset s = 3\nraster_pos s -s\naccum load s / 2",
+    );
+    assert!(
+        matches!(&is[1], Instr::Image { width: Expr::Query(Query::ImageWidth(n)), .. } if n == "a")
+    );
+    assert_eq!(
+        is[4],
+        Instr::RasterPos {
+            x: Expr::Query(Query::Register("s".into())),
+            y: Expr::Neg(Box::new(Expr::Query(Query::Register("s".into()))))
+        }
+    );
+}
+
+#[test]
+fn samples_compile_and_round_trip() {
+    let files = [("common.pipe", COMMON)];
+    for (name, src) in [
+        ("caustics_sketch.pipe", SKETCH),
+        ("features.pipe", FEATURES),
+        ("common.pipe", COMMON),
+    ] {
+        let read = vfs(&files);
+        let opts = CompileOptions {
+            read_file: &read,
+            ..Default::default()
+        };
+        let p = compile(src, Path::new(name), &opts).unwrap_or_else(|d| panic!("{name}:\n{d}"));
+        assert_round_trip(&p);
+    }
+}
+
+#[test]
+fn printing_is_readable() {
+    let p = ok(
+        "image fb = new 8 8\ntarget fb\nstage \"s1\" { raster_pos 3 -2\n set lo = minmax_min(r) * -2 + 2^-1 }\ntable t = table 2 rgba [0 0 0 1, 1 1 1 1] scale 2 2 2 2",
+    );
+    let text = print_program(&p);
+    let expected = "# expanded program: 5 instructions\n\
+                    image fb = new 8 8 color 0 0 0 0  # main.pipe:1:1\n\
+                    target fb  # main.pipe:2:1\n\
+                    stage \"s1\" {\n  raster_pos 3 -2  # main.pipe:3:14\n  set lo = minmax_min(r) * -2 + 0.5  # main.pipe:4:2\n}\n\
+                    table t = table 2 rgba [0 0 0 1, 1 1 1 1] scale 2 2 2 2  # main.pipe:5:1\n";
+    assert_eq!(text, expected);
+    assert_round_trip(&p);
+}
+
+#[test]
+fn printed_expressions_read_back_identically() {
+    use crate::vm::expr::Func;
+    let q = |n: &str| Expr::Query(Query::Register(n.into()));
+    let b = |op, l: Expr, r: Expr| Expr::Bin(op, Box::new(l), Box::new(r));
+    let cases = vec![
+        b(BinOp::Sub, q("a"), b(BinOp::Sub, q("b"), q("c"))),
+        b(BinOp::Pow, lit(-2.0), q("a")),
+        b(BinOp::Pow, q("a"), b(BinOp::Pow, q("b"), lit(-1.5))),
+        Expr::Neg(Box::new(b(BinOp::Pow, q("a"), lit(2.0)))),
+        b(BinOp::Lt, b(BinOp::Lt, q("a"), q("b")), q("c")),
+        b(
+            BinOp::Or,
+            b(BinOp::And, q("a"), q("b")),
+            b(BinOp::Eq, q("c"), lit(0.0)),
+        ),
+        b(BinOp::And, q("a"), b(BinOp::Or, q("b"), q("c"))),
+        Expr::Select(
+            Box::new(q("a")),
+            Box::new(lit(1e-7)),
+            Box::new(Expr::Call(Func::Atan2, vec![q("b"), lit(1e300)])),
+        ),
+        b(
+            BinOp::Mul,
+            Expr::Neg(Box::new(q("a"))),
+            b(BinOp::Div, q("b"), b(BinOp::Mul, q("c"), lit(0.1))),
+        ),
+    ];
+    for e in cases {
+        let src = format!(
+            "set a = 1\nset b = 2\nset c = 3\nset out = {}",
+            print_expr(&e)
+        );
+        let got = instrs(&src).pop().unwrap();
+        assert_eq!(
+            got,
+            Instr::Let {
+                name: "out".into(),
+                value: e.clone()
+            },
+            "{src}"
+        );
+    }
+}
+
+/// The surface suggested in the project brief, verbatim, is what other programs are written in.
+#[test]
+fn the_briefs_example_lines_compile() {
+    let src = r#"
+# header comment
+param size = 256            # overridable: --set size=128 ; params are compile-time numbers or lists
+param waves = [[0.004, 1, 2, 0.0], [0.002, 3, -1, 1.0]]   # list params (scene binding supplies lists)
+param fresnel = 1
+let half = size / 2         # compile-time constant
+image h = waves size size extent 1 time 0 scale 20 offset 0.5 { for w in waves { wave w[0] w[1] w[2] w[3] } }
+image src = load "input.png"
+image fb = new size size color 0 0 0 1     # constant fill; also: ramp_x W H, ramp_y W H, noise W H seed 7
+image r = ramp_x 4 4
+image n = noise 4 4 seed 7
+table sq = table 256 luminance { x * x }   # expression body per component; x = k/(W−1)
+table lut = table 4 rgba [ 0 0 0 1, 0.3 0.3 0.3 1, 0.6 0.6 0.6 1, 1 1 1 1 ] scale 1 1 1 1 bias 0 0 0 0
+kernel dx = kernel 3 1 luminance [ -0.5 0 0.5 ]      # taps row by row; or { expr of i, j }
+separable gs = separable 5 5 luminance row [ 1 4 6 4 1 ] column [ 1 4 6 4 1 ]
+texture nrm = texture 2d 64 64 rgba { u, v, sqrt(u*v), 1 }    # 1d W / 2d W H / 3d W H D ; coords u,v,w
+texture t2 = texture_from src 2d         # glTexImage2D through pixel transfer
+enable color_table          # caps: color_table post_convolution_color_table post_color_matrix_color_table
+disable blend               #       convolution_1d convolution_2d separable_2d histogram minmax pixel_texture blend
+color_table color_table sq  # bind table to target (color_table | post_convolution_color_table | post_color_matrix_color_table)
+pixel_transfer red_scale 2 red_bias -0.5 post_convolution_green_bias 0.5 post_color_matrix_alpha_scale 1
+convolution_filter convolution_2d dx      # bind a kernel to convolution_1d | convolution_2d | separable_2d
+convolution_border replicate_border       # reduce | constant_border [r g b a] | replicate_border
+convolution_border constant_border [0 0 0 1]
+color_matrix [ 1 0 0 0   0 1 0 0   0 0 1 0   0 0 0 1 ]   # row-major
+histogram 256 sink          # or: histogram 256 ; minmax sink ; minmax ; reset_histogram ; reset_minmax
+histogram 256 ; minmax sink ; minmax ; reset_histogram ; reset_minmax
+pixel_texture nrm replace linear clamp_to_edge     # env replace|modulate|add ; nearest|linear ; clamp_to_edge|repeat
+blend_func src_alpha one_minus_src_alpha   # all 15 factors incl. constant_color, src_alpha_saturate
+blend_equation func_add     # func_add func_subtract func_reverse_subtract min max
+blend_color 0 0 0 1
+color_mask 1 1 1 0
+target fb                   # current framebuffer (draw and read target)
+raster_pos 3 -2
+draw h
+copy 0 0 size size
+read 0 0 16 16 into small
+clear 0 0 0 1
+clear_accum 0 0 0 0
+accum load 1.0              # load accum add mult return
+set lo = minmax_min(r)      # RUN-TIME register (Instr::Let); later expressions may use `lo`
+set hi = minmax_max(g)
+report range = hi - lo      # Instr::Report
+save fb "out.png" bits 8 encoding scale 2 bias -1     # Instr::Save; bits 8|16; encoding optional (default scale 1 bias 0)
+stage "Stage 1: normals" { draw h }   # labels instructions (Located.stage) for timing/attribution; nests
+for k in 0..8 { raster_pos k 0 }       # bounded integer range loops (bounds must be compile-time); also for x in LIST
+if fresnel > 0 { draw h } else { draw src }    # condition must be compile-time
+block blur(img, n) { raster_pos n 0
+  draw img }  # reusable block with parameters (names or numbers substituted)
+call blur(h, 3)
+report q = histogram(r, 3) + width(h) + height(h) + pixel(h, 1, 2, r) - -2^2
+"#;
+    let p = ok(src);
+    assert_round_trip(&p);
+}
+
+#[test]
+fn include_depth_is_limited() {
+    // f0 uses f1 uses … f17: 17 levels of `use` below the main program.
+    let names: Vec<String> = (0..=17).map(|k| format!("f{k}.pipe")).collect();
+    let texts: Vec<String> = (0..=17)
+        .map(|k| {
+            if k < 17 {
+                format!("use \"f{}.pipe\"", k + 1)
+            } else {
+                "let deep = 1".into()
+            }
+        })
+        .collect();
+    let files: Vec<(&str, &str)> = names
+        .iter()
+        .map(String::as_str)
+        .zip(texts.iter().map(String::as_str))
+        .collect();
+    let d = compile_with("use \"f0.pipe\"", &files, &[])
+        .unwrap_err()
+        .0
+        .remove(0);
+    assert!(
+        d.message.contains("nested more than 16 files deep"),
+        "{}",
+        d.message
+    );
+    assert_eq!(d.file, Path::new("f15.pipe"));
+    assert!(
+        compile_with("use \"f2.pipe\"", &files, &[]).is_ok(),
+        "16 levels are allowed"
+    );
+}

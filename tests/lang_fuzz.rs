@@ -1,0 +1,392 @@
+//! Fuzzing the front end: random bytes, random token soups and random mutations of every
+//! known program go to `compile`. It must never panic or hang, every error must be located
+//! (line ≥ 1, col ≥ 1) with a message, and whatever compiles must survive the print round trip.
+
+use fixedpipe::lang::{CompileOptions, compile, print_program};
+use proptest::prelude::*;
+use std::collections::HashMap;
+use std::io;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// Every `.pipe` file the project has: the language samples, `programs/`, the broken corpus.
+fn corpus() -> &'static Vec<(PathBuf, String)> {
+    static FILES: OnceLock<Vec<(PathBuf, String)>> = OnceLock::new();
+    FILES.get_or_init(|| {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let mut files = Vec::new();
+        for dir in [
+            "src/lang/samples",
+            "programs",
+            "tests/broken",
+            "tests/broken/include",
+        ] {
+            let Ok(entries) = std::fs::read_dir(root.join(dir)) else {
+                continue;
+            };
+            for e in entries.flatten() {
+                let p = e.path();
+                if p.extension().is_some_and(|x| x == "pipe")
+                    && let Ok(text) = std::fs::read_to_string(&p)
+                {
+                    files.push((p, text));
+                }
+            }
+        }
+        files.sort();
+        files
+    })
+}
+
+/// `use` reads only from the in-memory corpus: a mutated path can never reach a device file.
+fn read_corpus(path: &Path) -> io::Result<String> {
+    static MAP: OnceLock<HashMap<PathBuf, String>> = OnceLock::new();
+    let map = MAP.get_or_init(|| corpus().iter().cloned().collect());
+    map.get(path)
+        .cloned()
+        .ok_or_else(|| io::Error::new(io::ErrorKind::NotFound, "not in the fuzz corpus"))
+}
+
+/// The properties every input must have.
+fn check(source: &str, file: &Path) {
+    let opts = CompileOptions {
+        read_file: &read_corpus,
+        ..Default::default()
+    };
+    let start = Instant::now();
+    let result = compile(source, file, &opts);
+    let took = start.elapsed();
+    assert!(took < Duration::from_secs(30), "compile took {took:?}");
+    match result {
+        Err(diags) => {
+            assert!(!diags.0.is_empty(), "an error without diagnostics");
+            for d in &diags.0 {
+                assert!(d.line >= 1 && d.col >= 1, "unlocated diagnostic {d:?}");
+                assert!(!d.message.is_empty(), "empty message {d:?}");
+            }
+            let _ = diags.to_string();
+        }
+        Ok(program) => {
+            // Whatever compiles must print and read back to the same instructions.
+            if program.instrs.len() <= 20_000 {
+                let text = print_program(&program);
+                let again = compile(&text, Path::new("expanded.pipe"), &CompileOptions::default())
+                    .unwrap_or_else(|d| panic!("printed program does not compile:\n{d}\n--- printed:\n{text}\n--- from:\n{source}"));
+                assert_eq!(program.instrs.len(), again.instrs.len(), "\n{text}");
+                for (a, b) in program.instrs.iter().zip(&again.instrs) {
+                    assert_eq!(
+                        (&a.instr, &a.stage),
+                        (&b.instr, &b.stage),
+                        "\n--- printed:\n{text}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+const VOCAB: &[&str] = &[
+    "param",
+    "let",
+    "set",
+    "report",
+    "image",
+    "table",
+    "kernel",
+    "separable",
+    "texture",
+    "texture_from",
+    "enable",
+    "disable",
+    "color_table",
+    "post_convolution_color_table",
+    "pixel_transfer",
+    "red_scale",
+    "post_color_matrix_alpha_bias",
+    "convolution_filter",
+    "convolution_2d",
+    "separable_2d",
+    "convolution_border",
+    "constant_border",
+    "color_matrix",
+    "identity",
+    "histogram",
+    "minmax",
+    "sink",
+    "pixel_texture",
+    "replace",
+    "linear",
+    "repeat",
+    "blend_func",
+    "src_alpha",
+    "one_minus_src_alpha",
+    "blend_equation",
+    "func_add",
+    "blend_color",
+    "color_mask",
+    "target",
+    "raster_pos",
+    "draw",
+    "copy",
+    "read",
+    "into",
+    "clear",
+    "clear_accum",
+    "accum",
+    "load",
+    "return",
+    "save",
+    "bits",
+    "encoding",
+    "scale",
+    "bias",
+    "stage",
+    "for",
+    "in",
+    "if",
+    "else",
+    "block",
+    "call",
+    "use",
+    "assert",
+    "wave",
+    "waves",
+    "new",
+    "ramp_x",
+    "noise",
+    "seed",
+    "color",
+    "rgba",
+    "luminance",
+    "1d",
+    "2d",
+    "3d",
+    "row",
+    "column",
+    "fb",
+    "h",
+    "size",
+    "x",
+    "u",
+    "v",
+    "i",
+    "j",
+    "k",
+    "w",
+    "lo",
+    "pi",
+    "and",
+    "or",
+    "not",
+    "minmax_min",
+    "width",
+    "pixel",
+    "select",
+    "len",
+    "sqrt",
+    "min",
+    "0",
+    "1",
+    "-1",
+    "2",
+    "3",
+    "256",
+    "0.5",
+    "1e9",
+    "100000",
+    "(",
+    ")",
+    "[",
+    "]",
+    "{",
+    "}",
+    ",",
+    ";",
+    "=",
+    "==",
+    "+",
+    "-",
+    "*",
+    "/",
+    "^",
+    "<",
+    "..",
+    "..=",
+    "\"out.png\"",
+    "\"common.pipe\"",
+    "\"s\"",
+    "#",
+    "\\",
+    "\"",
+];
+
+fn fuzz_cases() -> u32 {
+    std::env::var("LANG_FUZZ_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(500)
+}
+
+#[derive(Clone, Debug)]
+enum Mutation {
+    DeleteChar(prop::sample::Index),
+    InsertChar(prop::sample::Index, char),
+    DuplicateChar(prop::sample::Index),
+    SwapChars(prop::sample::Index, prop::sample::Index),
+    DeleteLine(prop::sample::Index),
+    DuplicateLine(prop::sample::Index),
+    SwapLines(prop::sample::Index, prop::sample::Index),
+}
+
+fn mutation() -> impl Strategy<Value = Mutation> {
+    use prop::sample::Index;
+    let ch = prop_oneof![
+        prop::sample::select(vec![
+            '(', ')', '[', ']', '{', '}', '"', '#', '-', '0', '9', '.', ',', '=', '\n', ' ', 'x',
+            'é'
+        ]),
+        any::<char>(),
+    ];
+    prop_oneof![
+        any::<Index>().prop_map(Mutation::DeleteChar),
+        (any::<Index>(), ch).prop_map(|(i, c)| Mutation::InsertChar(i, c)),
+        any::<Index>().prop_map(Mutation::DuplicateChar),
+        (any::<Index>(), any::<Index>()).prop_map(|(a, b)| Mutation::SwapChars(a, b)),
+        any::<Index>().prop_map(Mutation::DeleteLine),
+        any::<Index>().prop_map(Mutation::DuplicateLine),
+        (any::<Index>(), any::<Index>()).prop_map(|(a, b)| Mutation::SwapLines(a, b)),
+    ]
+}
+
+fn apply(text: &str, muts: &[Mutation]) -> String {
+    let mut chars: Vec<char> = text.chars().collect();
+    for m in muts {
+        match m {
+            Mutation::DeleteChar(i) if !chars.is_empty() => {
+                chars.remove(i.index(chars.len()));
+            }
+            Mutation::InsertChar(i, c) => {
+                let k = i.index(chars.len() + 1);
+                chars.insert(k, *c);
+            }
+            Mutation::DuplicateChar(i) if !chars.is_empty() => {
+                let k = i.index(chars.len());
+                chars.insert(k, chars[k]);
+            }
+            Mutation::SwapChars(a, b) if !chars.is_empty() => {
+                let (a, b) = (a.index(chars.len()), b.index(chars.len()));
+                chars.swap(a, b);
+            }
+            Mutation::DeleteLine(i) | Mutation::DuplicateLine(i) | Mutation::SwapLines(i, _) => {
+                let s: String = chars.iter().collect();
+                let mut lines: Vec<&str> = s.split('\n').collect();
+                let k = i.index(lines.len());
+                match m {
+                    Mutation::DeleteLine(_) => {
+                        lines.remove(k);
+                    }
+                    Mutation::DuplicateLine(_) => lines.insert(k, lines[k]),
+                    Mutation::SwapLines(_, j) => {
+                        let j = j.index(lines.len());
+                        lines.swap(k, j);
+                    }
+                    _ => {}
+                }
+                chars = lines.join("\n").chars().collect();
+            }
+            _ => {}
+        }
+    }
+    chars.into_iter().collect()
+}
+
+proptest! {
+    // LANG_FUZZ_CASES=100000 for a long campaign.
+    #![proptest_config(ProptestConfig { cases: fuzz_cases(), failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_bytes(bytes in prop::collection::vec(any::<u8>(), 0..1500)) {
+        check(&String::from_utf8_lossy(&bytes), Path::new("bytes.pipe"));
+    }
+
+    #[test]
+    fn random_printable_text(text in "[ -~\n\t]{0,800}") {
+        check(&text, Path::new("text.pipe"));
+    }
+
+    #[test]
+    fn token_soup(tokens in prop::collection::vec((prop::sample::select(VOCAB), prop::sample::select(vec![" ", " ", "", "\n", "  "])), 0..150)) {
+        let text: String = tokens.iter().map(|(t, sep)| format!("{t}{sep}")).collect();
+        check(&text, Path::new("soup.pipe"));
+    }
+
+    #[test]
+    fn mutated_programs(file in any::<prop::sample::Index>(), muts in prop::collection::vec(mutation(), 1..8)) {
+        let files = corpus();
+        let (path, text) = &files[file.index(files.len())];
+        check(&apply(text, &muts), path);
+    }
+}
+
+#[test]
+fn corpus_is_present() {
+    let n = corpus().len();
+    assert!(n >= 40, "only {n} programs to mutate");
+}
+
+/// Inputs built to break recursive parsers and naive expanders.
+#[test]
+fn pathological_inputs_are_refused_quickly() {
+    let long = "x".repeat(100_000);
+    let cases = [
+        "(".repeat(100_000),
+        "[".repeat(100_000),
+        "{".repeat(100_000),
+        format!("let a = {}1", "-".repeat(100_000)),
+        format!("let a = {}1", "not ".repeat(50_000)),
+        format!("let a = 2{}", "^2".repeat(50_000)),
+        format!("for k in 0..2 {{\n{}", "for j in 0..2 {\n".repeat(5_000)),
+        format!("let {long} = 1\ndraw {long}"),
+        "param l = [[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[1]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]".into(),
+        "block f(e, n) { if n > 0 { call f([e, e], n - 1) } }\ncall f(1, 60)".into(),
+        "block f(e, n) { if n > 0 { call f(e + e, n - 1) } else { set r = e } }\nset s = 1\ncall f(s, 60)".into(),
+        // Each table holds 16384 values: the loop would define 1.6 billion.
+        format!("let l = [{}]\nfor i in 0..100000 {{ table t = table 4096 rgba l }}", "0.5 ".repeat(16384)),
+        "let l = [1 2 3 4 5 6 7 8]\nfor a in l { for b in l { for c in l { for d in l { for e in l { for f in l { for g in l { set r = a } } } } } } }".into(),
+    ];
+    for src in &cases {
+        let start = Instant::now();
+        let r = compile(src, Path::new("p.pipe"), &CompileOptions::default());
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "{}…",
+            &src[..40.min(src.len())]
+        );
+        let Err(d) = r else {
+            panic!(
+                "pathological input compiled: {}…",
+                &src[..60.min(src.len())]
+            )
+        };
+        assert!(
+            d.0.iter()
+                .all(|d| d.line >= 1 && d.col >= 1 && !d.message.is_empty())
+        );
+    }
+}
+
+/// `compile` runs on its own large stack, so a small caller stack is safe.
+#[test]
+fn small_caller_stacks_are_safe() {
+    let src = format!("let a = {}1{}", "(".repeat(99), ")".repeat(99));
+    std::thread::Builder::new()
+        .stack_size(64 * 1024)
+        .spawn(move || {
+            compile(&src, Path::new("p.pipe"), &CompileOptions::default())
+                .expect("99 levels are allowed");
+        })
+        .unwrap()
+        .join()
+        .unwrap();
+}
