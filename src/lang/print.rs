@@ -236,6 +236,7 @@ fn scale_bias(scale: &[Expr; 4], bias: &[Expr; 4]) -> String {
 fn instr_text(i: &Instr) -> String {
     let dims = |d: u8| format!("{d}d");
     match i {
+        Instr::SkipUnless { cond, .. } => format!("when {} {{", print_expr(cond)),
         Instr::Image {
             name,
             width,
@@ -494,7 +495,9 @@ fn instr_text(i: &Instr) -> String {
 pub fn print_program(p: &Program) -> String {
     let mut out = format!("# expanded program: {} instructions\n", p.instrs.len());
     let mut stage: Option<&str> = None;
-    for l in &p.instrs {
+    // Instruction indices at which open `when` blocks end (innermost last).
+    let mut when_ends: Vec<usize> = Vec::new();
+    for (index, l) in p.instrs.iter().enumerate() {
         let this = l.stage.as_deref();
         if this != stage {
             if stage.is_some() {
@@ -505,15 +508,26 @@ pub fn print_program(p: &Program) -> String {
             }
             stage = this;
         }
-        let indent = if stage.is_some() { "  " } else { "" };
-        let text = instr_text(&l.instr);
+        let indent = "  ".repeat(stage.is_some() as usize + when_ends.len());
+        let text = match &l.instr {
+            Instr::SkipUnless { cond, .. } => format!("when {} {{", print_expr(cond)),
+            other => instr_text(other),
+        };
         for (k, line) in text.lines().enumerate() {
-            out.push_str(indent);
+            out.push_str(&indent);
             out.push_str(line);
             if k == 0 {
                 let _ = write!(out, "  # {}:{}:{}", l.span.file, l.span.line, l.span.col);
             }
             out.push('\n');
+        }
+        if let Instr::SkipUnless { count, .. } = &l.instr {
+            when_ends.push(index + count);
+        }
+        while when_ends.last().is_some_and(|&e| e <= index) {
+            when_ends.pop();
+            let indent = "  ".repeat(stage.is_some() as usize + when_ends.len());
+            let _ = writeln!(out, "{indent}}}");
         }
     }
     if stage.is_some() {

@@ -296,4 +296,8 @@ pub enum Instr {
     Let { name: String, value: Expr },
     /// Make a named scalar available to the host (reported by `run --json`), e.g. a measured range.
     Report { name: String, value: Expr },
+    /// A run-time condition (`when COND { … }`): when `cond` evaluates to 0, the next `count`
+    /// instructions are skipped. This is how a program culls work that depends on measured
+    /// values (e.g. gather passes whose weight is zero over the minmax range).
+    SkipUnless { cond: Expr, count: usize },
 }

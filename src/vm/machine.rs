@@ -60,6 +60,9 @@ pub struct Stats {
     pub kernels_reused: u64,
     pub textures_built: u64,
     pub textures_reused: u64,
+    /// `when` blocks whose condition was false, and the instructions they skipped.
+    pub skipped_blocks: u64,
+    pub skipped_instructions: u64,
 }
 
 /// Wall time of one instruction.
@@ -186,7 +189,22 @@ impl<Ar: Arith> Machine<Ar> {
 
     /// Runs every instruction in order.
     pub fn run(&mut self, program: &Program) -> Result<(), RunError> {
+        let mut skip_until = 0usize;
         for (index, li) in program.instrs.iter().enumerate() {
+            if index < skip_until {
+                continue;
+            }
+            if let Instr::SkipUnless { cond, count } = &li.instr {
+                let v = self.eval(cond).map_err(|message| RunError { span: li.span.clone(), stage: li.stage.clone(), message })?;
+                self.stats.instructions += 1;
+                if v == 0.0 {
+                    self.stats.skipped_blocks += 1;
+                    self.stats.skipped_instructions += *count as u64;
+                    skip_until = index + 1 + count;
+                    self.note(index, || format!("when: condition false, {count} instructions skipped"));
+                }
+                continue;
+            }
             let start = Instant::now();
             self.step(index, &li.instr).map_err(|message| RunError {
                 span: li.span.clone(),
@@ -664,6 +682,7 @@ impl<Ar: Arith> Machine<Ar> {
                 let v = self.eval(value)?;
                 self.reports.push((name.clone(), v));
             }
+            Instr::SkipUnless { .. } => unreachable!("handled by Machine::run"),
         }
         Ok(())
     }
@@ -857,6 +876,7 @@ pub fn instr_name(i: &Instr) -> &'static str {
         Instr::Save { .. } => "save",
         Instr::Let { .. } => "set",
         Instr::Report { .. } => "report",
+        Instr::SkipUnless { .. } => "when",
     }
 }
 
