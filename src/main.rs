@@ -1,3 +1,10 @@
 fn main() {
+    // Die quietly on a closed pipe (`fixedpipe expand x.pipe | head`) like any Unix tool,
+    // instead of panicking inside println!.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     std::process::exit(fixedpipe::cli::main());
 }

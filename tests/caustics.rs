@@ -1,0 +1,142 @@
+//! The refraction program (`programs/caustics.pipe`) against the invariants of BRIEF §8 and the
+//! physical reference (issue 4).
+
+use fixedpipe::cli::scene_params;
+use fixedpipe::lang::{CompileOptions, ParamValue, compile_file, params_of};
+use fixedpipe::precision::Profile;
+use fixedpipe::reference::{self, Field};
+use fixedpipe::scene::Scene;
+use fixedpipe::vm::run::run_in_memory;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn scene(name: &str) -> Scene {
+    Scene::load(&root().join("programs/scenes").join(name)).unwrap()
+}
+
+/// Runs caustics.pipe on a scene under a profile, with extra param overrides; returns E.
+fn caustics(s: &Scene, profile: &str, extra: &[(&str, f64)]) -> (Field, f64) {
+    let path = root().join("programs/caustics.pipe");
+    let p = Profile::parse(profile).unwrap();
+    let source = std::fs::read_to_string(&path).unwrap();
+    let base = CompileOptions { limits: p.limits, ..Default::default() };
+    let declared: Vec<String> = params_of(&source, &path, &base).unwrap().into_iter().map(|(n, _)| n).collect();
+    let mut overrides: Vec<(String, ParamValue)> = scene_params(s).into_iter().filter(|(n, _)| declared.contains(n)).collect();
+    overrides.extend(extra.iter().map(|(n, v)| (n.to_string(), ParamValue::Num(*v))));
+    let e_range = extra.iter().find(|(n, _)| *n == "e_range").map_or(4.0, |x| x.1);
+    let opts = CompileOptions { overrides, limits: p.limits, ..Default::default() };
+    let prog = compile_file(&path, &opts).unwrap_or_else(|d| panic!("{d}"));
+    let m = run_in_memory(&p, &prog).unwrap_or_else(|e| panic!("{e}"));
+    let img = m.host_image("caustics").unwrap();
+    let n = img.width as usize;
+    assert_eq!(img.height as usize, n);
+    let data = img.data.iter().map(|px| px[0] * e_range).collect();
+    (Field { n, data }, e_range)
+}
+
+fn with(mut s: Scene, f: impl FnOnce(&mut Scene)) -> Scene {
+    f(&mut s);
+    s
+}
+
+#[test]
+fn flat_water_gives_one_everywhere() {
+    for elevation in [90.0, 60.0, 25.0] {
+        let s = with(scene("flat.toml"), |s| {
+            s.grid.size = 48;
+            s.light.elevation = elevation;
+        });
+        let (ideal, _) = caustics(&s, "ideal", &[]);
+        let worst = ideal.data.iter().map(|e| (e - 1.0).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-12, "ideal, elevation {elevation}: max |E − 1| = {worst}");
+        let (gl8, range) = caustics(&s, "gl8", &[]);
+        let lsb = range / 255.0;
+        let worst = gl8.data.iter().map(|e| (e - 1.0).abs()).fold(0.0, f64::max);
+        assert!(worst <= lsb + 1e-12, "gl8, elevation {elevation}: max |E − 1| = {worst} > 1 LSB ({lsb})");
+    }
+}
+
+#[test]
+fn energy_is_conserved_in_ideal() {
+    // Fresnel off, κ = 0, a periodic domain: the mean of E is 1. A wide output range keeps the
+    // caustic peaks from saturating the (clamped) framebuffer.
+    let s = with(Scene::default_pool(), |s| {
+        s.grid.size = 96;
+        s.effects.fresnel = false;
+        s.effects.extinction = 0.0;
+    });
+    let (e, _) = caustics(&s, "ideal", &[("e_range", 256.0)]);
+    let mean = e.mean();
+    assert!((mean - 1.0).abs() < 0.01, "mean E = {mean}");
+    assert!(e.max() > 1.5, "the scene has caustics (max {})", e.max());
+}
+
+#[test]
+fn paraxial_sine_at_half_the_focal_depth() {
+    let s = scene("sine1d.toml");
+    let (e, _) = caustics(&s, "ideal", &[]);
+    let n = e.n;
+    let cell = s.grid.extent / n as f64;
+    let mut worst: f64 = 0.0;
+    for ix in 0..n {
+        let x = (ix as f64 + 0.5) * cell;
+        let want = reference::paraxial_sine_bottom(&s, x);
+        for iy in [0, n / 2, n - 1] {
+            worst = worst.max((e.get(ix, iy) / want - 1.0).abs());
+        }
+    }
+    assert!(worst < 0.10, "program vs paraxial formula: max relative error {worst}");
+    // The peak sits under the crest: sin(kx + φ) = 1 at x = L/4 for m = 1, φ = 0.
+    let (px, _) = e.argmax();
+    let crest = (0.25 * n as f64 - 0.5).round() as i64;
+    let d = (px as i64 - crest).rem_euclid(n as i64).min((crest - px as i64).rem_euclid(n as i64));
+    assert!(d <= 1, "peak at cell {px}, crest at {crest}");
+    println!("paraxial: max relative error {worst:.4}, peak at {px} (crest {crest})");
+}
+
+#[test]
+fn matches_the_reference_when_diffusion_spreads_a_cell() {
+    // σ = β·s ≈ 0.02 · 0.75 · 128 ≈ 1.9 cells.
+    let s = with(Scene::default_pool(), |s| {
+        s.grid.size = 128;
+        s.effects.diffusion = 0.02;
+    });
+    let (e, _) = caustics(&s, "ideal", &[("e_range", 256.0)]);
+    let r = reference::reference(&s, 8).unwrap();
+    let rho = e.pearson(&r);
+    println!("diffusion 0.02: Pearson(ideal program, reference) = {rho:.4}");
+    assert!(rho >= 0.95, "Pearson {rho}");
+    // The figure at zero diffusion, reported (sharp caustics magnify any sub-cell difference).
+    let s0 = with(s.clone(), |s| s.effects.diffusion = 0.0);
+    let (e0, _) = caustics(&s0, "ideal", &[("e_range", 256.0)]);
+    let r0 = reference::reference(&s0, 8).unwrap();
+    println!("diffusion 0: Pearson(ideal program, reference) = {:.4}", e0.pearson(&r0));
+}
+
+#[test]
+fn gl8_stays_close_to_ideal_on_the_default_pool() {
+    let s = with(Scene::default_pool(), |s| s.grid.size = 64);
+    let (a, range) = caustics(&s, "gl8", &[]);
+    let (b, _) = caustics(&s, "ideal", &[]);
+    assert!(a.data.iter().all(|v| v.is_finite() && (0.0..=range).contains(v)));
+    let rms = (a.data.iter().zip(&b.data).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.data.len() as f64).sqrt();
+    println!("gl8 vs ideal at 64²: RMS {rms:.4} (in E units), {:.2} output LSB", rms / (range / 255.0));
+    assert!(a.pearson(&b) > 0.9, "gl8 and ideal disagree: Pearson {}", a.pearson(&b));
+}
+
+#[test]
+fn the_program_runs_from_the_command_line() {
+    let out = std::env::temp_dir().join(format!("fixedpipe-caustics-{}.png", std::process::id()));
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
+        .args(["run", "programs/caustics.pipe", "--set", "size=32", "--out"])
+        .arg(&out)
+        .current_dir(root())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    assert!(Path::new(&out).exists());
+    let _ = std::fs::remove_file(&out);
+}
