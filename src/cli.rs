@@ -315,6 +315,10 @@ pub fn compile(args: &ProgramArgs, extra: Option<(String, ParamValue)>, scene: O
         overrides.push(parse_set(s).map_err(|e| Failure::usage(format!("error: {e}")))?);
     }
     overrides.extend(extra);
+    // Later overrides win (--set over --scene, the frame time over both).
+    let mut seen = std::collections::HashSet::new();
+    let mut overrides: Vec<_> = overrides.into_iter().rev().filter(|(n, _)| seen.insert(n.clone())).collect();
+    overrides.reverse();
     let opts = CompileOptions { overrides, limits: profile.limits, read_file: &read_file };
     let prog = lang::compile(&source, &args.program, &opts).map_err(|d| Failure::usage(d.to_string()))?;
     Ok((prog, profile))
