@@ -77,7 +77,9 @@ fn energy_is_conserved_in_ideal() {
 #[test]
 fn paraxial_sine_at_half_the_focal_depth() {
     let s = scene("sine1d.toml");
-    let (e, _) = caustics(&s, "ideal", &[]);
+    // One photon per cell aliases against a one-cell splat where the light diverges (E < 1
+    // here); a three-cell tent (splat_radius = 3) removes most of it — see docs/thesis.md.
+    let (e, _) = caustics(&s, "ideal", &[("splat_radius", 3.0)]);
     let n = e.n;
     let cell = s.grid.extent / n as f64;
     let mut worst: f64 = 0.0;
