@@ -150,6 +150,12 @@ const VOCAB: &[&str] = &[
     "call",
     "use",
     "assert",
+    "def",
+    "when",
+    "sum",
+    "max",
+    "f",
+    ":",
     "wave",
     "waves",
     "new",
@@ -301,6 +307,82 @@ fn apply(text: &str, muts: &[Mutation]) -> String {
     chars.into_iter().collect()
 }
 
+/// A statement tree of `stage`, `when`, `for` and `draw`, for the printer's nesting.
+#[derive(Clone, Debug)]
+enum Nest {
+    Draw,
+    Stage(&'static str, Vec<Nest>),
+    When(u8, Vec<Nest>),
+    For(Vec<Nest>),
+}
+
+fn nest() -> impl Strategy<Value = Nest> {
+    let leaf = Just(Nest::Draw);
+    leaf.prop_recursive(5, 40, 4, |inner| {
+        let kids = prop::collection::vec(inner, 0..4);
+        prop_oneof![
+            (prop::sample::select(vec!["a", "b", "c"]), kids.clone())
+                .prop_map(|(l, k)| Nest::Stage(l, k)),
+            (0u8..4, kids.clone()).prop_map(|(c, k)| Nest::When(c, k)),
+            kids.prop_map(Nest::For),
+        ]
+    })
+}
+
+fn render(n: &Nest, out: &mut String) {
+    let block = |kids: &[Nest], out: &mut String| {
+        out.push_str(" {\n");
+        for k in kids {
+            render(k, out);
+        }
+        out.push_str("}\n");
+    };
+    match n {
+        Nest::Draw => out.push_str("draw fb\n"),
+        Nest::Stage(l, kids) => {
+            out.push_str(&format!("stage \"{l}\""));
+            block(kids, out);
+        }
+        // Conditions 0 and 1 are run-time; 2 and 3 are known at compile time.
+        Nest::When(c, kids) => {
+            out.push_str(match c {
+                0 => "when lo > 0.5",
+                1 => "when lo < 1 and lo > 0",
+                2 => "when 1 > 0",
+                _ => "when false",
+            });
+            block(kids, out);
+        }
+        Nest::For(kids) => {
+            out.push_str("for k in 0..2");
+            block(kids, out);
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: fuzz_cases(), failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// `when` blocks and stage labels nest in any order and still print and read back the same
+    /// (`check` compares instructions and stage labels after the round trip).
+    #[test]
+    fn nested_whens_and_stages_round_trip(tree in prop::collection::vec(nest(), 1..4)) {
+        let mut src = String::from("image fb = new 2 2\ntarget fb\nset lo = minmax_max(r)\n");
+        for n in &tree {
+            render(n, &mut src);
+        }
+        check(&src, Path::new("nest.pipe"));
+        let program = compile(&src, Path::new("nest.pipe"), &CompileOptions::default())
+            .unwrap_or_else(|d| panic!("{d}\n{src}"));
+        // Every count stays inside the program.
+        for (k, l) in program.instrs.iter().enumerate() {
+            if let fixedpipe::vm::instr::Instr::SkipUnless { count, .. } = l.instr {
+                prop_assert!(k + count < program.instrs.len());
+            }
+        }
+    }
+}
+
 proptest! {
     // LANG_FUZZ_CASES=100000 for a long campaign.
     #![proptest_config(ProptestConfig { cases: fuzz_cases(), failure_persistence: None, ..ProptestConfig::default() })]
@@ -354,6 +436,22 @@ fn pathological_inputs_are_refused_quickly() {
         // Each table holds 16384 values: the loop would define 1.6 billion.
         format!("let l = [{}]\nfor i in 0..100000 {{ table t = table 4096 rgba l }}", "0.5 ".repeat(16384)),
         "let l = [1 2 3 4 5 6 7 8]\nfor a in l { for b in l { for c in l { for d in l { for e in l { for f in l { for g in l { set r = a } } } } } } }".into(),
+        // Defs that double their argument, nested: 2^60 nodes if inlined naively.
+        format!("def d(a) = a + a\nlet y = {}1{}", "d(".repeat(60), ")".repeat(60)),
+        // Each def squares the one before it; reductions nested four deep.
+        format!(
+            "def f0(a) = a * a\n{}let y = f20(1)",
+            (1..=20).map(|k| format!("def f{k}(a) = f{}(f{}(a))\n", k - 1, k - 1)).collect::<String>()
+        ),
+        "let s = sum(a in 0..99999: sum(b in 0..99999: sum(c in 0..99999: sum(d in 0..99999: a))))".into(),
+        // A long chain of defs, and a run-time tree that doubles in a table body.
+        format!(
+            "def f0(a) = a\n{}let y = f999(1)",
+            (1..1000).map(|k| format!("def f{k}(a) = f{}(a) + 1\n", k - 1)).collect::<String>()
+        ),
+        format!("def d(a) = a * a\ntable t = table 4 luminance {{ {}x{} }}", "d(".repeat(40), ")".repeat(40)),
+        // A `when` per iteration, nested: the instruction limit still holds.
+        "image a = new 2 2\ntarget a\nset lo = 1\nfor i in 0..10000 { when lo > i { for j in 0..10000 { when lo > j { draw a } } } }".into(),
     ];
     for src in &cases {
         let start = Instant::now();

@@ -33,6 +33,45 @@ pub enum ExprKind {
         rows: Vec<Vec<Expr>>,
         commas: bool,
     },
+    /// `sum(var in iter: body)`, `min(…)`, `max(…)` (boxed: rarer and larger than the rest).
+    Reduce(Box<Reduce>),
+}
+
+/// A reduction: the body once per item of a list or range, combined left to right.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reduce {
+    pub op: Reduction,
+    pub var: Name,
+    pub iter: Iter,
+    /// Where the list or range starts, for errors about it.
+    pub iter_pos: Pos,
+    pub body: Expr,
+}
+
+/// What a reduction combines its terms with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reduction {
+    Sum,
+    Min,
+    Max,
+}
+
+impl Reduction {
+    pub fn from_name(name: &str) -> Option<Reduction> {
+        Some(match name {
+            "sum" => Reduction::Sum,
+            "min" => Reduction::Min,
+            "max" => Reduction::Max,
+            _ => return None,
+        })
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Reduction::Sum => "sum",
+            Reduction::Min => "min",
+            Reduction::Max => "max",
+        }
+    }
 }
 
 /// A name written in the source (a definition, a loop variable, a block parameter).
@@ -148,6 +187,21 @@ pub enum StmtKind {
     Stage {
         label: String,
         body: Block,
+    },
+    /// `when cond { … }`: a run-time condition (`Instr::SkipUnless`), or a compile-time one
+    /// resolved like `if`.
+    When {
+        cond: Expr,
+        body: Block,
+    },
+    /// `def name(p1, p2) = body`: an expression macro, inlined where it is called.
+    Def {
+        name: Name,
+        params: Vec<Name>,
+        body: Rc<Expr>,
+        /// The first character of the body's last token: errors between `body.pos` and here
+        /// are inside the def.
+        end: Pos,
     },
     BlockDef {
         name: Name,

@@ -2,13 +2,13 @@
 //! inlining blocks and splicing `use`d files, folding every compile-time value, checking
 //! names, kinds, arities and sizes, and emitting the VM's instruction list.
 
-use super::ast::{self, Arg, ArgKind, DefKind, ExprKind, Iter, Name, Stmt, StmtKind};
+use super::ast::{self, Arg, ArgKind, DefKind, ExprKind, Iter, Name, Reduction, Stmt, StmtKind};
 use super::diag::{Diagnostic, Diagnostics, Error, Pos, Res, SourceFile, WithHelp};
 use super::names::{self, did_you_mean, help_for, list_words, lookup};
 use super::value::{Item, List, MAX_LIST_DEPTH, Val};
 use super::{
-    MAX_CALL_DEPTH, MAX_INCLUDE_DEPTH, MAX_LOOP_ITERATIONS, MAX_STEPS, MAX_VALUES, ParamValue,
-    instruction_limit,
+    MAX_CALL_DEPTH, MAX_DEF_DEPTH, MAX_EXPANDED_NODES, MAX_INCLUDE_DEPTH, MAX_LOOP_ITERATIONS,
+    MAX_STEPS, MAX_VALUES, ParamValue, instruction_limit,
 };
 use super::{lexer, parser, print::print_expr};
 use crate::precision::Limits;
@@ -66,6 +66,8 @@ enum BindKind {
     Let,
     LoopVar,
     BlockParam,
+    Def,
+    ReduceVar,
 }
 
 impl BindKind {
@@ -75,6 +77,8 @@ impl BindKind {
             BindKind::Let => "a `let` constant",
             BindKind::LoopVar => "a loop variable",
             BindKind::BlockParam => "a block parameter",
+            BindKind::Def => "a def",
+            BindKind::ReduceVar => "a reduction variable",
         }
     }
 }
@@ -84,6 +88,35 @@ struct Binding {
     val: Val,
     pos: Pos,
     kind: BindKind,
+}
+
+/// A `def`: an expression macro. A call evaluates the body with the parameters standing for
+/// the argument expressions (each evaluated where it is used, in the caller's context), so the
+/// result is the tree that textual substitution would give, folded.
+#[derive(Debug)]
+pub(super) struct Macro {
+    name: String,
+    params: Vec<Name>,
+    body: Rc<ast::Expr>,
+    /// The def's name in the source.
+    pos: Pos,
+    /// The body's last token: errors between `body.pos` and here are inside the def.
+    end: Pos,
+    /// The values and defs the body names, as they were where the def was written; the body
+    /// sees nothing else but its parameters (and resources, which are global).
+    captured: HashMap<String, Binding>,
+    /// The names of the functions the body calls that are not builtins (for recursion errors).
+    calls: Vec<String>,
+    /// The definition has an error, already reported: a call stands in silently.
+    broken: bool,
+}
+
+impl Macro {
+    /// `name(a, b)`, for messages.
+    pub(super) fn signature(&self) -> String {
+        let params: Vec<&str> = self.params.iter().map(|p| p.text.as_str()).collect();
+        format!("{}({})", self.name, params.join(", "))
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
@@ -196,33 +229,68 @@ const COORD_HOMES: &[(&str, &str)] = &[
 
 /// How an expression is evaluated.
 #[derive(Clone, Copy, Default)]
-struct Ctx {
+struct Ctx<'a> {
     /// Inside a table/kernel/texture body: coordinates are variables.
     body: Option<BodyKind>,
     /// An undefined bare name is a name value rather than an error (block arguments and list
     /// items may name images that a block defines or that are chosen in a loop).
     names_ok: bool,
+    /// Reduction variables and the def being inlined, innermost first, in front of the
+    /// statement's scope (`Expander::lookup`).
+    scope: Option<&'a Scope<'a>>,
+    /// The node was made by inlining (a def's body or argument, a reduction's term): it counts
+    /// against `MAX_EXPANDED_NODES`.
+    inlined: bool,
 }
 
-impl Ctx {
-    fn names(self) -> Ctx {
+impl<'a> Ctx<'a> {
+    fn names(self) -> Ctx<'a> {
         Ctx {
             names_ok: true,
             ..self
         }
     }
-    fn strict(self) -> Ctx {
+    fn strict(self) -> Ctx<'a> {
         Ctx {
             names_ok: false,
             ..self
         }
     }
-    fn body(kind: BodyKind) -> Ctx {
+    fn body(kind: BodyKind) -> Ctx<'a> {
         Ctx {
             body: Some(kind),
-            names_ok: false,
+            ..Ctx::default()
         }
     }
+}
+
+/// Names an expression binds while it is evaluated.
+enum Scope<'a> {
+    /// A reduction's variable: `k` in `sum(k in 0..n: …)`.
+    Var {
+        name: &'a str,
+        val: Val,
+        pos: Pos,
+        next: Option<&'a Scope<'a>>,
+    },
+    /// The body of a def being inlined: its parameters stand for the argument expressions,
+    /// evaluated in the caller's context `caller`; besides them the body sees only what the def
+    /// captured. Scopes further out are not visible from the body.
+    Def {
+        def: &'a Macro,
+        args: &'a [ast::Expr],
+        caller: Ctx<'a>,
+    },
+}
+
+/// What a name means in an expression's context.
+enum Resolved<'a> {
+    Bound(Binding),
+    /// A def parameter: its argument expression and the context to evaluate it in.
+    Arg(&'a ast::Expr, Ctx<'a>),
+    /// Inside a def's body, a name the def neither takes nor captured.
+    Closed(&'a Macro),
+    Unbound,
 }
 
 // ---- the expander ---------------------------------------------------------------------------
@@ -259,6 +327,15 @@ struct Expander<'r> {
     target_set: bool,
     /// Inside the `{ }` of a `waves` image: where `wave` statements go.
     waves: Option<Vec<Wave>>,
+    /// How deep `eval` is: 0 between expressions.
+    eval_depth: u32,
+    /// Nodes that inlining (defs, reductions) has made in the current expression.
+    inlined: u64,
+    /// The outermost def call or reduction of the current expression, where a too large
+    /// expansion is reported.
+    inline_root: Pos,
+    /// Def calls being inlined, one inside another.
+    def_depth: u32,
 }
 
 /// A cursor over a statement's arguments.
@@ -394,6 +471,10 @@ impl<'r> Expander<'r> {
             values: 0,
             target_set: false,
             waves: None,
+            eval_depth: 0,
+            inlined: 0,
+            inline_root: Pos::default(),
+            def_depth: 0,
         }
     }
 
@@ -874,6 +955,13 @@ impl<'r> Expander<'r> {
                 self.stage = saved;
                 r
             }
+            StmtKind::When { cond, body } => self.when(cond, body, s.pos),
+            StmtKind::Def {
+                name,
+                params,
+                body,
+                end,
+            } => self.def(name, params, body, *end),
             StmtKind::BlockDef { name, params, body } => {
                 if let Some(old) = self.blocks.get(&name.text) {
                     return Err(Error::new(
@@ -965,60 +1053,7 @@ impl<'r> Expander<'r> {
         body: &ast::Block,
         at: Pos,
     ) -> Res<()> {
-        let values: Vec<Val> = match iter {
-            Iter::Range {
-                lo,
-                hi,
-                inclusive,
-                step,
-            } => {
-                let a = i128::from(self.const_int(lo, "a loop bound")?);
-                let b = i128::from(self.const_int(hi, "a loop bound")?);
-                let s = match step {
-                    Some(e) => i128::from(self.const_int(e, "a loop step")?),
-                    None => 1,
-                };
-                if s == 0 {
-                    let pos = step.as_ref().map_or(iter_pos, |e| e.pos);
-                    return Err(Error::new(pos, "a loop step cannot be 0").with_help(
-                        "use a positive step to count up, a negative one to count down",
-                    ));
-                }
-                // The last value the loop may take, then how many steps reach it.
-                let last = if *inclusive { b } else { b - s.signum() };
-                let n = if (last - a) * s.signum() < 0 {
-                    0
-                } else {
-                    (last - a) / s + 1
-                };
-                if n > i128::from(MAX_LOOP_ITERATIONS) {
-                    self.abort = true;
-                    return Err(Error::new(iter_pos, format!("runaway loop: {n} iterations, more than the limit of {MAX_LOOP_ITERATIONS}"))
-                        .with_help("a loop may run at most 100000 times; reduce its bounds"));
-                }
-                (0..n).map(|k| Val::Num((a + k * s) as f64)).collect()
-            }
-            Iter::List(e) => match self.eval(e, Ctx::default().names())? {
-                Val::List(l) => {
-                    if l.items.len() as u64 > MAX_LOOP_ITERATIONS {
-                        self.abort = true;
-                        return Err(Error::new(iter_pos, format!("runaway loop: {} iterations, more than the limit of {MAX_LOOP_ITERATIONS}", l.items.len()))
-                            .with_help("a loop may run at most 100000 times"));
-                    }
-                    l.items.iter().map(|it| it.val.clone()).collect()
-                }
-                other => {
-                    return Err(Error::new(
-                        e.pos,
-                        format!(
-                            "`for` needs a range `a..b` or a list, found {}",
-                            other.describe()
-                        ),
-                    )
-                    .with_help("write `for k in 0..n { … }` or `for w in waves { … }`"));
-                }
-            },
-        };
+        let values = self.iter_values(iter, iter_pos, Ctx::default(), true)?;
         self.enter(at)?;
         self.frames.push(at);
         let mut result = Ok(());
@@ -1046,12 +1081,366 @@ impl<'r> Expander<'r> {
         result
     }
 
+    /// The values a `for` loop (`is_loop`) or a reduction iterates over: a range's numbers or a
+    /// list's items, at most `MAX_LOOP_ITERATIONS`.
+    fn iter_values(&mut self, iter: &Iter, iter_pos: Pos, cx: Ctx, is_loop: bool) -> Res<Vec<Val>> {
+        let (what, example) = if is_loop {
+            (
+                "`for`",
+                "write `for k in 0..n { … }` or `for w in waves { … }`",
+            )
+        } else {
+            (
+                "a reduction",
+                "write `sum(k in 0..n: …)` or `sum(w in waves: …)`",
+            )
+        };
+        let too_many = |s: &mut Self, n: i128| {
+            if is_loop {
+                s.abort = true;
+                Error::new(
+                    iter_pos,
+                    format!(
+                        "runaway loop: {n} iterations, more than the limit of {MAX_LOOP_ITERATIONS}"
+                    ),
+                )
+                .with_help("a loop may run at most 100000 times; reduce its bounds")
+            } else {
+                Error::new(
+                    iter_pos,
+                    format!(
+                        "a reduction over {n} items, more than the limit of {MAX_LOOP_ITERATIONS}"
+                    ),
+                )
+                .with_help("a reduction, like a loop, takes at most 100000 items; reduce the range")
+            }
+        };
+        match iter {
+            Iter::Range {
+                lo,
+                hi,
+                inclusive,
+                step,
+            } => {
+                let bound = if is_loop {
+                    "a loop bound"
+                } else {
+                    "a range bound"
+                };
+                let a = i128::from(self.const_int(lo, bound, cx)?);
+                let b = i128::from(self.const_int(hi, bound, cx)?);
+                let s = match step {
+                    Some(e) => {
+                        let what = if is_loop {
+                            "a loop step"
+                        } else {
+                            "a range step"
+                        };
+                        i128::from(self.const_int(e, what, cx)?)
+                    }
+                    None => 1,
+                };
+                if s == 0 {
+                    let pos = step.as_ref().map_or(iter_pos, |e| e.pos);
+                    let what = if is_loop {
+                        "a loop step"
+                    } else {
+                        "a range step"
+                    };
+                    return Err(Error::new(pos, format!("{what} cannot be 0")).with_help(
+                        "use a positive step to count up, a negative one to count down",
+                    ));
+                }
+                // The last value the range may take, then how many steps reach it.
+                let last = if *inclusive { b } else { b - s.signum() };
+                let n = if (last - a) * s.signum() < 0 {
+                    0
+                } else {
+                    (last - a) / s + 1
+                };
+                if n > i128::from(MAX_LOOP_ITERATIONS) {
+                    return Err(too_many(self, n));
+                }
+                Ok((0..n).map(|k| Val::Num((a + k * s) as f64)).collect())
+            }
+            Iter::List(e) => match self.eval(e, cx.names())? {
+                Val::List(l) => {
+                    if l.items.len() as u64 > MAX_LOOP_ITERATIONS {
+                        return Err(too_many(self, l.items.len() as i128));
+                    }
+                    Ok(l.items.iter().map(|it| it.val.clone()).collect())
+                }
+                other => Err(Error::new(
+                    e.pos,
+                    format!(
+                        "{what} needs a range `a..b` or a list, found {}",
+                        other.describe()
+                    ),
+                )
+                .with_help(example)),
+            },
+        }
+    }
+
+    /// `when COND { … }`: a run-time condition becomes `SkipUnless` over the instructions the
+    /// block expands to; a compile-time one chooses like `if`.
+    fn when(&mut self, cond: &ast::Expr, body: &ast::Block, at: Pos) -> Res<()> {
+        match self.eval(cond, Ctx::default())? {
+            Val::Num(v) if v != 0.0 => self.nested(body, at),
+            Val::Num(_) => Ok(()),
+            Val::Dyn(d) => {
+                let cond = d.expr.clone();
+                self.emit(Instr::SkipUnless { cond, count: 0 }, at)?;
+                let start = self.out.len();
+                let r = self.nested(body, at);
+                let count = self.out.len() - start;
+                if let Some(Located {
+                    instr: Instr::SkipUnless { count: c, .. },
+                    ..
+                }) = self.out.get_mut(start - 1)
+                {
+                    *c = count;
+                }
+                r
+            }
+            other => Err(Error::new(
+                cond.pos,
+                format!(
+                    "the condition of `when` must be a number, found {}",
+                    other.describe()
+                ),
+            )
+            .with_help("a condition is a number (0 is false), e.g. `when lo < 0.5 { … }`")),
+        }
+    }
+
+    /// `def name(params) = body`: checks the names, captures what the body names, and binds
+    /// the def in the current scope. A def whose body calls something that is not a function
+    /// (or itself) is reported here and still bound, marked broken, so that its calls add no
+    /// errors.
+    fn def(&mut self, name: &Name, params: &[Name], body: &Rc<ast::Expr>, end: Pos) -> Res<()> {
+        self.check_new_name(name, "a def")?;
+        if is_builtin(&name.text) {
+            return Err(Error::new(
+                name.pos,
+                format!(
+                    "`{}` is a builtin function; a def cannot redefine it",
+                    name.text
+                ),
+            )
+            .with_help("choose another name for the def"));
+        }
+        for (k, p) in params.iter().enumerate() {
+            self.check_new_name(p, "a def parameter")?;
+            if params[..k].iter().any(|q| q.text == p.text) {
+                return Err(Error::new(
+                    p.pos,
+                    format!("def parameter `{}` is listed twice", p.text),
+                )
+                .with_help("give each parameter its own name"));
+            }
+        }
+        let mut scan = DefScan {
+            name,
+            params,
+            captured: HashMap::new(),
+            calls: Vec::new(),
+            problem: None,
+        };
+        self.scan_def(&mut scan, body);
+        let DefScan {
+            captured,
+            calls,
+            problem,
+            ..
+        } = scan;
+        let m = Macro {
+            name: name.text.clone(),
+            params: params.to_vec(),
+            body: body.clone(),
+            pos: name.pos,
+            end,
+            captured,
+            calls,
+            broken: problem.is_some(),
+        };
+        self.bind(name, Val::Def(Rc::new(m)), BindKind::Def)?;
+        problem.map_or(Ok(()), Err)
+    }
+
+    /// Walks a def's body: captures the bindings it names and checks the functions it calls.
+    fn scan_def(&self, scan: &mut DefScan, e: &ast::Expr) {
+        let is_param = |scan: &DefScan, n: &str| scan.params.iter().any(|p| p.text == n);
+        match &e.kind {
+            ExprKind::Num(_) => {}
+            ExprKind::Ident(n) => {
+                if !is_param(scan, n)
+                    && !scan.captured.contains_key(n)
+                    && let Some(b) = self.lookup(n)
+                {
+                    scan.captured.insert(n.clone(), b.clone());
+                }
+            }
+            ExprKind::Neg(a) | ExprKind::Not(a) => self.scan_def(scan, a),
+            ExprKind::Bin(_, a, b) | ExprKind::Index(a, b) => {
+                self.scan_def(scan, a);
+                self.scan_def(scan, b);
+            }
+            ExprKind::Call { name, args } => {
+                if !is_builtin(name) {
+                    let problem = self.check_def_call(scan, name, e.pos);
+                    if scan.problem.is_none() {
+                        scan.problem = problem;
+                    }
+                }
+                for a in args {
+                    self.scan_def(scan, a);
+                }
+            }
+            ExprKind::List { rows, .. } => {
+                for x in rows.iter().flatten() {
+                    self.scan_def(scan, x);
+                }
+            }
+            ExprKind::Reduce(r) => {
+                match &r.iter {
+                    Iter::Range { lo, hi, step, .. } => {
+                        self.scan_def(scan, lo);
+                        self.scan_def(scan, hi);
+                        if let Some(s) = step {
+                            self.scan_def(scan, s);
+                        }
+                    }
+                    Iter::List(l) => self.scan_def(scan, l),
+                }
+                self.scan_def(scan, &r.body);
+            }
+        }
+    }
+
+    /// A call in a def's body of something that is not a builtin: it must be a def defined
+    /// before this one that does not lead back to it.
+    fn check_def_call(&self, scan: &mut DefScan, callee: &str, pos: Pos) -> Option<Box<Error>> {
+        let me = scan.name.text.as_str();
+        if !scan.calls.iter().any(|c| c == callee) {
+            scan.calls.push(callee.to_string());
+        }
+        if callee == me {
+            return Some(
+                Error::new(pos, format!("def `{me}` calls itself: defs cannot be recursive"))
+                    .with_help("a def is inlined where it is called, so recursion would never end; repeat with `sum`, `min` or `max` over a range, or use a recursive `block`"),
+            );
+        }
+        if scan.params.iter().any(|p| p.text == callee) {
+            return Some(
+                Error::new(
+                    pos,
+                    format!("`{callee}` is a parameter of def `{me}`, not a function"),
+                )
+                .with_help("a parameter stands for a value; call a builtin function or a def"),
+            );
+        }
+        match self.lookup(callee).cloned() {
+            Some(b) if matches!(b.val, Val::Def(_)) => {
+                let Val::Def(m) = &b.val else {
+                    unreachable!("a def")
+                };
+                let m = m.clone();
+                scan.captured.entry(callee.to_string()).or_insert(b);
+                if let Some(chain) = self.def_cycle(&m, me) {
+                    return Some(
+                        Error::new(
+                            pos,
+                            format!(
+                                "def `{me}` calls {}: defs cannot be recursive",
+                                chain
+                                    .iter()
+                                    .map(|n| format!("`{n}`"))
+                                    .collect::<Vec<_>>()
+                                    .join(", which calls ")
+                            ),
+                        )
+                        .with_help("defs are inlined, so a def cannot call itself through others; combine them into one, or repeat with `sum`, `min` or `max`"),
+                    );
+                }
+                None
+            }
+            Some(b) => Some(
+                Error::new(
+                    pos,
+                    format!("`{callee}` is {}, not a function", b.kind.noun()),
+                )
+                .with_help(format!("`{callee}` is defined at {}", self.place(b.pos))),
+            ),
+            None => {
+                let help = did_you_mean(callee, self.visible_functions())
+                    .unwrap_or_else(|| "a def may call builtin functions and the defs defined before it (so defs cannot call each other in a circle)".into());
+                Some(
+                    Error::new(
+                        pos,
+                        format!(
+                            "def `{me}` calls `{callee}`, which is not a function defined before it"
+                        ),
+                    )
+                    .with_help(help),
+                )
+            }
+        }
+    }
+
+    /// The chain of defs from `from` that calls back to the def named `target`, if any:
+    /// `[from, …, target]`. Names a def called before they were defined are looked up now.
+    fn def_cycle(&self, from: &Rc<Macro>, target: &str) -> Option<Vec<String>> {
+        let mut seen: Vec<*const Macro> = Vec::new();
+        let mut stack: Vec<(Rc<Macro>, Vec<String>)> =
+            vec![(from.clone(), vec![from.name.clone()])];
+        while let Some((m, path)) = stack.pop() {
+            if seen.contains(&Rc::as_ptr(&m)) || seen.len() > 10_000 {
+                continue;
+            }
+            seen.push(Rc::as_ptr(&m));
+            for c in &m.calls {
+                let mut next = path.clone();
+                next.push(c.clone());
+                if c == target {
+                    return Some(next);
+                }
+                let callee = match m.captured.get(c) {
+                    Some(b) => Some(&b.val),
+                    None => self.lookup(c).map(|b| &b.val),
+                };
+                if let Some(Val::Def(d)) = callee {
+                    stack.push((d.clone(), next));
+                }
+            }
+        }
+        None
+    }
+
+    /// Builtin functions and the defs visible here, for suggestions.
+    fn visible_functions(&self) -> Vec<&str> {
+        let mut out: Vec<&str> = names::MATH_FUNCTIONS
+            .iter()
+            .chain(names::SPECIAL_FUNCTIONS)
+            .copied()
+            .collect();
+        out.extend(
+            self.locals
+                .iter()
+                .flat_map(|s| s.iter())
+                .chain(self.globals.iter())
+                .filter(|(_, b)| matches!(b.val, Val::Def(_)))
+                .map(|(n, _)| n.as_str()),
+        );
+        out
+    }
+
     fn condition(&mut self, cond: &ast::Expr, what: &str) -> Res<bool> {
         match self.eval(cond, Ctx::default())? {
             Val::Num(v) => Ok(v != 0.0),
             Val::Dyn(_) => Err(Error::new(cond.pos, format!("the condition of `{what}` must be known at compile time, but it depends on a run-time value"))
                 .with_help(if what == "if" {
-                    "an `if` chooses statements while the program is expanded; for a run-time choice of value use select(cond, a, b)"
+                    "an `if` chooses statements while the program is expanded; for a run-time choice write `when COND { … }` (statements) or select(cond, a, b) (a value)"
                 } else {
                     "`assert` checks params and constants while the program is expanded; it cannot test run-time values"
                 })),
@@ -2398,7 +2787,7 @@ impl<'r> Expander<'r> {
             Some(Arg {
                 kind: ArgKind::Expr(e),
                 pos,
-            }) => Ok((self.name_expr(e, what)?, *pos)),
+            }) => Ok((self.name_expr(e, what, Ctx::default())?, *pos)),
             Some(arg) => Err(Error::new(
                 arg.pos,
                 format!("expected {what}, found {}", describe_arg(arg)),
@@ -2410,30 +2799,45 @@ impl<'r> Expander<'r> {
 
     /// The resource name an expression stands for: a bare word (or a block parameter or loop
     /// variable holding a name), or an expression that evaluates to a name (`images[k]`).
-    fn name_expr(&mut self, e: &ast::Expr, what: &str) -> Res<String> {
+    fn name_expr(&mut self, e: &ast::Expr, what: &str, cx: Ctx) -> Res<String> {
         if let ExprKind::Ident(n) = &e.kind {
-            return match self.lookup(n) {
-                Some(Binding {
+            return match self.resolve(n, cx) {
+                Resolved::Bound(Binding {
                     val: Val::Name(x), ..
                 }) => Ok(x.to_string()),
-                Some(b) => Err(Error::new(
+                Resolved::Bound(b) => Err(Error::new(
                     e.pos,
-                    format!(
-                        "expected {what}, but `{n}` is {} holding {}",
-                        b.kind.noun(),
-                        b.val.describe()
-                    ),
+                    match &b.val {
+                        Val::Def(_) => format!("expected {what}, but `{n}` is a def"),
+                        v => format!(
+                            "expected {what}, but `{n}` is {} holding {}",
+                            b.kind.noun(),
+                            v.describe()
+                        ),
+                    },
                 )
                 .with_help(format!("`{n}` is defined at {}", self.place(b.pos)))),
-                None if names::RESERVED.contains(&n.as_str()) => Err(Error::new(
-                    e.pos,
-                    format!("expected {what}, found the reserved word `{n}`"),
-                )
-                .with_help("reserved words cannot name images, tables, kernels or textures")),
-                None => Ok(n.clone()),
+                Resolved::Arg(arg, caller) => self.name_expr(
+                    arg,
+                    what,
+                    Ctx {
+                        inlined: true,
+                        ..caller
+                    },
+                ),
+                Resolved::Closed(_) | Resolved::Unbound
+                    if names::RESERVED.contains(&n.as_str()) =>
+                {
+                    Err(Error::new(
+                        e.pos,
+                        format!("expected {what}, found the reserved word `{n}`"),
+                    )
+                    .with_help("reserved words cannot name images, tables, kernels or textures"))
+                }
+                Resolved::Closed(_) | Resolved::Unbound => Ok(n.clone()),
             };
         }
-        match self.eval(e, Ctx::default().names())? {
+        match self.eval(e, cx.names())? {
             Val::Name(x) => Ok(x.to_string()),
             other => Err(Error::new(
                 e.pos,
@@ -2506,7 +2910,29 @@ impl<'r> Expander<'r> {
 
     // ---- expressions ----------------------------------------------------------------------
 
+    /// Evaluates one expression: a number, list or name at compile time, or a run-time tree.
+    /// Counts the nodes inlining makes, so that no expression expands without bound.
     fn eval(&mut self, e: &ast::Expr, cx: Ctx) -> Res<Val> {
+        if self.eval_depth == 0 {
+            self.inlined = 0;
+        }
+        if cx.inlined {
+            self.inlined += 1;
+            if self.inlined > MAX_EXPANDED_NODES {
+                return Err(Error::new(
+                    self.inline_root,
+                    format!("expression too large: its defs and reductions expand to more than {MAX_EXPANDED_NODES} nodes"),
+                )
+                .with_help("every use of a def parameter repeats its argument, so nested defs can double in size at each level; compute shared parts once with `let`, or reduce over fewer items"));
+            }
+        }
+        self.eval_depth += 1;
+        let r = self.eval_node(e, cx);
+        self.eval_depth -= 1;
+        r
+    }
+
+    fn eval_node(&mut self, e: &ast::Expr, cx: Ctx) -> Res<Val> {
         match &e.kind {
             ExprKind::Num(v) => Ok(Val::Num(*v)),
             ExprKind::Ident(name) => self.ident(name, e.pos, cx),
@@ -2559,7 +2985,7 @@ impl<'r> Expander<'r> {
             ExprKind::Call { name, args } => self.call_fn(name, args, e.pos, cx),
             ExprKind::Index(base, index) => {
                 let b = self.eval(base, cx)?;
-                let i = self.eval(index, Ctx::default())?;
+                let i = self.eval(index, cx.strict())?;
                 let Val::List(l) = &b else {
                     return Err(Error::new(
                         base.pos,
@@ -2639,7 +3065,198 @@ impl<'r> Expander<'r> {
                 }
                 Val::list(items, e.pos)
             }
+            ExprKind::Reduce(r) => self.reduce(r, e.pos, cx),
         }
+    }
+
+    /// `sum(var in iter: body)`, `min(…)`, `max(…)`: the body once per item, bound to `var`,
+    /// combined left to right (`((t0 + t1) + t2) …`, `max(max(t0, t1), t2)` …) and folded
+    /// where both sides are known.
+    fn reduce(&mut self, r: &ast::Reduce, pos: Pos, cx: Ctx) -> Res<Val> {
+        let ast::Reduce {
+            op,
+            var,
+            iter,
+            iter_pos,
+            body,
+        } = r;
+        let (op, iter_pos) = (*op, *iter_pos);
+        self.check_new_name(var, "a reduction variable")?;
+        if let Some(at) = self.registers.get(&var.text) {
+            return Err(Error::new(
+                var.pos,
+                format!(
+                    "`{}` is already a run-time register (set at {})",
+                    var.text,
+                    self.place(*at)
+                ),
+            )
+            .with_help("choose another name for the variable"));
+        }
+        let values = self.iter_values(iter, iter_pos, cx.strict(), false)?;
+        if values.is_empty() {
+            if op == Reduction::Sum {
+                return Ok(Val::Num(0.0));
+            }
+            let what = if matches!(iter, Iter::Range { .. }) {
+                "range"
+            } else {
+                "list"
+            };
+            return Err(Error::new(
+                pos,
+                format!("`{}` over nothing: the {what} is empty", op.name()),
+            )
+            .with_help(format!(
+                "`{}` needs at least one item (a sum of nothing is 0, but a {} of nothing has no value); check the {what}, or guard it with `if`",
+                op.name(),
+                if op == Reduction::Min { "minimum" } else { "maximum" }
+            )));
+        }
+        if !cx.inlined {
+            self.inline_root = pos;
+        }
+        let what = format!("a term of `{}`", op.name());
+        let mut acc: Option<Val> = None;
+        for val in values {
+            let scope = Scope::Var {
+                name: &var.text,
+                val,
+                pos: var.pos,
+                next: cx.scope,
+            };
+            let tcx = Ctx {
+                scope: Some(&scope),
+                inlined: true,
+                names_ok: false,
+                ..cx
+            };
+            let t = self.eval(body, tcx)?;
+            if t.to_expr().is_none() {
+                return Err(self.not_a_number(&t, body.pos, &what));
+            }
+            acc = Some(match acc {
+                None => t,
+                Some(a) => {
+                    let sizes = [a.size(), t.size()];
+                    let known = matches!((&a, &t), (Val::Num(_), Val::Num(_)));
+                    let (a, t) = (take_expr(a), take_expr(t));
+                    let node = match op {
+                        Reduction::Sum => Expr::Bin(BinOp::Add, Box::new(a), Box::new(t)),
+                        Reduction::Min => Expr::Call(Func::Min, vec![a, t]),
+                        Reduction::Max => Expr::Call(Func::Max, vec![a, t]),
+                    };
+                    if known {
+                        self.fold(node, pos)?
+                    } else {
+                        Val::dyn_expr(node, &sizes, pos)?
+                    }
+                }
+            });
+        }
+        Ok(acc.expect("at least one term"))
+    }
+
+    /// What a name means in context: a reduction variable or def parameter in `cx.scope`, then
+    /// the statement's scope — unless a def's body closes it off.
+    fn resolve<'a>(&self, name: &str, cx: Ctx<'a>) -> Resolved<'a> {
+        let mut scope = cx.scope;
+        while let Some(s) = scope {
+            match s {
+                Scope::Var {
+                    name: n,
+                    val,
+                    pos,
+                    next,
+                } => {
+                    if *n == name {
+                        return Resolved::Bound(Binding {
+                            val: val.clone(),
+                            pos: *pos,
+                            kind: BindKind::ReduceVar,
+                        });
+                    }
+                    scope = *next;
+                }
+                Scope::Def { def, args, caller } => {
+                    if let Some(k) = def.params.iter().position(|p| p.text == name) {
+                        return Resolved::Arg(&args[k], *caller);
+                    }
+                    return match def.captured.get(name) {
+                        Some(b) => Resolved::Bound(b.clone()),
+                        None => Resolved::Closed(def),
+                    };
+                }
+            }
+        }
+        match self.lookup(name) {
+            Some(b) => Resolved::Bound(b.clone()),
+            None => Resolved::Unbound,
+        }
+    }
+
+    /// Inlines a def call: the body is evaluated with the parameters standing for the
+    /// argument expressions, each evaluated where the body uses it, in the caller's context.
+    fn call_def(&mut self, def: &Rc<Macro>, args: &[ast::Expr], pos: Pos, cx: Ctx) -> Res<Val> {
+        if def.broken {
+            return Err(Error::silent(pos));
+        }
+        if args.len() != def.params.len() {
+            let n = def.params.len();
+            return Err(Error::new(
+                pos,
+                format!(
+                    "def `{}` takes {n} argument{}, got {}",
+                    def.name,
+                    if n == 1 { "" } else { "s" },
+                    args.len()
+                ),
+            )
+            .with_help(format!(
+                "write `{}` (defined at {})",
+                def.signature(),
+                self.place(def.pos)
+            )));
+        }
+        if self.def_depth >= MAX_DEF_DEPTH {
+            return Err(
+                Error::new(pos, format!("defs inlined more than {MAX_DEF_DEPTH} deep"))
+                    .with_help("simplify the chain of defs calling defs"),
+            );
+        }
+        if !cx.inlined {
+            self.inline_root = pos;
+        }
+        let def = def.clone();
+        let frame = Scope::Def {
+            def: &def,
+            args,
+            caller: cx,
+        };
+        let body_cx = Ctx {
+            body: None,
+            names_ok: cx.names_ok,
+            scope: Some(&frame),
+            inlined: true,
+        };
+        self.def_depth += 1;
+        let r = self.eval(&def.body, body_cx);
+        self.def_depth -= 1;
+        r.map_err(|mut e| {
+            let (at, from, to) = (e.pos, def.body.pos, def.end);
+            let inside = !e.silent
+                && at.file == from.file
+                && (at.line, at.col) >= (from.line, from.col)
+                && (at.line, at.col) <= (to.line, to.col);
+            if inside {
+                let note = format!("in def `{}` called at {}", def.name, self.place(pos));
+                e.help = Some(match e.help.take() {
+                    Some(h) => format!("{h} ({note})"),
+                    None => note,
+                });
+            }
+            e
+        })
     }
 
     /// Evaluates a constant node with the VM's own evaluator, so folding means exactly what
@@ -2677,11 +3294,11 @@ impl<'r> Expander<'r> {
         }
     }
 
-    fn ident(&self, name: &str, pos: Pos, cx: Ctx) -> Res<Val> {
+    fn ident(&mut self, name: &str, pos: Pos, cx: Ctx) -> Res<Val> {
         if let Some(body) = cx.body
             && let Some(c) = body.coord(name)
         {
-            if let Some(b) = self.lookup(name) {
+            if let Resolved::Bound(b) = self.resolve(name, cx) {
                 return Err(Error::new(pos, format!("`{name}` is ambiguous: it is a coordinate of this body and also {} (defined at {})", b.kind.noun(), self.place(b.pos)))
                     .with_help(format!("rename the {}; inside a body `{name}` is the coordinate", b.kind.noun().trim_start_matches("a ").trim_start_matches("an "))));
             }
@@ -2693,16 +3310,73 @@ impl<'r> Expander<'r> {
             "false" => return Ok(Val::Num(0.0)),
             _ => {}
         }
-        if let Some(b) = self.lookup(name) {
-            return Ok(b.val.clone());
+        match self.resolve(name, cx) {
+            Resolved::Bound(b) => {
+                if let Val::Def(m) = &b.val {
+                    return Err(Error::new(pos, format!("`{name}` is a def, not a value"))
+                        .with_help(format!("call it: `{}`", m.signature())));
+                }
+                Ok(b.val)
+            }
+            Resolved::Arg(arg, caller) => self.eval(
+                arg,
+                Ctx {
+                    names_ok: cx.names_ok,
+                    inlined: true,
+                    ..caller
+                },
+            ),
+            Resolved::Closed(def) => {
+                if self.resources.contains_key(name)
+                    || (cx.names_ok && !self.registers.contains_key(name))
+                {
+                    return Ok(Val::Name(Rc::from(name)));
+                }
+                Err(self.closed_name(name, pos, def))
+            }
+            Resolved::Unbound => {
+                if self.registers.contains_key(name) {
+                    return Val::dyn_expr(Expr::Query(Query::Register(name.to_string())), &[], pos);
+                }
+                if cx.names_ok || self.resources.contains_key(name) {
+                    return Ok(Val::Name(Rc::from(name)));
+                }
+                Err(self.unknown_name(name, pos, cx))
+            }
         }
+    }
+
+    /// A name a def's body uses but cannot see.
+    fn closed_name(&self, name: &str, pos: Pos, def: &Macro) -> Box<Error> {
+        let d = &def.name;
         if self.registers.contains_key(name) {
-            return Val::dyn_expr(Expr::Query(Query::Register(name.to_string())), &[], pos);
+            return Error::new(
+                pos,
+                format!("the body of def `{d}` cannot read the run-time register `{name}`"),
+            )
+            .with_help(format!(
+                "a def sees only its parameters and what was defined before it; pass the register in as an argument: `def {d}(…, {name}) = …`"
+            ));
         }
-        if cx.names_ok || self.resources.contains_key(name) {
-            return Ok(Val::Name(Rc::from(name)));
+        if let Some((_, home)) = COORD_HOMES.iter().find(|(c, _)| *c == name) {
+            return Error::new(
+                pos,
+                format!("`{name}` is not defined in the body of def `{d}`"),
+            )
+            .with_help(format!(
+                "`{name}` is {home}; pass it in as an argument: `def {d}(…, {name}) = …`"
+            ));
         }
-        Err(self.unknown_name(name, pos, cx))
+        let visible = def
+            .params
+            .iter()
+            .map(|p| p.text.as_str())
+            .chain(def.captured.keys().map(String::as_str))
+            .chain(self.resources.keys().map(String::as_str));
+        let help = did_you_mean(name, visible).unwrap_or_else(|| {
+            format!("the body of `{d}` sees its parameters and the params, constants and defs defined before it")
+        });
+        Error::new(pos, format!("unknown name `{name}` in def `{d}`")).with_help(help)
     }
 
     fn unknown_name(&self, name: &str, pos: Pos, cx: Ctx) -> Box<Error> {
@@ -2734,6 +3408,13 @@ impl<'r> Expander<'r> {
     }
 
     fn call_fn(&mut self, name: &str, args: &[ast::Expr], pos: Pos, cx: Ctx) -> Res<Val> {
+        if !is_builtin(name)
+            && let Resolved::Bound(Binding {
+                val: Val::Def(def), ..
+            }) = self.resolve(name, cx)
+        {
+            return self.call_def(&def, args, pos, cx);
+        }
         let arity = |n: usize| -> Res<()> {
             if args.len() == n {
                 return Ok(());
@@ -2781,7 +3462,7 @@ impl<'r> Expander<'r> {
             }
             "minmax_min" | "minmax_max" => {
                 arity(1)?;
-                let c = self.component(&args[0])?;
+                let c = self.component(&args[0], cx)?;
                 let q = if name == "minmax_min" {
                     Query::MinmaxMin(c)
                 } else {
@@ -2791,7 +3472,7 @@ impl<'r> Expander<'r> {
             }
             "histogram" => {
                 arity(2)?;
-                let component = self.component(&args[0])?;
+                let component = self.component(&args[0], cx)?;
                 let bin = self.eval(&args[1], cx)?;
                 let e = self.numeric(&bin, args[1].pos, "the histogram bin")?;
                 Val::dyn_expr(
@@ -2805,7 +3486,7 @@ impl<'r> Expander<'r> {
             }
             "width" | "height" => {
                 arity(1)?;
-                let image = self.image_ref(&args[0])?;
+                let image = self.image_ref(&args[0], cx)?;
                 let q = if name == "width" {
                     Query::ImageWidth(image)
                 } else {
@@ -2815,10 +3496,10 @@ impl<'r> Expander<'r> {
             }
             "pixel" => {
                 arity(4)?;
-                let image = self.image_ref(&args[0])?;
+                let image = self.image_ref(&args[0], cx)?;
                 let x = self.eval(&args[1], cx)?;
                 let y = self.eval(&args[2], cx)?;
-                let component = self.component(&args[3])?;
+                let component = self.component(&args[3], cx)?;
                 let q = Query::Pixel {
                     image,
                     x: Box::new(self.numeric(&x, args[1].pos, "the pixel's x")?),
@@ -2829,17 +3510,22 @@ impl<'r> Expander<'r> {
             }
             _ => {
                 let Some(f) = Func::from_name(name) else {
+                    if let Resolved::Bound(b) = self.resolve(name, cx) {
+                        return Err(Error::new(
+                            pos,
+                            format!("`{name}` is {}, not a function", b.kind.noun()),
+                        )
+                        .with_help(format!("`{name}` is defined at {}", self.place(b.pos))));
+                    }
                     let help = if self.blocks.contains_key(name) {
                         format!("`{name}` is a block; run it with `call {name}(…)`")
+                    } else if name == "sum" {
+                        "`sum` reduces over a list or range: `sum(k in 0..n: f(k))`".into()
                     } else {
-                        did_you_mean(
-                            name,
-                            names::MATH_FUNCTIONS
-                                .iter()
-                                .chain(names::SPECIAL_FUNCTIONS)
-                                .copied(),
-                        )
-                        .unwrap_or_else(|| "see docs/language.md for the functions".into())
+                        did_you_mean(name, self.visible_functions()).unwrap_or_else(|| {
+                            "see docs/language.md for the functions, or define one with `def`"
+                                .into()
+                        })
                     };
                     return Err(
                         Error::new(pos, format!("unknown function `{name}`")).with_help(help)
@@ -2864,13 +3550,23 @@ impl<'r> Expander<'r> {
     }
 
     /// A colour component in a query: `r`, `g`, `b`, `a` (or red…alpha, or 0–3).
-    fn component(&mut self, e: &ast::Expr) -> Res<usize> {
-        if let ExprKind::Ident(w) = &e.kind
-            && let Some(c) = lookup(names::COMPONENTS, w)
-        {
-            return Ok(c);
+    fn component(&mut self, e: &ast::Expr, cx: Ctx) -> Res<usize> {
+        if let ExprKind::Ident(w) = &e.kind {
+            // A def parameter stands for its argument, which may be a component word.
+            if let Resolved::Arg(arg, caller) = self.resolve(w, cx) {
+                return self.component(
+                    arg,
+                    Ctx {
+                        inlined: true,
+                        ..caller
+                    },
+                );
+            }
+            if let Some(c) = lookup(names::COMPONENTS, w) {
+                return Ok(c);
+            }
         }
-        match self.eval(e, Ctx::default()) {
+        match self.eval(e, cx.strict()) {
             Ok(Val::Num(x)) if is_whole(x) && (0.0..=3.0).contains(&x) => Ok(x as usize),
             _ => Err(
                 Error::new(e.pos, "expected a colour component: r, g, b or a")
@@ -2879,14 +3575,14 @@ impl<'r> Expander<'r> {
         }
     }
 
-    fn image_ref(&mut self, e: &ast::Expr) -> Res<String> {
-        let name = self.name_expr(e, "an image")?;
+    fn image_ref(&mut self, e: &ast::Expr, cx: Ctx) -> Res<String> {
+        let name = self.name_expr(e, "an image", cx)?;
         self.expect_kind(&name, e.pos, ResKind::Image)?;
         Ok(name)
     }
 
-    fn const_int(&mut self, e: &ast::Expr, what: &str) -> Res<i64> {
-        match self.eval(e, Ctx::default())? {
+    fn const_int(&mut self, e: &ast::Expr, what: &str, cx: Ctx) -> Res<i64> {
+        match self.eval(e, cx.strict())? {
             Val::Num(v) if is_whole(v) => Ok(v as i64),
             Val::Num(v) => Err(Error::new(
                 e.pos,
@@ -2904,6 +3600,29 @@ impl<'r> Expander<'r> {
             )
             .with_help("write a whole number or an expression")),
         }
+    }
+}
+
+/// What `Expander::scan_def` collects about a def's body.
+struct DefScan<'n> {
+    name: &'n Name,
+    params: &'n [Name],
+    captured: HashMap<String, Binding>,
+    calls: Vec<String>,
+    problem: Option<Box<Error>>,
+}
+
+/// A function the language defines (a def may not take its name).
+fn is_builtin(name: &str) -> bool {
+    names::MATH_FUNCTIONS.contains(&name) || names::SPECIAL_FUNCTIONS.contains(&name)
+}
+
+/// Takes the expression out of a numeric value (without copying it when it is not shared).
+fn take_expr(v: Val) -> Expr {
+    match v {
+        Val::Num(x) => Expr::Lit(x),
+        Val::Dyn(d) => Rc::try_unwrap(d).map_or_else(|d| d.expr.clone(), |d| d.expr),
+        _ => unreachable!("a numeric value"),
     }
 }
 
@@ -2993,6 +3712,10 @@ pub(crate) fn to_param_value(v: &Val, pos: Pos) -> Res<ParamValue> {
         .with_help("params hold numbers; images and tables are defined with their own statements")),
         Val::Dyn(_) => Err(Error::new(pos, "a param must be known at compile time")
             .with_help("params cannot read run-time values such as registers or queries")),
+        Val::Def(_) => Err(
+            Error::new(pos, "a param is a number or a list of numbers, not a def")
+                .with_help("call the def to get its value"),
+        ),
     }
 }
 

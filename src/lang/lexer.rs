@@ -30,6 +30,8 @@ pub enum Punct {
     Ne,
     DotDot,
     DotDotEq,
+    /// `:` in a reduction, `sum(k in 0..n: …)`.
+    Colon,
 }
 
 impl Punct {
@@ -57,6 +59,7 @@ impl Punct {
             Punct::Ne => "!=",
             Punct::DotDot => "..",
             Punct::DotDotEq => "..=",
+            Punct::Colon => ":",
         }
     }
 }
@@ -239,6 +242,7 @@ pub fn lex(text: &str, file: u32) -> (Vec<Token>, Vec<Error>) {
                     ('}', _) => (Some(Punct::RBrace), 1),
                     (',', _) => (Some(Punct::Comma), 1),
                     (';', _) => (Some(Punct::Semi), 1),
+                    (':', _) => (Some(Punct::Colon), 1),
                     ('=', _) => (Some(Punct::Assign), 1),
                     ('+', _) => (Some(Punct::Plus), 1),
                     ('-', _) => (Some(Punct::Minus), 1),

@@ -1,9 +1,10 @@
 //! The pipeline-program language front end: `programs/*.pipe` text → [`Program`].
 //!
 //! A program reads like a GL 1.2 imaging-subset command stream — `enable color_table`,
-//! `pixel_transfer red_scale 2`, `draw h` — plus compile-time parameters, loops, `if`s,
-//! reusable blocks and includes, all expanded away before anything runs. See
-//! `docs/language.md` for the reference.
+//! `pixel_transfer red_scale 2`, `draw h` — plus compile-time parameters, expression macros
+//! (`def`), reductions (`sum`/`min`/`max` over lists and ranges), loops, `if`s, reusable blocks
+//! and includes, all expanded away before anything runs, and `when` blocks, which skip their
+//! instructions at run time. See `docs/language.md` for the reference.
 //!
 //! Stages: [`lexer`] (text → tokens), [`parser`] (tokens → syntax tree), [`expand`] (tree →
 //! instructions, with every semantic check), [`print`] (instructions → the same language).
@@ -47,6 +48,11 @@ pub const MAX_CALL_DEPTH: usize = 64;
 pub const MAX_STEPS: u64 = 4_000_000;
 /// Most table, kernel, texture and wave values a program may define in total.
 pub const MAX_VALUES: u64 = 4_000_000;
+/// Most nodes that inlining defs and unrolling reductions may add to one expression (every use
+/// of a def parameter repeats its argument, so nested defs can grow exponentially).
+pub const MAX_EXPANDED_NODES: u64 = 200_000;
+/// Deepest chain of def calls being inlined inside one another.
+pub const MAX_DEF_DEPTH: u32 = 64;
 
 /// The value of a param: a number or a (nested) list of numbers.
 #[derive(Clone, Debug, PartialEq)]

@@ -45,6 +45,8 @@ pub const STATEMENTS: &[&str] = &[
     "stage",
     "for",
     "if",
+    "when",
+    "def",
     "block",
     "call",
     "use",
@@ -180,9 +182,11 @@ pub const MATH_FUNCTIONS: &[&str] = &[
     "max", "clamp", "floor", "ceil", "round", "sign",
 ];
 
-/// Functions that are not in `vm::expr::Func`: list length, choice and run-time queries.
+/// Functions that are not in `vm::expr::Func`: list length, choice, the reduction `sum` and
+/// run-time queries.
 pub const SPECIAL_FUNCTIONS: &[&str] = &[
     "len",
+    "sum",
     "select",
     "minmax_min",
     "minmax_max",

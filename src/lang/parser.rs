@@ -327,25 +327,7 @@ impl<'t> Parser<'t> {
                 }
                 self.bump();
                 let iter_pos = self.peek().pos;
-                let first = self.expr(Mode::Full)?;
-                let iter = if self.is(Punct::DotDot) || self.is(Punct::DotDotEq) {
-                    let inclusive = self.bump().tok == Tok::Punct(Punct::DotDotEq);
-                    let hi = self.expr(Mode::Full)?;
-                    let step = if self.is_word("step") {
-                        self.bump();
-                        Some(self.expr(Mode::Full)?)
-                    } else {
-                        None
-                    };
-                    Iter::Range {
-                        lo: first,
-                        hi,
-                        inclusive,
-                        step,
-                    }
-                } else {
-                    Iter::List(first)
-                };
+                let iter = self.iter()?;
                 StmtKind::For {
                     var,
                     iter,
@@ -391,6 +373,58 @@ impl<'t> Parser<'t> {
                 StmtKind::Stage {
                     label: label.clone(),
                     body: self.block()?,
+                }
+            }
+            "when" => {
+                let cond = self.expr(Mode::Full)?;
+                let body = self.block()?;
+                // `else` may follow on the same line or the next (as after `if`): say why not.
+                let mut j = self.i;
+                while self.toks[j].tok == Tok::Newline {
+                    j += 1;
+                }
+                if matches!(&self.toks[j].tok, Tok::Ident(s) if s == "else") {
+                    self.i = j; // recovery skips the `else` line, not just this one
+                    return Err(Error::new(self.toks[j].pos, "`when` has no `else`").with_help(
+                        "write a second block with the opposite condition: `when not (…) { … }`",
+                    ));
+                }
+                StmtKind::When { cond, body }
+            }
+            "def" => {
+                let name = self.name("a name for the def")?;
+                if !self.is(Punct::LParen) {
+                    return Err(self.unexpected(self.peek(), "`(`").with_help(format!(
+                        "a def reads `def {}(a, b) = expression` (`def {}() = …` without parameters)",
+                        name.text, name.text
+                    )));
+                }
+                let open = self.bump().pos;
+                self.skip_nl.push((true, Punct::RParen));
+                let mut params = Vec::new();
+                while !self.is(Punct::RParen) && self.peek().tok != Tok::Eof {
+                    params.push(self.name("a parameter name")?);
+                    if !self.eat(Punct::Comma) {
+                        break;
+                    }
+                }
+                self.close(Punct::RParen, open)?;
+                self.skip_nl.pop();
+                if !self.eat(Punct::Assign) {
+                    let list: Vec<&str> = params.iter().map(|p| p.text.as_str()).collect();
+                    return Err(self.unexpected(self.peek(), "`=`").with_help(format!(
+                        "write `def {}({}) = expression`",
+                        name.text,
+                        list.join(", ")
+                    )));
+                }
+                let body = self.expr(Mode::Full)?;
+                let end = self.toks[self.i.saturating_sub(1)].pos;
+                StmtKind::Def {
+                    name,
+                    params,
+                    body: Rc::new(body),
+                    end,
                 }
             }
             "block" => {
@@ -567,10 +601,89 @@ impl<'t> Parser<'t> {
         Ok(exprs)
     }
 
-    /// `( e1, e2, … )` after a function or block name.
+    /// What a `for` or a reduction iterates over: `lo..hi [step s]`, `lo..=hi [step s]` or a
+    /// list expression.
+    fn iter(&mut self) -> PRes<Iter> {
+        let first = self.expr(Mode::Full)?;
+        if !(self.is(Punct::DotDot) || self.is(Punct::DotDotEq)) {
+            return Ok(Iter::List(first));
+        }
+        let inclusive = self.bump().tok == Tok::Punct(Punct::DotDotEq);
+        let hi = self.expr(Mode::Full)?;
+        let step = if self.is_word("step") {
+            self.bump();
+            Some(self.expr(Mode::Full)?)
+        } else {
+            None
+        };
+        Ok(Iter::Range {
+            lo: first,
+            hi,
+            inclusive,
+            step,
+        })
+    }
+
+    /// `name( … )` in an expression: a function call, or a reduction
+    /// `sum(var in iter: body)` (likewise `min`, `max`), told apart by `var in`.
+    fn call_expr(&mut self, name: &str, pos: Pos) -> PRes<Expr> {
+        let open = self.bump().pos;
+        self.skip_nl.push((true, Punct::RParen));
+        let reduction = matches!(self.peek().tok, Tok::Ident(_))
+            && matches!(&self.peek2().tok, Tok::Ident(w) if w == "in");
+        if !reduction {
+            let args = self.args_to_paren(open)?;
+            return Ok(Expr {
+                kind: ExprKind::Call {
+                    name: name.to_string(),
+                    args,
+                },
+                pos,
+            });
+        }
+        let Some(op) = Reduction::from_name(name) else {
+            return Err(Error::new(
+                pos,
+                format!("`{name}(… in …: …)` is not a reduction"),
+            )
+            .with_help(
+                "only `sum`, `min` and `max` reduce over a list or range: `sum(k in 0..n: f(k))`",
+            ));
+        };
+        let var = self.name("a variable")?;
+        self.bump(); // `in`
+        let iter_pos = self.peek().pos;
+        let iter = self.iter()?;
+        if !self.eat(Punct::Colon) {
+            return Err(self.unexpected(self.peek(), "`:`").with_help(format!(
+                "a reduction reads `{name}({v} in LIST: expression)` or `{name}({v} in A..B: expression)`",
+                v = var.text
+            )));
+        }
+        let body = self.expr(Mode::Full)?;
+        self.close(Punct::RParen, open)?;
+        self.skip_nl.pop();
+        Ok(Expr {
+            kind: ExprKind::Reduce(Box::new(Reduce {
+                op,
+                var,
+                iter,
+                iter_pos,
+                body,
+            })),
+            pos,
+        })
+    }
+
+    /// `( e1, e2, … )` after a block name.
     fn call_args(&mut self) -> PRes<Vec<Expr>> {
         let open = self.bump().pos;
         self.skip_nl.push((true, Punct::RParen));
+        self.args_to_paren(open)
+    }
+
+    /// The arguments after an opening `(` (already consumed, `open`), through its `)`.
+    fn args_to_paren(&mut self, open: Pos) -> PRes<Vec<Expr>> {
         let mut args = Vec::new();
         while !self.is(Punct::RParen) && self.peek().tok != Tok::Eof {
             args.push(self.expr(Mode::Full)?);
@@ -749,14 +862,7 @@ impl<'t> Parser<'t> {
                 let next = self.peek();
                 if next.tok == Tok::Punct(Punct::LParen) && (m == Mode::Full || !next.space_before)
                 {
-                    let args = self.call_args()?;
-                    return Ok(Expr {
-                        kind: ExprKind::Call {
-                            name: name.clone(),
-                            args,
-                        },
-                        pos,
-                    });
+                    return self.call_expr(name, pos);
                 }
                 Ok(Expr {
                     kind: ExprKind::Ident(name.clone()),
@@ -908,6 +1014,33 @@ mod tests {
                     .collect::<Vec<_>>()
                     .join(", ")
             ),
+            ExprKind::Reduce(r) => {
+                let Reduce {
+                    op,
+                    var,
+                    iter,
+                    body,
+                    ..
+                } = &**r;
+                let iter = match iter {
+                    Iter::Range {
+                        lo,
+                        hi,
+                        inclusive,
+                        step,
+                    } => format!(
+                        "{}{}{}{}",
+                        render(lo),
+                        if *inclusive { "..=" } else { ".." },
+                        render(hi),
+                        step.as_ref()
+                            .map(|s| format!(" step {}", render(s)))
+                            .unwrap_or_default()
+                    ),
+                    Iter::List(l) => render(l),
+                };
+                format!("{}({} in {iter}: {})", op.name(), var.text, render(body))
+            }
         }
     }
 
@@ -1015,6 +1148,84 @@ mod tests {
                 col: 1
             }
         );
+    }
+
+    #[test]
+    fn reductions_are_told_from_calls_by_var_in() {
+        assert_eq!(shape("max(a, b)"), "max(a, b)");
+        assert_eq!(
+            shape("sum(w in waves: abs(w[0]))"),
+            "sum(w in waves: abs(w[0]))"
+        );
+        assert_eq!(
+            shape("max(k in -r..=r step 2: k^2) + 1"),
+            "(max(k in (-r)..=r step 2: (k Pow 2)) Add 1)"
+        );
+        assert_eq!(
+            shape("min(\n k in [1 2]:\n k * 2\n)"),
+            "min(k in [1 2]: (k Mul 2))"
+        );
+        // A reduction in an argument list touches its name like any call.
+        assert_eq!(
+            args("raster_pos sum(k in 0..3: k) 0"),
+            ["sum(k in 0..3: k)", "0"]
+        );
+        let e = parse_err("let s = sum(k in 0..3 k)");
+        assert_eq!((e.pos.col, e.msg.as_str()), (23, "expected `:`, found `k`"));
+        let e = parse_err("let s = mean(k in 0..3: k)");
+        assert_eq!(e.pos.col, 9);
+        assert!(e.msg.contains("is not a reduction"), "{}", e.msg);
+    }
+
+    #[test]
+    fn defs_and_whens_parse() {
+        let stmts = parse_ok(
+            "def sq(a) = a * a\ndef two() = 2\ndef f(a,\n b) = (sq(a) +\n b)\nwhen lo < 1 and hi > 2 { draw h\n when x { } }",
+        );
+        assert_eq!(stmts.len(), 4);
+        let StmtKind::Def {
+            name,
+            params,
+            body,
+            end,
+        } = &stmts[0].kind
+        else {
+            panic!()
+        };
+        assert_eq!((name.text.as_str(), params.len()), ("sq", 1));
+        assert_eq!(render(body), "(a Mul a)");
+        assert_eq!((end.line, end.col), (1, 17), "the body's last token");
+        assert!(matches!(&stmts[1].kind, StmtKind::Def { params, .. } if params.is_empty()));
+        let StmtKind::Def { body, end, .. } = &stmts[2].kind else {
+            panic!()
+        };
+        assert_eq!(render(body), "(sq(a) Add b)");
+        assert_eq!(
+            (end.line, end.col),
+            (5, 3),
+            "a def may span lines inside brackets"
+        );
+        let StmtKind::When { cond, body } = &stmts[3].kind else {
+            panic!()
+        };
+        assert_eq!(render(cond), "((lo Lt 1) And (hi Gt 2))");
+        assert_eq!(body.len(), 2);
+        let e = parse_err("when a { draw h } else { draw g }");
+        assert_eq!((e.pos.col, e.msg.as_str()), (19, "`when` has no `else`"));
+        let e = parse_err("when a { }\nelse { }");
+        assert_eq!((e.pos.line, e.msg.as_str()), (2, "`when` has no `else`"));
+        let (toks, _) = lex("when a { }\nelse { draw g }\ndraw h", 0);
+        let (stmts, errs) = parse(&toks);
+        assert_eq!(
+            (stmts.len(), errs.len()),
+            (1, 1),
+            "the `else` line is skipped: {errs:?}"
+        );
+        let e = parse_err("def f = 1");
+        assert_eq!((e.pos.col, e.msg.as_str()), (7, "expected `(`, found `=`"));
+        let e = parse_err("def f(a) a");
+        assert_eq!(e.msg, "expected `=`, found `a`");
+        assert_eq!(e.help.as_deref(), Some("write `def f(a) = expression`"));
     }
 
     #[test]

@@ -491,29 +491,55 @@ fn instr_text(i: &Instr) -> String {
 }
 
 /// The expanded program in the surface language, one instruction per line with its origin as a
-/// `# file:line:col` comment, consecutive instructions of one stage grouped in `stage "…" { }`.
+/// `# file:line:col` comment, consecutive instructions of one stage grouped in `stage "…" { }`,
+/// and the instructions a `SkipUnless` covers inside `when COND { }`.
+///
+/// Stages and `when` blocks nest: an instruction's stage is the innermost `stage` around it,
+/// so a stage that changes inside a `when` opens (and closes) inside it, and a `when` that ends
+/// closes the stages opened inside it first.
 pub fn print_program(p: &Program) -> String {
+    /// An open `{`: a stage (its label) or a `when` (the index of its last instruction).
+    enum Open<'a> {
+        Stage(&'a str),
+        When(usize),
+    }
     let mut out = format!("# expanded program: {} instructions\n", p.instrs.len());
-    let mut stage: Option<&str> = None;
-    // Instruction indices at which open `when` blocks end (innermost last).
-    let mut when_ends: Vec<usize> = Vec::new();
+    let mut open: Vec<Open> = Vec::new();
+    let close = |out: &mut String, open: &mut Vec<Open>| {
+        open.pop();
+        let _ = writeln!(out, "{}}}", "  ".repeat(open.len()));
+    };
+    /// The innermost open stage.
+    fn innermost<'a>(open: &[Open<'a>]) -> Option<&'a str> {
+        open.iter().rev().find_map(|o| match o {
+            Open::Stage(s) => Some(*s),
+            Open::When(_) => None,
+        })
+    }
     for (index, l) in p.instrs.iter().enumerate() {
-        let this = l.stage.as_deref();
-        if this != stage {
-            if stage.is_some() {
-                out.push_str("}\n");
+        // Close the `when` blocks that ended before this instruction (and what opened inside).
+        while let Some(k) = open
+            .iter()
+            .rposition(|o| matches!(o, Open::When(end) if *end < index))
+        {
+            while open.len() > k {
+                close(&mut out, &mut open);
             }
-            if let Some(s) = this {
-                let _ = writeln!(out, "stage {} {{", quote(s));
-            }
-            stage = this;
         }
-        let indent = "  ".repeat(stage.is_some() as usize + when_ends.len());
-        let text = match &l.instr {
-            Instr::SkipUnless { cond, .. } => format!("when {} {{", print_expr(cond)),
-            other => instr_text(other),
-        };
-        for (k, line) in text.lines().enumerate() {
+        // Reach this instruction's stage: leave stages opened since the last `when`, then
+        // open its own if that is still not the innermost.
+        let this = l.stage.as_deref();
+        while innermost(&open) != this && matches!(open.last(), Some(Open::Stage(_))) {
+            close(&mut out, &mut open);
+        }
+        if innermost(&open) != this
+            && let Some(s) = this
+        {
+            let _ = writeln!(out, "{}stage {} {{", "  ".repeat(open.len()), quote(s));
+            open.push(Open::Stage(s));
+        }
+        let indent = "  ".repeat(open.len());
+        for (k, line) in instr_text(&l.instr).lines().enumerate() {
             out.push_str(&indent);
             out.push_str(line);
             if k == 0 {
@@ -522,16 +548,11 @@ pub fn print_program(p: &Program) -> String {
             out.push('\n');
         }
         if let Instr::SkipUnless { count, .. } = &l.instr {
-            when_ends.push(index + count);
-        }
-        while when_ends.last().is_some_and(|&e| e <= index) {
-            when_ends.pop();
-            let indent = "  ".repeat(stage.is_some() as usize + when_ends.len());
-            let _ = writeln!(out, "{indent}}}");
+            open.push(Open::When(index.saturating_add(*count)));
         }
     }
-    if stage.is_some() {
-        out.push_str("}\n");
+    while !open.is_empty() {
+        close(&mut out, &mut open);
     }
     out
 }

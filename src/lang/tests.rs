@@ -896,3 +896,601 @@ fn include_depth_is_limited() {
         "16 levels are allowed"
     );
 }
+
+// ---- defs, reductions, `when` -------------------------------------------------------------------
+
+fn reg(n: &str) -> Expr {
+    Expr::Query(Query::Register(n.into()))
+}
+fn bin(op: BinOp, l: Expr, r: Expr) -> Expr {
+    Expr::Bin(op, Box::new(l), Box::new(r))
+}
+/// The component expressions of an instruction's expression body.
+fn body_exprs(i: &Instr) -> &[Expr] {
+    match i {
+        Instr::Table {
+            body: Body::Expr(es),
+            ..
+        }
+        | Instr::Kernel {
+            body: Body::Expr(es),
+            ..
+        }
+        | Instr::Texture {
+            body: Body::Expr(es),
+            ..
+        } => es,
+        other => panic!("no expression body: {other:?}"),
+    }
+}
+
+#[test]
+fn defs_inline_their_arguments_and_fold() {
+    // Constant arguments fold; a def may call the defs before it and take none.
+    let is = instrs(&format!(
+        "{HEADER}def sq(a) = a * a\ndef norm2(a, b) = sq(a) + sq(b)\ndef two() = 2\nraster_pos norm2(3, 4) two()"
+    ));
+    assert_eq!(
+        is[2],
+        Instr::RasterPos {
+            x: lit(25.0),
+            y: lit(2.0)
+        }
+    );
+    // Arguments may be body coordinates: the body's tree is what substitution gives.
+    let is = instrs("def lift(t, k) = t * k + 1\ntable t = table 4 luminance { lift(x, 2) }");
+    assert_eq!(
+        body_exprs(&is[0])[0],
+        bin(
+            BinOp::Add,
+            bin(BinOp::Mul, Expr::Var(Coord::X), lit(2.0)),
+            lit(1.0)
+        )
+    );
+    // … or registers, in `set`.
+    let is = instrs("set lo = minmax_min(r)\ndef off(v) = v - 1\nset hi = off(lo) * 2");
+    assert_eq!(
+        is[1],
+        Instr::Let {
+            name: "hi".into(),
+            value: bin(BinOp::Mul, bin(BinOp::Sub, reg("lo"), lit(1.0)), lit(2.0))
+        }
+    );
+    // Component words and image names pass through parameters.
+    let is = instrs(
+        "image img = new 4 2\ndef top(c) = minmax_max(c)\ndef aspect(i) = width(i) / height(i)\nset a = top(g)\nset q = aspect(img)",
+    );
+    assert_eq!(
+        is[1],
+        Instr::Let {
+            name: "a".into(),
+            value: Expr::Query(Query::MinmaxMax(1))
+        }
+    );
+    assert_eq!(
+        is[2],
+        Instr::Let {
+            name: "q".into(),
+            value: bin(
+                BinOp::Div,
+                Expr::Query(Query::ImageWidth("img".into())),
+                Expr::Query(Query::ImageHeight("img".into()))
+            )
+        }
+    );
+}
+
+#[test]
+fn defs_are_lexically_scoped() {
+    // The body's `k` is the one where the def was written; the loop's `k` comes in as the
+    // argument.
+    let is = instrs(&format!(
+        "{HEADER}let k = 2\ndef f(a) = a * k\nfor k in 0..2 {{ raster_pos f(k) 0 }}"
+    ));
+    assert_eq!(
+        is[2],
+        Instr::RasterPos {
+            x: lit(0.0),
+            y: lit(0.0)
+        }
+    );
+    assert_eq!(
+        is[3],
+        Instr::RasterPos {
+            x: lit(2.0),
+            y: lit(0.0)
+        }
+    );
+    // A reduction inside a def does not capture the caller's `k`.
+    let is = instrs(&format!(
+        "{HEADER}def total(e) = sum(k in 0..3: e)\nlet k = 10\nraster_pos total(k) 0"
+    ));
+    assert_eq!(
+        is[2],
+        Instr::RasterPos {
+            x: lit(30.0),
+            y: lit(0.0)
+        }
+    );
+    // Defs are visible after their definition in the same and nested scopes, in blocks (when
+    // at the top level) and through `use`; an inner scope may shadow one.
+    let is = compile_with(
+        &format!(
+            "{HEADER}use \"lib.pipe\"\nblock b(n) {{ def g(a) = a + n\n raster_pos g(1) twice(n) }}\ncall b(3)\nfor k in 0..1 {{ def twice(a) = a * 20\n raster_pos twice(1) 0 }}\nraster_pos twice(1) 0"
+        ),
+        &[("lib.pipe", "def twice(a) = 2 * a")],
+        &[],
+    )
+    .unwrap_or_else(|d| panic!("{d}"));
+    let xs: Vec<&Instr> = is.instrs.iter().skip(2).map(|l| &l.instr).collect();
+    assert_eq!(
+        xs[0],
+        &Instr::RasterPos {
+            x: lit(4.0),
+            y: lit(6.0)
+        }
+    );
+    assert_eq!(
+        xs[1],
+        &Instr::RasterPos {
+            x: lit(20.0),
+            y: lit(0.0)
+        }
+    );
+    assert_eq!(
+        xs[2],
+        &Instr::RasterPos {
+            x: lit(2.0),
+            y: lit(0.0)
+        }
+    );
+    let d = first_error("for k in 0..1 { def f(a) = a }\nlet y = f(1)");
+    assert_eq!(
+        (d.line, d.col, d.message.as_str()),
+        (2, 9, "unknown function `f`")
+    );
+    // Arguments are evaluated only where the body uses them, as if substituted.
+    let is = instrs(&format!(
+        "{HEADER}def pick(c, a, b) = select(c, a, b)\nlet l = []\nraster_pos pick(len(l) > 0, l[0], 7) 0"
+    ));
+    assert_eq!(
+        is[2],
+        Instr::RasterPos {
+            x: lit(7.0),
+            y: lit(0.0)
+        }
+    );
+}
+
+#[test]
+fn def_errors_are_located() {
+    let cases: &[(&str, (u32, u32), &str)] = &[
+        (
+            "def f(a, b) = a + b\nlet y = f(1)",
+            (2, 9),
+            "def `f` takes 2 arguments, got 1",
+        ),
+        ("def f(a) = f(a) + 1", (1, 12), "def `f` calls itself"),
+        (
+            "def f(a) = g(a)\ndef g(a) = f(a)",
+            (1, 12),
+            "def `f` calls `g`, which is not a function defined before it",
+        ),
+        ("def sqrt(a) = a", (1, 5), "`sqrt` is a builtin function"),
+        ("def sum(a) = a", (1, 5), "`sum` is a builtin function"),
+        ("def pi(a) = a", (1, 5), "`pi` is a reserved word"),
+        (
+            "def f(a, a) = a",
+            (1, 10),
+            "def parameter `a` is listed twice",
+        ),
+        ("def f(in) = 1", (1, 7), "`in` is a reserved word"),
+        (
+            "def f(a) = a\ndef f(b) = b",
+            (2, 5),
+            "`f` is already defined here as a def",
+        ),
+        (
+            "let f = 1\ndef f(a) = a",
+            (2, 5),
+            "`f` is already defined here",
+        ),
+        (
+            "def f(a) = a\nlet y = f",
+            (2, 9),
+            "`f` is a def, not a value",
+        ),
+        (
+            "let k = 1\nlet y = k(2)",
+            (2, 9),
+            "`k` is a `let` constant, not a function",
+        ),
+        (
+            "def f(a) = a(1)",
+            (1, 12),
+            "`a` is a parameter of def `f`, not a function",
+        ),
+        (
+            "def f(a) = a * s\nlet s = 2\nlet y = f(1)",
+            (1, 16),
+            "unknown name `s` in def `f`",
+        ),
+        (
+            "set lo = 1\ndef f(a) = a + lo\nset z = f(1)",
+            (2, 16),
+            "cannot read the run-time register `lo`",
+        ),
+        (
+            "def f(a) = a * x\ntable t = table 4 luminance { f(2) }",
+            (1, 16),
+            "`x` is not defined in the body of def `f`",
+        ),
+        (
+            "def f(a) = 1 / a\nlet y = f(0)",
+            (1, 12),
+            "arithmetic error",
+        ),
+    ];
+    for (src, (line, col), fragment) in cases {
+        let d = first_error(src);
+        assert!(
+            d.message.contains(fragment),
+            "{src}\n  got: {}\n  want: {fragment}",
+            d.message
+        );
+        assert_eq!((d.line, d.col), (*line, *col), "{src}: {}", d.message);
+        assert!(d.help.is_some(), "{src}: no help for {}", d.message);
+    }
+    // An error inside a def's body names the call; an error in an argument does not.
+    let d = first_error("set lo = 1\ndef f(a) = a + lo\nset z = f(1)");
+    assert!(
+        d.help
+            .as_deref()
+            .unwrap()
+            .ends_with("(in def `f` called at main.pipe:3:9)"),
+        "{:?}",
+        d.help
+    );
+    let d = first_error("def f(a) = a + 1\nlet y = f(1 / 0)");
+    assert_eq!((d.line, d.col), (2, 11));
+    assert!(!d.help.unwrap().contains("in def"));
+    // Mutual recursion is reported at both defs; calls of a broken def add nothing.
+    let d = compile_with(
+        "def f(a) = g(a)\ndef g(a) = f(a)\nlet y = g(1)\nlet z = f(1)",
+        &[],
+        &[],
+    )
+    .unwrap_err();
+    assert_eq!(d.0.len(), 2, "{d}");
+    assert_eq!((d.0[1].line, d.0[1].col), (2, 12));
+    assert!(
+        d.0[1]
+            .message
+            .contains("def `g` calls `f`, which calls `g`: defs cannot be recursive"),
+        "{}",
+        d.0[1].message
+    );
+}
+
+#[test]
+fn inlining_is_bounded() {
+    // Every level repeats its argument eight times: 8^6 copies of the innermost, refused
+    // quickly at the outermost call.
+    let src = "def d(a) = a + a + a + a + a + a + a + a\nlet y = 1 + d(d(d(d(d(d(1))))))";
+    let start = std::time::Instant::now();
+    let d = first_error(src);
+    assert!(start.elapsed().as_secs() < 10);
+    assert!(
+        d.message.starts_with("expression too large"),
+        "{}",
+        d.message
+    );
+    assert_eq!((d.line, d.col), (2, 13));
+    assert_eq!(
+        instrs("def d(a) = a + a + a + a + a + a + a + a\nset y = d(d(d(1)))"),
+        [Instr::Let {
+            name: "y".into(),
+            value: lit(512.0)
+        }]
+    );
+    // So are nested reductions, and chains of defs calling defs.
+    let d = first_error("let s = sum(a in 0..1000: sum(b in 0..1000: a * b))");
+    assert!(
+        d.message.starts_with("expression too large"),
+        "{}",
+        d.message
+    );
+    assert_eq!((d.line, d.col), (1, 9));
+    let mut src = String::from("def f0(a) = a\n");
+    for k in 1..=70 {
+        src.push_str(&format!("def f{k}(a) = f{}(a) + 1\n", k - 1));
+    }
+    src.push_str("let y = f70(1)");
+    let d = first_error(&src);
+    assert!(
+        d.message.contains("defs inlined more than 64 deep"),
+        "{}",
+        d.message
+    );
+    // A run-time result is still bounded by the size of one run-time expression.
+    let d = first_error(
+        "def d(a) = a * a\nset lo = 1\nset y = d(d(d(d(d(d(d(d(d(d(d(d(d(d(lo))))))))))))))",
+    );
+    assert!(
+        d.message.contains("run-time expression too large"),
+        "{}",
+        d.message
+    );
+}
+
+#[test]
+fn reductions_fold_or_build_chains() {
+    let is = instrs(&format!(
+        "{HEADER}param waves = [[0.5, 1], [-0.25, 2]]\nraster_pos sum(w in waves: abs(w[0])) * 4 max(k in 0..5: (k - 2)^2)\n\
+         raster_pos min(k in [3, 1, 2]: k) max(1, 3)\nraster_pos sum(k in 0..0: k) sum(k in 0..=10 step 5: k)\nraster_pos sum(k in 3..0 step -1: k) 0"
+    ));
+    let pos = |x: f64, y: f64| Instr::RasterPos {
+        x: lit(x),
+        y: lit(y),
+    };
+    assert_eq!(is[2], pos(3.0, 4.0));
+    assert_eq!(is[3], pos(1.0, 3.0));
+    assert_eq!(is[4], pos(0.0, 15.0), "an empty sum is 0");
+    assert_eq!(is[5], pos(6.0, 0.0));
+    // A normalising sum in a kernel body folds to one constant.
+    let is = instrs(
+        "let s = 1.5\nkernel g = kernel 5 1 luminance { exp(-i^2 / (2 * s^2)) / sum(k in -2..=2: exp(-k^2 / (2 * s^2))) }",
+    );
+    let total: f64 = (-2..=2)
+        .map(|k: i32| (-f64::from(k * k) / 4.5).exp())
+        .fold(0.0, |a, b| a + b);
+    let Expr::Bin(BinOp::Div, _, den) = &body_exprs(&is[0])[0] else {
+        panic!("{:?}", is[0])
+    };
+    assert_eq!(**den, lit(total));
+    // With coordinates or registers the terms chain left to right; known neighbours fold.
+    let is = instrs(
+        "table t = table 4 luminance { sum(k in 1..=3: x^k) }\ntable u = table 4 luminance { sum(k in 0..3: select(k == 1, x, k)) }\n\
+         set lo = minmax_min(r)\nset m = max(k in [1, 2]: lo * k)",
+    );
+    let xk = |k: f64| bin(BinOp::Pow, Expr::Var(Coord::X), lit(k));
+    assert_eq!(
+        body_exprs(&is[0])[0],
+        bin(BinOp::Add, bin(BinOp::Add, xk(1.0), xk(2.0)), xk(3.0))
+    );
+    assert_eq!(
+        body_exprs(&is[1])[0],
+        bin(
+            BinOp::Add,
+            bin(BinOp::Add, lit(0.0), Expr::Var(Coord::X)),
+            lit(2.0)
+        )
+    );
+    use crate::vm::expr::Func;
+    assert_eq!(
+        is[3],
+        Instr::Let {
+            name: "m".into(),
+            value: Expr::Call(
+                Func::Max,
+                vec![
+                    bin(BinOp::Mul, reg("lo"), lit(1.0)),
+                    bin(BinOp::Mul, reg("lo"), lit(2.0))
+                ]
+            )
+        }
+    );
+    // Reductions over names, inside defs, and with defs inside.
+    let is = instrs(&format!(
+        "{HEADER}image a = new 2 2\ndef total(ws) = sum(w in ws: width(w))\nset t = total([a, fb])\ndef sq(v) = v * v\nraster_pos sum(k in 1..=3: sq(k)) 0"
+    ));
+    assert_eq!(
+        is[3],
+        Instr::Let {
+            name: "t".into(),
+            value: bin(
+                BinOp::Add,
+                Expr::Query(Query::ImageWidth("a".into())),
+                Expr::Query(Query::ImageWidth("fb".into()))
+            )
+        }
+    );
+    assert_eq!(is[4], pos(14.0, 0.0));
+}
+
+#[test]
+fn reduction_errors_are_located() {
+    let cases: &[(&str, (u32, u32), &str)] = &[
+        (
+            "let m = max(k in 0..0: k)",
+            (1, 9),
+            "`max` over nothing: the range is empty",
+        ),
+        (
+            "let m = min(k in []: k)",
+            (1, 9),
+            "`min` over nothing: the list is empty",
+        ),
+        (
+            "param n = 3\nlet s = sum(k in n: k)",
+            (2, 18),
+            "a reduction needs a range `a..b` or a list, found the number 3",
+        ),
+        (
+            "set n = 3\nset s = sum(k in 0..n: k)",
+            (2, 21),
+            "a range bound must be known at compile time",
+        ),
+        (
+            "let s = sum(k in 0..3 step 0: k)",
+            (1, 28),
+            "a range step cannot be 0",
+        ),
+        (
+            "let s = sum(k in 0..1000000: k)",
+            (1, 18),
+            "a reduction over 1000000 items",
+        ),
+        (
+            "table t = table 4 luminance { sum(x in [1, 2]: x) }",
+            (1, 48),
+            "`x` is ambiguous",
+        ),
+        (
+            "let s = sum(w in [[1, 2]]: w)",
+            (1, 28),
+            "expected a number for a term of `sum`",
+        ),
+        (
+            "let s = sum(pi in [1]: 1)",
+            (1, 13),
+            "`pi` is a reserved word",
+        ),
+        (
+            "set lo = 1\nlet s = sum(lo in [1]: 1)",
+            (2, 13),
+            "already a run-time register",
+        ),
+        (
+            "let s = sum(k in [1e308, 1e308]: k)",
+            (1, 9),
+            "arithmetic error",
+        ),
+        ("let s = sum(1, 2)", (1, 9), "unknown function `sum`"),
+    ];
+    for (src, (line, col), fragment) in cases {
+        let d = first_error(src);
+        assert!(
+            d.message.contains(fragment),
+            "{src}\n  got: {}\n  want: {fragment}",
+            d.message
+        );
+        assert_eq!((d.line, d.col), (*line, *col), "{src}: {}", d.message);
+        assert!(d.help.is_some(), "{src}: no help for {}", d.message);
+    }
+}
+
+#[test]
+fn when_blocks_skip_counted_instructions() {
+    let is = instrs(&format!(
+        "{HEADER}set lo = minmax_min(r)\nwhen lo < 0.5 {{ draw fb; when lo > 0.1 {{ draw fb }} }}\ndraw fb\nwhen lo > 1 {{ }}"
+    ));
+    let cond = |op, v: f64| bin(op, Expr::Query(Query::Register("lo".into())), lit(v));
+    assert_eq!(
+        is[3],
+        Instr::SkipUnless {
+            cond: cond(BinOp::Lt, 0.5),
+            count: 3
+        }
+    );
+    assert_eq!(
+        is[5],
+        Instr::SkipUnless {
+            cond: cond(BinOp::Gt, 0.1),
+            count: 1
+        }
+    );
+    assert_eq!(is[7], Instr::Draw { image: "fb".into() });
+    assert_eq!(
+        is[8],
+        Instr::SkipUnless {
+            cond: cond(BinOp::Gt, 1.0),
+            count: 0
+        }
+    );
+    // A compile-time condition chooses like `if`: the block or nothing, no SkipUnless.
+    let is = instrs(&format!(
+        "{HEADER}param n = 2\nwhen n > 1 {{ draw fb }}\nwhen n > 3 {{ draw fb }}"
+    ));
+    assert_eq!(&is[2..], [Instr::Draw { image: "fb".into() }]);
+    // Inside loops, stages and blocks; the count covers what loops and calls expand to.
+    let p = ok(&format!(
+        "{HEADER}block b(n) {{ for k in 0..n {{ draw fb }} }}\nset lo = 1\nstage \"s\" {{ for k in 0..2 {{ when lo > k {{ call b(k + 1); raster_pos k 0 }} }} }}"
+    ));
+    let counts: Vec<usize> = p
+        .instrs
+        .iter()
+        .filter_map(|l| match &l.instr {
+            Instr::SkipUnless { count, .. } => Some(*count),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(counts, [2, 3]);
+    assert!(
+        p.instrs[3..]
+            .iter()
+            .all(|l| l.stage.as_deref() == Some("s"))
+    );
+    assert_eq!((p.instrs[3].span.line, p.instrs[3].span.col), (5, 29));
+    assert_round_trip(&p);
+    // Errors.
+    let cases: &[(&str, (u32, u32), &str)] = &[
+        (
+            "when [1, 2] { }",
+            (1, 6),
+            "the condition of `when` must be a number, found a list of 2 items",
+        ),
+        (
+            "set lo = 1\nimage h = waves 4 4 { when lo > 0 { wave 1 1 1 1 } }",
+            (2, 23),
+            "only `wave` statements",
+        ),
+        ("when nope > 1 { }", (1, 6), "unknown name `nope`"),
+    ];
+    for (src, (line, col), fragment) in cases {
+        let d = first_error(src);
+        assert!(d.message.contains(fragment), "{src}: {}", d.message);
+        assert_eq!((d.line, d.col), (*line, *col), "{src}: {}", d.message);
+    }
+    let d = first_error("set lo = 1\nif lo > 0 { }");
+    assert!(d.help.unwrap().contains("when COND"));
+}
+
+#[test]
+fn whens_and_stages_nest_in_print() {
+    // A stage inside a when inside a stage, a when ending inside a stage, and a when whose
+    // block starts with another stage: each prints nested and reads back the same.
+    let p = ok(&format!(
+        "{HEADER}set lo = 1\nstage \"a\" {{\n draw fb\n when lo > 0 {{ stage \"b\" {{ draw fb }}; draw fb }}\n draw fb\n}}\nwhen lo > 1 {{ stage \"c\" {{ draw fb }} }}\nwhen lo > 2 {{ draw fb; stage \"d\" {{ when lo > 3 {{ draw fb }} }} }}\ndraw fb"
+    ));
+    let text = print_program(&p);
+    let shape: Vec<&str> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split("  # ").next().unwrap())
+        .collect();
+    assert_eq!(
+        shape,
+        [
+            "image fb = new 8 8 color 0 0 0 0",
+            "target fb",
+            "set lo = 1",
+            "stage \"a\" {",
+            "  draw fb",
+            "  when lo > 0 {",
+            "    stage \"b\" {",
+            "      draw fb",
+            "    }",
+            "    draw fb",
+            "  }",
+            "  draw fb",
+            "}",
+            "when lo > 1 {",
+            "  stage \"c\" {",
+            "    draw fb",
+            "  }",
+            "}",
+            "when lo > 2 {",
+            "  draw fb",
+            "  stage \"d\" {",
+            "    when lo > 3 {",
+            "      draw fb",
+            "    }",
+            "  }",
+            "}",
+            "draw fb",
+        ],
+        "{text}"
+    );
+    assert_round_trip(&p);
+}

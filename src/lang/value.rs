@@ -22,6 +22,8 @@ pub enum Val {
     Name(Rc<str>),
     /// A run-time expression (it contains a query, a register or a body coordinate).
     Dyn(Rc<Dyn>),
+    /// A `def` (only ever bound to its name; using it as a value is an error).
+    Def(Rc<super::expand::Macro>),
 }
 
 #[derive(Debug)]
@@ -111,6 +113,7 @@ impl Val {
             ),
             Val::Name(n) => format!("the name `{n}`"),
             Val::Dyn(d) => format!("the run-time value `{}`", d.expr),
+            Val::Def(m) => format!("the def `{}`", m.signature()),
         }
     }
 }
