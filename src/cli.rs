@@ -89,6 +89,14 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run a program on the CPU and on the GPU (wgpu) and compare every image, bit for bit in
+    /// fixed-point profiles; on a difference, name the first instruction after which they diverge.
+    Crosscheck {
+        #[command(flatten)]
+        args: ProgramArgs,
+        #[arg(long)]
+        json: bool,
+    },
     /// List the precision presets with their formats and limits.
     Precisions {
         #[arg(long)]
@@ -168,12 +176,10 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
                     .build_global()
                     .map_err(|e| Failure::usage(format!("--threads: {e}")))?;
             }
-            if backend == Backend::Wgpu {
-                return Err(Failure::usage("--backend wgpu: the wgpu backend is not built yet (issue 5); use --backend cpu"));
-            }
-            run_cmd(&args, out.as_deref(), frames, fps, explain, json)
+            run_cmd(&args, out.as_deref(), frames, fps, explain, json, backend)
         }
         Command::Reference { scene, out, photons, range, json } => reference_cmd(scene.as_deref(), &out, photons, range, json),
+        Command::Crosscheck { args, json } => crosscheck_cmd(&args, json),
     }
 }
 
@@ -344,7 +350,43 @@ fn numbered(path: &Path, frame: u32) -> PathBuf {
     path.with_file_name(format!("{stem}_{frame:04}.{ext}"))
 }
 
-fn run_cmd(args: &ProgramArgs, out: Option<&Path>, frames: u32, fps: Option<f64>, explain: bool, json: bool) -> Result<(), Failure> {
+/// A machine for the chosen backend.
+fn new_machine(profile: &Profile, backend: Backend) -> Result<AnyMachine, Failure> {
+    match backend {
+        Backend::Cpu => Ok(AnyMachine::new(profile)),
+        #[cfg(feature = "gpu")]
+        Backend::Wgpu => crate::backend::wgpu::gpu_machine(profile).map_err(|e| Failure::runtime(format!("error: {e}"))),
+        #[cfg(not(feature = "gpu"))]
+        Backend::Wgpu => Err(Failure::usage("error: this fixedpipe was built without the `gpu` feature; rebuild with default features")),
+    }
+}
+
+#[cfg(feature = "gpu")]
+fn crosscheck_cmd(args: &ProgramArgs, json: bool) -> Result<(), Failure> {
+    let (prog, profile) = compile(args, None, None)?;
+    let report = crate::crosscheck::crosscheck(&profile, &prog).map_err(|e| Failure::runtime(format!("error: {e}")))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report).unwrap());
+    } else {
+        print!("{}", report.summary());
+    }
+    if report.agree { Ok(()) } else { Err(Failure::runtime("crosscheck: the backends disagree")) }
+}
+
+#[cfg(not(feature = "gpu"))]
+fn crosscheck_cmd(_: &ProgramArgs, _: bool) -> Result<(), Failure> {
+    Err(Failure::usage("error: this fixedpipe was built without the `gpu` feature; rebuild with default features"))
+}
+
+fn run_cmd(
+    args: &ProgramArgs,
+    out: Option<&Path>,
+    frames: u32,
+    fps: Option<f64>,
+    explain: bool,
+    json: bool,
+    backend: Backend,
+) -> Result<(), Failure> {
     if frames == 0 {
         return Err(Failure::usage("error: --frames must be at least 1"));
     }
@@ -390,11 +432,12 @@ fn run_cmd(args: &ProgramArgs, out: Option<&Path>, frames: u32, fps: Option<f64>
                 }
             }
         }
-        let m = machine.get_or_insert_with(|| {
-            let mut m = AnyMachine::new(&profile);
+        if machine.is_none() {
+            let mut m = new_machine(&profile, backend)?;
             m.set_explain(explain);
-            m
-        });
+            machine = Some(m);
+        }
+        let m = machine.as_mut().unwrap();
         m.begin_frame();
         m.run(&prog).map_err(|e| Failure::runtime(e.to_string()))?;
         if tmpdir.is_some() {
