@@ -14,7 +14,10 @@ use std::time::Duration;
 fn frames(c: &mut Criterion) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("programs/caustics.pipe");
     let mut group = c.benchmark_group("caustics_frame");
-    group.sample_size(10).measurement_time(Duration::from_secs(20)).warm_up_time(Duration::from_secs(1));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(20))
+        .warm_up_time(Duration::from_secs(1));
     for size in [128u32, 256] {
         for profile in ["gl8", "ideal"] {
             let p = Profile::parse(profile).unwrap();

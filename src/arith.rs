@@ -104,7 +104,14 @@ pub trait Arith: Sync + Send + Sized + 'static {
     fn min(&self, a: Self::S, b: Self::S) -> Self::S;
     fn max(&self, a: Self::S, b: Self::S) -> Self::S;
     /// clamp(s·fs ± d·fd) in the framebuffer slot, rounded once (`subtract`: s·fs − d·fd).
-    fn blend_sum(&self, s: Self::S, fs: Self::S, d: Self::S, fd: Self::S, subtract: bool) -> Self::S;
+    fn blend_sum(
+        &self,
+        s: Self::S,
+        fs: Self::S,
+        d: Self::S,
+        fd: Self::S,
+        subtract: bool,
+    ) -> Self::S;
 
     /// The accumulation-buffer value of v·c (c a framebuffer sample, v a matrix coefficient).
     fn accum_scaled(&self, c: Self::S, v: Self::K) -> Self::A;
@@ -147,7 +154,10 @@ fn unorm_max(f: Format) -> i64 {
 
 fn fixed_parts(f: CoefFormat) -> (u32, (i64, i64)) {
     match f {
-        CoefFormat::Fixed { int_bits, frac_bits } => {
+        CoefFormat::Fixed {
+            int_bits,
+            frac_bits,
+        } => {
             let lim = 1i64 << (int_bits + frac_bits);
             (frac_bits, (-lim, lim - 1))
         }
@@ -155,11 +165,50 @@ fn fixed_parts(f: CoefFormat) -> (u32, (i64, i64)) {
     }
 }
 
+/// The constants of a fixed-point profile's arithmetic, for backends that re-implement the integer
+/// formulas (the wgpu backend): read-only, so every formula stays defined in this file alone.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FixedParams {
+    /// Largest code (2ᴺ−1) of each slot, indexed by `Slot as usize`.
+    pub max: [i64; 4],
+    pub texcoord_max: i64,
+    pub kernel_frac: u32,
+    pub kernel_range: (i64, i64),
+    pub matrix_frac: u32,
+    pub matrix_range: (i64, i64),
+    pub weight_bits: u32,
+    /// Largest accumulation-buffer code, 2^(N−1) − 1.
+    pub accum_max: i64,
+    /// Round to nearest (ties toward +∞); false: truncate.
+    pub nearest: bool,
+}
+
+impl Fixed {
+    /// The profile constants the formulas below use.
+    pub fn params(&self) -> FixedParams {
+        FixedParams {
+            max: self.max,
+            texcoord_max: self.texcoord_max,
+            kernel_frac: self.kernel_frac,
+            kernel_range: self.kernel_range,
+            matrix_frac: self.matrix_frac,
+            matrix_range: self.matrix_range,
+            weight_bits: self.weight_bits,
+            accum_max: self.accum_max,
+            nearest: self.nearest,
+        }
+    }
+}
+
 impl Fixed {
     /// ⌊n/d⌋ rounded by the profile's rule; d > 0.
     #[inline]
     pub fn rdiv(&self, n: i64, d: i64) -> i64 {
-        if self.nearest { (2 * n + d).div_euclid(2 * d) } else { n.div_euclid(d) }
+        if self.nearest {
+            (2 * n + d).div_euclid(2 * d)
+        } else {
+            n.div_euclid(d)
+        }
     }
     /// x / 2^f rounded by the profile's rule (arithmetic shift: floor).
     #[inline]
@@ -174,7 +223,11 @@ impl Fixed {
     }
     #[inline]
     fn rdiv128(&self, n: i128, d: i128) -> i128 {
-        if self.nearest { (2 * n + d).div_euclid(2 * d) } else { n.div_euclid(d) }
+        if self.nearest {
+            (2 * n + d).div_euclid(2 * d)
+        } else {
+            n.div_euclid(d)
+        }
     }
     #[inline]
     fn rshift128(&self, x: i128, f: u32) -> i128 {
@@ -217,7 +270,12 @@ impl Arith for Fixed {
             _ => panic!("Fixed arithmetic needs an sN accumulation buffer"),
         };
         Fixed {
-            max: [unorm_max(p.transfer), unorm_max(p.table), unorm_max(p.texel), unorm_max(p.fb)],
+            max: [
+                unorm_max(p.transfer),
+                unorm_max(p.table),
+                unorm_max(p.texel),
+                unorm_max(p.fb),
+            ],
             texcoord_max: unorm_max(p.texcoord),
             kernel_frac,
             kernel_range,
@@ -234,7 +292,11 @@ impl Arith for Fixed {
         let x = v.clamp(0.0, 1.0) * m;
         // Host-side conversion (inputs, table and texture contents): same rule as the integer
         // formulas, applied to the exact f64 product.
-        (if self.nearest { (x + 0.5).floor() } else { x.floor() }) as i32
+        (if self.nearest {
+            (x + 0.5).floor()
+        } else {
+            x.floor()
+        }) as i32
     }
     fn value(&self, s: i32, slot: Slot) -> f64 {
         s as f64 / self.max[slot as usize] as f64
@@ -242,7 +304,11 @@ impl Arith for Fixed {
     /// q' = rdiv(q·M_to, M_from).
     fn convert(&self, s: i32, from: Slot, to: Slot) -> i32 {
         let (mf, mt) = (self.max[from as usize], self.max[to as usize]);
-        if mf == mt { s } else { self.rdiv(s as i64 * mt, mf) as i32 }
+        if mf == mt {
+            s
+        } else {
+            self.rdiv(s as i64 * mt, mf) as i32
+        }
     }
     fn one(&self, slot: Slot) -> i32 {
         self.max[slot as usize] as i32
@@ -262,11 +328,19 @@ impl Arith for Fixed {
             CoefKind::Matrix => self.matrix_range,
         };
         let x = v * (1u64 << f) as f64;
-        let k = if self.nearest { (x + 0.5).floor() } else { x.floor() };
+        let k = if self.nearest {
+            (x + 0.5).floor()
+        } else {
+            x.floor()
+        };
         if !(lo as f64..=hi as f64).contains(&k) {
             return Err(format!(
                 "{v} is outside the {} coefficient range [{}, {}]",
-                if kind == CoefKind::Kernel { "kernel" } else { "matrix/scale/bias" },
+                if kind == CoefKind::Kernel {
+                    "kernel"
+                } else {
+                    "matrix/scale/bias"
+                },
                 lo as f64 / (1u64 << f) as f64,
                 hi as f64 / (1u64 << f) as f64
             ));
@@ -296,7 +370,11 @@ impl Arith for Fixed {
     }
     /// q = clamp(rshift(Σ wᵢ·kᵢ, 2F), 0, M_t), in 128-bit so that no profile can overflow.
     fn finish_separable(&self, rows: &[i64], column: &[i64]) -> i32 {
-        let sum: i128 = rows.iter().zip(column).map(|(&w, &k)| w as i128 * k as i128).sum();
+        let sum: i128 = rows
+            .iter()
+            .zip(column)
+            .map(|(&w, &k)| w as i128 * k as i128)
+            .sum();
         let r = self.rshift128(sum, 2 * self.kernel_frac);
         r.clamp(0, self.tmax() as i128) as i32
     }
@@ -325,7 +403,13 @@ impl Arith for Fixed {
         let c = self.rdiv(s as i64 * self.texcoord_max, self.tmax());
         let u = self.rdiv(c * size as i64 * (1i64 << b), self.texcoord_max);
         let n = size as i64;
-        let wrap = |i: i64| -> u32 { if repeat { i.rem_euclid(n) as u32 } else { i.clamp(0, n - 1) as u32 } };
+        let wrap = |i: i64| -> u32 {
+            if repeat {
+                i.rem_euclid(n) as u32
+            } else {
+                i.clamp(0, n - 1) as u32
+            }
+        };
         if linear {
             let u = u - (1i64 << (b - 1));
             let i0 = u >> b;
@@ -344,6 +428,21 @@ impl Arith for Fixed {
     fn tex_filter(&self, t: &[i32], w: &[i64]) -> i32 {
         let b = self.weight_bits;
         let one = 1i64 << b;
+        let shift = b * w.len() as u32;
+        // The same formula in 64 bits when it provably fits: Σ t·Πw ≤ 2^16·2^shift, times
+        // M_t ≤ 2^16, times 2 for the rounding: 2^(33 + shift) ≤ 2^62.
+        if shift <= 29 {
+            let mut sum: i64 = 0;
+            for (k, &tk) in t.iter().enumerate() {
+                let mut p = tk as i64;
+                for (a, &wa) in w.iter().enumerate() {
+                    p *= if k >> a & 1 == 1 { wa } else { one - wa };
+                }
+                sum += p;
+            }
+            let q = self.rdiv(sum * self.tmax(), self.max[Slot::Texel as usize] << shift);
+            return q.clamp(0, self.tmax()) as i32;
+        }
         let mut sum: i128 = 0;
         for (k, &tk) in t.iter().enumerate() {
             let mut p = tk as i128;
@@ -352,11 +451,14 @@ impl Arith for Fixed {
             }
             sum += p;
         }
-        let shift = b * w.len() as u32;
         // Convert texel code → transfer code in the same rounding: rdiv(sum·M_t, M_x·2^shift).
         let num = sum * self.tmax() as i128;
         let den = (self.max[Slot::Texel as usize] as i128) << shift;
-        let q = if self.nearest { (2 * num + den).div_euclid(2 * den) } else { num.div_euclid(den) };
+        let q = if self.nearest {
+            (2 * num + den).div_euclid(2 * den)
+        } else {
+            num.div_euclid(den)
+        };
         q.clamp(0, self.tmax() as i128) as i32
     }
 
@@ -380,24 +482,35 @@ impl Arith for Fixed {
     /// rdiv(K·c·M_a, 2^F·M_f), clamped to ±M_a (in 128 bits: s32 buffers overflow 64).
     fn accum_scaled(&self, c: i32, v: i64) -> i32 {
         let m = self.max[Slot::Fb as usize] as i128;
-        let x = self.rdiv128(v as i128 * c as i128 * self.accum_max as i128, m << self.matrix_frac);
+        let x = self.rdiv128(
+            v as i128 * c as i128 * self.accum_max as i128,
+            m << self.matrix_frac,
+        );
         x.clamp(-self.accum_max as i128, self.accum_max as i128) as i32
     }
     fn accum_const(&self, v: f64) -> i32 {
         let x = v.clamp(-1.0, 1.0) * self.accum_max as f64;
-        (if self.nearest { (x + 0.5).floor() } else { x.floor() }) as i32
+        (if self.nearest {
+            (x + 0.5).floor()
+        } else {
+            x.floor()
+        }) as i32
     }
     fn accum_add(&self, a: i32, b: i32) -> i32 {
         (a as i64 + b as i64).clamp(-self.accum_max, self.accum_max) as i32
     }
     /// rshift(a·K, F), clamped.
     fn accum_mul(&self, a: i32, v: i64) -> i32 {
-        self.rshift(a as i64 * v, self.matrix_frac).clamp(-self.accum_max, self.accum_max) as i32
+        self.rshift(a as i64 * v, self.matrix_frac)
+            .clamp(-self.accum_max, self.accum_max) as i32
     }
     /// clamp(rdiv(K·a·M_f, 2^F·M_a), 0, M_f).
     fn accum_return(&self, a: i32, v: i64) -> i32 {
         let m = self.max[Slot::Fb as usize] as i128;
-        let x = self.rdiv128(v as i128 * a as i128 * m, (self.accum_max as i128) << self.matrix_frac);
+        let x = self.rdiv128(
+            v as i128 * a as i128 * m,
+            (self.accum_max as i128) << self.matrix_frac,
+        );
         x.clamp(0, m) as i32
     }
     fn accum_value(&self, a: i32) -> f64 {
@@ -480,20 +593,61 @@ pub struct Float<F> {
 
 fn float_slot<F: Real>(f: Format) -> FloatSlot<F> {
     match f {
-        Format::Unorm(n) => FloatSlot { clamp: true, grid: Some(F::from_f64(((1u64 << n) - 1) as f64)) },
+        Format::Unorm(n) => FloatSlot {
+            clamp: true,
+            grid: Some(F::from_f64(((1u64 << n) - 1) as f64)),
+        },
         // In a float transfer format nothing clamps between stages: GL clamps only at colour
         // table indexing, histogram indexing and final conversion.
-        Format::F32 | Format::F64 => FloatSlot { clamp: false, grid: None },
+        Format::F32 | Format::F64 => FloatSlot {
+            clamp: false,
+            grid: None,
+        },
     }
 }
 
 /// Largest magnitude a float coefficient may have, so that no sum can overflow to infinity.
 pub const FLOAT_COEF_LIMIT: f64 = 1.0e6;
 
+/// The constants of a float profile's arithmetic, for backends that re-implement it (the wgpu
+/// backend): read-only, so every formula stays defined in this file alone.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FloatParams<F> {
+    /// Whether each slot (indexed by `Slot as usize`) clamps to [0,1] when a value is stored.
+    pub slot_clamp: [bool; 4],
+    /// 2ᴺ−1 for a slot whose format is an emulated unorm.
+    pub slot_grid: [Option<F>; 4],
+    /// The texcoord format's grid (texture coordinates are always clamped).
+    pub texcoord_grid: Option<F>,
+    /// 2^B for LINEAR weights of B bits.
+    pub weight_grid: Option<F>,
+    /// 2^(N−1) − 1 for an emulated sN accumulation buffer.
+    pub accum_grid: Option<F>,
+    pub nearest: bool,
+}
+
+impl<F: Real> Float<F> {
+    /// The profile constants the formulas below use.
+    pub fn params(&self) -> FloatParams<F> {
+        FloatParams {
+            slot_clamp: self.slots.map(|s| s.clamp),
+            slot_grid: self.slots.map(|s| s.grid),
+            texcoord_grid: self.texcoord.grid,
+            weight_grid: self.weight_grid,
+            accum_grid: self.accum_grid,
+            nearest: self.nearest,
+        }
+    }
+}
+
 impl<F: Real> Float<F> {
     #[inline]
     fn round(&self, x: F) -> F {
-        if self.nearest { (x + F::from_f64(0.5)).floor() } else { x.floor() }
+        if self.nearest {
+            (x + F::from_f64(0.5)).floor()
+        } else {
+            x.floor()
+        }
     }
     #[inline]
     fn clamp01(x: F) -> F {
@@ -528,7 +682,10 @@ impl<F: Real> Arith for Float<F> {
 
     fn new(p: &Profile) -> Self {
         let coef = |c: CoefFormat| match c {
-            CoefFormat::Fixed { int_bits, frac_bits } => {
+            CoefFormat::Fixed {
+                int_bits,
+                frac_bits,
+            } => {
                 let scale = (1u64 << frac_bits) as f64;
                 let lim = (1u64 << (int_bits + frac_bits)) as f64;
                 Some((scale, -lim, lim - 1.0))
@@ -536,7 +693,12 @@ impl<F: Real> Arith for Float<F> {
             _ => None,
         };
         Float {
-            slots: [float_slot(p.transfer), float_slot(p.table), float_slot(p.texel), float_slot(p.fb)],
+            slots: [
+                float_slot(p.transfer),
+                float_slot(p.table),
+                float_slot(p.texel),
+                float_slot(p.fb),
+            ],
             texcoord: float_slot(p.texcoord),
             kernel: coef(p.kernel),
             matrix: coef(p.matrix),
@@ -552,7 +714,13 @@ impl<F: Real> Arith for Float<F> {
     fn store(&self, v: f64, slot: Slot) -> F {
         // Host values entering the pipeline are in [0,1] (images, tables and texels are clamped
         // at definition, as GL clamps them).
-        self.put(F::from_f64(v.clamp(0.0, 1.0)), FloatSlot { clamp: true, grid: self.slot(slot).grid })
+        self.put(
+            F::from_f64(v.clamp(0.0, 1.0)),
+            FloatSlot {
+                clamp: true,
+                grid: self.slot(slot).grid,
+            },
+        )
     }
     fn value(&self, s: F, _slot: Slot) -> f64 {
         s.to_f64()
@@ -577,15 +745,25 @@ impl<F: Real> Arith for Float<F> {
         };
         match fmt {
             Some((scale, lo, hi)) => {
-                let k = if self.nearest { (v * scale + 0.5).floor() } else { (v * scale).floor() };
+                let k = if self.nearest {
+                    (v * scale + 0.5).floor()
+                } else {
+                    (v * scale).floor()
+                };
                 if !(lo..=hi).contains(&k) {
-                    return Err(format!("{v} is outside the coefficient range [{}, {}]", lo / scale, hi / scale));
+                    return Err(format!(
+                        "{v} is outside the coefficient range [{}, {}]",
+                        lo / scale,
+                        hi / scale
+                    ));
                 }
                 Ok(F::from_f64(k / scale))
             }
             None => {
                 if !(v.abs() <= FLOAT_COEF_LIMIT) {
-                    return Err(format!("{v} is larger than the float coefficient limit {FLOAT_COEF_LIMIT:e}"));
+                    return Err(format!(
+                        "{v} is larger than the float coefficient limit {FLOAT_COEF_LIMIT:e}"
+                    ));
                 }
                 Ok(F::from_f64(v))
             }
@@ -629,13 +807,30 @@ impl<F: Real> Arith for Float<F> {
     }
     fn add_sat(&self, a: F, b: F) -> F {
         let x = a + b;
-        self.put(if x > F::ONE { F::ONE } else { x }, self.slot(Slot::Transfer))
+        self.put(
+            if x > F::ONE { F::ONE } else { x },
+            self.slot(Slot::Transfer),
+        )
     }
 
     fn tex_axis(&self, s: F, size: u32, linear: bool, repeat: bool) -> (u32, u32, F) {
-        let c = self.put(s, FloatSlot { clamp: true, ..self.texcoord }).to_f64();
+        let c = self
+            .put(
+                s,
+                FloatSlot {
+                    clamp: true,
+                    ..self.texcoord
+                },
+            )
+            .to_f64();
         let n = size as i64;
-        let wrap = |i: i64| -> u32 { if repeat { i.rem_euclid(n) as u32 } else { i.clamp(0, n - 1) as u32 } };
+        let wrap = |i: i64| -> u32 {
+            if repeat {
+                i.rem_euclid(n) as u32
+            } else {
+                i.clamp(0, n - 1) as u32
+            }
+        };
         let u = c * size as f64;
         if linear {
             let u = u - 0.5;
@@ -675,7 +870,11 @@ impl<F: Real> Arith for Float<F> {
         if b > a { b } else { a }
     }
     fn blend_sum(&self, s: F, fs: F, d: F, fd: F, subtract: bool) -> F {
-        let x = if subtract { s * fs - d * fd } else { s * fs + d * fd };
+        let x = if subtract {
+            s * fs - d * fd
+        } else {
+            s * fs + d * fd
+        };
         // Blending results are clamped to [0,1] in every profile (GL §4.1.6).
         self.put(Self::clamp01(x), self.slot(Slot::Fb))
     }
@@ -813,6 +1012,43 @@ mod tests {
         assert_eq!(a, 130);
         // Filtering 0 and 255 with weight 128/256 gives 127.5 → 128.
         assert_eq!(f.tex_filter(&[0, 255], &[128]), 128);
+    }
+
+    #[test]
+    fn tex_filter_64_bit_path_equals_the_128_bit_formula() {
+        // The i64 fast path must give exactly rdiv(M_t·Σ t·Πw, M_x·2^(dB)) computed in i128.
+        for profile in ["gl8", "gl10", "gl8,texel=unorm16"] {
+            let f = Fixed::new(&Profile::parse(profile).unwrap());
+            let b = f.weight_bits;
+            let mut seed = 12345u64;
+            let mut next = |m: i64| {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((seed >> 33) as i64) % m
+            };
+            for dims in 1..=3usize {
+                for _ in 0..2000 {
+                    let t: Vec<i32> = (0..1 << dims)
+                        .map(|_| next(f.max[Slot::Texel as usize] + 1) as i32)
+                        .collect();
+                    let w: Vec<i64> = (0..dims).map(|_| next(1 << b)).collect();
+                    let mut sum: i128 = 0;
+                    for (k, &tk) in t.iter().enumerate() {
+                        let mut p = tk as i128;
+                        for (a, &wa) in w.iter().enumerate() {
+                            p *= if k >> a & 1 == 1 { wa } else { (1 << b) - wa } as i128;
+                        }
+                        sum += p;
+                    }
+                    let num = sum * f.tmax() as i128;
+                    let den = (f.max[Slot::Texel as usize] as i128) << (b * dims as u32);
+                    let want =
+                        ((2 * num + den).div_euclid(2 * den)).clamp(0, f.tmax() as i128) as i32;
+                    assert_eq!(f.tex_filter(&t, &w), want, "{profile} dims {dims}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -13,7 +13,11 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
-#[command(name = "fixedpipe", version, about = "A virtual machine for the OpenGL 1.2 imaging pipeline, at any precision")]
+#[command(
+    name = "fixedpipe",
+    version,
+    about = "A virtual machine for the OpenGL 1.2 imaging pipeline, at any precision"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -127,10 +131,16 @@ pub struct Failure {
 
 impl Failure {
     fn usage(m: impl Into<String>) -> Self {
-        Failure { code: 2, message: m.into() }
+        Failure {
+            code: 2,
+            message: m.into(),
+        }
     }
     fn runtime(m: impl Into<String>) -> Self {
-        Failure { code: 1, message: m.into() }
+        Failure {
+            code: 1,
+            message: m.into(),
+        }
     }
 }
 
@@ -157,9 +167,16 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
         Command::Check { args, json } => {
             let (prog, profile) = compile(&args, None, None)?;
             if json {
-                println!("{}", json!({"ok": true, "program": args.program, "instructions": prog.instrs.len(), "precision": profile.name}));
+                println!(
+                    "{}",
+                    json!({"ok": true, "program": args.program, "instructions": prog.instrs.len(), "precision": profile.name})
+                );
             } else {
-                println!("{}: ok ({} instructions)", args.program.display(), prog.instrs.len());
+                println!(
+                    "{}: ok ({} instructions)",
+                    args.program.display(),
+                    prog.instrs.len()
+                );
             }
             Ok(())
         }
@@ -168,8 +185,22 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
             print!("{}", lang::print_program(&prog));
             Ok(())
         }
-        Command::Compare { a, b, picture, json } => compare_cmd(&a, &b, picture.as_deref(), json),
-        Command::Run { args, out, backend, frames, fps, explain, threads, json } => {
+        Command::Compare {
+            a,
+            b,
+            picture,
+            json,
+        } => compare_cmd(&a, &b, picture.as_deref(), json),
+        Command::Run {
+            args,
+            out,
+            backend,
+            frames,
+            fps,
+            explain,
+            threads,
+            json,
+        } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(n.max(1))
@@ -178,13 +209,22 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
             }
             run_cmd(&args, out.as_deref(), frames, fps, explain, json, backend)
         }
-        Command::Reference { scene, out, photons, range, json } => reference_cmd(scene.as_deref(), &out, photons, range, json),
+        Command::Reference {
+            scene,
+            out,
+            photons,
+            range,
+            json,
+        } => reference_cmd(scene.as_deref(), &out, photons, range, json),
         Command::Crosscheck { args, json } => crosscheck_cmd(&args, json),
     }
 }
 
 fn precisions(json: bool) -> Result<(), Failure> {
-    let profiles: Vec<Profile> = PRESETS.iter().map(|n| Profile::preset(n).unwrap()).collect();
+    let profiles: Vec<Profile> = PRESETS
+        .iter()
+        .map(|n| Profile::preset(n).unwrap())
+        .collect();
     if json {
         println!("{}", serde_json::to_string_pretty(&profiles).unwrap());
         return Ok(());
@@ -200,13 +240,17 @@ fn precisions(json: bool) -> Result<(), Failure> {
             l.max_side, l.max_pixels, l.max_kernel, l.max_table, l.max_texture, l.max_3d
         );
     }
-    println!("\ncustom: [PRESET,]key=value,...  e.g. --precision transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12");
+    println!(
+        "\ncustom: [PRESET,]key=value,...  e.g. --precision transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12"
+    );
     Ok(())
 }
 
 /// Parses `NAME=VALUE` where VALUE is a number or a bracketed list of numbers/lists.
 pub fn parse_set(s: &str) -> Result<(String, ParamValue), String> {
-    let (name, value) = s.split_once('=').ok_or_else(|| format!("--set {s}: expected NAME=VALUE"))?;
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("--set {s}: expected NAME=VALUE"))?;
     let name = name.trim();
     if name.is_empty() || !name.chars().all(|c| c.is_alphanumeric() || c == '_') {
         return Err(format!("--set {s}: `{name}` is not a param name"));
@@ -241,7 +285,10 @@ fn parse_value(it: &mut std::iter::Peekable<std::str::Chars>) -> Result<ParamVal
         }
     }
     let mut t = String::new();
-    while it.peek().is_some_and(|c| !c.is_whitespace() && *c != ',' && *c != ']') {
+    while it
+        .peek()
+        .is_some_and(|c| !c.is_whitespace() && *c != ',' && *c != ']')
+    {
         t.push(it.next().unwrap());
     }
     let v: f64 = match t.as_str() {
@@ -262,7 +309,14 @@ pub fn scene_params(s: &Scene) -> Vec<(String, ParamValue)> {
         .water
         .waves
         .iter()
-        .map(|w| ParamValue::List(vec![n(w.amplitude), n(w.m as f64), n(w.n as f64), n(w.phase)]))
+        .map(|w| {
+            ParamValue::List(vec![
+                n(w.amplitude),
+                n(w.m as f64),
+                n(w.n as f64),
+                n(w.phase),
+            ])
+        })
         .collect();
     vec![
         ("size".into(), n(s.grid.size as f64)),
@@ -276,10 +330,16 @@ pub fn scene_params(s: &Scene) -> Vec<(String, ParamValue)> {
         ("elevation".into(), n(s.light.elevation)),
         ("azimuth".into(), n(s.light.azimuth)),
         ("intensity".into(), n(s.light.intensity)),
-        ("fresnel".into(), n(if s.effects.fresnel { 1.0 } else { 0.0 })),
+        (
+            "fresnel".into(),
+            n(if s.effects.fresnel { 1.0 } else { 0.0 }),
+        ),
         ("extinction".into(), n(s.effects.extinction)),
         ("diffusion".into(), n(s.effects.diffusion)),
-        ("dispersion".into(), n(if s.effects.dispersion { 1.0 } else { 0.0 })),
+        (
+            "dispersion".into(),
+            n(if s.effects.dispersion { 1.0 } else { 0.0 }),
+        ),
         ("t".into(), n(s.time.t)),
     ]
 }
@@ -290,10 +350,19 @@ fn read_file(p: &Path) -> std::io::Result<String> {
 
 /// Compiles a program with its overrides: `--scene` first, then `--set`, then `extra`
 /// (e.g. the frame time). Only params the program declares are bound from a scene.
-pub fn compile(args: &ProgramArgs, extra: Option<(String, ParamValue)>, scene: Option<&Scene>) -> Result<(Program, Profile), Failure> {
-    let profile = Profile::parse(&args.precision).map_err(|e| Failure::usage(format!("error: {e}")))?;
-    let source = std::fs::read_to_string(&args.program)
-        .map_err(|e| Failure::usage(format!("error: cannot read {}: {e}", args.program.display())))?;
+pub fn compile(
+    args: &ProgramArgs,
+    extra: Option<(String, ParamValue)>,
+    scene: Option<&Scene>,
+) -> Result<(Program, Profile), Failure> {
+    let profile =
+        Profile::parse(&args.precision).map_err(|e| Failure::usage(format!("error: {e}")))?;
+    let source = std::fs::read_to_string(&args.program).map_err(|e| {
+        Failure::usage(format!(
+            "error: cannot read {}: {e}",
+            args.program.display()
+        ))
+    })?;
     let mut overrides: Vec<(String, ParamValue)> = Vec::new();
     let loaded;
     let scene = match (scene, &args.scene) {
@@ -304,11 +373,19 @@ pub fn compile(args: &ProgramArgs, extra: Option<(String, ParamValue)>, scene: O
         }
         (None, None) => None,
     };
-    let base = CompileOptions { overrides: Vec::new(), limits: profile.limits, read_file: &read_file };
+    let base = CompileOptions {
+        overrides: Vec::new(),
+        limits: profile.limits,
+        read_file: &read_file,
+    };
     if let Some(s) = scene {
-        let declared = lang::params_of(&source, &args.program, &base).map_err(|d| Failure::usage(d.to_string()))?;
+        let declared = lang::params_of(&source, &args.program, &base)
+            .map_err(|d| Failure::usage(d.to_string()))?;
         let names: Vec<&str> = declared.iter().map(|(n, _)| n.as_str()).collect();
-        let bound: Vec<_> = scene_params(s).into_iter().filter(|(n, _)| names.contains(&n.as_str())).collect();
+        let bound: Vec<_> = scene_params(s)
+            .into_iter()
+            .filter(|(n, _)| names.contains(&n.as_str()))
+            .collect();
         if bound.is_empty() {
             return Err(Failure::usage(format!(
                 "error: --scene: {} declares none of the scene's params (size, extent, depth, ior, waves, elevation, …)",
@@ -323,16 +400,29 @@ pub fn compile(args: &ProgramArgs, extra: Option<(String, ParamValue)>, scene: O
     overrides.extend(extra);
     // Later overrides win (--set over --scene, the frame time over both).
     let mut seen = std::collections::HashSet::new();
-    let mut overrides: Vec<_> = overrides.into_iter().rev().filter(|(n, _)| seen.insert(n.clone())).collect();
+    let mut overrides: Vec<_> = overrides
+        .into_iter()
+        .rev()
+        .filter(|(n, _)| seen.insert(n.clone()))
+        .collect();
     overrides.reverse();
-    let opts = CompileOptions { overrides, limits: profile.limits, read_file: &read_file };
-    let prog = lang::compile(&source, &args.program, &opts).map_err(|d| Failure::usage(d.to_string()))?;
+    let opts = CompileOptions {
+        overrides,
+        limits: profile.limits,
+        read_file: &read_file,
+    };
+    let prog =
+        lang::compile(&source, &args.program, &opts).map_err(|d| Failure::usage(d.to_string()))?;
     Ok((prog, profile))
 }
 
 /// Redirects the program's last `save` to `out`.
 fn redirect_output(prog: &mut Program, out: &Path) -> Result<(), Failure> {
-    let last = prog.instrs.iter_mut().rev().find(|li| matches!(li.instr, Instr::Save { .. }));
+    let last = prog
+        .instrs
+        .iter_mut()
+        .rev()
+        .find(|li| matches!(li.instr, Instr::Save { .. }));
     match last {
         Some(li) => {
             if let Instr::Save { path, .. } = &mut li.instr {
@@ -345,8 +435,14 @@ fn redirect_output(prog: &mut Program, out: &Path) -> Result<(), Failure> {
 }
 
 fn numbered(path: &Path, frame: u32) -> PathBuf {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-    let ext = path.extension().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "png".into());
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "png".into());
     path.with_file_name(format!("{stem}_{frame:04}.{ext}"))
 }
 
@@ -355,27 +451,37 @@ fn new_machine(profile: &Profile, backend: Backend) -> Result<AnyMachine, Failur
     match backend {
         Backend::Cpu => Ok(AnyMachine::new(profile)),
         #[cfg(feature = "gpu")]
-        Backend::Wgpu => crate::backend::wgpu::gpu_machine(profile).map_err(|e| Failure::runtime(format!("error: {e}"))),
+        Backend::Wgpu => crate::backend::wgpu::gpu_machine(profile)
+            .map_err(|e| Failure::runtime(format!("error: {e}"))),
         #[cfg(not(feature = "gpu"))]
-        Backend::Wgpu => Err(Failure::usage("error: this fixedpipe was built without the `gpu` feature; rebuild with default features")),
+        Backend::Wgpu => Err(Failure::usage(
+            "error: this fixedpipe was built without the `gpu` feature; rebuild with default features",
+        )),
     }
 }
 
 #[cfg(feature = "gpu")]
 fn crosscheck_cmd(args: &ProgramArgs, json: bool) -> Result<(), Failure> {
     let (prog, profile) = compile(args, None, None)?;
-    let report = crate::crosscheck::crosscheck(&profile, &prog).map_err(|e| Failure::runtime(format!("error: {e}")))?;
+    let report = crate::crosscheck::crosscheck(&profile, &prog)
+        .map_err(|e| Failure::runtime(format!("error: {e}")))?;
     if json {
         println!("{}", serde_json::to_string_pretty(&report).unwrap());
     } else {
         print!("{}", report.summary());
     }
-    if report.agree { Ok(()) } else { Err(Failure::runtime("crosscheck: the backends disagree")) }
+    if report.agree {
+        Ok(())
+    } else {
+        Err(Failure::runtime("crosscheck: the backends disagree"))
+    }
 }
 
 #[cfg(not(feature = "gpu"))]
 fn crosscheck_cmd(_: &ProgramArgs, _: bool) -> Result<(), Failure> {
-    Err(Failure::usage("error: this fixedpipe was built without the `gpu` feature; rebuild with default features"))
+    Err(Failure::usage(
+        "error: this fixedpipe was built without the `gpu` feature; rebuild with default features",
+    ))
 }
 
 fn run_cmd(
@@ -396,20 +502,27 @@ fn run_cmd(
     };
     let fps = fps.or(scene.as_ref().map(|s| s.time.fps)).unwrap_or(24.0);
     if !(fps > 0.0 && fps.is_finite()) {
-        return Err(Failure::usage(format!("error: --fps must be positive, got {fps}")));
+        return Err(Failure::usage(format!(
+            "error: --fps must be positive, got {fps}"
+        )));
     }
     let t0 = scene.as_ref().map_or(0.0, |s| s.time.t);
     let gif = out.is_some_and(|o| o.extension().is_some_and(|e| e.eq_ignore_ascii_case("gif")));
     if gif && frames < 2 {
-        return Err(Failure::usage("error: a .gif output needs --frames N with N ≥ 2"));
+        return Err(Failure::usage(
+            "error: a .gif output needs --frames N with N ≥ 2",
+        ));
     }
-    let tmpdir = gif.then(|| std::env::temp_dir().join(format!("fixedpipe-gif-{}", std::process::id())));
+    let tmpdir =
+        gif.then(|| std::env::temp_dir().join(format!("fixedpipe-gif-{}", std::process::id())));
     if let Some(d) = &tmpdir {
         std::fs::create_dir_all(d).map_err(|e| Failure::runtime(format!("error: {e}")))?;
     }
     let progress = (frames > 1 && std::io::stderr().is_terminal()).then(|| {
         let pb = indicatif::ProgressBar::new(frames as u64);
-        pb.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {eta}").unwrap());
+        pb.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {eta}").unwrap(),
+        );
         pb
     });
     let mut machine: Option<AnyMachine> = None;
@@ -476,7 +589,15 @@ fn run_cmd(
         println!("{}", serde_json::to_string_pretty(&v).unwrap());
     } else {
         for s in m.saved() {
-            println!("wrote {} ({}×{}, {}-bit; value = {}·stored + {})", s.path.display(), s.width, s.height, s.bits, s.scale, s.bias);
+            println!(
+                "wrote {} ({}×{}, {}-bit; value = {}·stored + {})",
+                s.path.display(),
+                s.width,
+                s.height,
+                s.bits,
+                s.scale,
+                s.bias
+            );
         }
         if gif {
             println!("wrote {} ({frames} frames)", out.unwrap().display());
@@ -504,16 +625,25 @@ fn frame_json(m: &AnyMachine) -> serde_json::Value {
 fn write_gif(frames: &[PathBuf], out: &Path, fps: f64) -> Result<(), Failure> {
     use image::codecs::gif::{GifEncoder, Repeat};
     let err = |e: String| Failure::runtime(format!("error: writing {}: {e}", out.display()));
-    let dir = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let tmp = dir.join(format!(".{}.tmp{}", out.file_name().unwrap_or_default().to_string_lossy(), std::process::id()));
+    let dir = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        out.file_name().unwrap_or_default().to_string_lossy(),
+        std::process::id()
+    ));
     let result = (|| -> Result<(), String> {
         let file = std::fs::File::create(&tmp).map_err(|e| e.to_string())?;
         let mut enc = GifEncoder::new(file);
-        enc.set_repeat(Repeat::Infinite).map_err(|e| e.to_string())?;
+        enc.set_repeat(Repeat::Infinite)
+            .map_err(|e| e.to_string())?;
         let delay = image::Delay::from_numer_denom_ms((1000.0 / fps).round() as u32, 1);
         for f in frames {
             let img = image::open(f).map_err(|e| e.to_string())?.to_rgba8();
-            enc.encode_frame(image::Frame::from_parts(img, 0, 0, delay)).map_err(|e| e.to_string())?;
+            enc.encode_frame(image::Frame::from_parts(img, 0, 0, delay))
+                .map_err(|e| e.to_string())?;
         }
         Ok(())
     })();
@@ -535,7 +665,8 @@ fn compare_cmd(a: &Path, b: &Path, picture: Option<&Path>, json: bool) -> Result
     let c = compare::compare(&ia, &ib, 0.0).map_err(|e| Failure::usage(format!("error: {e}")))?;
     if let Some(p) = picture {
         let pic = compare::picture(&ia, &ib, c.max_lsb.max(1.0)).unwrap();
-        pic.save(p, 8).map_err(|e| Failure::runtime(format!("error: {e}")))?;
+        pic.save(p, 8)
+            .map_err(|e| Failure::runtime(format!("error: {e}")))?;
     }
     if json {
         println!("{}", serde_json::to_string_pretty(&c).unwrap());
@@ -545,35 +676,52 @@ fn compare_cmd(a: &Path, b: &Path, picture: Option<&Path>, json: bool) -> Result
             c.width, c.height, c.max_lsb, c.rms_lsb, c.psnr_db, c.differing_pixels
         );
         if let Some(f) = &c.first_difference {
-            println!("first difference at ({}, {}): {:?} vs {:?}", f.x, f.y, f.a, f.b);
+            println!(
+                "first difference at ({}, {}): {:?} vs {:?}",
+                f.x, f.y, f.a, f.b
+            );
         }
     }
     Ok(())
 }
 
-fn reference_cmd(scene: Option<&Path>, out: &Path, photons: usize, range: f64, json: bool) -> Result<(), Failure> {
+fn reference_cmd(
+    scene: Option<&Path>,
+    out: &Path,
+    photons: usize,
+    range: f64,
+    json: bool,
+) -> Result<(), Failure> {
     let s = match scene {
         Some(p) => Scene::load(p).map_err(|e| Failure::usage(format!("error: {e}")))?,
         None => Scene::default_pool(),
     };
     if photons == 0 || photons > 64 {
-        return Err(Failure::usage(format!("error: --photons must be in 1..=64, got {photons}")));
+        return Err(Failure::usage(format!(
+            "error: --photons must be in 1..=64, got {photons}"
+        )));
     }
     if !(range > 0.0 && range.is_finite()) {
-        return Err(Failure::usage(format!("error: --range must be positive, got {range}")));
+        return Err(Failure::usage(format!(
+            "error: --range must be positive, got {range}"
+        )));
     }
     let start = std::time::Instant::now();
-    let field = crate::reference::reference(&s, photons).map_err(|e| Failure::usage(format!("error: {e}")))?;
+    let field = crate::reference::reference(&s, photons)
+        .map_err(|e| Failure::usage(format!("error: {e}")))?;
     let seconds = start.elapsed().as_secs_f64();
     let n = field.n as u32;
-    let is_exr = out.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+    let is_exr = out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
     let scale = if is_exr { 1.0 } else { range };
     let mut img = HostImage::new(n, n);
     for (p, &e) in img.data.iter_mut().zip(&field.data) {
         let v = e / scale;
         *p = [v, v, v, 1.0];
     }
-    img.save(out, 16).map_err(|e| Failure::runtime(format!("error: {e}")))?;
+    img.save(out, 16)
+        .map_err(|e| Failure::runtime(format!("error: {e}")))?;
     if json {
         println!(
             "{}",
@@ -581,7 +729,12 @@ fn reference_cmd(scene: Option<&Path>, out: &Path, photons: usize, range: f64, j
                    "mean": field.mean(), "max": field.max(), "seconds": seconds})
         );
     } else {
-        println!("wrote {} ({n}×{n}; E = {scale}·stored); mean E {:.6}, max E {:.4}, {seconds:.2} s", out.display(), field.mean(), field.max());
+        println!(
+            "wrote {} ({n}×{n}; E = {scale}·stored); mean E {:.6}, max E {:.4}, {seconds:.2} s",
+            out.display(),
+            field.mean(),
+            field.max()
+        );
     }
     Ok(())
 }
@@ -592,16 +745,37 @@ mod tests {
 
     #[test]
     fn set_values_parse() {
-        assert_eq!(parse_set("size=128").unwrap(), ("size".into(), ParamValue::Num(128.0)));
+        assert_eq!(
+            parse_set("size=128").unwrap(),
+            ("size".into(), ParamValue::Num(128.0))
+        );
         let (_, v) = parse_set("waves=[[0.1, 1, 2, 0], [0.2,3,4,5]]").unwrap();
         assert_eq!(
             v,
             ParamValue::List(vec![
-                ParamValue::List(vec![ParamValue::Num(0.1), ParamValue::Num(1.0), ParamValue::Num(2.0), ParamValue::Num(0.0)]),
-                ParamValue::List(vec![ParamValue::Num(0.2), ParamValue::Num(3.0), ParamValue::Num(4.0), ParamValue::Num(5.0)]),
+                ParamValue::List(vec![
+                    ParamValue::Num(0.1),
+                    ParamValue::Num(1.0),
+                    ParamValue::Num(2.0),
+                    ParamValue::Num(0.0)
+                ]),
+                ParamValue::List(vec![
+                    ParamValue::Num(0.2),
+                    ParamValue::Num(3.0),
+                    ParamValue::Num(4.0),
+                    ParamValue::Num(5.0)
+                ]),
             ])
         );
-        for bad in ["size", "=3", "size=abc", "size=[1,2", "size=1 2", "size=inf", "a-b=1"] {
+        for bad in [
+            "size",
+            "=3",
+            "size=abc",
+            "size=[1,2",
+            "size=1 2",
+            "size=inf",
+            "a-b=1",
+        ] {
             assert!(parse_set(bad).is_err(), "{bad}");
         }
     }

@@ -43,7 +43,12 @@ pub fn compare(a: &HostImage, b: &HostImage, tolerance: f64) -> Result<Compariso
 }
 
 /// Like [`compare`], over the first `channels` channels only (e.g. 3 for RGB data).
-pub fn compare_channels(a: &HostImage, b: &HostImage, tolerance: f64, channels: usize) -> Result<Comparison, SizeMismatch> {
+pub fn compare_channels(
+    a: &HostImage,
+    b: &HostImage,
+    tolerance: f64,
+    channels: usize,
+) -> Result<Comparison, SizeMismatch> {
     if (a.width, a.height) != (b.width, b.height) {
         return Err(SizeMismatch(a.width, a.height, b.width, b.height));
     }
@@ -65,7 +70,12 @@ pub fn compare_channels(a: &HostImage, b: &HostImage, tolerance: f64, channels: 
             differing += 1;
             if first.is_none() {
                 let w = a.width as usize;
-                first = Some(FirstDifference { x: (k % w) as u32, y: (k / w) as u32, a: *pa, b: *pb });
+                first = Some(FirstDifference {
+                    x: (k % w) as u32,
+                    y: (k / w) as u32,
+                    a: *pa,
+                    b: *pb,
+                });
             }
         }
     }
@@ -76,8 +86,16 @@ pub fn compare_channels(a: &HostImage, b: &HostImage, tolerance: f64, channels: 
         height: a.height,
         max_lsb: max * 255.0,
         rms_lsb: mse.sqrt() * 255.0,
-        psnr_db: if mse == 0.0 { f64::INFINITY } else { 10.0 * (1.0 / mse).log10() },
-        effective_bits: if mse == 0.0 { f64::INFINITY } else { -mse.sqrt().log2() },
+        psnr_db: if mse == 0.0 {
+            f64::INFINITY
+        } else {
+            10.0 * (1.0 / mse).log10()
+        },
+        effective_bits: if mse == 0.0 {
+            f64::INFINITY
+        } else {
+            -mse.sqrt().log2()
+        },
         differing_pixels: differing,
         first_difference: first,
     })
@@ -85,7 +103,11 @@ pub fn compare_channels(a: &HostImage, b: &HostImage, tolerance: f64, channels: 
 
 /// A side-by-side picture: A | B | error heat map (black = equal, through red to yellow at
 /// `full_scale_lsb` or more).
-pub fn picture(a: &HostImage, b: &HostImage, full_scale_lsb: f64) -> Result<HostImage, SizeMismatch> {
+pub fn picture(
+    a: &HostImage,
+    b: &HostImage,
+    full_scale_lsb: f64,
+) -> Result<HostImage, SizeMismatch> {
     if (a.width, a.height) != (b.width, b.height) {
         return Err(SizeMismatch(a.width, a.height, b.width, b.height));
     }
@@ -94,7 +116,9 @@ pub fn picture(a: &HostImage, b: &HostImage, full_scale_lsb: f64) -> Result<Host
     for y in 0..h {
         for x in 0..w {
             let (pa, pb) = (a.at(x, y), b.at(x, y));
-            let d = (0..4).map(|c| (pa[c] - pb[c]).abs() * 255.0).fold(0.0, f64::max);
+            let d = (0..4)
+                .map(|c| (pa[c] - pb[c]).abs() * 255.0)
+                .fold(0.0, f64::max);
             let t = (d / full_scale_lsb.max(1e-12)).clamp(0.0, 1.0);
             let heat = [(2.0 * t).min(1.0), (2.0 * t - 1.0).max(0.0), 0.0, 1.0];
             let row = (y * 3 * w) as usize;
@@ -131,7 +155,11 @@ mod tests {
         for k in [0usize, 7, 14] {
             for c in 0..4 {
                 let mut b = img();
-                b.data[k][c] += if b.data[k][c] >= 1.0 { -1.0 / 255.0 } else { 1.0 / 255.0 };
+                b.data[k][c] += if b.data[k][c] >= 1.0 {
+                    -1.0 / 255.0
+                } else {
+                    1.0 / 255.0
+                };
                 let r = compare(&img(), &b, 0.0).unwrap();
                 assert_eq!(r.differing_pixels, 1, "pixel {k} channel {c}");
                 assert!((r.max_lsb - 1.0).abs() < 1e-9);

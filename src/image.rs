@@ -17,7 +17,12 @@ pub struct Image<S> {
 
 impl<S: Copy + Default> Image<S> {
     pub fn filled(width: u32, height: u32, slot: Slot, px: [S; 4]) -> Self {
-        Image { width, height, slot, data: vec![px; width as usize * height as usize] }
+        Image {
+            width,
+            height,
+            slot,
+            data: vec![px; width as usize * height as usize],
+        }
     }
     #[inline]
     pub fn at(&self, x: u32, y: u32) -> [S; 4] {
@@ -41,7 +46,11 @@ impl<S: Copy + Default + Send + Sync> Image<S> {
         HostImage {
             width: self.width,
             height: self.height,
-            data: self.data.iter().map(|p| p.map(|s| ar.value(s, self.slot))).collect(),
+            data: self
+                .data
+                .iter()
+                .map(|p| p.map(|s| ar.value(s, self.slot)))
+                .collect(),
         }
     }
     /// Moves every sample to another slot.
@@ -53,7 +62,11 @@ impl<S: Copy + Default + Send + Sync> Image<S> {
             width: self.width,
             height: self.height,
             slot,
-            data: self.data.iter().map(|p| p.map(|s| ar.convert(s, self.slot, slot))).collect(),
+            data: self
+                .data
+                .iter()
+                .map(|p| p.map(|s| ar.convert(s, self.slot, slot)))
+                .collect(),
         }
     }
 }
@@ -76,7 +89,11 @@ pub enum ImageIoError {
 
 impl HostImage {
     pub fn new(width: u32, height: u32) -> Self {
-        HostImage { width, height, data: vec![[0.0; 4]; width as usize * height as usize] }
+        HostImage {
+            width,
+            height,
+            data: vec![[0.0; 4]; width as usize * height as usize],
+        }
     }
     #[inline]
     pub fn at(&self, x: u32, y: u32) -> [f64; 4] {
@@ -89,24 +106,39 @@ impl HostImage {
             width: self.width,
             height: self.height,
             slot,
-            data: self.data.iter().map(|p| p.map(|v| ar.store(v, slot))).collect(),
+            data: self
+                .data
+                .iter()
+                .map(|p| p.map(|v| ar.store(v, slot)))
+                .collect(),
         }
     }
 
     /// Reads the header only, so that a size limit can be checked before decoding.
     pub fn dimensions(path: &Path) -> Result<(u32, u32), ImageIoError> {
-        image::image_dimensions(path)
-            .map_err(|e| ImageIoError::Read { path: path.display().to_string(), why: e.to_string() })
+        image::image_dimensions(path).map_err(|e| ImageIoError::Read {
+            path: path.display().to_string(),
+            why: e.to_string(),
+        })
     }
 
     /// Loads a PNG (or anything `image` reads), 8 or 16 bits, as RGBA values in [0,1].
     pub fn load(path: &Path) -> Result<HostImage, ImageIoError> {
-        let img = image::open(path)
-            .map_err(|e| ImageIoError::Read { path: path.display().to_string(), why: e.to_string() })?;
+        let img = image::open(path).map_err(|e| ImageIoError::Read {
+            path: path.display().to_string(),
+            why: e.to_string(),
+        })?;
         let rgba = img.to_rgba16();
         let (w, h) = rgba.dimensions();
-        let data = rgba.pixels().map(|p| p.0.map(|c| c as f64 / 65535.0)).collect();
-        Ok(HostImage { width: w, height: h, data })
+        let data = rgba
+            .pixels()
+            .map(|p| p.0.map(|c| c as f64 / 65535.0))
+            .collect();
+        Ok(HostImage {
+            width: w,
+            height: h,
+            data,
+        })
     }
 
     /// Writes a PNG of `bits` (8 or 16) per channel, or OpenEXR (f32) when the path ends in
@@ -114,28 +146,56 @@ impl HostImage {
     /// are clamped to [0,1] for PNG. The file is written to a temporary name and renamed, so a
     /// failure never leaves a partial file.
     pub fn save(&self, path: &Path, bits: u8) -> Result<(), ImageIoError> {
-        let werr = |why: String| ImageIoError::Write { path: path.display().to_string(), why };
-        let is_exr = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr"));
-        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let werr = |why: String| ImageIoError::Write {
+            path: path.display().to_string(),
+            why,
+        };
+        let is_exr = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+        let dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
         if !dir.is_dir() {
             return Err(werr(format!("directory {} does not exist", dir.display())));
         }
-        let name = path.file_name().ok_or_else(|| werr("not a file name".into()))?;
-        let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
-        let fmt = if is_exr { image::ImageFormat::OpenExr } else { image::ImageFormat::Png };
+        let name = path
+            .file_name()
+            .ok_or_else(|| werr("not a file name".into()))?;
+        let tmp = dir.join(format!(
+            ".{}.tmp{}",
+            name.to_string_lossy(),
+            std::process::id()
+        ));
+        let fmt = if is_exr {
+            image::ImageFormat::OpenExr
+        } else {
+            image::ImageFormat::Png
+        };
         let result = if is_exr {
             let buf = image::Rgba32FImage::from_fn(self.width, self.height, |x, y| {
                 image::Rgba(self.at(x, y).map(|v| v as f32))
             });
             image::DynamicImage::ImageRgba32F(buf).save_with_format(&tmp, fmt)
         } else if bits == 16 {
-            let buf = image::ImageBuffer::<image::Rgba<u16>, _>::from_fn(self.width, self.height, |x, y| {
-                image::Rgba(self.at(x, y).map(|v| (v.clamp(0.0, 1.0) * 65535.0).round() as u16))
-            });
+            let buf = image::ImageBuffer::<image::Rgba<u16>, _>::from_fn(
+                self.width,
+                self.height,
+                |x, y| {
+                    image::Rgba(
+                        self.at(x, y)
+                            .map(|v| (v.clamp(0.0, 1.0) * 65535.0).round() as u16),
+                    )
+                },
+            );
             buf.save_with_format(&tmp, fmt)
         } else {
             let buf = image::RgbaImage::from_fn(self.width, self.height, |x, y| {
-                image::Rgba(self.at(x, y).map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8))
+                image::Rgba(
+                    self.at(x, y)
+                        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8),
+                )
             });
             buf.save_with_format(&tmp, fmt)
         };
@@ -165,10 +225,17 @@ mod tests {
             let p = dir.join(format!("t{bits}.png"));
             img.save(&p, bits).unwrap();
             let back = HostImage::load(&p).unwrap();
-            let lsb = if bits == 8 { 1.0 / 255.0 } else { 1.0 / 65535.0 };
+            let lsb = if bits == 8 {
+                1.0 / 255.0
+            } else {
+                1.0 / 65535.0
+            };
             for (a, b) in img.data.iter().zip(&back.data) {
                 for c in 0..4 {
-                    assert!((a[c] - b[c]).abs() <= 0.5 * lsb + 1e-12, "{bits}: {a:?} {b:?}");
+                    assert!(
+                        (a[c] - b[c]).abs() <= 0.5 * lsb + 1e-12,
+                        "{bits}: {a:?} {b:?}"
+                    );
                 }
             }
         }

@@ -128,7 +128,11 @@ pub struct Transfer<Ar: Arith> {
 impl<Ar: Arith> Transfer<Ar> {
     pub fn compile(ar: &Ar, st: &TransferState<Ar>, purpose: Purpose) -> Result<Self, String> {
         let scale_bias = |s: &ScaleBiasState, name| -> Result<Option<PointStage<Ar>>, String> {
-            Ok(if s.is_identity() { None } else { Some(PointStage::ScaleBias(ScaleBias::prepare(ar, s)?, name)) })
+            Ok(if s.is_identity() {
+                None
+            } else {
+                Some(PointStage::ScaleBias(ScaleBias::prepare(ar, s)?, name))
+            })
         };
         let table = |k: usize, name| -> Option<PointStage<Ar>> {
             match (&st.tables[k], st.table_enabled[k]) {
@@ -145,24 +149,37 @@ impl<Ar: Arith> Transfer<Ar> {
         let pick = |k: usize| st.filters[k].as_ref().filter(|_| st.filter_enabled[k]);
         let chosen = match purpose {
             Purpose::Texture1D => pick(0).map(|f| (f, "convolution_1d")),
-            _ => pick(1).map(|f| (f, "convolution_2d")).or_else(|| pick(2).map(|f| (f, "separable_2d"))),
+            _ => pick(1)
+                .map(|f| (f, "convolution_2d"))
+                .or_else(|| pick(2).map(|f| (f, "separable_2d"))),
         };
         let conv = chosen.map(|(filter, name)| ConvStage {
             filter: filter.clone(),
             mode: st.border_mode,
-            border: st.border_color.map(|v| ar.store(v, crate::arith::Slot::Transfer)),
+            border: st
+                .border_color
+                .map(|v| ar.store(v, crate::arith::Slot::Transfer)),
             name,
         });
 
         let mut after = Vec::new();
         // POST_CONVOLUTION scale/bias has no enable of its own: it applies whenever it is not an
         // identity, whether or not a filter ran (as in Mesa; docs/pipeline.md).
-        after.extend(scale_bias(&st.post_convolution, "post_convolution_scale_bias")?);
+        after.extend(scale_bias(
+            &st.post_convolution,
+            "post_convolution_scale_bias",
+        )?);
         after.extend(table(1, "post_convolution_color_table"));
         if st.color_matrix != IDENTITY {
-            after.push(PointStage::ColorMatrix(ColorMatrix::prepare(ar, &st.color_matrix)?));
+            after.push(PointStage::ColorMatrix(ColorMatrix::prepare(
+                ar,
+                &st.color_matrix,
+            )?));
         }
-        after.extend(scale_bias(&st.post_color_matrix, "post_color_matrix_scale_bias")?);
+        after.extend(scale_bias(
+            &st.post_color_matrix,
+            "post_color_matrix_scale_bias",
+        )?);
         after.extend(table(2, "post_color_matrix_color_table"));
         Ok(Transfer {
             // A unorm transfer format has clamped after every stage already.
@@ -180,7 +197,14 @@ impl<Ar: Arith> Transfer<Ar> {
     pub fn stage_names(&self) -> Vec<String> {
         let mut v: Vec<String> = self.before_conv.iter().map(PointStage::name).collect();
         if let Some(c) = &self.conv {
-            v.push(format!("{} ({}×{} {}, {:?})", c.name, c.filter.width, c.filter.height, c.filter.format.name(), c.mode));
+            v.push(format!(
+                "{} ({}×{} {}, {:?})",
+                c.name,
+                c.filter.width,
+                c.filter.height,
+                c.filter.format.name(),
+                c.mode
+            ));
         }
         v.extend(self.after_conv.iter().map(PointStage::name));
         if let Some(w) = self.histogram {
@@ -197,6 +221,9 @@ impl<Ar: Arith> Transfer<Ar> {
 
     /// True when nothing in the list changes a pixel.
     pub fn is_empty(&self) -> bool {
-        self.before_conv.is_empty() && self.conv.is_none() && self.after_conv.is_empty() && !self.final_clamp
+        self.before_conv.is_empty()
+            && self.conv.is_none()
+            && self.after_conv.is_empty()
+            && !self.final_clamp
     }
 }

@@ -25,7 +25,10 @@ pub enum Format {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 pub enum CoefFormat {
     /// Signed two's-complement fixed point `sI.F`: value = k / 2^F, range [−2^I, 2^I − 2^−F].
-    Fixed { int_bits: u32, frac_bits: u32 },
+    Fixed {
+        int_bits: u32,
+        frac_bits: u32,
+    },
     F32,
     F64,
 }
@@ -120,8 +123,14 @@ impl Profile {
             name: format!("gl{n}"),
             transfer: Format::Unorm(n),
             table: Format::Unorm(n),
-            kernel: CoefFormat::Fixed { int_bits: 8, frac_bits: n + 4 },
-            matrix: CoefFormat::Fixed { int_bits: 8, frac_bits: n + 4 },
+            kernel: CoefFormat::Fixed {
+                int_bits: 8,
+                frac_bits: n + 4,
+            },
+            matrix: CoefFormat::Fixed {
+                int_bits: 8,
+                frac_bits: n + 4,
+            },
             texcoord: Format::Unorm(n),
             texel: Format::Unorm(n),
             weight_bits: Some(n),
@@ -191,17 +200,25 @@ impl Profile {
     /// `f64`); weight (bits, or `exact`); round (`nearest` | `truncate`); maxside, maxpixels,
     /// maxkernel, maxtable, maxtexture, max3d (integers).
     pub fn parse(text: &str) -> Result<Profile, ProfileError> {
-        let err = |why: String| ProfileError { text: text.to_string(), why };
+        let err = |why: String| ProfileError {
+            text: text.to_string(),
+            why,
+        };
         let text_t = text.trim();
         if text_t.is_empty() {
-            return Err(err("empty profile; try one of gl8, gl10, gl12, gl16, spec, f32, ideal".into()));
+            return Err(err(
+                "empty profile; try one of gl8, gl10, gl12, gl16, spec, f32, ideal".into(),
+            ));
         }
         let mut parts = text_t.split(',').map(str::trim).peekable();
         let first = *parts.peek().unwrap();
         let mut p = if !first.contains('=') {
             parts.next();
             Profile::preset(first).ok_or_else(|| {
-                err(format!("unknown preset `{first}`; the presets are {}", PRESETS.join(", ")))
+                err(format!(
+                    "unknown preset `{first}`; the presets are {}",
+                    PRESETS.join(", ")
+                ))
             })?
         } else {
             Profile::gl8()
@@ -209,7 +226,9 @@ impl Profile {
         let mut custom = false;
         for part in parts {
             let Some((key, value)) = part.split_once('=') else {
-                return Err(err(format!("`{part}` is not key=value (a preset may only come first)")));
+                return Err(err(format!(
+                    "`{part}` is not key=value (a preset may only come first)"
+                )));
             };
             let (key, value) = (key.trim(), value.trim());
             let e = |why: String| err(format!("{key}={value}: {why}"));
@@ -238,7 +257,9 @@ impl Profile {
                     }
                 }
                 "maxside" => p.limits.max_side = parse_int(value, 1, 1 << 16).map_err(e)?,
-                "maxpixels" => p.limits.max_pixels = parse_int(value, 1, 1 << 28).map_err(e)? as u64,
+                "maxpixels" => {
+                    p.limits.max_pixels = parse_int(value, 1, 1 << 28).map_err(e)? as u64
+                }
                 "maxkernel" => p.limits.max_kernel = parse_int(value, 1, 255).map_err(e)?,
                 "maxtable" => p.limits.max_table = parse_int(value, 1, 1 << 16).map_err(e)?,
                 "maxtexture" => p.limits.max_texture = parse_int(value, 1, 1 << 14).map_err(e)?,
@@ -261,9 +282,15 @@ impl Profile {
     /// Cross-field rules: integer arithmetic must fit in 64 bits (and in the GPU's emulated
     /// 64-bit integers).
     fn validate(&self) -> Result<(), String> {
-        if let CoefFormat::Fixed { int_bits, frac_bits } = self.kernel.max_fixed(self.matrix) {
+        if let CoefFormat::Fixed {
+            int_bits,
+            frac_bits,
+        } = self.kernel.max_fixed(self.matrix)
+        {
             if int_bits + frac_bits > 30 {
-                return Err(format!("coefficients s{int_bits}.{frac_bits} exceed 31 bits with sign"));
+                return Err(format!(
+                    "coefficients s{int_bits}.{frac_bits} exceed 31 bits with sign"
+                ));
             }
         }
         Ok(())
@@ -285,7 +312,14 @@ impl Profile {
 
     /// True when the float path should compute in f64 (any f64 format).
     pub fn wants_f64(&self) -> bool {
-        [self.transfer, self.table, self.texcoord, self.texel, self.fb].contains(&Format::F64)
+        [
+            self.transfer,
+            self.table,
+            self.texcoord,
+            self.texel,
+            self.fb,
+        ]
+        .contains(&Format::F64)
             || self.kernel == CoefFormat::F64
             || self.matrix == CoefFormat::F64
             || self.accum == AccumFormat::F64
@@ -300,11 +334,24 @@ impl Profile {
             ("matrix", self.matrix.to_string()),
             ("texcoord", self.texcoord.to_string()),
             ("texel", self.texel.to_string()),
-            ("weight", self.weight_bits.map_or("exact".into(), |b| format!("{b} bits"))),
+            (
+                "weight",
+                self.weight_bits
+                    .map_or("exact".into(), |b| format!("{b} bits")),
+            ),
             ("fb", self.fb.to_string()),
             ("accum", self.accum.to_string()),
             ("round", format!("{:?}", self.rounding).to_lowercase()),
-            ("path", if self.is_fixed() { "integer".into() } else if self.wants_f64() { "f64".into() } else { "f32".into() }),
+            (
+                "path",
+                if self.is_fixed() {
+                    "integer".into()
+                } else if self.wants_f64() {
+                    "f64".into()
+                } else {
+                    "f32".into()
+                },
+            ),
         ]
     }
 }
@@ -312,8 +359,21 @@ impl Profile {
 impl CoefFormat {
     fn max_fixed(self, other: CoefFormat) -> CoefFormat {
         match (self, other) {
-            (CoefFormat::Fixed { int_bits: a, frac_bits: b }, CoefFormat::Fixed { int_bits: c, frac_bits: d }) => {
-                if a + b >= c + d { self } else { other }
+            (
+                CoefFormat::Fixed {
+                    int_bits: a,
+                    frac_bits: b,
+                },
+                CoefFormat::Fixed {
+                    int_bits: c,
+                    frac_bits: d,
+                },
+            ) => {
+                if a + b >= c + d {
+                    self
+                } else {
+                    other
+                }
             }
             (CoefFormat::Fixed { .. }, _) => self,
             _ => other,
@@ -322,7 +382,9 @@ impl CoefFormat {
 }
 
 fn parse_int(v: &str, lo: u32, hi: u32) -> Result<u32, String> {
-    let n: u32 = v.parse().map_err(|_| format!("`{v}` is not a whole number"))?;
+    let n: u32 = v
+        .parse()
+        .map_err(|_| format!("`{v}` is not a whole number"))?;
     if n < lo || n > hi {
         return Err(format!("{n} is outside {lo}..={hi}"));
     }
@@ -345,12 +407,18 @@ fn parse_coef(v: &str) -> Result<CoefFormat, String> {
         "f32" => Ok(CoefFormat::F32),
         "f64" => Ok(CoefFormat::F64),
         _ => {
-            let bad = || "expected sI.F (e.g. s4.12: sign, 4 integer bits, 12 fraction bits), f32 or f64".to_string();
+            let bad = || {
+                "expected sI.F (e.g. s4.12: sign, 4 integer bits, 12 fraction bits), f32 or f64"
+                    .to_string()
+            };
             let rest = v.strip_prefix('s').ok_or_else(bad)?;
             let (i, f) = rest.split_once('.').ok_or_else(bad)?;
             let int_bits = parse_int(i, 0, 16)?;
             let frac_bits = parse_int(f, 1, 28)?;
-            Ok(CoefFormat::Fixed { int_bits, frac_bits })
+            Ok(CoefFormat::Fixed {
+                int_bits,
+                frac_bits,
+            })
         }
     }
 }
@@ -378,7 +446,10 @@ impl fmt::Display for Format {
 impl fmt::Display for CoefFormat {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            CoefFormat::Fixed { int_bits, frac_bits } => write!(f, "s{int_bits}.{frac_bits}"),
+            CoefFormat::Fixed {
+                int_bits,
+                frac_bits,
+            } => write!(f, "s{int_bits}.{frac_bits}"),
             CoefFormat::F32 => f.write_str("f32"),
             CoefFormat::F64 => f.write_str("f64"),
         }
@@ -411,10 +482,17 @@ mod tests {
 
     #[test]
     fn custom_profile_overrides_keys() {
-        let p = Profile::parse("transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12").unwrap();
+        let p = Profile::parse("transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12")
+            .unwrap();
         assert_eq!(p.transfer, Format::Unorm(10));
         assert_eq!(p.table, Format::Unorm(12));
-        assert_eq!(p.kernel, CoefFormat::Fixed { int_bits: 4, frac_bits: 12 });
+        assert_eq!(
+            p.kernel,
+            CoefFormat::Fixed {
+                int_bits: 4,
+                frac_bits: 12
+            }
+        );
         assert!(p.is_fixed());
         let p = Profile::parse("gl12, maxtable=256, round=truncate").unwrap();
         assert_eq!(p.limits.max_table, 256);

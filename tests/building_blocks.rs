@@ -26,9 +26,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use fixedpipe::image::HostImage;
-use fixedpipe::lang::{compile_file, params_of, CompileOptions, ParamValue};
-use fixedpipe::precision::{Profile, PRESETS};
-use fixedpipe::vm::run::{run_in_memory, AnyMachine};
+use fixedpipe::lang::{CompileOptions, ParamValue, compile_file, params_of};
+use fixedpipe::precision::{PRESETS, Profile};
+use fixedpipe::vm::run::{AnyMachine, run_in_memory};
 
 const PROGRAMS: &[&str] = &[
     "derivatives.pipe",
@@ -50,13 +50,21 @@ const COEF_ERR: f64 = 1.0 / 8192.0;
 const SLACK: f64 = 1e-9;
 
 fn program_path(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("programs").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("programs")
+        .join(name)
 }
 
 fn run(program: &str, preset: &str) -> AnyMachine {
     let profile = Profile::preset(preset).unwrap();
-    let compiled = compile_file(&program_path(program), &CompileOptions { limits: profile.limits, ..Default::default() })
-        .unwrap_or_else(|d| panic!("{program} does not compile:\n{d}"));
+    let compiled = compile_file(
+        &program_path(program),
+        &CompileOptions {
+            limits: profile.limits,
+            ..Default::default()
+        },
+    )
+    .unwrap_or_else(|d| panic!("{program} does not compile:\n{d}"));
     run_in_memory(&profile, &compiled).unwrap_or_else(|e| panic!("{program} under {preset}: {e}"))
 }
 
@@ -69,9 +77,21 @@ struct Output {
 
 impl Output {
     fn get(m: &AnyMachine, image: &str, file: &str) -> Output {
-        let s = m.saved().iter().find(|s| s.image == image).unwrap_or_else(|| panic!("`{image}` is not saved"));
-        assert_eq!(s.path, Path::new(file), "`{image}` is saved under another name");
-        Output { img: m.host_image(image).unwrap(), scale: s.scale, bias: s.bias }
+        let s = m
+            .saved()
+            .iter()
+            .find(|s| s.image == image)
+            .unwrap_or_else(|| panic!("`{image}` is not saved"));
+        assert_eq!(
+            s.path,
+            Path::new(file),
+            "`{image}` is saved under another name"
+        );
+        Output {
+            img: m.host_image(image).unwrap(),
+            scale: s.scale,
+            bias: s.bias,
+        }
     }
     fn stored(&self, x: u32, y: u32, c: usize) -> f64 {
         self.img.at(x, y)[c]
@@ -103,7 +123,10 @@ impl MaxErr {
     /// Asserts the bound: `ideal` within `ideal` (in LSB), every other preset within `rest`.
     fn check(&self, what: &str, preset: &str, ideal: f64, rest: f64) {
         let bound = if preset == "ideal" { ideal } else { rest };
-        eprintln!("{what:<28} {preset:<6} max error {:.3e} LSB  (bound {:.3e})", self.max, bound);
+        eprintln!(
+            "{what:<28} {preset:<6} max error {:.3e} LSB  (bound {:.3e})",
+            self.max, bound
+        );
         assert!(
             self.max <= bound + SLACK,
             "{what} under {preset}: error {} LSB at {:?} exceeds the bound {} LSB",
@@ -121,7 +144,11 @@ fn params(program: &str) -> Vec<(String, ParamValue)> {
 }
 
 fn param(program: &str, name: &str) -> ParamValue {
-    params(program).into_iter().find(|(n, _)| n == name).unwrap_or_else(|| panic!("{program} has no param `{name}`")).1
+    params(program)
+        .into_iter()
+        .find(|(n, _)| n == name)
+        .unwrap_or_else(|| panic!("{program} has no param `{name}`"))
+        .1
 }
 
 fn num(program: &str, name: &str) -> f64 {
@@ -133,7 +160,9 @@ fn num(program: &str, name: &str) -> f64 {
 
 /// A list of lists of numbers, e.g. the waves [[A, m, n, phase], …].
 fn rows(program: &str, name: &str) -> Vec<Vec<f64>> {
-    let ParamValue::List(items) = param(program, name) else { panic!("param `{name}` of {program} is not a list") };
+    let ParamValue::List(items) = param(program, name) else {
+        panic!("param `{name}` of {program} is not a list")
+    };
     items
         .into_iter()
         .map(|it| match it {
@@ -150,8 +179,13 @@ fn rows(program: &str, name: &str) -> Vec<Vec<f64>> {
 }
 
 fn assert_varies(what: &str, values: impl Iterator<Item = f64>, at_least: f64) {
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
-    assert!(hi - lo >= at_least, "{what}: the result spans only [{lo}, {hi}]; expected a range of at least {at_least}");
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
+    assert!(
+        hi - lo >= at_least,
+        "{what}: the result spans only [{lo}, {hi}]; expected a range of at least {at_least}"
+    );
 }
 
 // ------------------------------------------------------------------------------------------------
@@ -196,19 +230,33 @@ impl Heights {
         for j in 0..n {
             for i in 0..n {
                 let (x, y) = ((i as f64 + 0.5) / n as f64, (j as f64 + 0.5) / n as f64);
-                h[j * n + i] = waves.iter().map(|w| w[0] * (tau * (w[1] * x + w[2] * y) + w[3]).sin()).sum();
+                h[j * n + i] = waves
+                    .iter()
+                    .map(|w| w[0] * (tau * (w[1] * x + w[2] * y) + w[3]).sin())
+                    .sum();
             }
         }
         let hmax = waves.iter().map(|w| w[0].abs()).sum();
-        let grad_max = waves.iter().map(|w| w[0].abs() * tau * (w[1] * w[1] + w[2] * w[2]).sqrt()).sum();
-        Heights { n, h, hmax, grad_max }
+        let grad_max = waves
+            .iter()
+            .map(|w| w[0].abs() * tau * (w[1] * w[1] + w[2] * w[2]).sqrt())
+            .sum();
+        Heights {
+            n,
+            h,
+            hmax,
+            grad_max,
+        }
     }
     /// Periodic central differences (h[x+1] − h[x−1])/(2Δ), Δ = 1/N.
     fn slopes(&self, i: usize, j: usize) -> (f64, f64) {
         let n = self.n;
         let at = |i: usize, j: usize| self.h[(j % n) * n + i % n];
         let half_inv_cell = n as f64 / 2.0;
-        ((at(i + 1, j) - at(i + n - 1, j)) * half_inv_cell, (at(i, j + 1) - at(i, j + n - 1)) * half_inv_cell)
+        (
+            (at(i + 1, j) - at(i + n - 1, j)) * half_inv_cell,
+            (at(i, j + 1) - at(i, j + n - 1)) * half_inv_cell,
+        )
     }
 }
 
@@ -238,7 +286,12 @@ fn derivatives_are_central_differences() {
         let m = run(prog, preset);
         let out = Output::get(&m, "slopes", "derivatives.png");
         // The declared encoding is slope = 2·smax·stored − smax.
-        assert!((out.scale - 2.0 * smax).abs() < 1e-12 && (out.bias + smax).abs() < 1e-12, "encoding {} {}", out.scale, out.bias);
+        assert!(
+            (out.scale - 2.0 * smax).abs() < 1e-12 && (out.bias + smax).abs() < 1e-12,
+            "encoding {} {}",
+            out.scale,
+            out.bias
+        );
         assert_eq!((out.img.width, out.img.height), (n as u32, n as u32));
         let mut e = MaxErr::default();
         for j in 0..n {
@@ -253,10 +306,22 @@ fn derivatives_are_central_differences() {
         e.check("derivatives (Dx, Dy)", preset, IDEAL_TOL / LSB, bound);
         if preset == "gl8" {
             // 8-bit heights amplified by the gain 2k cannot give exact slopes.
-            assert!(e.max > 0.5, "gl8 slopes are suspiciously exact ({} LSB)", e.max);
+            assert!(
+                e.max > 0.5,
+                "gl8 slopes are suspiciously exact ({} LSB)",
+                e.max
+            );
         }
-        assert_varies("Dx", (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, 0)), smax);
-        assert_varies("Dy", (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, 1)), smax);
+        assert_varies(
+            "Dx",
+            (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, 0)),
+            smax,
+        );
+        assert_varies(
+            "Dy",
+            (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, 1)),
+            smax,
+        );
     }
 }
 
@@ -320,14 +385,26 @@ fn normals_are_normalised_slopes() {
         e2e.check("normals (end to end)", preset, interp / LSB, e2e_gl8);
         lookup.check("normals (lookup only)", preset, interp / LSB, lookup_gl8);
         if preset == "gl8" {
-            assert!(e2e.max > 0.5, "gl8 normals are suspiciously exact ({} LSB)", e2e.max);
+            assert!(
+                e2e.max > 0.5,
+                "gl8 normals are suspiciously exact ({} LSB)",
+                e2e.max
+            );
         }
         if preset == "ideal" {
             // The lookup must really interpolate: it is not exact, yet within its bound.
             assert!(e2e.max > 0.0);
         }
-        assert_varies("nx", (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, 0)), 0.5);
-        assert_varies("nz", (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, 2)), 0.05);
+        assert_varies(
+            "nx",
+            (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, 0)),
+            0.5,
+        );
+        assert_varies(
+            "nz",
+            (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, 2)),
+            0.05,
+        );
     }
 }
 
@@ -372,7 +449,10 @@ fn dot_products_by_the_colour_matrix() {
                     let (a, b) = (tilt * (2.0 * u - 1.0), tilt * (2.0 * v - 1.0));
                     let want = [a, b, (1.0 - a * a - b * b).sqrt()];
                     for c in 0..3 {
-                        assert!((nv[c] - want[c]).abs() < IDEAL_TOL, "input normal at ({i}, {j})");
+                        assert!(
+                            (nv[c] - want[c]).abs() < IDEAL_TOL,
+                            "input normal at ({i}, {j})"
+                        );
                     }
                 }
                 for (c, l) in lights.iter().enumerate() {
@@ -383,10 +463,18 @@ fn dot_products_by_the_colour_matrix() {
         }
         e.check("dot products L.N", preset, IDEAL_TOL / LSB, bound_gl8);
         if preset == "gl8" {
-            assert!(e.max > 0.25, "gl8 dot products are suspiciously exact ({} LSB)", e.max);
+            assert!(
+                e.max > 0.25,
+                "gl8 dot products are suspiciously exact ({} LSB)",
+                e.max
+            );
         }
         for c in 0..3 {
-            assert_varies("L.N", (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, c)), 0.3);
+            assert_varies(
+                "L.N",
+                (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, c)),
+                0.3,
+            );
         }
     }
 }
@@ -430,10 +518,23 @@ fn signed_sums_and_products() {
         es.check("a + b, a - b (matrix)", preset, IDEAL_TOL / LSB, sum_gl8);
         ep.check("a * b (blend + matrix)", preset, IDEAL_TOL / LSB, prod_gl8);
         if preset == "gl8" {
-            assert!(es.max > 0.25 && ep.max > 0.5, "gl8 arithmetic is suspiciously exact ({} / {} LSB)", es.max, ep.max);
+            assert!(
+                es.max > 0.25 && ep.max > 0.5,
+                "gl8 arithmetic is suspiciously exact ({} / {} LSB)",
+                es.max,
+                ep.max
+            );
         }
-        assert_varies("a+b", (0..n * n).map(|k| sum.value((k % n) as u32, (k / n) as u32, 0)), 3.9);
-        assert_varies("a*b", (0..n * n).map(|k| prod.value((k % n) as u32, (k / n) as u32, 0)), 1.9);
+        assert_varies(
+            "a+b",
+            (0..n * n).map(|k| sum.value((k % n) as u32, (k / n) as u32, 0)),
+            3.9,
+        );
+        assert_varies(
+            "a*b",
+            (0..n * n).map(|k| prod.value((k % n) as u32, (k / n) as u32, 0)),
+            1.9,
+        );
     }
 }
 
@@ -447,7 +548,11 @@ fn chained_tables_compose() {
     // The three table functions, their Lipschitz constants on [0,1], and their widths.
     let fs: [(F, f64, f64); 3] = [
         (|x| x * x, 2.0, num(prog, "wf")),
-        (|y| (std::f64::consts::PI * y / 2.0).sin(), std::f64::consts::PI / 2.0, num(prog, "wg")),
+        (
+            |y| (std::f64::consts::PI * y / 2.0).sin(),
+            std::f64::consts::PI / 2.0,
+            num(prog, "wg"),
+        ),
         (|z| 3.0 * z * z - 2.0 * z * z * z, 1.5, num(prog, "wh")),
     ];
     // GL's table lookup: entry k holds t(k/(W − 1)); v picks k = round(clamp(v)·(W − 1)).
@@ -460,11 +565,20 @@ fn chained_tables_compose() {
     let width = 256u32;
     let xs: Vec<f64> = (0..width).map(|i| i as f64 / (width - 1) as f64).collect();
     let mut tie = f64::INFINITY;
-    let discrete: Vec<f64> = xs.iter().map(|&x| fs.iter().fold(x, |v, &(t, _, w)| lookup(t, w, v, &mut tie))).collect();
-    let continuous: Vec<f64> = xs.iter().map(|&x| fs.iter().fold(x, |v, &(t, _, _)| t(v))).collect();
+    let discrete: Vec<f64> = xs
+        .iter()
+        .map(|&x| fs.iter().fold(x, |v, &(t, _, w)| lookup(t, w, v, &mut tie)))
+        .collect();
+    let continuous: Vec<f64> = xs
+        .iter()
+        .map(|&x| fs.iter().fold(x, |v, &(t, _, _)| t(v)))
+        .collect();
     // No index argument is within 1e-9 of a tie, so f64 noise (~1e-16) cannot change an index and
     // the ideal run must reproduce `discrete` to IDEAL_TOL.
-    assert!(tie > 1e-9, "an index lands {tie} from a rounding tie: pick other functions or widths");
+    assert!(
+        tie > 1e-9,
+        "an index lands {tie} from a rounding tie: pick other functions or widths"
+    );
 
     // Table width bounds the accuracy: a lookup is off by at most L/(2(W − 1)) from its function,
     // and each later function passes an earlier error on multiplied by its Lipschitz constant:
@@ -484,7 +598,10 @@ fn chained_tables_compose() {
     //   ≤ Lh·(Lg·r + Lg/(Wg − 1) + r) + Lh/(Wh − 1) + 2r.
     for &(_, _, w) in &fs {
         let d = 255.0 / (w - 1.0);
-        assert!(d.fract() == 0.0 && d % 2.0 == 1.0, "table width {w}: 255/(W − 1) must be an odd integer");
+        assert!(
+            d.fract() == 0.0 && d % 2.0 == 1.0,
+            "table width {w}: 255/(W − 1) must be an odd integer"
+        );
     }
     let r = 0.5 * LSB;
     let (lg, wg, lh, wh) = (fs[1].1, fs[1].2, fs[2].1, fs[2].2);
@@ -504,21 +621,37 @@ fn chained_tables_compose() {
             }
         }
         let bound = if preset == "gl8" { 0.5 } else { other_bound };
-        e.check("tables vs table composition", preset, IDEAL_TOL / LSB, bound);
+        e.check(
+            "tables vs table composition",
+            preset,
+            IDEAL_TOL / LSB,
+            bound,
+        );
         if preset == "ideal" {
             ec.check("tables vs h(g(f(x)))", preset, width_bound / LSB, 0.0);
             // The widths are visible: the composition is not the continuous one.
-            assert!(ec.max > 1.0, "the table widths should show ({} LSB)", ec.max);
+            assert!(
+                ec.max > 1.0,
+                "the table widths should show ({} LSB)",
+                ec.max
+            );
             let distinct = {
                 let mut v: Vec<u64> = (0..width).map(|i| out.stored(i, 0, 0).to_bits()).collect();
                 v.sort();
                 v.dedup();
                 v.len()
             };
-            assert!(distinct <= wh as usize, "at most {wh} distinct outputs, got {distinct}");
+            assert!(
+                distinct <= wh as usize,
+                "at most {wh} distinct outputs, got {distinct}"
+            );
         }
         if preset == "gl8" {
-            assert!(e.max > 0.1, "gl8 table entries are suspiciously exact ({} LSB)", e.max);
+            assert!(
+                e.max > 0.1,
+                "gl8 table entries are suspiciously exact ({} LSB)",
+                e.max
+            );
         }
         assert_varies("h(g(f(x)))", (0..width).map(|i| out.value(i, 0, 0)), 0.99);
     }
@@ -567,8 +700,16 @@ fn pixel_texture_evaluates_a_2d_function() {
             assert!(e.max > 0.0);
         }
         if preset == "gl8" {
-            assert!(e.max > 0.5, "gl8 lookup is suspiciously exact ({} LSB)", e.max);
+            assert!(
+                e.max > 0.5,
+                "gl8 lookup is suspiciously exact ({} LSB)",
+                e.max
+            );
         }
-        assert_varies("f(x,y)", (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, 0)), 0.9);
+        assert_varies(
+            "f(x,y)",
+            (0..n * n).map(|k| out.value((k % n) as u32, (k / n) as u32, 0)),
+            0.9,
+        );
     }
 }

@@ -22,12 +22,33 @@ fn caustics(s: &Scene, profile: &str, extra: &[(&str, f64)]) -> (Field, f64) {
     let path = root().join("programs/caustics.pipe");
     let p = Profile::parse(profile).unwrap();
     let source = std::fs::read_to_string(&path).unwrap();
-    let base = CompileOptions { limits: p.limits, ..Default::default() };
-    let declared: Vec<String> = params_of(&source, &path, &base).unwrap().into_iter().map(|(n, _)| n).collect();
-    let mut overrides: Vec<(String, ParamValue)> = scene_params(s).into_iter().filter(|(n, _)| declared.contains(n)).collect();
-    overrides.extend(extra.iter().map(|(n, v)| (n.to_string(), ParamValue::Num(*v))));
-    let e_range = extra.iter().find(|(n, _)| *n == "e_range").map_or(4.0, |x| x.1);
-    let opts = CompileOptions { overrides, limits: p.limits, ..Default::default() };
+    let base = CompileOptions {
+        limits: p.limits,
+        ..Default::default()
+    };
+    let declared: Vec<String> = params_of(&source, &path, &base)
+        .unwrap()
+        .into_iter()
+        .map(|(n, _)| n)
+        .collect();
+    let mut overrides: Vec<(String, ParamValue)> = scene_params(s)
+        .into_iter()
+        .filter(|(n, _)| declared.contains(n))
+        .collect();
+    overrides.extend(
+        extra
+            .iter()
+            .map(|(n, v)| (n.to_string(), ParamValue::Num(*v))),
+    );
+    let e_range = extra
+        .iter()
+        .find(|(n, _)| *n == "e_range")
+        .map_or(4.0, |x| x.1);
+    let opts = CompileOptions {
+        overrides,
+        limits: p.limits,
+        ..Default::default()
+    };
     let prog = compile_file(&path, &opts).unwrap_or_else(|d| panic!("{d}"));
     let m = run_in_memory(&p, &prog).unwrap_or_else(|e| panic!("{e}"));
     let img = m.host_image("caustics").unwrap();
@@ -50,12 +71,22 @@ fn flat_water_gives_one_everywhere() {
             s.light.elevation = elevation;
         });
         let (ideal, _) = caustics(&s, "ideal", &[]);
-        let worst = ideal.data.iter().map(|e| (e - 1.0).abs()).fold(0.0, f64::max);
-        assert!(worst < 1e-12, "ideal, elevation {elevation}: max |E − 1| = {worst}");
+        let worst = ideal
+            .data
+            .iter()
+            .map(|e| (e - 1.0).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-12,
+            "ideal, elevation {elevation}: max |E − 1| = {worst}"
+        );
         let (gl8, range) = caustics(&s, "gl8", &[]);
         let lsb = range / 255.0;
         let worst = gl8.data.iter().map(|e| (e - 1.0).abs()).fold(0.0, f64::max);
-        assert!(worst <= lsb + 1e-12, "gl8, elevation {elevation}: max |E − 1| = {worst} > 1 LSB ({lsb})");
+        assert!(
+            worst <= lsb + 1e-12,
+            "gl8, elevation {elevation}: max |E − 1| = {worst} > 1 LSB ({lsb})"
+        );
     }
 }
 
@@ -90,11 +121,16 @@ fn paraxial_sine_at_half_the_focal_depth() {
             worst = worst.max((e.get(ix, iy) / want - 1.0).abs());
         }
     }
-    assert!(worst < 0.10, "program vs paraxial formula: max relative error {worst}");
+    assert!(
+        worst < 0.10,
+        "program vs paraxial formula: max relative error {worst}"
+    );
     // The peak sits under the crest: sin(kx + φ) = 1 at x = L/4 for m = 1, φ = 0.
     let (px, _) = e.argmax();
     let crest = (0.25 * n as f64 - 0.5).round() as i64;
-    let d = (px as i64 - crest).rem_euclid(n as i64).min((crest - px as i64).rem_euclid(n as i64));
+    let d = (px as i64 - crest)
+        .rem_euclid(n as i64)
+        .min((crest - px as i64).rem_euclid(n as i64));
     assert!(d <= 1, "peak at cell {px}, crest at {crest}");
     println!("paraxial: max relative error {worst:.4}, peak at {px} (crest {crest})");
 }
@@ -115,7 +151,10 @@ fn matches_the_reference_when_diffusion_spreads_a_cell() {
     let s0 = with(s.clone(), |s| s.effects.diffusion = 0.0);
     let (e0, _) = caustics(&s0, "ideal", &[("e_range", 256.0)]);
     let r0 = reference::reference(&s0, 8).unwrap();
-    println!("diffusion 0: Pearson(ideal program, reference) = {:.4}", e0.pearson(&r0));
+    println!(
+        "diffusion 0: Pearson(ideal program, reference) = {:.4}",
+        e0.pearson(&r0)
+    );
 }
 
 #[test]
@@ -123,10 +162,28 @@ fn gl8_stays_close_to_ideal_on_the_default_pool() {
     let s = with(Scene::default_pool(), |s| s.grid.size = 64);
     let (a, range) = caustics(&s, "gl8", &[]);
     let (b, _) = caustics(&s, "ideal", &[]);
-    assert!(a.data.iter().all(|v| v.is_finite() && (0.0..=range).contains(v)));
-    let rms = (a.data.iter().zip(&b.data).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.data.len() as f64).sqrt();
-    println!("gl8 vs ideal at 64²: RMS {rms:.4} (in E units), {:.2} output LSB", rms / (range / 255.0));
-    assert!(a.pearson(&b) > 0.9, "gl8 and ideal disagree: Pearson {}", a.pearson(&b));
+    assert!(
+        a.data
+            .iter()
+            .all(|v| v.is_finite() && (0.0..=range).contains(v))
+    );
+    let rms = (a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        / a.data.len() as f64)
+        .sqrt();
+    println!(
+        "gl8 vs ideal at 64²: RMS {rms:.4} (in E units), {:.2} output LSB",
+        rms / (range / 255.0)
+    );
+    assert!(
+        a.pearson(&b) > 0.9,
+        "gl8 and ideal disagree: Pearson {}",
+        a.pearson(&b)
+    );
 }
 
 #[test]

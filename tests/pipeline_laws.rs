@@ -14,7 +14,16 @@ fn l4(v: [f64; 4]) -> [Expr; 4] {
     v.map(lit)
 }
 fn prog(instrs: Vec<Instr>) -> Program {
-    Program { instrs: instrs.into_iter().map(|instr| Located { instr, span: Span::default(), stage: None }).collect() }
+    Program {
+        instrs: instrs
+            .into_iter()
+            .map(|instr| Located {
+                instr,
+                span: Span::default(),
+                stage: None,
+            })
+            .collect(),
+    }
 }
 
 const PROFILES: &[&str] = &["gl8", "gl10", "gl12", "gl16", "spec", "f32", "ideal"];
@@ -23,12 +32,22 @@ const PROFILES: &[&str] = &["gl8", "gl10", "gl12", "gl16", "spec", "f32", "ideal
 /// a constant-free way is to load it as a table-less "list" image — we build it with a
 /// `Texture`-free trick: one `Image` per pixel would be slow, so images come from `Noise`.
 fn src_image(w: u32, h: u32, seed: u64) -> Instr {
-    Instr::Image { name: "src".into(), width: lit(w as f64), height: lit(h as f64), source: ImageSource::Noise { seed } }
+    Instr::Image {
+        name: "src".into(),
+        width: lit(w as f64),
+        height: lit(h as f64),
+        source: ImageSource::Noise { seed },
+    }
 }
 
 fn fb(w: u32, h: u32) -> Vec<Instr> {
     vec![
-        Instr::Image { name: "fb".into(), width: lit(w as f64), height: lit(h as f64), source: ImageSource::Constant(l4([0.0; 4])) },
+        Instr::Image {
+            name: "fb".into(),
+            width: lit(w as f64),
+            height: lit(h as f64),
+            source: ImageSource::Constant(l4([0.0; 4])),
+        },
         Instr::Target("fb".into()),
     ]
 }
@@ -47,7 +66,9 @@ fn draw_with(profile: &str, w: u32, h: u32, seed: u64, state: Vec<Instr>) -> Vec
     let mut v = vec![src_image(w, h, seed)];
     v.extend(fb(w, h));
     v.extend(state);
-    v.push(Instr::Draw { image: "src".into() });
+    v.push(Instr::Draw {
+        image: "src".into(),
+    });
     out(&run(profile, v))
 }
 
@@ -68,11 +89,22 @@ fn some4(v: [f64; 4]) -> [Option<Expr>; 4] {
 fn table(name: &str, w: usize, f: impl Fn(f64) -> f64) -> Instr {
     let entries = (0..w)
         .map(|k| {
-            let x = if w == 1 { 0.0 } else { k as f64 / (w - 1) as f64 };
+            let x = if w == 1 {
+                0.0
+            } else {
+                k as f64 / (w - 1) as f64
+            };
             vec![lit(f(x)), lit(f(x)), lit(f(x)), lit(f(x))]
         })
         .collect();
-    Instr::Table { name: name.into(), width: lit(w as f64), format: Format::Rgba, body: Body::List(entries), scale: l4([1.0; 4]), bias: l4([0.0; 4]) }
+    Instr::Table {
+        name: name.into(),
+        width: lit(w as f64),
+        format: Format::Rgba,
+        body: Body::List(entries),
+        scale: l4([1.0; 4]),
+        bias: l4([0.0; 4]),
+    }
 }
 
 fn kernel(name: &str, w: u32, h: u32, taps: &[f64]) -> Instr {
@@ -262,21 +294,41 @@ proptest! {
 #[test]
 fn identity_ramp_table_of_width_2_pow_n() {
     for n in [4u32, 8, 10, 12] {
-        let p = format!("gl8,transfer=unorm{n},table=unorm{n},fb=unorm{n},texcoord=unorm{n},texel=unorm{n}");
+        let p = format!(
+            "gl8,transfer=unorm{n},table=unorm{n},fb=unorm{n},texcoord=unorm{n},texel=unorm{n}"
+        );
         let w = 1usize << n;
         let plain = draw_with(&p, 64, 64, 7, vec![]);
-        let with = draw_with(&p, 64, 64, 7, vec![
-            table("ramp", w, |x| x),
-            Instr::BindTable { target: TableTarget::ColorTable, table: "ramp".into() },
-            Instr::Enable(Cap::ColorTable, true),
-        ]);
+        let with = draw_with(
+            &p,
+            64,
+            64,
+            7,
+            vec![
+                table("ramp", w, |x| x),
+                Instr::BindTable {
+                    target: TableTarget::ColorTable,
+                    table: "ramp".into(),
+                },
+                Instr::Enable(Cap::ColorTable, true),
+            ],
+        );
         assert_eq!(plain, with, "unorm{n}");
         // And one entry short of 2ᴺ it is not: the comparison can fail.
-        let short = draw_with(&p, 64, 64, 7, vec![
-            table("ramp", w - 1, |x| x),
-            Instr::BindTable { target: TableTarget::ColorTable, table: "ramp".into() },
-            Instr::Enable(Cap::ColorTable, true),
-        ]);
+        let short = draw_with(
+            &p,
+            64,
+            64,
+            7,
+            vec![
+                table("ramp", w - 1, |x| x),
+                Instr::BindTable {
+                    target: TableTarget::ColorTable,
+                    table: "ramp".into(),
+                },
+                Instr::Enable(Cap::ColorTable, true),
+            ],
+        );
         assert_ne!(plain, short, "unorm{n}");
     }
 }
@@ -316,8 +368,10 @@ mod naive {
                 let mut acc = [0.0; 4];
                 for m in 0..*kh {
                     for n in 0..*kw {
-                        let sx = (x as i64 + n as i64 - (kw / 2) as i64).clamp(0, w as i64 - 1) as usize;
-                        let sy = (y as i64 + m as i64 - (kh / 2) as i64).clamp(0, h as i64 - 1) as usize;
+                        let sx =
+                            (x as i64 + n as i64 - (kw / 2) as i64).clamp(0, w as i64 - 1) as usize;
+                        let sy =
+                            (y as i64 + m as i64 - (kh / 2) as i64).clamp(0, h as i64 - 1) as usize;
                         for c in 0..3 {
                             acc[c] += k[m * kw + n] * a[sy * w + sx][c];
                         }

@@ -20,7 +20,11 @@ pub struct TransferResult<S> {
 }
 
 /// Runs the transfer stages on a source image in the transfer slot.
-pub fn run_transfer<Ar: Arith>(ar: &Ar, t: &Transfer<Ar>, mut img: Image<Ar::S>) -> TransferResult<Ar::S> {
+pub fn run_transfer<Ar: Arith>(
+    ar: &Ar,
+    t: &Transfer<Ar>,
+    mut img: Image<Ar::S>,
+) -> TransferResult<Ar::S> {
     debug_assert_eq!(img.slot, Slot::Transfer);
     let w = img.width.max(1) as usize;
     if !t.before_conv.is_empty() {
@@ -86,7 +90,11 @@ pub fn run_transfer<Ar: Arith>(ar: &Ar, t: &Transfer<Ar>, mut img: Image<Ar::S>)
         }
         (None, None)
     };
-    TransferResult { image: img, histogram, minmax }
+    TransferResult {
+        image: img,
+        histogram,
+        minmax,
+    }
 }
 
 /// The pixel-texture state of a draw.
@@ -100,7 +108,12 @@ pub struct PixelTexture<Ar: Arith> {
 
 impl<Ar: Arith> Clone for PixelTexture<Ar> {
     fn clone(&self) -> Self {
-        PixelTexture { texture: self.texture.clone(), env: self.env, filter: self.filter, wrap: self.wrap }
+        PixelTexture {
+            texture: self.texture.clone(),
+            env: self.env,
+            filter: self.filter,
+            wrap: self.wrap,
+        }
     }
 }
 
@@ -122,7 +135,10 @@ impl<Ar: Arith> Fragment<Ar> {
             ));
         }
         if let Some(b) = &self.blend {
-            v.push(format!("blend ({:?} {:?} {:?})", b.state.equation, b.state.src, b.state.dst));
+            v.push(format!(
+                "blend ({:?} {:?} {:?})",
+                b.state.equation, b.state.src, b.state.dst
+            ));
         }
         if self.mask != [true; 4] {
             v.push(format!("color_mask {:?}", self.mask));
@@ -133,7 +149,14 @@ impl<Ar: Arith> Fragment<Ar> {
 
 /// Rasterises `src` (transfer slot) with its pixel (0,0) at `(x0, y0)` of the framebuffer,
 /// clipping fragments that fall outside, through the fragment operations.
-pub fn rasterize<Ar: Arith>(ar: &Ar, frag: &Fragment<Ar>, src: &Image<Ar::S>, x0: i64, y0: i64, fb: &mut Image<Ar::S>) {
+pub fn rasterize<Ar: Arith>(
+    ar: &Ar,
+    frag: &Fragment<Ar>,
+    src: &Image<Ar::S>,
+    x0: i64,
+    y0: i64,
+    fb: &mut Image<Ar::S>,
+) {
     debug_assert_eq!(fb.slot, Slot::Fb);
     let (fw, fh) = (fb.width as i64, fb.height as i64);
     let (sw, sh) = (src.width as i64, src.height as i64);

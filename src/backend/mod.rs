@@ -5,6 +5,8 @@
 //! executor is the reference; the wgpu executor mirrors it shader by shader.
 
 pub mod cpu;
+#[cfg(feature = "gpu")]
+pub mod wgpu;
 
 use crate::arith::Arith;
 use crate::image::Image;
@@ -17,9 +19,22 @@ use cpu::{Fragment, TransferResult};
 pub trait Executor<Ar: Arith>: Send {
     fn name(&self) -> &'static str;
     /// Pixel transfer of a source image (transfer slot).
-    fn transfer(&mut self, ar: &Ar, t: &Transfer<Ar>, img: Image<Ar::S>) -> Result<TransferResult<Ar::S>, String>;
+    fn transfer(
+        &mut self,
+        ar: &Ar,
+        t: &Transfer<Ar>,
+        img: Image<Ar::S>,
+    ) -> Result<TransferResult<Ar::S>, String>;
     /// Fragment operations of `src` placed at (x0, y0) into the framebuffer `fb`.
-    fn rasterize(&mut self, ar: &Ar, f: &Fragment<Ar>, src: &Image<Ar::S>, x0: i64, y0: i64, fb: &mut Image<Ar::S>) -> Result<(), String>;
+    fn rasterize(
+        &mut self,
+        ar: &Ar,
+        f: &Fragment<Ar>,
+        src: &Image<Ar::S>,
+        x0: i64,
+        y0: i64,
+        fb: &mut Image<Ar::S>,
+    ) -> Result<(), String>;
     /// One glAccum operation.
     fn accum(
         &mut self,
@@ -40,10 +55,23 @@ impl<Ar: Arith> Executor<Ar> for Cpu {
     fn name(&self) -> &'static str {
         "cpu"
     }
-    fn transfer(&mut self, ar: &Ar, t: &Transfer<Ar>, img: Image<Ar::S>) -> Result<TransferResult<Ar::S>, String> {
+    fn transfer(
+        &mut self,
+        ar: &Ar,
+        t: &Transfer<Ar>,
+        img: Image<Ar::S>,
+    ) -> Result<TransferResult<Ar::S>, String> {
         Ok(cpu::run_transfer(ar, t, img))
     }
-    fn rasterize(&mut self, ar: &Ar, f: &Fragment<Ar>, src: &Image<Ar::S>, x0: i64, y0: i64, fb: &mut Image<Ar::S>) -> Result<(), String> {
+    fn rasterize(
+        &mut self,
+        ar: &Ar,
+        f: &Fragment<Ar>,
+        src: &Image<Ar::S>,
+        x0: i64,
+        y0: i64,
+        fb: &mut Image<Ar::S>,
+    ) -> Result<(), String> {
         cpu::rasterize(ar, f, src, x0, y0, fb);
         Ok(())
     }

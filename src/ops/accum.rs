@@ -17,7 +17,11 @@ pub struct AccumBuffer<A> {
 
 impl<A: Copy + Default> AccumBuffer<A> {
     pub fn new(width: u32, height: u32) -> Self {
-        AccumBuffer { width, height, data: vec![[A::default(); 4]; (width * height) as usize] }
+        AccumBuffer {
+            width,
+            height,
+            data: vec![[A::default(); 4]; (width * height) as usize],
+        }
     }
 }
 
@@ -34,12 +38,15 @@ pub fn apply<Ar: Arith>(
     match op {
         AccumOp::Load | AccumOp::Accum => {
             let load = op == AccumOp::Load;
-            acc.data.par_iter_mut().zip(fb.data.par_iter()).for_each(|(a, c)| {
-                for k in 0..4 {
-                    let x = ar.accum_scaled(c[k], v);
-                    a[k] = if load { x } else { ar.accum_add(a[k], x) };
-                }
-            });
+            acc.data
+                .par_iter_mut()
+                .zip(fb.data.par_iter())
+                .for_each(|(a, c)| {
+                    for k in 0..4 {
+                        let x = ar.accum_scaled(c[k], v);
+                        a[k] = if load { x } else { ar.accum_add(a[k], x) };
+                    }
+                });
         }
         AccumOp::Add => {
             let x = ar.accum_const(value);
@@ -54,13 +61,17 @@ pub fn apply<Ar: Arith>(
                 *k = ar.accum_mul(*k, v);
             }
         }),
-        AccumOp::Return => fb.data.par_iter_mut().zip(acc.data.par_iter()).for_each(|(c, a)| {
-            for k in 0..4 {
-                if mask[k] {
-                    c[k] = ar.accum_return(a[k], v);
+        AccumOp::Return => fb
+            .data
+            .par_iter_mut()
+            .zip(acc.data.par_iter())
+            .for_each(|(c, a)| {
+                for k in 0..4 {
+                    if mask[k] {
+                        c[k] = ar.accum_return(a[k], v);
+                    }
                 }
-            }
-        }),
+            }),
     }
     Ok(())
 }
@@ -74,7 +85,12 @@ mod tests {
     #[test]
     fn negative_accumulation_gl8() {
         let f = Fixed::new(&Profile::gl8());
-        let mut fb = Image { width: 1, height: 1, slot: Slot::Fb, data: vec![[255, 128, 0, 255]] };
+        let mut fb = Image {
+            width: 1,
+            height: 1,
+            slot: Slot::Fb,
+            data: vec![[255, 128, 0, 255]],
+        };
         let mut acc = AccumBuffer::new(1, 1);
         apply(&f, AccumOp::Load, 0.5, &mut acc, &mut fb, [true; 4]).unwrap();
         // rdiv(K·c·M_a, 2^F·M_f) with K = 2048: 0.5·32767 = 16383.5 → 16384 (ties up);
@@ -89,7 +105,15 @@ mod tests {
         apply(&f, AccumOp::Mult, -2.0, &mut acc, &mut fb, [true; 4]).unwrap();
         assert_eq!(acc.data[0], [16382, 64, -16384, 16382]);
         // RETURN clamps negatives to 0; mask keeps alpha.
-        apply(&f, AccumOp::Return, 1.0, &mut acc, &mut fb, [true, true, true, false]).unwrap();
+        apply(
+            &f,
+            AccumOp::Return,
+            1.0,
+            &mut acc,
+            &mut fb,
+            [true, true, true, false],
+        )
+        .unwrap();
         // 16382/32767·255 = 127.48 → 127; 64/32767·255 = 0.498 → 0.
         assert_eq!(fb.data[0], [127, 0, 0, 255]);
     }
@@ -97,7 +121,12 @@ mod tests {
     #[test]
     fn ideal_accum_clamps_to_unit_interval() {
         let i: Float<f64> = Float::new(&Profile::ideal());
-        let mut fb = Image { width: 1, height: 1, slot: Slot::Fb, data: vec![[1.0, 0.5, 0.0, 1.0]] };
+        let mut fb = Image {
+            width: 1,
+            height: 1,
+            slot: Slot::Fb,
+            data: vec![[1.0, 0.5, 0.0, 1.0]],
+        };
         let mut acc = AccumBuffer::new(1, 1);
         apply(&i, AccumOp::Load, 1.0, &mut acc, &mut fb, [true; 4]).unwrap();
         apply(&i, AccumOp::Accum, 1.0, &mut acc, &mut fb, [true; 4]).unwrap();

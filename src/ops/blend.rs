@@ -16,7 +16,12 @@ pub struct BlendState {
 
 impl Default for BlendState {
     fn default() -> Self {
-        BlendState { src: BlendFactor::One, dst: BlendFactor::Zero, equation: BlendEq::Add, color: [0.0; 4] }
+        BlendState {
+            src: BlendFactor::One,
+            dst: BlendFactor::Zero,
+            equation: BlendEq::Add,
+            color: [0.0; 4],
+        }
     }
 }
 
@@ -29,7 +34,10 @@ pub struct Blend<Ar: Arith> {
 
 impl<Ar: Arith> Blend<Ar> {
     pub fn prepare(ar: &Ar, state: &BlendState) -> Self {
-        Blend { state: *state, constant: state.color.map(|v| ar.store(v, Slot::Fb)) }
+        Blend {
+            state: *state,
+            constant: state.color.map(|v| ar.store(v, Slot::Fb)),
+        }
     }
 
     #[inline]
@@ -101,7 +109,12 @@ mod tests {
     use crate::precision::Profile;
 
     fn st(src: BlendFactor, dst: BlendFactor, equation: BlendEq) -> BlendState {
-        BlendState { src, dst, equation, color: [0.2, 0.4, 0.6, 0.8] }
+        BlendState {
+            src,
+            dst,
+            equation,
+            color: [0.2, 0.4, 0.6, 0.8],
+        }
     }
 
     #[test]
@@ -133,7 +146,10 @@ mod tests {
             let b = Blend::prepare(&i, &st(f, Zero, BlendEq::Add));
             let out = b.apply(&i, &s, &d);
             for c in 0..4 {
-                assert!((out[c] - s[c] * fac[c]).abs() < 1e-12, "{f:?} c{c}: {out:?}");
+                assert!(
+                    (out[c] - s[c] * fac[c]).abs() < 1e-12,
+                    "{f:?} c{c}: {out:?}"
+                );
             }
         }
     }

@@ -4,8 +4,12 @@
 
 use crate::arith::{Arith, CoefKind};
 
-pub const IDENTITY: [[f64; 4]; 4] =
-    [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+pub const IDENTITY: [[f64; 4]; 4] = [
+    [1.0, 0.0, 0.0, 0.0],
+    [0.0, 1.0, 0.0, 0.0],
+    [0.0, 0.0, 1.0, 0.0],
+    [0.0, 0.0, 0.0, 1.0],
+];
 
 #[derive(Clone, Debug)]
 pub struct ColorMatrix<Ar: Arith> {
@@ -47,7 +51,12 @@ mod tests {
     #[test]
     fn dot_product_row_gl8_and_ideal() {
         // Row 0 = (0.5, 0.25, 0.25, 0): a weighted sum; row 1 = R − G (clamps in gl8).
-        let m = [[0.5, 0.25, 0.25, 0.0], [1.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+        let m = [
+            [0.5, 0.25, 0.25, 0.0],
+            [1.0, -1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
         let f = Fixed::new(&Profile::gl8());
         let cm = ColorMatrix::prepare(&f, &m).unwrap();
         let mut px = [100, 200, 51, 255];
@@ -59,6 +68,10 @@ mod tests {
         let mut px = [0.4, 0.8, 0.2, 1.0];
         cm.apply(&i, &mut px);
         assert!((px[0] - 0.45).abs() < 1e-15);
-        assert!((px[1] + 0.4).abs() < 1e-15, "ideal keeps the negative: {}", px[1]);
+        assert!(
+            (px[1] + 0.4).abs() < 1e-15,
+            "ideal keeps the negative: {}",
+            px[1]
+        );
     }
 }

@@ -37,7 +37,11 @@ impl<Ar: Arith> ColorTable<Ar> {
         let mut stored = Vec::with_capacity(entries.len());
         for (k, e) in entries.iter().enumerate() {
             if e.len() != n {
-                return Err(format!("entry {k} has {} components; a {} table needs {n}", e.len(), format.name()));
+                return Err(format!(
+                    "entry {k} has {} components; a {} table needs {n}",
+                    e.len(),
+                    format.name()
+                ));
             }
             let vals: Vec<Ar::S> = e
                 .iter()
@@ -49,8 +53,17 @@ impl<Ar: Arith> ColorTable<Ar> {
                 .collect();
             stored.push(expand(format, &vals, Ar::S::default()));
         }
-        let lookup = stored.iter().map(|e| e.map(|s| ar.convert(s, Slot::Table, Slot::Transfer))).collect();
-        Ok(ColorTable { format, width: entries.len(), stored, lookup, replaced: touched(format) })
+        let lookup = stored
+            .iter()
+            .map(|e| e.map(|s| ar.convert(s, Slot::Table, Slot::Transfer)))
+            .collect();
+        Ok(ColorTable {
+            format,
+            width: entries.len(),
+            stored,
+            lookup,
+            replaced: touched(format),
+        })
     }
 
     #[inline]
@@ -70,7 +83,15 @@ mod tests {
     use crate::precision::Profile;
 
     fn ramp(w: usize) -> Vec<Vec<f64>> {
-        (0..w).map(|k| vec![if w == 1 { 0.0 } else { k as f64 / (w - 1) as f64 }]).collect()
+        (0..w)
+            .map(|k| {
+                vec![if w == 1 {
+                    0.0
+                } else {
+                    k as f64 / (w - 1) as f64
+                }]
+            })
+            .collect()
     }
 
     #[test]
@@ -78,13 +99,22 @@ mod tests {
         let f = Fixed::new(&Profile::gl8());
         // A table that returns its own index scaled: entry k = k/(W−1).
         for w in [1usize, 2, 16, 256] {
-            let t = ColorTable::define(&f, BaseFormat::Luminance, &ramp(w), [1.0; 4], [0.0; 4]).unwrap();
+            let t = ColorTable::define(&f, BaseFormat::Luminance, &ramp(w), [1.0; 4], [0.0; 4])
+                .unwrap();
             for q in 0..=255i32 {
                 let mut px = [q, q, q, 7];
                 t.apply(&f, &mut px);
                 // Hand rule: i = round(q/255·(W−1)); value i/(W−1) stored at 8 bits.
-                let i = if w == 1 { 0.0 } else { (q as f64 / 255.0 * (w - 1) as f64 + 0.5).floor() };
-                let expect = if w == 1 { 0 } else { (i / (w - 1) as f64 * 255.0 + 0.5).floor() as i32 };
+                let i = if w == 1 {
+                    0.0
+                } else {
+                    (q as f64 / 255.0 * (w - 1) as f64 + 0.5).floor()
+                };
+                let expect = if w == 1 {
+                    0
+                } else {
+                    (i / (w - 1) as f64 * 255.0 + 0.5).floor() as i32
+                };
                 assert_eq!(px, [expect, expect, expect, 7], "w={w} q={q}");
             }
         }
@@ -93,7 +123,14 @@ mod tests {
     #[test]
     fn width_2_threshold_in_ideal() {
         let i: Float<f64> = Float::new(&Profile::ideal());
-        let t = ColorTable::define(&i, BaseFormat::Intensity, &[vec![0.2], vec![0.9]], [1.0; 4], [0.0; 4]).unwrap();
+        let t = ColorTable::define(
+            &i,
+            BaseFormat::Intensity,
+            &[vec![0.2], vec![0.9]],
+            [1.0; 4],
+            [0.0; 4],
+        )
+        .unwrap();
         let mut below = [0.4999, 0.0, 1.0, 0.5];
         t.apply(&i, &mut below);
         assert_eq!(below, [0.2, 0.2, 0.9, 0.9]); // 0.5 rounds up to index 1
@@ -108,11 +145,23 @@ mod tests {
         let i: Float<f64> = Float::new(&Profile::ideal());
         let px0 = [0.0, 0.0, 0.0, 0.0];
         let cases: [(BaseFormat, Vec<Vec<f64>>, [f64; 4]); 6] = [
-            (BaseFormat::Rgba, vec![vec![0.1, 0.2, 0.3, 0.4]], [0.1, 0.2, 0.3, 0.4]),
-            (BaseFormat::Rgb, vec![vec![0.1, 0.2, 0.3]], [0.1, 0.2, 0.3, 0.0]),
+            (
+                BaseFormat::Rgba,
+                vec![vec![0.1, 0.2, 0.3, 0.4]],
+                [0.1, 0.2, 0.3, 0.4],
+            ),
+            (
+                BaseFormat::Rgb,
+                vec![vec![0.1, 0.2, 0.3]],
+                [0.1, 0.2, 0.3, 0.0],
+            ),
             (BaseFormat::Alpha, vec![vec![0.4]], [0.0, 0.0, 0.0, 0.4]),
             (BaseFormat::Luminance, vec![vec![0.5]], [0.5, 0.5, 0.5, 0.0]),
-            (BaseFormat::LuminanceAlpha, vec![vec![0.5, 0.6]], [0.5, 0.5, 0.5, 0.6]),
+            (
+                BaseFormat::LuminanceAlpha,
+                vec![vec![0.5, 0.6]],
+                [0.5, 0.5, 0.5, 0.6],
+            ),
             (BaseFormat::Intensity, vec![vec![0.7]], [0.7; 4]),
         ];
         for (fmt, e, want) in cases {
@@ -126,10 +175,18 @@ mod tests {
     #[test]
     fn table_scale_bias_then_clamp_at_definition() {
         let i: Float<f64> = Float::new(&Profile::ideal());
-        let t = ColorTable::define(&i, BaseFormat::LuminanceAlpha, &[vec![0.5, 0.5]], [4.0, 1.0, 1.0, 0.5], [0.0, 0.0, 0.0, 0.1])
-            .unwrap();
+        let t = ColorTable::define(
+            &i,
+            BaseFormat::LuminanceAlpha,
+            &[vec![0.5, 0.5]],
+            [4.0, 1.0, 1.0, 0.5],
+            [0.0, 0.0, 0.0, 0.1],
+        )
+        .unwrap();
         assert_eq!(t.stored[0], [1.0, 1.0, 1.0, 0.35]); // L = clamp(2.0) via R's scale; A = 0.25 + 0.1
         assert!(ColorTable::define(&i, BaseFormat::Rgb, &[vec![0.5]], [1.0; 4], [0.0; 4]).is_err());
-        assert!(ColorTable::<Float<f64>>::define(&i, BaseFormat::Rgb, &[], [1.0; 4], [0.0; 4]).is_err());
+        assert!(
+            ColorTable::<Float<f64>>::define(&i, BaseFormat::Rgb, &[], [1.0; 4], [0.0; 4]).is_err()
+        );
     }
 }

@@ -21,7 +21,10 @@ use rayon::prelude::*;
 pub enum Taps<K> {
     /// Row-major: taps[m·W + n] is F[n, m].
     Full(Vec<[K; 4]>),
-    Separable { row: Vec<[K; 4]>, column: Vec<[K; 4]> },
+    Separable {
+        row: Vec<[K; 4]>,
+        column: Vec<[K; 4]>,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -47,12 +50,19 @@ fn coefficients<Ar: Arith>(
         .enumerate()
         .map(|(t, e)| {
             if e.len() != n {
-                return Err(format!("tap {t} has {} components; a {} filter needs {n}", e.len(), format.name()));
+                return Err(format!(
+                    "tap {t} has {} components; a {} filter needs {n}",
+                    e.len(),
+                    format.name()
+                ));
             }
             let mut k = Vec::with_capacity(n);
             for (i, &v) in e.iter().enumerate() {
                 let c = source_component(format, i);
-                k.push(ar.coef(v * scale[c] + bias[c], CoefKind::Kernel).map_err(|m| format!("tap {t}: {m}"))?);
+                k.push(
+                    ar.coef(v * scale[c] + bias[c], CoefKind::Kernel)
+                        .map_err(|m| format!("tap {t}: {m}"))?,
+                );
             }
             Ok(expand(format, &k, zero))
         })
@@ -70,9 +80,18 @@ impl<Ar: Arith> Filter<Ar> {
         bias: [f64; 4],
     ) -> Result<Self, String> {
         if width == 0 || height == 0 || entries.len() != (width * height) as usize {
-            return Err(format!("a {width}×{height} filter needs {} taps, got {}", width * height, entries.len()));
+            return Err(format!(
+                "a {width}×{height} filter needs {} taps, got {}",
+                width * height,
+                entries.len()
+            ));
         }
-        Ok(Filter { format, width, height, taps: Taps::Full(coefficients(ar, format, entries, scale, bias)?) })
+        Ok(Filter {
+            format,
+            width,
+            height,
+            taps: Taps::Full(coefficients(ar, format, entries, scale, bias)?),
+        })
     }
 
     pub fn separable(
@@ -100,83 +119,113 @@ impl<Ar: Arith> Filter<Ar> {
     /// Output size for a source of `w`×`h` (REDUCE shrinks; may be empty).
     pub fn output_size(&self, w: u32, h: u32, mode: BorderMode) -> (u32, u32) {
         match mode {
-            BorderMode::Reduce => ((w + 1).saturating_sub(self.width), (h + 1).saturating_sub(self.height)),
+            BorderMode::Reduce => (
+                (w + 1).saturating_sub(self.width),
+                (h + 1).saturating_sub(self.height),
+            ),
             _ => (w, h),
         }
     }
 
-    pub fn apply(&self, ar: &Ar, src: &Image<Ar::S>, mode: BorderMode, border: [Ar::S; 4]) -> Image<Ar::S> {
+    pub fn apply(
+        &self,
+        ar: &Ar,
+        src: &Image<Ar::S>,
+        mode: BorderMode,
+        border: [Ar::S; 4],
+    ) -> Image<Ar::S> {
         let (ow, oh) = self.output_size(src.width, src.height, mode);
-        let mut out = Image { width: ow, height: oh, slot: src.slot, data: vec![[Ar::S::default(); 4]; (ow * oh) as usize] };
+        let mut out = Image {
+            width: ow,
+            height: oh,
+            slot: src.slot,
+            data: vec![[Ar::S::default(); 4]; (ow * oh) as usize],
+        };
         if ow == 0 || oh == 0 {
             return out;
         }
         let (cx, cy) = ((self.width / 2) as i64, (self.height / 2) as i64);
         // Source coordinate of tap (0,0) for output (0,0).
-        let (ox, oy) = if mode == BorderMode::Reduce { (0, 0) } else { (-cx, -cy) };
+        let (ox, oy) = if mode == BorderMode::Reduce {
+            (0, 0)
+        } else {
+            (-cx, -cy)
+        };
         let sampler = Sampler { src, mode, border };
         let conv = touched(self.format);
         match &self.taps {
             Taps::Full(taps) => {
                 let fw = self.width as i64;
-                out.data.par_chunks_mut(ow as usize).enumerate().for_each(|(j, row)| {
-                    let j = j as i64;
-                    for (i, o) in row.iter_mut().enumerate() {
-                        let i = i as i64;
-                        let centre = sampler.at(i + ox + cx, j + oy + cy);
-                        let mut acc = [ar.wide_zero(); 4];
-                        for m in 0..self.height as i64 {
-                            for n in 0..fw {
-                                let s = sampler.at(i + ox + n, j + oy + m);
-                                let k = &taps[(m * fw + n) as usize];
-                                for c in 0..4 {
-                                    acc[c] = ar.mac(acc[c], s[c], k[c]);
+                out.data
+                    .par_chunks_mut(ow as usize)
+                    .enumerate()
+                    .for_each(|(j, row)| {
+                        let j = j as i64;
+                        for (i, o) in row.iter_mut().enumerate() {
+                            let i = i as i64;
+                            let centre = sampler.at(i + ox + cx, j + oy + cy);
+                            let mut acc = [ar.wide_zero(); 4];
+                            for m in 0..self.height as i64 {
+                                for n in 0..fw {
+                                    let s = sampler.at(i + ox + n, j + oy + m);
+                                    let k = &taps[(m * fw + n) as usize];
+                                    for c in 0..4 {
+                                        acc[c] = ar.mac(acc[c], s[c], k[c]);
+                                    }
                                 }
                             }
+                            for c in 0..4 {
+                                o[c] = if conv[c] {
+                                    ar.finish(acc[c], CoefKind::Kernel)
+                                } else {
+                                    centre[c]
+                                };
+                            }
                         }
-                        for c in 0..4 {
-                            o[c] = if conv[c] { ar.finish(acc[c], CoefKind::Kernel) } else { centre[c] };
-                        }
-                    }
-                });
+                    });
             }
             Taps::Separable { row, column } => {
                 // Pass 1: unrounded row sums for every source row the column filter will read.
                 let rows_needed = (oh + self.height - 1) as usize;
                 let mut sums = vec![[ar.wide_zero(); 4]; rows_needed * ow as usize];
-                sums.par_chunks_mut(ow as usize).enumerate().for_each(|(r, line)| {
-                    let y = r as i64 + oy;
-                    for (i, o) in line.iter_mut().enumerate() {
-                        let mut acc = [ar.wide_zero(); 4];
-                        for (n, k) in row.iter().enumerate() {
-                            let s = sampler.at(i as i64 + ox + n as i64, y);
-                            for c in 0..4 {
-                                acc[c] = ar.mac(acc[c], s[c], k[c]);
+                sums.par_chunks_mut(ow as usize)
+                    .enumerate()
+                    .for_each(|(r, line)| {
+                        let y = r as i64 + oy;
+                        for (i, o) in line.iter_mut().enumerate() {
+                            let mut acc = [ar.wide_zero(); 4];
+                            for (n, k) in row.iter().enumerate() {
+                                let s = sampler.at(i as i64 + ox + n as i64, y);
+                                for c in 0..4 {
+                                    acc[c] = ar.mac(acc[c], s[c], k[c]);
+                                }
                             }
+                            *o = acc;
                         }
-                        *o = acc;
-                    }
-                });
+                    });
                 // Pass 2: column sums over the row sums, rounded once.
                 let fh = self.height as usize;
-                out.data.par_chunks_mut(ow as usize).enumerate().for_each(|(j, line)| {
-                    let mut col_w = vec![ar.wide_zero(); fh];
-                    let mut col_k = vec![column[0][0]; fh];
-                    for (i, o) in line.iter_mut().enumerate() {
-                        let centre = sampler.at(i as i64 + ox + cx, j as i64 + oy + cy);
-                        for c in 0..4 {
-                            if !conv[c] {
-                                o[c] = centre[c];
-                                continue;
+                out.data
+                    .par_chunks_mut(ow as usize)
+                    .enumerate()
+                    .for_each(|(j, line)| {
+                        let mut col_w = vec![ar.wide_zero(); fh];
+                        let mut col_k = vec![column[0][0]; fh];
+                        for (i, o) in line.iter_mut().enumerate() {
+                            let centre = sampler.at(i as i64 + ox + cx, j as i64 + oy + cy);
+                            for c in 0..4 {
+                                if !conv[c] {
+                                    o[c] = centre[c];
+                                    continue;
+                                }
+                                for m in 0..fh {
+                                    col_w[m] = sums[(j + m) * ow as usize + i][c];
+                                    col_k[m] = column[m][c];
+                                }
+                                o[c] = ar.finish_separable(&col_w, &col_k);
                             }
-                            for m in 0..fh {
-                                col_w[m] = sums[(j + m) * ow as usize + i][c];
-                                col_k[m] = column[m][c];
-                            }
-                            o[c] = ar.finish_separable(&col_w, &col_k);
                         }
-                    }
-                });
+                    });
             }
         }
         out
@@ -199,7 +248,9 @@ impl<S: Copy + Default> Sampler<'_, S> {
         }
         match self.mode {
             BorderMode::Constant => self.border,
-            BorderMode::Replicate | BorderMode::Reduce => self.src.at(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32),
+            BorderMode::Replicate | BorderMode::Reduce => self
+                .src
+                .at(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32),
         }
     }
 }
@@ -218,7 +269,12 @@ mod tests {
                 data.push([v, v, v, ar.store(1.0, Slot::Transfer)]);
             }
         }
-        Image { width: w, height: h, slot: Slot::Transfer, data }
+        Image {
+            width: w,
+            height: h,
+            slot: Slot::Transfer,
+            data,
+        }
     }
 
     #[test]
@@ -226,11 +282,29 @@ mod tests {
         let ar: Float<f64> = Float::new(&Profile::ideal());
         // Row 0.1 0.2 0.3 0.4; filter [1, 2, 3] (correlation: out[i] = 1·C[i−1] + 2·C[i] + 3·C[i+1]).
         let src = img(&ar, 4, 1, |x, _| 0.1 * (x + 1) as f64);
-        let f = Filter::full(&ar, BaseFormat::Luminance, 3, 1, &[vec![1.0], vec![2.0], vec![3.0]], [1.0; 4], [0.0; 4]).unwrap();
-        let r = |img: &Image<f64>| img.data.iter().map(|p| (p[0] * 1e9).round() / 1e9).collect::<Vec<_>>();
+        let f = Filter::full(
+            &ar,
+            BaseFormat::Luminance,
+            3,
+            1,
+            &[vec![1.0], vec![2.0], vec![3.0]],
+            [1.0; 4],
+            [0.0; 4],
+        )
+        .unwrap();
+        let r = |img: &Image<f64>| {
+            img.data
+                .iter()
+                .map(|p| (p[0] * 1e9).round() / 1e9)
+                .collect::<Vec<_>>()
+        };
         let red = f.apply(&ar, &src, BorderMode::Reduce, [0.0; 4]);
         assert_eq!((red.width, red.height), (2, 1));
-        let q = |v: Vec<f64>| v.into_iter().map(|x| (x * 1e9).round() / 1e9).collect::<Vec<_>>();
+        let q = |v: Vec<f64>| {
+            v.into_iter()
+                .map(|x| (x * 1e9).round() / 1e9)
+                .collect::<Vec<_>>()
+        };
         assert_eq!(r(&red), q(vec![1.4, 2.0])); // 0.1+0.4+0.9, 0.2+0.6+1.2
         let con = f.apply(&ar, &src, BorderMode::Constant, [0.5; 4]);
         assert_eq!(r(&con), q(vec![0.5 + 0.2 + 0.6, 1.4, 2.0, 0.3 + 0.8 + 1.5]));
@@ -244,10 +318,28 @@ mod tests {
     fn reduce_output_size() {
         let ar = Fixed::new(&Profile::gl8());
         let src = img(&ar, 7, 5, |_, _| 0.5);
-        let f = Filter::full(&ar, BaseFormat::Rgba, 3, 5, &vec![vec![0.0; 4]; 15], [1.0; 4], [0.0; 4]).unwrap();
+        let f = Filter::full(
+            &ar,
+            BaseFormat::Rgba,
+            3,
+            5,
+            &vec![vec![0.0; 4]; 15],
+            [1.0; 4],
+            [0.0; 4],
+        )
+        .unwrap();
         let out = f.apply(&ar, &src, BorderMode::Reduce, [0; 4]);
         assert_eq!((out.width, out.height), (5, 1));
-        let g = Filter::full(&ar, BaseFormat::Rgba, 9, 1, &vec![vec![0.0; 4]; 9], [1.0; 4], [0.0; 4]).unwrap();
+        let g = Filter::full(
+            &ar,
+            BaseFormat::Rgba,
+            9,
+            1,
+            &vec![vec![0.0; 4]; 9],
+            [1.0; 4],
+            [0.0; 4],
+        )
+        .unwrap();
         assert_eq!(g.apply(&ar, &src, BorderMode::Reduce, [0; 4]).width, 0);
     }
 
@@ -259,7 +351,10 @@ mod tests {
         let src = img(&f8, 5, 1, |x, _| 1.0 - 0.2 * x as f64);
         let f = Filter::full(&f8, BaseFormat::Luminance, 3, 1, &taps, [1.0; 4], [0.0; 4]).unwrap();
         let out = f.apply(&f8, &src, BorderMode::Replicate, [0; 4]);
-        assert!(out.data.iter().all(|p| p[0] == 0), "gl8 loses the negative slope");
+        assert!(
+            out.data.iter().all(|p| p[0] == 0),
+            "gl8 loses the negative slope"
+        );
         let id: Float<f64> = Float::new(&Profile::ideal());
         let src = img(&id, 5, 1, |x, _| 1.0 - 0.2 * x as f64);
         let f = Filter::full(&id, BaseFormat::Luminance, 3, 1, &taps, [1.0; 4], [0.0; 4]).unwrap();
@@ -272,8 +367,22 @@ mod tests {
         let ar = Fixed::new(&Profile::gl8());
         // Three taps of 1/3 on q = 1,1,2 → 4/3 = 1.33 → 1. Rounding each product first would give 0+0+1.
         let t = 1.0 / 3.0;
-        let f = Filter::full(&ar, BaseFormat::Luminance, 3, 1, &[vec![t], vec![t], vec![t]], [1.0; 4], [0.0; 4]).unwrap();
-        let src = Image { width: 3, height: 1, slot: Slot::Transfer, data: vec![[1, 0, 0, 0], [1, 0, 0, 0], [2, 0, 0, 0]] };
+        let f = Filter::full(
+            &ar,
+            BaseFormat::Luminance,
+            3,
+            1,
+            &[vec![t], vec![t], vec![t]],
+            [1.0; 4],
+            [0.0; 4],
+        )
+        .unwrap();
+        let src = Image {
+            width: 3,
+            height: 1,
+            slot: Slot::Transfer,
+            data: vec![[1, 0, 0, 0], [1, 0, 0, 0], [2, 0, 0, 0]],
+        };
         let out = f.apply(&ar, &src, BorderMode::Reduce, [0; 4]);
         // K = round(4096/3) = 1365; Σ = 4·1365 = 5460; (5460 + 2048) >> 12 = 1.
         assert_eq!(out.data[0][0], 1);

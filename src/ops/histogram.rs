@@ -16,7 +16,10 @@ pub struct Histogram {
 
 impl Histogram {
     pub fn new(width: usize) -> Self {
-        Histogram { width, counts: vec![[0; 4]; width] }
+        Histogram {
+            width,
+            counts: vec![[0; 4]; width],
+        }
     }
     #[inline]
     pub fn add<Ar: Arith>(&mut self, ar: &Ar, px: &[Ar::S; 4]) {
@@ -44,7 +47,11 @@ pub struct Minmax {
 
 impl Default for Minmax {
     fn default() -> Self {
-        Minmax { min: [f64::INFINITY; 4], max: [f64::NEG_INFINITY; 4], count: 0 }
+        Minmax {
+            min: [f64::INFINITY; 4],
+            max: [f64::NEG_INFINITY; 4],
+            count: 0,
+        }
     }
 }
 
@@ -82,7 +89,10 @@ mod tests {
         for q in [0, 42, 43, 255] {
             h.add(&f, &[q, 0, 0, 255]);
         }
-        assert_eq!(h.counts.iter().map(|c| c[0]).collect::<Vec<_>>(), vec![2, 1, 0, 1]);
+        assert_eq!(
+            h.counts.iter().map(|c| c[0]).collect::<Vec<_>>(),
+            vec![2, 1, 0, 1]
+        );
         assert_eq!(h.counts[0][1], 4);
         assert_eq!(h.counts[3][3], 4);
         let mut m = Minmax::default();

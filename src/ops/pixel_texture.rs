@@ -19,21 +19,42 @@ pub struct Texture<Ar: Arith> {
 
 impl<Ar: Arith> Texture<Ar> {
     /// Texels from host values (each with `format.components()` values), clamped to [0,1].
-    pub fn define(ar: &Ar, dims: u8, size: [u32; 3], format: BaseFormat, entries: &[Vec<f64>]) -> Result<Self, String> {
+    pub fn define(
+        ar: &Ar,
+        dims: u8,
+        size: [u32; 3],
+        format: BaseFormat,
+        entries: &[Vec<f64>],
+    ) -> Result<Self, String> {
         let n = (size[0] * size[1] * size[2]) as usize;
         if entries.len() != n {
-            return Err(format!("a {}×{}×{} texture needs {n} texels, got {}", size[0], size[1], size[2], entries.len()));
+            return Err(format!(
+                "a {}×{}×{} texture needs {n} texels, got {}",
+                size[0],
+                size[1],
+                size[2],
+                entries.len()
+            ));
         }
         let k = format.components();
         let mut texels = Vec::with_capacity(n);
         for (t, e) in entries.iter().enumerate() {
             if e.len() != k {
-                return Err(format!("texel {t} has {} components; a {} texture needs {k}", e.len(), format.name()));
+                return Err(format!(
+                    "texel {t} has {} components; a {} texture needs {k}",
+                    e.len(),
+                    format.name()
+                ));
             }
             let v: Vec<Ar::S> = e.iter().map(|&x| ar.store(x, Slot::Texel)).collect();
             texels.push(expand(format, &v, ar.one(Slot::Texel)));
         }
-        Ok(Texture { dims, size, format, texels })
+        Ok(Texture {
+            dims,
+            size,
+            format,
+            texels,
+        })
     }
 
     /// The filtered texel for a fragment colour, in the transfer slot.
@@ -53,7 +74,11 @@ impl<Ar: Arith> Texture<Ar> {
         }
         let idx = |k: usize| -> usize {
             let c = |a: usize| if k >> a & 1 == 1 { hi[a] } else { lo[a] } as usize;
-            let (x, y, z) = (c(0), if d > 1 { c(1) } else { 0 }, if d > 2 { c(2) } else { 0 });
+            let (x, y, z) = (
+                c(0),
+                if d > 1 { c(1) } else { 0 },
+                if d > 2 { c(2) } else { 0 },
+            );
             (z * self.size[1] as usize + y) * self.size[0] as usize + x
         };
         let mut out = [Ar::S::default(); 4];
@@ -87,7 +112,13 @@ fn provides(f: BaseFormat) -> (bool, bool) {
 
 /// The texture environment (all in the transfer slot).
 #[inline]
-pub fn combine<Ar: Arith>(ar: &Ar, env: TexEnv, format: BaseFormat, frag: [Ar::S; 4], tex: [Ar::S; 4]) -> [Ar::S; 4] {
+pub fn combine<Ar: Arith>(
+    ar: &Ar,
+    env: TexEnv,
+    format: BaseFormat,
+    frag: [Ar::S; 4],
+    tex: [Ar::S; 4],
+) -> [Ar::S; 4] {
     let (color, alpha) = provides(format);
     let mut out = frag;
     for c in 0..4 {
@@ -121,10 +152,17 @@ mod tests {
     fn nearest_2d_lookup_gl8() {
         let f = Fixed::new(&Profile::gl8());
         // 2×2 texture, texel (x,y) has R = (x + 2y)/3.
-        let e: Vec<Vec<f64>> = (0..4).map(|k| vec![k as f64 / 3.0, 0.0, 0.0, 1.0]).collect();
+        let e: Vec<Vec<f64>> = (0..4)
+            .map(|k| vec![k as f64 / 3.0, 0.0, 0.0, 1.0])
+            .collect();
         let t = Texture::define(&f, 2, [2, 2, 1], BaseFormat::Rgba, &e).unwrap();
         // s = 0.75 (q=191), t = 0.75: texel (1,1) → R = 1.
-        let out = t.sample(&f, &[191, 191, 0, 255], TexFilter::Nearest, Wrap::ClampToEdge);
+        let out = t.sample(
+            &f,
+            &[191, 191, 0, 255],
+            TexFilter::Nearest,
+            Wrap::ClampToEdge,
+        );
         assert_eq!(out, [255, 0, 0, 255]);
         let out = t.sample(&f, &[191, 0, 0, 255], TexFilter::Nearest, Wrap::ClampToEdge);
         assert_eq!(out[0], 85); // texel (1,0): 1/3 → 85
@@ -133,12 +171,29 @@ mod tests {
     #[test]
     fn linear_1d_interpolates_ideal() {
         let i: Float<f64> = Float::new(&Profile::ideal());
-        let t = Texture::define(&i, 1, [2, 1, 1], BaseFormat::Luminance, &[vec![0.0], vec![1.0]]).unwrap();
+        let t = Texture::define(
+            &i,
+            1,
+            [2, 1, 1],
+            BaseFormat::Luminance,
+            &[vec![0.0], vec![1.0]],
+        )
+        .unwrap();
         // s = 0.5 is half way between the texel centres 0.25 and 0.75.
-        let out = t.sample(&i, &[0.5, 0.0, 0.0, 0.3], TexFilter::Linear, Wrap::ClampToEdge);
+        let out = t.sample(
+            &i,
+            &[0.5, 0.0, 0.0, 0.3],
+            TexFilter::Linear,
+            Wrap::ClampToEdge,
+        );
         assert!((out[0] - 0.5).abs() < 1e-12 && out[3] == 1.0);
         // Clamp to edge below the first centre; REPEAT wraps to the last texel.
-        let c = t.sample(&i, &[0.1, 0.0, 0.0, 0.0], TexFilter::Linear, Wrap::ClampToEdge);
+        let c = t.sample(
+            &i,
+            &[0.1, 0.0, 0.0, 0.0],
+            TexFilter::Linear,
+            Wrap::ClampToEdge,
+        );
         assert_eq!(c[0], 0.0);
         let r = t.sample(&i, &[0.0, 0.0, 0.0, 0.0], TexFilter::Linear, Wrap::Repeat);
         assert!((r[0] - 0.5).abs() < 1e-12);
@@ -149,10 +204,25 @@ mod tests {
         let i: Float<f64> = Float::new(&Profile::ideal());
         let frag = [0.5, 0.5, 0.5, 0.5];
         let tex = [0.4, 0.6, 0.8, 0.2];
-        assert_eq!(combine(&i, TexEnv::Replace, BaseFormat::Rgb, frag, tex), [0.4, 0.6, 0.8, 0.5]);
-        assert_eq!(combine(&i, TexEnv::Modulate, BaseFormat::Rgba, frag, tex), [0.2, 0.3, 0.4, 0.1]);
-        assert_eq!(combine(&i, TexEnv::Add, BaseFormat::Rgba, frag, tex), [0.9, 1.0, 1.0, 0.1]);
-        assert_eq!(combine(&i, TexEnv::Add, BaseFormat::Intensity, frag, [0.2; 4]), [0.7; 4]);
-        assert_eq!(combine(&i, TexEnv::Replace, BaseFormat::Alpha, frag, tex), [0.5, 0.5, 0.5, 0.2]);
+        assert_eq!(
+            combine(&i, TexEnv::Replace, BaseFormat::Rgb, frag, tex),
+            [0.4, 0.6, 0.8, 0.5]
+        );
+        assert_eq!(
+            combine(&i, TexEnv::Modulate, BaseFormat::Rgba, frag, tex),
+            [0.2, 0.3, 0.4, 0.1]
+        );
+        assert_eq!(
+            combine(&i, TexEnv::Add, BaseFormat::Rgba, frag, tex),
+            [0.9, 1.0, 1.0, 0.1]
+        );
+        assert_eq!(
+            combine(&i, TexEnv::Add, BaseFormat::Intensity, frag, [0.2; 4]),
+            [0.7; 4]
+        );
+        assert_eq!(
+            combine(&i, TexEnv::Replace, BaseFormat::Alpha, frag, tex),
+            [0.5, 0.5, 0.5, 0.2]
+        );
     }
 }

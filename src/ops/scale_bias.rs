@@ -15,7 +15,10 @@ pub struct ScaleBiasState {
 
 impl Default for ScaleBiasState {
     fn default() -> Self {
-        ScaleBiasState { scale: [1.0; 4], bias: [0.0; 4] }
+        ScaleBiasState {
+            scale: [1.0; 4],
+            bias: [0.0; 4],
+        }
     }
 }
 
@@ -62,7 +65,10 @@ mod tests {
 
     #[test]
     fn gl8_and_ideal_by_hand() {
-        let st = ScaleBiasState { scale: [0.5, 2.0, -1.0, 1.0], bias: [0.25, 0.0, 1.0, 0.0] };
+        let st = ScaleBiasState {
+            scale: [0.5, 2.0, -1.0, 1.0],
+            bias: [0.25, 0.0, 1.0, 0.0],
+        };
         let f = Fixed::new(&Profile::gl8());
         let sb = ScaleBias::prepare(&f, &st).unwrap();
         let mut px = [100, 200, 30, 77];

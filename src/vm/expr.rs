@@ -141,7 +141,10 @@ pub enum Query {
     MinmaxMin(usize),
     MinmaxMax(usize),
     /// Count in histogram bin `bin` of component `c`.
-    Histogram { component: usize, bin: Box<Expr> },
+    Histogram {
+        component: usize,
+        bin: Box<Expr>,
+    },
     /// A run-time register set by `Instr::Let`.
     Register(String),
     /// Width / height of a named image.
@@ -149,7 +152,12 @@ pub enum Query {
     ImageHeight(String),
     /// The value, in [0,1] (float profiles: as stored), of pixel (x, y) component c of an image —
     /// the host's glReadPixels of one pixel.
-    Pixel { image: String, x: Box<Expr>, y: Box<Expr>, component: usize },
+    Pixel {
+        image: String,
+        x: Box<Expr>,
+        y: Box<Expr>,
+        component: usize,
+    },
 }
 
 /// Run-time values an expression can see.
@@ -236,9 +244,9 @@ impl Expr {
     fn eval_raw(&self, env: &dyn Env) -> Result<f64, String> {
         Ok(match self {
             Expr::Lit(v) => *v,
-            Expr::Var(c) => env
-                .coord(*c)
-                .ok_or_else(|| format!("`{c}` is only defined inside a table, kernel or texture body"))?,
+            Expr::Var(c) => env.coord(*c).ok_or_else(|| {
+                format!("`{c}` is only defined inside a table, kernel or texture body")
+            })?,
             Expr::Query(q) => env.query(q, &|e: &Expr| e.eval(env))?,
             Expr::Neg(a) => -a.eval_raw(env)?,
             Expr::Bin(op, a, b) => {
@@ -263,7 +271,12 @@ impl Expr {
             }
             Expr::Call(f, args) => {
                 if args.len() != f.arity() {
-                    return Err(format!("{} takes {} argument(s), got {}", f.name(), f.arity(), args.len()));
+                    return Err(format!(
+                        "{} takes {} argument(s), got {}",
+                        f.name(),
+                        f.arity(),
+                        args.len()
+                    ));
                 }
                 let a = args[0].eval_raw(env)?;
                 match f {
@@ -330,11 +343,18 @@ impl fmt::Display for Query {
         match self {
             Query::MinmaxMin(c) => write!(f, "minmax_min({})", CH[*c]),
             Query::MinmaxMax(c) => write!(f, "minmax_max({})", CH[*c]),
-            Query::Histogram { component, bin } => write!(f, "histogram({}, {bin})", CH[*component]),
+            Query::Histogram { component, bin } => {
+                write!(f, "histogram({}, {bin})", CH[*component])
+            }
             Query::Register(n) => write!(f, "{n}"),
             Query::ImageWidth(n) => write!(f, "width({n})"),
             Query::ImageHeight(n) => write!(f, "height({n})"),
-            Query::Pixel { image, x, y, component } => write!(f, "pixel({image}, {x}, {y}, {})", CH[*component]),
+            Query::Pixel {
+                image,
+                x,
+                y,
+                component,
+            } => write!(f, "pixel({image}, {x}, {y}, {})", CH[*component]),
         }
     }
 }
@@ -402,7 +422,11 @@ mod tests {
 
     #[test]
     fn non_finite_is_an_error() {
-        let e = Expr::Bin(BinOp::Div, Box::new(Expr::Lit(1.0)), Box::new(Expr::Lit(0.0)));
+        let e = Expr::Bin(
+            BinOp::Div,
+            Box::new(Expr::Lit(1.0)),
+            Box::new(Expr::Lit(0.0)),
+        );
         assert!(e.eval(&NoEnv).is_err());
         let e = Expr::Call(Func::Log, vec![Expr::Lit(-1.0)]);
         assert!(e.eval(&NoEnv).is_err());
@@ -411,7 +435,10 @@ mod tests {
     #[test]
     fn coordinates_need_a_body() {
         assert!(Expr::Var(Coord::X).eval(&NoEnv).is_err());
-        let env = CoordEnv { base: &NoEnv, vals: [Some(0.25), None, None, None, None, None] };
+        let env = CoordEnv {
+            base: &NoEnv,
+            vals: [Some(0.25), None, None, None, None, None],
+        };
         assert_eq!(Expr::Var(Coord::X).eval(&env).unwrap(), 0.25);
     }
 }

@@ -203,7 +203,13 @@ pub enum ImageSource {
     /// A height field h(x,y) = Σ Aᵢ sin(2π(mᵢ x + nᵢ y)/L − ωᵢ t + φᵢ), ωᵢ = √(g|kᵢ|), sampled at
     /// cell centres ((ix+½)L/W, (iy+½)L/H) in f64, encoded as R=G=B = offset + scale·h, A = 1,
     /// then stored at the profile's transfer precision. An input, not a computation.
-    Waves { extent: Expr, time: Expr, scale: Expr, offset: Expr, waves: Vec<Wave> },
+    Waves {
+        extent: Expr,
+        time: Expr,
+        scale: Expr,
+        offset: Expr,
+        waves: Vec<Wave>,
+    },
     /// A PNG (8- or 16-bit, any colour type; converted to RGBA) loaded from disk.
     Load(PathBuf),
     /// Deterministic pseudo-random values in [0,1] from a seed (for tests and studies).
@@ -223,13 +229,33 @@ pub struct Wave {
 pub enum Instr {
     // ---- resources -------------------------------------------------------------------------
     /// Create (or replace) a named image of the given size.
-    Image { name: String, width: Expr, height: Expr, source: ImageSource },
+    Image {
+        name: String,
+        width: Expr,
+        height: Expr,
+        source: ImageSource,
+    },
     /// Define a named colour table (entries get `scale`/`bias` then clamp to [0,1], then are
     /// stored at the profile's `table` precision).
-    Table { name: String, width: Expr, format: Format, body: Body, scale: [Expr; 4], bias: [Expr; 4] },
+    Table {
+        name: String,
+        width: Expr,
+        format: Format,
+        body: Body,
+        scale: [Expr; 4],
+        bias: [Expr; 4],
+    },
     /// Define a named convolution filter (entries get `scale`/`bias`, no clamp, then are stored at
     /// the profile's `kernel` precision). `height` is 1 for 1D filters.
-    Kernel { name: String, width: Expr, height: Expr, format: Format, body: Body, scale: [Expr; 4], bias: [Expr; 4] },
+    Kernel {
+        name: String,
+        width: Expr,
+        height: Expr,
+        format: Format,
+        body: Body,
+        scale: [Expr; 4],
+        bias: [Expr; 4],
+    },
     /// Define a named separable filter: a row filter of `width` and a column filter of `height`.
     Separable {
         name: String,
@@ -243,61 +269,131 @@ pub enum Instr {
     },
     /// Define a named 1D/2D/3D texture from per-texel expressions of (u,v,w) or a list. Texels
     /// are clamped to [0,1] and stored at the profile's `texel` precision.
-    Texture { name: String, size: [Expr; 3], dims: u8, format: Format, body: Body },
+    Texture {
+        name: String,
+        size: [Expr; 3],
+        dims: u8,
+        format: Format,
+        body: Body,
+    },
     /// glTexImage2D (or 1D, height 1) from an image: the image passes through the enabled
     /// pixel-transfer stages, as in GL, and the result becomes the texture.
-    TextureFromImage { name: String, image: String, dims: u8 },
+    TextureFromImage {
+        name: String,
+        image: String,
+        dims: u8,
+    },
 
     // ---- state ---------------------------------------------------------------------------
     Enable(Cap, bool),
     /// Set some components of a scale/bias pair; `None` leaves that component unchanged.
-    ScaleBias { stage: ScaleBiasStage, scale: [Option<Expr>; 4], bias: [Option<Expr>; 4] },
+    ScaleBias {
+        stage: ScaleBiasStage,
+        scale: [Option<Expr>; 4],
+        bias: [Option<Expr>; 4],
+    },
     /// Bind a named table to a colour-table target (glColorTable copies; so does this).
-    BindTable { target: TableTarget, table: String },
+    BindTable {
+        target: TableTarget,
+        table: String,
+    },
     /// Bind a named kernel to a convolution target.
-    BindKernel { target: ConvTarget, kernel: String },
+    BindKernel {
+        target: ConvTarget,
+        kernel: String,
+    },
     /// CONVOLUTION_BORDER_MODE and CONVOLUTION_BORDER_COLOR, for all filters.
-    ConvolutionBorder { mode: BorderMode, color: [Expr; 4] },
+    ConvolutionBorder {
+        mode: BorderMode,
+        color: [Expr; 4],
+    },
     /// Load the colour matrix, row-major: row r gives output component r.
     ColorMatrix([[Expr; 4]; 4]),
     /// Histogram width (power of two in GL; here any width ≥ 1 up to the table limit) and sink.
-    HistogramParams { width: Expr, sink: bool },
-    MinmaxParams { sink: bool },
+    HistogramParams {
+        width: Expr,
+        sink: bool,
+    },
+    MinmaxParams {
+        sink: bool,
+    },
     ResetHistogram,
     ResetMinmax,
     /// Pixel texture (SGIX): which texture, environment, and the texture's filter and wrap.
-    PixelTexture { texture: String, env: TexEnv, filter: TexFilter, wrap: Wrap },
-    BlendFunc { src: BlendFactor, dst: BlendFactor },
+    PixelTexture {
+        texture: String,
+        env: TexEnv,
+        filter: TexFilter,
+        wrap: Wrap,
+    },
+    BlendFunc {
+        src: BlendFactor,
+        dst: BlendFactor,
+    },
     BlendEquation(BlendEq),
     BlendColor([Expr; 4]),
     ColorMask([bool; 4]),
     /// Select the draw (and read) target: the current framebuffer.
     Target(String),
     /// glWindowPos: integer offset where the next draw or copy lands (pixel (0,0) of the source).
-    RasterPos { x: Expr, y: Expr },
+    RasterPos {
+        x: Expr,
+        y: Expr,
+    },
 
     // ---- commands ------------------------------------------------------------------------
     /// glDrawPixels of an image through pixel transfer and fragment operations.
-    Draw { image: String },
+    Draw {
+        image: String,
+    },
     /// glCopyPixels of a framebuffer region to the raster position.
-    Copy { x: Expr, y: Expr, width: Expr, height: Expr },
+    Copy {
+        x: Expr,
+        y: Expr,
+        width: Expr,
+        height: Expr,
+    },
     /// glReadPixels of a framebuffer region through pixel transfer into a (new) image.
-    Read { x: Expr, y: Expr, width: Expr, height: Expr, into: String },
+    Read {
+        x: Expr,
+        y: Expr,
+        width: Expr,
+        height: Expr,
+        into: String,
+    },
     /// glClear of the colour buffer with the given colour (through the colour mask, as in GL).
     Clear([Expr; 4]),
     /// glClear of the accumulation buffer with a colour in [−1,1].
     ClearAccum([Expr; 4]),
-    Accum { op: AccumOp, value: Expr },
+    Accum {
+        op: AccumOp,
+        value: Expr,
+    },
     /// Write an image to disk (PNG 8/16-bit or EXR by extension). `scale`/`bias` declare the
     /// encoding of its values: physical value = scale·stored + bias (reported by `run --json`).
-    Save { image: String, path: PathBuf, bits: u8, scale: Expr, bias: Expr },
+    Save {
+        image: String,
+        path: PathBuf,
+        bits: u8,
+        scale: Expr,
+        bias: Expr,
+    },
     /// Evaluate a scalar now and keep it in a named run-time register (read back by
     /// `Query::Register`), e.g. a range measured by minmax before the next draw resets it.
-    Let { name: String, value: Expr },
+    Let {
+        name: String,
+        value: Expr,
+    },
     /// Make a named scalar available to the host (reported by `run --json`), e.g. a measured range.
-    Report { name: String, value: Expr },
+    Report {
+        name: String,
+        value: Expr,
+    },
     /// A run-time condition (`when COND { … }`): when `cond` evaluates to 0, the next `count`
     /// instructions are skipped. This is how a program culls work that depends on measured
     /// values (e.g. gather passes whose weight is zero over the minmax range).
-    SkipUnless { cond: Expr, count: usize },
+    SkipUnless {
+        cond: Expr,
+        count: usize,
+    },
 }

@@ -30,7 +30,11 @@ pub struct RunError {
 
 impl fmt::Display for RunError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}:{}:{}: error: {}", self.span.file, self.span.line, self.span.col, self.message)
+        write!(
+            f,
+            "{}:{}:{}: error: {}",
+            self.span.file, self.span.line, self.span.col, self.message
+        )
     }
 }
 
@@ -195,13 +199,19 @@ impl<Ar: Arith> Machine<Ar> {
                 continue;
             }
             if let Instr::SkipUnless { cond, count } = &li.instr {
-                let v = self.eval(cond).map_err(|message| RunError { span: li.span.clone(), stage: li.stage.clone(), message })?;
+                let v = self.eval(cond).map_err(|message| RunError {
+                    span: li.span.clone(),
+                    stage: li.stage.clone(),
+                    message,
+                })?;
                 self.stats.instructions += 1;
                 if v == 0.0 {
                     self.stats.skipped_blocks += 1;
                     self.stats.skipped_instructions += *count as u64;
                     skip_until = index + 1 + count;
-                    self.note(index, || format!("when: condition false, {count} instructions skipped"));
+                    self.note(index, || {
+                        format!("when: condition false, {count} instructions skipped")
+                    });
                 }
                 continue;
             }
@@ -229,7 +239,11 @@ impl<Ar: Arith> Machine<Ar> {
 
     fn note(&mut self, index: usize, text: impl FnOnce() -> String) {
         if let Some(e) = &mut self.explain {
-            e.push(Explain { index, line: 0, text: text() });
+            e.push(Explain {
+                index,
+                line: 0,
+                text: text(),
+            });
         }
     }
 
@@ -237,7 +251,12 @@ impl<Ar: Arith> Machine<Ar> {
         e.eval(&MachineEnv { m: self })
     }
     fn eval4(&self, e: &[Expr; 4]) -> Result<[f64; 4], String> {
-        Ok([self.eval(&e[0])?, self.eval(&e[1])?, self.eval(&e[2])?, self.eval(&e[3])?])
+        Ok([
+            self.eval(&e[0])?,
+            self.eval(&e[1])?,
+            self.eval(&e[2])?,
+            self.eval(&e[3])?,
+        ])
     }
     /// Evaluates a size: a whole number in 1..=max.
     fn size(&self, e: &Expr, what: &str, max: u64) -> Result<u32, String> {
@@ -261,32 +280,52 @@ impl<Ar: Arith> Machine<Ar> {
     fn check_image_size(&self, w: u32, h: u32) -> Result<(), String> {
         let l = self.limits();
         if w as u64 * h as u64 > l.max_pixels {
-            return Err(format!("a {w}×{h} image has {} pixels, over the profile limit of {}", w as u64 * h as u64, l.max_pixels));
+            return Err(format!(
+                "a {w}×{h} image has {} pixels, over the profile limit of {}",
+                w as u64 * h as u64,
+                l.max_pixels
+            ));
         }
         Ok(())
     }
 
     fn image(&self, name: &str) -> Result<&Image<Ar::S>, String> {
-        self.images.get(name).ok_or_else(|| format!("no image named `{name}`"))
+        self.images
+            .get(name)
+            .ok_or_else(|| format!("no image named `{name}`"))
     }
 
     fn target_name(&self) -> Result<String, String> {
-        self.target.clone().ok_or_else(|| "no framebuffer: select one with `target NAME` first".to_string())
+        self.target
+            .clone()
+            .ok_or_else(|| "no framebuffer: select one with `target NAME` first".to_string())
     }
 
     /// The contents of a table/kernel/texture body as host values.
-    fn eval_body(&self, body: &Body, n: usize, comps: usize, coords: impl Fn(usize) -> [Option<f64>; 6]) -> Result<Vec<Vec<f64>>, String> {
+    fn eval_body(
+        &self,
+        body: &Body,
+        n: usize,
+        comps: usize,
+        coords: impl Fn(usize) -> [Option<f64>; 6],
+    ) -> Result<Vec<Vec<f64>>, String> {
         match body {
             Body::List(entries) => {
                 if entries.len() != n {
-                    return Err(format!("the list has {} entries; {n} are needed", entries.len()));
+                    return Err(format!(
+                        "the list has {} entries; {n} are needed",
+                        entries.len()
+                    ));
                 }
                 entries
                     .iter()
                     .enumerate()
                     .map(|(k, e)| {
                         if e.len() != comps {
-                            return Err(format!("entry {k} has {} components; {comps} are needed", e.len()));
+                            return Err(format!(
+                                "entry {k} has {} components; {comps} are needed",
+                                e.len()
+                            ));
                         }
                         e.iter().map(|x| self.eval(x)).collect()
                     })
@@ -294,12 +333,18 @@ impl<Ar: Arith> Machine<Ar> {
             }
             Body::Expr(exprs) => {
                 if exprs.len() != comps {
-                    return Err(format!("the body has {} expressions; the format needs {comps}", exprs.len()));
+                    return Err(format!(
+                        "the body has {} expressions; the format needs {comps}",
+                        exprs.len()
+                    ));
                 }
                 let base = MachineEnv { m: self };
                 (0..n)
                     .map(|k| {
-                        let env = CoordEnv { base: &base, vals: coords(k) };
+                        let env = CoordEnv {
+                            base: &base,
+                            vals: coords(k),
+                        };
                         exprs.iter().map(|e| e.eval(&env)).collect()
                     })
                     .collect()
@@ -310,21 +355,48 @@ impl<Ar: Arith> Machine<Ar> {
     fn step(&mut self, index: usize, instr: &Instr) -> Result<(), String> {
         let lim = self.limits();
         match instr {
-            Instr::Image { name, width, height, source } => {
+            Instr::Image {
+                name,
+                width,
+                height,
+                source,
+            } => {
                 let img = self.make_image(width, height, source, &lim)?;
-                self.note(index, || format!("image {name}: {}×{}", img.width, img.height));
+                self.note(index, || {
+                    format!("image {name}: {}×{}", img.width, img.height)
+                });
                 self.images.insert(name.clone(), img);
             }
-            Instr::Table { name, width, format, body, scale, bias } => {
+            Instr::Table {
+                name,
+                width,
+                format,
+                body,
+                scale,
+                bias,
+            } => {
                 let w = self.size(width, "table width", lim.max_table as u64)? as usize;
                 let (scale, bias) = (self.eval4(scale)?, self.eval4(bias)?);
                 if self.reuse(&self.tables, name, instr) {
                     self.stats.tables_reused += 1;
-                    self.note(index, || format!("table {name}: reused (definition unchanged)"));
+                    self.note(index, || {
+                        format!("table {name}: reused (definition unchanged)")
+                    });
                     return Ok(());
                 }
                 let x = |k: usize| -> [Option<f64>; 6] {
-                    [Some(if w == 1 { 0.0 } else { k as f64 / (w - 1) as f64 }), None, None, None, None, None]
+                    [
+                        Some(if w == 1 {
+                            0.0
+                        } else {
+                            k as f64 / (w - 1) as f64
+                        }),
+                        None,
+                        None,
+                        None,
+                        None,
+                        None,
+                    ]
                 };
                 let entries = self.eval_body(body, w, format.components(), x)?;
                 let values = flat(&entries, &scale, &bias);
@@ -336,10 +408,27 @@ impl<Ar: Arith> Machine<Ar> {
                 }
                 let t = ColorTable::define(&self.ar, *format, &entries, scale, bias)?;
                 self.stats.tables_built += 1;
-                self.note(index, || format!("table {name}: built ({w} × {})", format.name()));
-                self.tables.insert(name.clone(), Cached { instr: instr.clone(), values, value: Arc::new(t) });
+                self.note(index, || {
+                    format!("table {name}: built ({w} × {})", format.name())
+                });
+                self.tables.insert(
+                    name.clone(),
+                    Cached {
+                        instr: instr.clone(),
+                        values,
+                        value: Arc::new(t),
+                    },
+                );
             }
-            Instr::Kernel { name, width, height, format, body, scale, bias } => {
+            Instr::Kernel {
+                name,
+                width,
+                height,
+                format,
+                body,
+                scale,
+                bias,
+            } => {
                 let w = self.size(width, "kernel width", lim.max_kernel as u64)?;
                 let h = self.size(height, "kernel height", lim.max_kernel as u64)?;
                 let (scale, bias) = (self.eval4(scale)?, self.eval4(bias)?);
@@ -358,9 +447,25 @@ impl<Ar: Arith> Machine<Ar> {
                 let f = Filter::full(&self.ar, *format, w, h, &entries, scale, bias)?;
                 self.stats.kernels_built += 1;
                 self.note(index, || format!("kernel {name}: built ({w}×{h})"));
-                self.kernels.insert(name.clone(), Cached { instr: instr.clone(), values, value: Arc::new(f) });
+                self.kernels.insert(
+                    name.clone(),
+                    Cached {
+                        instr: instr.clone(),
+                        values,
+                        value: Arc::new(f),
+                    },
+                );
             }
-            Instr::Separable { name, width, height, format, row, column, scale, bias } => {
+            Instr::Separable {
+                name,
+                width,
+                height,
+                format,
+                row,
+                column,
+                scale,
+                bias,
+            } => {
                 let w = self.size(width, "kernel width", lim.max_kernel as u64)? as usize;
                 let h = self.size(height, "kernel height", lim.max_kernel as u64)? as usize;
                 let (scale, bias) = (self.eval4(scale)?, self.eval4(bias)?);
@@ -369,10 +474,28 @@ impl<Ar: Arith> Machine<Ar> {
                     return Ok(());
                 }
                 let i_of = |c: usize| {
-                    move |k: usize| -> [Option<f64>; 6] { [None, None, None, None, Some(k as f64 - (c / 2) as f64), Some(0.0)] }
+                    move |k: usize| -> [Option<f64>; 6] {
+                        [
+                            None,
+                            None,
+                            None,
+                            None,
+                            Some(k as f64 - (c / 2) as f64),
+                            Some(0.0),
+                        ]
+                    }
                 };
                 let j_of = |c: usize| {
-                    move |k: usize| -> [Option<f64>; 6] { [None, None, None, None, Some(0.0), Some(k as f64 - (c / 2) as f64)] }
+                    move |k: usize| -> [Option<f64>; 6] {
+                        [
+                            None,
+                            None,
+                            None,
+                            None,
+                            Some(0.0),
+                            Some(k as f64 - (c / 2) as f64),
+                        ]
+                    }
                 };
                 let r = self.eval_body(row, w, format.components(), i_of(w))?;
                 let c = self.eval_body(column, h, format.components(), j_of(h))?;
@@ -380,20 +503,40 @@ impl<Ar: Arith> Machine<Ar> {
                 values.extend(flat(&c, &[0.0; 4], &[0.0; 4]));
                 let f = Filter::separable(&self.ar, *format, &r, &c, scale, bias)?;
                 self.stats.kernels_built += 1;
-                self.kernels.insert(name.clone(), Cached { instr: instr.clone(), values, value: Arc::new(f) });
+                self.kernels.insert(
+                    name.clone(),
+                    Cached {
+                        instr: instr.clone(),
+                        values,
+                        value: Arc::new(f),
+                    },
+                );
             }
-            Instr::Texture { name, size, dims, format, body } => {
+            Instr::Texture {
+                name,
+                size,
+                dims,
+                format,
+                body,
+            } => {
                 if !(1..=3).contains(dims) {
                     return Err(format!("textures are 1D, 2D or 3D, not {dims}D"));
                 }
-                let max = if *dims == 3 { lim.max_3d } else { lim.max_texture } as u64;
+                let max = if *dims == 3 {
+                    lim.max_3d
+                } else {
+                    lim.max_texture
+                } as u64;
                 let mut sz = [1u32; 3];
                 for a in 0..*dims as usize {
                     sz[a] = self.size(&size[a], "texture size", max)?;
                 }
                 let n = sz.iter().map(|&s| s as u64).product::<u64>();
                 if n > lim.max_pixels {
-                    return Err(format!("a texture of {n} texels is over the profile limit of {}", lim.max_pixels));
+                    return Err(format!(
+                        "a texture of {n} texels is over the profile limit of {}",
+                        lim.max_pixels
+                    ));
                 }
                 if self.reuse(&self.textures, name, instr) {
                     self.stats.textures_reused += 1;
@@ -401,7 +544,11 @@ impl<Ar: Arith> Machine<Ar> {
                     return Ok(());
                 }
                 let uvw = |k: usize| -> [Option<f64>; 6] {
-                    let (x, y, z) = (k % sz[0] as usize, (k / sz[0] as usize) % sz[1] as usize, k / (sz[0] * sz[1]) as usize);
+                    let (x, y, z) = (
+                        k % sz[0] as usize,
+                        (k / sz[0] as usize) % sz[1] as usize,
+                        k / (sz[0] * sz[1]) as usize,
+                    );
                     let c = |i: usize, s: u32| Some((i as f64 + 0.5) / s as f64);
                     [None, c(x, sz[0]), c(y, sz[1]), c(z, sz[2]), None, None]
                 };
@@ -414,8 +561,17 @@ impl<Ar: Arith> Machine<Ar> {
                 }
                 let t = Texture::define(&self.ar, *dims, sz, *format, &entries)?;
                 self.stats.textures_built += 1;
-                self.note(index, || format!("texture {name}: built ({}×{}×{})", sz[0], sz[1], sz[2]));
-                self.textures.insert(name.clone(), Cached { instr: instr.clone(), values, value: Arc::new(t) });
+                self.note(index, || {
+                    format!("texture {name}: built ({}×{}×{})", sz[0], sz[1], sz[2])
+                });
+                self.textures.insert(
+                    name.clone(),
+                    Cached {
+                        instr: instr.clone(),
+                        values,
+                        value: Arc::new(t),
+                    },
+                );
             }
             Instr::TextureFromImage { name, image, dims } => {
                 let src = self.image(image)?.to_slot(&self.ar, Slot::Transfer);
@@ -425,14 +581,33 @@ impl<Ar: Arith> Machine<Ar> {
                     _ => return Err("texture_from makes 1D or 2D textures".into()),
                 };
                 if *dims == 1 && src.height != 1 {
-                    return Err(format!("a 1D texture needs an image of height 1; `{image}` is {} high", src.height));
+                    return Err(format!(
+                        "a 1D texture needs an image of height 1; `{image}` is {} high",
+                        src.height
+                    ));
                 }
                 let out = self.transfer(index, src, purpose)?;
                 let Some(img) = out else { return Ok(()) };
-                let texels = img.data.iter().map(|p| p.map(|s| self.ar.convert(s, Slot::Transfer, Slot::Texel))).collect();
-                let t = Texture { dims: *dims, size: [img.width, img.height, 1], format: Format::Rgba, texels };
+                let texels = img
+                    .data
+                    .iter()
+                    .map(|p| p.map(|s| self.ar.convert(s, Slot::Transfer, Slot::Texel)))
+                    .collect();
+                let t = Texture {
+                    dims: *dims,
+                    size: [img.width, img.height, 1],
+                    format: Format::Rgba,
+                    texels,
+                };
                 self.stats.textures_built += 1;
-                self.textures.insert(name.clone(), Cached { instr: instr.clone(), values: vec![f64::NAN], value: Arc::new(t) });
+                self.textures.insert(
+                    name.clone(),
+                    Cached {
+                        instr: instr.clone(),
+                        values: vec![f64::NAN],
+                        value: Arc::new(t),
+                    },
+                );
             }
             Instr::Enable(cap, on) => {
                 let on = *on;
@@ -473,7 +648,12 @@ impl<Ar: Arith> Machine<Ar> {
                 } = new;
             }
             Instr::BindTable { target, table } => {
-                let t = self.tables.get(table).ok_or_else(|| format!("no table named `{table}`"))?.value.clone();
+                let t = self
+                    .tables
+                    .get(table)
+                    .ok_or_else(|| format!("no table named `{table}`"))?
+                    .value
+                    .clone();
                 let k = match target {
                     TableTarget::ColorTable => 0,
                     TableTarget::PostConvolution => 1,
@@ -482,7 +662,12 @@ impl<Ar: Arith> Machine<Ar> {
                 self.transfer.tables[k] = Some(t);
             }
             Instr::BindKernel { target, kernel } => {
-                let f = self.kernels.get(kernel).ok_or_else(|| format!("no kernel named `{kernel}`"))?.value.clone();
+                let f = self
+                    .kernels
+                    .get(kernel)
+                    .ok_or_else(|| format!("no kernel named `{kernel}`"))?
+                    .value
+                    .clone();
                 let k = match target {
                     ConvTarget::Convolution1D => 0,
                     ConvTarget::Convolution2D => 1,
@@ -492,12 +677,23 @@ impl<Ar: Arith> Machine<Ar> {
                 if separable != (k == 2) {
                     return Err(format!(
                         "kernel `{kernel}` is {}; bind it to {}",
-                        if separable { "separable" } else { "not separable" },
-                        if separable { "separable_2d" } else { "convolution_1d or convolution_2d" }
+                        if separable {
+                            "separable"
+                        } else {
+                            "not separable"
+                        },
+                        if separable {
+                            "separable_2d"
+                        } else {
+                            "convolution_1d or convolution_2d"
+                        }
                     ));
                 }
                 if k == 0 && f.height != 1 {
-                    return Err(format!("convolution_1d needs a 1-row kernel; `{kernel}` has {} rows", f.height));
+                    return Err(format!(
+                        "convolution_1d needs a 1-row kernel; `{kernel}` has {} rows",
+                        f.height
+                    ));
                 }
                 self.transfer.filters[k] = Some(f);
             }
@@ -527,13 +723,30 @@ impl<Ar: Arith> Machine<Ar> {
                 self.histogram = Some(Histogram::new(self.transfer.histogram_width));
             }
             Instr::ResetMinmax => self.minmax = Minmax::default(),
-            Instr::PixelTexture { texture, env, filter, wrap } => {
-                let t = self.textures.get(texture).ok_or_else(|| format!("no texture named `{texture}`"))?.value.clone();
-                self.pixel_texture = Some(PixelTexture { texture: t, env: *env, filter: *filter, wrap: *wrap });
+            Instr::PixelTexture {
+                texture,
+                env,
+                filter,
+                wrap,
+            } => {
+                let t = self
+                    .textures
+                    .get(texture)
+                    .ok_or_else(|| format!("no texture named `{texture}`"))?
+                    .value
+                    .clone();
+                self.pixel_texture = Some(PixelTexture {
+                    texture: t,
+                    env: *env,
+                    filter: *filter,
+                    wrap: *wrap,
+                });
             }
             Instr::BlendFunc { src, dst } => {
                 if *dst == BlendFactor::SrcAlphaSaturate {
-                    return Err("src_alpha_saturate is a source factor only (GL 1.2.1 table 4.2)".into());
+                    return Err(
+                        "src_alpha_saturate is a source factor only (GL 1.2.1 table 4.2)".into(),
+                    );
                 }
                 self.blend.src = *src;
                 self.blend.dst = *dst;
@@ -542,35 +755,65 @@ impl<Ar: Arith> Machine<Ar> {
             Instr::BlendColor(c) => self.blend.color = self.eval4(c)?.map(|v| v.clamp(0.0, 1.0)),
             Instr::ColorMask(m) => self.mask = *m,
             Instr::Target(name) => {
-                let img = self.images.get_mut(name).ok_or_else(|| format!("no image named `{name}`"))?;
+                let img = self
+                    .images
+                    .get_mut(name)
+                    .ok_or_else(|| format!("no image named `{name}`"))?;
                 if img.slot != Slot::Fb {
                     *img = img.to_slot(&self.ar, Slot::Fb);
                 }
                 self.target = Some(name.clone());
             }
-            Instr::RasterPos { x, y } => self.raster = (self.int(x, "raster x")?, self.int(y, "raster y")?),
+            Instr::RasterPos { x, y } => {
+                self.raster = (self.int(x, "raster x")?, self.int(y, "raster y")?)
+            }
             Instr::Draw { image } => {
                 self.stats.draws += 1;
                 let target = self.target_name()?;
                 let src = self.image(image)?;
-                let (fw, fh) = { let fb = self.image(&target)?; (fb.width as i64, fb.height as i64) };
+                let (fw, fh) = {
+                    let fb = self.image(&target)?;
+                    (fb.width as i64, fb.height as i64)
+                };
                 // Pixels that will be clipped need no transfer when nothing before the
                 // rasteriser can see them: no convolution (neighbours), no histogram or minmax
                 // (which count every pixel, clipped or not).
                 let st = &self.transfer;
-                let observed = st.histogram || st.minmax || st.filter_enabled[1] || st.filter_enabled[2];
+                let observed =
+                    st.histogram || st.minmax || st.filter_enabled[1] || st.filter_enabled[2];
                 let (rx, ry) = self.raster;
                 let (xa, ya) = (rx.max(0), ry.max(0));
-                let (xb, yb) = ((rx + src.width as i64).min(fw), (ry + src.height as i64).min(fh));
-                let src = if observed || (xa == rx && ya == ry && xb - rx == src.width as i64 && yb - ry == src.height as i64) {
+                let (xb, yb) = (
+                    (rx + src.width as i64).min(fw),
+                    (ry + src.height as i64).min(fh),
+                );
+                let src = if observed
+                    || (xa == rx
+                        && ya == ry
+                        && xb - rx == src.width as i64
+                        && yb - ry == src.height as i64)
+                {
                     src.to_slot(&self.ar, Slot::Transfer)
                 } else if xa >= xb || ya >= yb {
-                    self.note(index, || format!("draw {image}: entirely outside the framebuffer; culled"));
+                    self.note(index, || {
+                        format!("draw {image}: entirely outside the framebuffer; culled")
+                    });
                     return Ok(());
                 } else {
-                    crop(src, (xa - rx) as u32, (ya - ry) as u32, (xb - xa) as u32, (yb - ya) as u32).to_slot(&self.ar, Slot::Transfer)
+                    crop(
+                        src,
+                        (xa - rx) as u32,
+                        (ya - ry) as u32,
+                        (xb - xa) as u32,
+                        (yb - ya) as u32,
+                    )
+                    .to_slot(&self.ar, Slot::Transfer)
                 };
-                let (ox, oy) = if observed { (0, 0) } else { (xa.max(rx) - rx, ya.max(ry) - ry) };
+                let (ox, oy) = if observed {
+                    (0, 0)
+                } else {
+                    (xa.max(rx) - rx, ya.max(ry) - ry)
+                };
                 if let Some(out) = self.transfer(index, src, Purpose::Draw)? {
                     let saved = self.raster;
                     self.raster = (rx + ox, ry + oy);
@@ -579,10 +822,18 @@ impl<Ar: Arith> Machine<Ar> {
                     r?;
                 }
             }
-            Instr::Copy { x, y, width, height } => {
+            Instr::Copy {
+                x,
+                y,
+                width,
+                height,
+            } => {
                 let target = self.target_name()?;
                 let (x, y) = (self.int(x, "copy x")?, self.int(y, "copy y")?);
-                let (w, h) = (self.int(width, "copy width")?, self.int(height, "copy height")?);
+                let (w, h) = (
+                    self.int(width, "copy width")?,
+                    self.int(height, "copy height")?,
+                );
                 if w < 0 || h < 0 {
                     return Err(format!("copy size {w}×{h} is negative"));
                 }
@@ -593,10 +844,13 @@ impl<Ar: Arith> Machine<Ar> {
                 let (xa, ya) = (x.max(0), y.max(0));
                 let (xb, yb) = ((x + w).min(fb.width as i64), (y + h).min(fb.height as i64));
                 if xa >= xb || ya >= yb {
-                    self.note(index, || "copy: source region is outside the framebuffer; nothing drawn".into());
+                    self.note(index, || {
+                        "copy: source region is outside the framebuffer; nothing drawn".into()
+                    });
                     return Ok(());
                 }
-                let region = crop(fb, xa as u32, ya as u32, (xb - xa) as u32, (yb - ya) as u32).to_slot(&self.ar, Slot::Transfer);
+                let region = crop(fb, xa as u32, ya as u32, (xb - xa) as u32, (yb - ya) as u32)
+                    .to_slot(&self.ar, Slot::Transfer);
                 let saved_raster = self.raster;
                 if let Some(out) = self.transfer(index, region, Purpose::Copy)? {
                     self.raster = (saved_raster.0 + (xa - x), saved_raster.1 + (ya - y));
@@ -605,14 +859,27 @@ impl<Ar: Arith> Machine<Ar> {
                     r?;
                 }
             }
-            Instr::Read { x, y, width, height, into } => {
+            Instr::Read {
+                x,
+                y,
+                width,
+                height,
+                into,
+            } => {
                 let target = self.target_name()?;
                 let (x, y) = (self.int(x, "read x")?, self.int(y, "read y")?);
                 let w = self.size(width, "read width", lim.max_side as u64)?;
                 let h = self.size(height, "read height", lim.max_side as u64)?;
                 let fb = self.image(&target)?;
-                if x < 0 || y < 0 || x + w as i64 > fb.width as i64 || y + h as i64 > fb.height as i64 {
-                    return Err(format!("read region {w}×{h} at ({x},{y}) is outside the {}×{} framebuffer `{target}`", fb.width, fb.height));
+                if x < 0
+                    || y < 0
+                    || x + w as i64 > fb.width as i64
+                    || y + h as i64 > fb.height as i64
+                {
+                    return Err(format!(
+                        "read region {w}×{h} at ({x},{y}) is outside the {}×{} framebuffer `{target}`",
+                        fb.width, fb.height
+                    ));
                 }
                 let region = crop(fb, x as u32, y as u32, w, h).to_slot(&self.ar, Slot::Transfer);
                 if let Some(img) = self.transfer(index, region, Purpose::Read)? {
@@ -644,35 +911,60 @@ impl<Ar: Arith> Machine<Ar> {
                 let target = self.target_name()?;
                 let v = self.eval(value)?;
                 let mut fb = self.images.remove(&target).unwrap();
-                let buf = self.accum.entry(target.clone()).or_insert_with(|| AccumBuffer::new(fb.width, fb.height));
+                let buf = self
+                    .accum
+                    .entry(target.clone())
+                    .or_insert_with(|| AccumBuffer::new(fb.width, fb.height));
                 let r = if (buf.width, buf.height) != (fb.width, fb.height) {
-                    Err(format!("the accumulation buffer is {}×{} but `{target}` is {}×{}; clear_accum first", buf.width, buf.height, fb.width, fb.height))
+                    Err(format!(
+                        "the accumulation buffer is {}×{} but `{target}` is {}×{}; clear_accum first",
+                        buf.width, buf.height, fb.width, fb.height
+                    ))
                 } else {
-                    self.executor.accum(&self.ar, *op, v, buf, &mut fb, self.mask)
+                    self.executor
+                        .accum(&self.ar, *op, v, buf, &mut fb, self.mask)
                 };
                 self.images.insert(target, fb);
                 r?;
             }
-            Instr::Save { image, path, bits, scale, bias } => {
+            Instr::Save {
+                image,
+                path,
+                bits,
+                scale,
+                bias,
+            } => {
                 let img = self.image(image)?;
                 let (scale, bias) = (self.eval(scale)?, self.eval(bias)?);
                 if *bits != 8 && *bits != 16 {
                     return Err(format!("save bits must be 8 or 16, got {bits}"));
                 }
                 let host = img.to_host(&self.ar);
-                let is_exr = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+                let is_exr = path
+                    .extension()
+                    .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
                 if self.write_files {
                     if is_exr {
                         // EXR holds floats: write physical values, so its encoding is the identity.
                         let mut phys = host.clone();
-                        phys.data.iter_mut().for_each(|p| p.iter_mut().take(3).for_each(|v| *v = scale * *v + bias));
+                        phys.data.iter_mut().for_each(|p| {
+                            p.iter_mut().take(3).for_each(|v| *v = scale * *v + bias)
+                        });
                         phys.save(path, 32).map_err(|e| e.to_string())?;
                     } else {
                         host.save(path, *bits).map_err(|e| e.to_string())?;
                     }
                 }
                 let (scale, bias) = if is_exr { (1.0, 0.0) } else { (scale, bias) };
-                self.saved.push(Saved { image: image.clone(), path: path.clone(), width: host.width, height: host.height, bits: if is_exr { 32 } else { *bits }, scale, bias });
+                self.saved.push(Saved {
+                    image: image.clone(),
+                    path: path.clone(),
+                    width: host.width,
+                    height: host.height,
+                    bits: if is_exr { 32 } else { *bits },
+                    scale,
+                    bias,
+                });
             }
             Instr::Let { name, value } => {
                 let v = self.eval(value)?;
@@ -689,14 +981,26 @@ impl<Ar: Arith> Machine<Ar> {
 
     /// True when `name` was built by an identical instruction whose value cannot have changed.
     fn reuse<T>(&self, cache: &HashMap<String, Cached<T>>, name: &str, instr: &Instr) -> bool {
-        cache.get(name).is_some_and(|c| &c.instr == instr && !instr_has_query(instr))
+        cache
+            .get(name)
+            .is_some_and(|c| &c.instr == instr && !instr_has_query(instr))
     }
 
-    fn make_image(&self, width: &Expr, height: &Expr, source: &ImageSource, lim: &Limits) -> Result<Image<Ar::S>, String> {
+    fn make_image(
+        &self,
+        width: &Expr,
+        height: &Expr,
+        source: &ImageSource,
+        lim: &Limits,
+    ) -> Result<Image<Ar::S>, String> {
         if let ImageSource::Load(path) = source {
             let (w, h) = HostImage::dimensions(path).map_err(|e| e.to_string())?;
             if w > lim.max_side || h > lim.max_side {
-                return Err(format!("{} is {w}×{h}, over the profile's largest side {}", path.display(), lim.max_side));
+                return Err(format!(
+                    "{} is {w}×{h}, over the profile's largest side {}",
+                    path.display(),
+                    lim.max_side
+                ));
             }
             self.check_image_size(w, h)?;
             let host = HostImage::load(path).map_err(|e| e.to_string())?;
@@ -717,8 +1021,16 @@ impl<Ar: Arith> Machine<Ar> {
                 let x_axis = matches!(source, ImageSource::RampX);
                 let n = if x_axis { w } else { h };
                 for (k, px) in img.data.iter_mut().enumerate() {
-                    let i = if x_axis { k % w as usize } else { k / w as usize };
-                    let v = if n == 1 { 0.0 } else { i as f64 / (n - 1) as f64 };
+                    let i = if x_axis {
+                        k % w as usize
+                    } else {
+                        k / w as usize
+                    };
+                    let v = if n == 1 {
+                        0.0
+                    } else {
+                        i as f64 / (n - 1) as f64
+                    };
                     *px = [st(v); 4];
                 }
                 img
@@ -739,14 +1051,30 @@ impl<Ar: Arith> Machine<Ar> {
                 }
                 img
             }
-            ImageSource::Waves { extent, time, scale, offset, waves } => {
-                let (l, t, sc, off) = (self.eval(extent)?, self.eval(time)?, self.eval(scale)?, self.eval(offset)?);
+            ImageSource::Waves {
+                extent,
+                time,
+                scale,
+                offset,
+                waves,
+            } => {
+                let (l, t, sc, off) = (
+                    self.eval(extent)?,
+                    self.eval(time)?,
+                    self.eval(scale)?,
+                    self.eval(offset)?,
+                );
                 if !(l > 0.0) {
                     return Err(format!("wave extent must be > 0, got {l}"));
                 }
                 let mut ws = Vec::with_capacity(waves.len());
                 for wv in waves {
-                    ws.push([self.eval(&wv.amplitude)?, self.eval(&wv.m)?, self.eval(&wv.n)?, self.eval(&wv.phase)?]);
+                    ws.push([
+                        self.eval(&wv.amplitude)?,
+                        self.eval(&wv.m)?,
+                        self.eval(&wv.n)?,
+                        self.eval(&wv.phase)?,
+                    ]);
                 }
                 let mut img = Image::filled(w, h, Slot::Transfer, [st(0.0); 4]);
                 for (k, px) in img.data.iter_mut().enumerate() {
@@ -763,11 +1091,20 @@ impl<Ar: Arith> Machine<Ar> {
     }
 
     /// Runs pixel transfer; records histogram/minmax; `None` when a sink swallowed the pixels.
-    fn transfer(&mut self, index: usize, src: Image<Ar::S>, purpose: Purpose) -> Result<Option<Image<Ar::S>>, String> {
+    fn transfer(
+        &mut self,
+        index: usize,
+        src: Image<Ar::S>,
+        purpose: Purpose,
+    ) -> Result<Option<Image<Ar::S>>, String> {
         let t = Transfer::compile(&self.ar, &self.transfer, purpose)?;
         self.note(index, || {
             let names = t.stage_names();
-            if names.is_empty() { "transfer: no stage enabled (pixels pass unchanged)".into() } else { format!("transfer: {}", names.join(" → ")) }
+            if names.is_empty() {
+                "transfer: no stage enabled (pixels pass unchanged)".into()
+            } else {
+                format!("transfer: {}", names.join(" → "))
+            }
         });
         self.stats.pixels_transferred += src.len() as u64;
         let r = self.executor.transfer(&self.ar, &t, src)?;
@@ -786,19 +1123,35 @@ impl<Ar: Arith> Machine<Ar> {
     fn fragments(&mut self, index: usize, target: &str, img: &Image<Ar::S>) -> Result<(), String> {
         let frag = Fragment {
             pixel_texture: if self.pixel_texture_enabled {
-                Some(self.pixel_texture.clone().ok_or("pixel_texture is enabled but no texture is bound")?)
+                Some(
+                    self.pixel_texture
+                        .clone()
+                        .ok_or("pixel_texture is enabled but no texture is bound")?,
+                )
             } else {
                 None
             },
-            blend: self.blend_enabled.then(|| Blend::prepare(&self.ar, &self.blend)),
+            blend: self
+                .blend_enabled
+                .then(|| Blend::prepare(&self.ar, &self.blend)),
             mask: self.mask,
         };
         let (x0, y0) = self.raster;
         self.note(index, || {
             let n = frag.stage_names();
-            format!("fragments at ({x0}, {y0}): {}", if n.is_empty() { "store".into() } else { n.join(" → ") })
+            format!(
+                "fragments at ({x0}, {y0}): {}",
+                if n.is_empty() {
+                    "store".into()
+                } else {
+                    n.join(" → ")
+                }
+            )
         });
-        let fb = self.images.get_mut(target).ok_or_else(|| format!("no image named `{target}`"))?;
+        let fb = self
+            .images
+            .get_mut(target)
+            .ok_or_else(|| format!("no image named `{target}`"))?;
         self.executor.rasterize(&self.ar, &frag, img, x0, y0, fb)
     }
 
@@ -814,7 +1167,10 @@ pub fn wave_height(waves: &[[f64; 4]], extent: f64, x: f64, y: f64, t: f64) -> f
     waves
         .iter()
         .map(|&[a, m, n, phase]| {
-            let (kx, ky) = (2.0 * std::f64::consts::PI * m / extent, 2.0 * std::f64::consts::PI * n / extent);
+            let (kx, ky) = (
+                2.0 * std::f64::consts::PI * m / extent,
+                2.0 * std::f64::consts::PI * n / extent,
+            );
             let omega = (G * (kx * kx + ky * ky).sqrt()).sqrt();
             a * (kx * x + ky * y - omega * t + phase).sin()
         })
@@ -826,7 +1182,12 @@ fn crop<S: Copy + Default>(img: &Image<S>, x: u32, y: u32, w: u32, h: u32) -> Im
     for r in y..y + h {
         data.extend_from_slice(&img.row(r)[x as usize..(x + w) as usize]);
     }
-    Image { width: w, height: h, slot: img.slot, data }
+    Image {
+        width: w,
+        height: h,
+        slot: img.slot,
+        data,
+    }
 }
 
 fn flat(entries: &[Vec<f64>], scale: &[f64; 4], bias: &[f64; 4]) -> Vec<f64> {
@@ -891,32 +1252,76 @@ impl<Ar: Arith> Env for MachineEnv<'_, Ar> {
     }
     fn query(&self, q: &Query, eval: &dyn Fn(&Expr) -> Result<f64, String>) -> Result<f64, String> {
         let m = self.m;
-        let comp = |c: usize| -> Result<usize, String> { if c < 4 { Ok(c) } else { Err(format!("component {c} is not r, g, b or a")) } };
+        let comp = |c: usize| -> Result<usize, String> {
+            if c < 4 {
+                Ok(c)
+            } else {
+                Err(format!("component {c} is not r, g, b or a"))
+            }
+        };
         match q {
             Query::MinmaxMin(c) | Query::MinmaxMax(c) => {
                 let c = comp(*c)?;
                 if m.minmax.count == 0 {
-                    return Err(format!("{q}: no pixels have passed minmax since it was last reset (enable minmax before the draw)"));
+                    return Err(format!(
+                        "{q}: no pixels have passed minmax since it was last reset (enable minmax before the draw)"
+                    ));
                 }
-                Ok(if matches!(q, Query::MinmaxMin(_)) { m.minmax.min[c] } else { m.minmax.max[c] })
+                Ok(if matches!(q, Query::MinmaxMin(_)) {
+                    m.minmax.min[c]
+                } else {
+                    m.minmax.max[c]
+                })
             }
             Query::Histogram { component, bin } => {
                 let c = comp(*component)?;
-                let h = m.histogram.as_ref().ok_or_else(|| format!("{q}: no histogram has been collected"))?;
+                let h = m
+                    .histogram
+                    .as_ref()
+                    .ok_or_else(|| format!("{q}: no histogram has been collected"))?;
                 let b = eval(bin)?;
                 if b.fract() != 0.0 || b < 0.0 || b >= h.width as f64 {
                     return Err(format!("{q}: bin {b} is outside 0..{}", h.width));
                 }
                 Ok(h.counts[b as usize][c] as f64)
             }
-            Query::Register(n) => m.registers.get(n).copied().ok_or_else(|| format!("register `{n}` has not been set")),
-            Query::ImageWidth(n) => m.images.get(n).map(|i| i.width as f64).ok_or_else(|| name_of("no image", n)),
-            Query::ImageHeight(n) => m.images.get(n).map(|i| i.height as f64).ok_or_else(|| name_of("no image", n)),
-            Query::Pixel { image, x, y, component } => {
-                let img = m.images.get(image).ok_or_else(|| name_of("no image", image))?;
+            Query::Register(n) => m
+                .registers
+                .get(n)
+                .copied()
+                .ok_or_else(|| format!("register `{n}` has not been set")),
+            Query::ImageWidth(n) => m
+                .images
+                .get(n)
+                .map(|i| i.width as f64)
+                .ok_or_else(|| name_of("no image", n)),
+            Query::ImageHeight(n) => m
+                .images
+                .get(n)
+                .map(|i| i.height as f64)
+                .ok_or_else(|| name_of("no image", n)),
+            Query::Pixel {
+                image,
+                x,
+                y,
+                component,
+            } => {
+                let img = m
+                    .images
+                    .get(image)
+                    .ok_or_else(|| name_of("no image", image))?;
                 let (x, y) = (eval(x)?, eval(y)?);
-                if x.fract() != 0.0 || y.fract() != 0.0 || x < 0.0 || y < 0.0 || x >= img.width as f64 || y >= img.height as f64 {
-                    return Err(format!("{q}: ({x}, {y}) is outside the {}×{} image", img.width, img.height));
+                if x.fract() != 0.0
+                    || y.fract() != 0.0
+                    || x < 0.0
+                    || y < 0.0
+                    || x >= img.width as f64
+                    || y >= img.height as f64
+                {
+                    return Err(format!(
+                        "{q}: ({x}, {y}) is outside the {}×{} image",
+                        img.width, img.height
+                    ));
                 }
                 Ok(m.ar.value(img.at(x as u32, y as u32)[comp(*component)?], img.slot))
             }
