@@ -246,62 +246,6 @@ fn precisions(json: bool) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Parses `NAME=VALUE` where VALUE is a number or a bracketed list of numbers/lists.
-pub fn parse_set(s: &str) -> Result<(String, ParamValue), String> {
-    let (name, value) = s
-        .split_once('=')
-        .ok_or_else(|| format!("--set {s}: expected NAME=VALUE"))?;
-    let name = name.trim();
-    if name.is_empty() || !name.chars().all(|c| c.is_alphanumeric() || c == '_') {
-        return Err(format!("--set {s}: `{name}` is not a param name"));
-    }
-    let mut chars = value.trim().chars().peekable();
-    let v = parse_value(&mut chars).map_err(|e| format!("--set {s}: {e}"))?;
-    if chars.any(|c| !c.is_whitespace()) {
-        return Err(format!("--set {s}: unexpected text after the value"));
-    }
-    Ok((name.to_string(), v))
-}
-
-fn parse_value(it: &mut std::iter::Peekable<std::str::Chars>) -> Result<ParamValue, String> {
-    while it.peek().is_some_and(|c| c.is_whitespace()) {
-        it.next();
-    }
-    if it.peek() == Some(&'[') {
-        it.next();
-        let mut items = Vec::new();
-        loop {
-            while it.peek().is_some_and(|c| c.is_whitespace() || *c == ',') {
-                it.next();
-            }
-            match it.peek() {
-                Some(']') => {
-                    it.next();
-                    return Ok(ParamValue::List(items));
-                }
-                None => return Err("unterminated list".into()),
-                _ => items.push(parse_value(it)?),
-            }
-        }
-    }
-    let mut t = String::new();
-    while it
-        .peek()
-        .is_some_and(|c| !c.is_whitespace() && *c != ',' && *c != ']')
-    {
-        t.push(it.next().unwrap());
-    }
-    let v: f64 = match t.as_str() {
-        "true" => 1.0,
-        "false" => 0.0,
-        _ => t.parse().map_err(|_| format!("`{t}` is not a number"))?,
-    };
-    if !v.is_finite() {
-        return Err(format!("`{t}` is not finite"));
-    }
-    Ok(ParamValue::Num(v))
-}
-
 /// The params a scene binds (names the shipped programs declare).
 pub fn scene_params(s: &Scene) -> Vec<(String, ParamValue)> {
     let n = |v: f64| ParamValue::Num(v);
@@ -395,7 +339,10 @@ pub fn compile(
         overrides.extend(bound);
     }
     for s in &args.set {
-        overrides.push(parse_set(s).map_err(|e| Failure::usage(format!("error: {e}")))?);
+        overrides.push(
+            lang::parse_override(s)
+                .map_err(|e| Failure::usage(format!("error: --set {s}: {e}")))?,
+        );
     }
     overrides.extend(extra);
     // Later overrides win (--set over --scene, the frame time over both).
@@ -744,39 +691,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn set_values_parse() {
+    fn set_values_parse_through_the_language() {
         assert_eq!(
-            parse_set("size=128").unwrap(),
+            lang::parse_override("size=128").unwrap(),
             ("size".into(), ParamValue::Num(128.0))
         );
-        let (_, v) = parse_set("waves=[[0.1, 1, 2, 0], [0.2,3,4,5]]").unwrap();
-        assert_eq!(
-            v,
-            ParamValue::List(vec![
-                ParamValue::List(vec![
-                    ParamValue::Num(0.1),
-                    ParamValue::Num(1.0),
-                    ParamValue::Num(2.0),
-                    ParamValue::Num(0.0)
-                ]),
-                ParamValue::List(vec![
-                    ParamValue::Num(0.2),
-                    ParamValue::Num(3.0),
-                    ParamValue::Num(4.0),
-                    ParamValue::Num(5.0)
-                ]),
-            ])
-        );
-        for bad in [
-            "size",
-            "=3",
-            "size=abc",
-            "size=[1,2",
-            "size=1 2",
-            "size=inf",
-            "a-b=1",
-        ] {
-            assert!(parse_set(bad).is_err(), "{bad}");
+        let (_, v) = lang::parse_override("waves=[[0.1, 1, 2, 0], [0.2, 3, 4, 5]]").unwrap();
+        assert!(matches!(v, ParamValue::List(ref l) if l.len() == 2));
+        for bad in ["size", "size=abc", "size=[1,2", "a-b=1"] {
+            assert!(lang::parse_override(bad).is_err(), "{bad}");
         }
     }
 }

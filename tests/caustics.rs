@@ -199,3 +199,45 @@ fn the_program_runs_from_the_command_line() {
     assert!(Path::new(&out).exists());
     let _ = std::fs::remove_file(&out);
 }
+
+#[test]
+fn frame_two_rebuilds_nothing_stage_0_built() {
+    // Two frames of an animation: the time moves the waves (an input), but no Stage 0 table,
+    // kernel or texture depends on it, so frame 2 reuses all of them.
+    let out = std::env::temp_dir().join(format!("fixedpipe-anim-{}.gif", std::process::id()));
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
+        .args([
+            "run",
+            "programs/caustics.pipe",
+            "--set",
+            "size=24",
+            "--frames",
+            "2",
+            "--json",
+            "--out",
+        ])
+        .arg(&out)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let stats = |f: usize, k: &str| v["frames"][f]["stats"][k].as_u64().unwrap();
+    for kind in ["tables", "kernels", "textures"] {
+        let built = format!("{kind}_built");
+        let reused = format!("{kind}_reused");
+        assert!(stats(0, &built) > 0, "frame 1 builds its {kind}");
+        assert_eq!(stats(1, &built), 0, "frame 2 rebuilt {kind}");
+        assert_eq!(
+            stats(1, &reused),
+            stats(0, &built),
+            "frame 2 reuses every {kind}"
+        );
+    }
+    assert!(out.exists());
+    let _ = std::fs::remove_file(&out);
+}
