@@ -339,10 +339,7 @@ pub fn compile(
         overrides.extend(bound);
     }
     for s in &args.set {
-        overrides.push(
-            lang::parse_override(s)
-                .map_err(|e| Failure::usage(format!("error: --set {s}: {e}")))?,
-        );
+        overrides.push(lang::parse_override(s).map_err(|e| Failure::usage(format!("error: {e}")))?);
     }
     overrides.extend(extra);
     // Later overrides win (--set over --scene, the frame time over both).
