@@ -465,3 +465,40 @@ proptest! {
         prop_assert_eq!(draw_with(p, w, h, seed, state(false)), draw_with(p, w, h, seed, state(true)));
     }
 }
+
+/// A cached table is reused when its definition cannot have changed, and rebuilt when it reads a
+/// run-time value that did change (the cache must never serve stale contents).
+#[test]
+fn table_cache_reuses_constant_tables_and_rebuilds_changed_ones() {
+    use fixedpipe::vm::expr::Query;
+    let prog = |v: f64| {
+        prog(vec![
+            Instr::Let {
+                name: "r".into(),
+                value: lit(v),
+            },
+            table("constant", 8, |x| x),
+            Instr::Table {
+                name: "reads".into(),
+                width: lit(2.0),
+                format: Format::Luminance,
+                body: Body::List(vec![
+                    vec![Expr::Query(Query::Register("r".into()))],
+                    vec![lit(1.0)],
+                ]),
+                scale: l4([1.0; 4]),
+                bias: l4([0.0; 4]),
+            },
+        ])
+    };
+    let mut m = AnyMachine::new(&Profile::gl8());
+    m.set_write_files(false);
+    m.run(&prog(0.2)).unwrap();
+    assert_eq!((m.stats().tables_built, m.stats().tables_reused), (2, 0));
+    m.begin_frame();
+    m.run(&prog(0.2)).unwrap();
+    assert_eq!((m.stats().tables_built, m.stats().tables_reused), (0, 2));
+    m.begin_frame();
+    m.run(&prog(0.7)).unwrap();
+    assert_eq!((m.stats().tables_built, m.stats().tables_reused), (1, 1));
+}

@@ -1197,9 +1197,48 @@ fn flat(entries: &[Vec<f64>], scale: &[f64; 4], bias: &[f64; 4]) -> Vec<f64> {
     v
 }
 
+/// True if a resource definition reads the machine (registers, minmax, …) anywhere, so that an
+/// identical instruction may still define different contents. Only the cached resources
+/// (tables, kernels, textures) are asked; anything else counts as reading the machine.
 fn instr_has_query(i: &Instr) -> bool {
-    // Conservative: any expression anywhere in the instruction that reads the machine.
-    format!("{i:?}").contains("Query(")
+    let body = |b: &Body| match b {
+        Body::List(entries) => entries.iter().flatten().any(Expr::has_query),
+        Body::Expr(exprs) => exprs.iter().any(Expr::has_query),
+    };
+    let any = |es: &[&Expr]| es.iter().any(|e| e.has_query());
+    match i {
+        Instr::Table {
+            width,
+            body: b,
+            scale,
+            bias,
+            ..
+        } => any(&[width]) || body(b) || scale.iter().chain(bias).any(Expr::has_query),
+        Instr::Kernel {
+            width,
+            height,
+            body: b,
+            scale,
+            bias,
+            ..
+        } => any(&[width, height]) || body(b) || scale.iter().chain(bias).any(Expr::has_query),
+        Instr::Separable {
+            width,
+            height,
+            row,
+            column,
+            scale,
+            bias,
+            ..
+        } => {
+            any(&[width, height])
+                || body(row)
+                || body(column)
+                || scale.iter().chain(bias).any(Expr::has_query)
+        }
+        Instr::Texture { size, body: b, .. } => size.iter().any(Expr::has_query) || body(b),
+        _ => true,
+    }
 }
 
 /// A short name of an instruction, for timings.
