@@ -16,6 +16,7 @@
 
 use crate::precision::{AccumFormat, CoefFormat, Format, Profile, Rounding};
 use std::fmt::Debug;
+use strength_reduce::StrengthReducedU64;
 
 /// Where a colour value is stored; each place has its own format in a profile.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -84,6 +85,17 @@ pub trait Arith: Sync + Send + Sized + 'static {
     /// round(clamp(v,0,1)·(width−1)): the GL colour-table / histogram index of a transfer sample.
     fn index(&self, s: Self::S, width: usize) -> usize;
 
+    /// The number of distinct transfer samples when they are integer codes (2ᴺ for unormN), so
+    /// that a per-component function of a sample can be tabulated once and looked up by
+    /// [`Arith::code`] — exact by construction, since the table holds the function's own
+    /// results. `None` for float samples.
+    fn transfer_codes(&self) -> Option<usize>;
+    /// The code of a transfer sample, in `0..transfer_codes()`. Only called when
+    /// [`Arith::transfer_codes`] is `Some`.
+    fn code(&self, s: Self::S) -> usize;
+    /// The transfer sample with code `k` (the inverse of [`Arith::code`]).
+    fn from_code(&self, k: usize) -> Self::S;
+
     /// a·b of two transfer samples (texture MODULATE).
     fn mul(&self, a: Self::S, b: Self::S) -> Self::S;
     /// min(a + b, 1) of two transfer samples (texture ADD).
@@ -143,6 +155,31 @@ pub struct Fixed {
     /// Largest accumulation-buffer code, 2^(N−1) − 1.
     accum_max: i64,
     nearest: bool,
+    /// The divisors of the hot formulas (the rounding divisor of `rdiv` by M_t, M_f and M_c),
+    /// precomputed for multiply-and-shift division. Exact: only a speed-up of `rdiv` on
+    /// non-negative numerators (see [`Fixed::rdiv_by`]).
+    div_t: PosDiv,
+    div_f: PosDiv,
+    div_c: PosDiv,
+    /// 2·M_t, for table indices (which always round to nearest).
+    div_index: StrengthReducedU64,
+}
+
+/// rdiv(n, d) for n ≥ 0 with the divisor d (or 2d when rounding to nearest) strength-reduced:
+/// `StrengthReducedU64` computes ⌊n/d⌋ exactly by a 128-bit multiply and shift.
+#[derive(Clone, Copy, Debug)]
+struct PosDiv {
+    d: i64,
+    by: StrengthReducedU64,
+}
+
+impl PosDiv {
+    fn new(d: i64, nearest: bool) -> Self {
+        PosDiv {
+            d,
+            by: StrengthReducedU64::new(if nearest { 2 * d } else { d } as u64),
+        }
+    }
 }
 
 fn unorm_max(f: Format) -> i64 {
@@ -221,6 +258,17 @@ impl Fixed {
             x >> f
         }
     }
+    /// rdiv(n, d) for n ≥ 0 and a precomputed d: the same value as [`Fixed::rdiv`] (for n ≥ 0
+    /// `div_euclid` is plain floor division, which the strength-reduced divisor computes).
+    #[inline]
+    fn rdiv_by(&self, n: i64, d: PosDiv) -> i64 {
+        debug_assert!(n >= 0);
+        if self.nearest {
+            ((2 * n + d.d) as u64 / d.by) as i64
+        } else {
+            (n as u64 / d.by) as i64
+        }
+    }
     #[inline]
     fn rdiv128(&self, n: i128, d: i128) -> i128 {
         if self.nearest {
@@ -284,6 +332,10 @@ impl Arith for Fixed {
             weight_bits: p.weight_bits.expect("fixed profiles have weight bits"),
             accum_max,
             nearest: p.rounding == Rounding::Nearest,
+            div_t: PosDiv::new(unorm_max(p.transfer), p.rounding == Rounding::Nearest),
+            div_f: PosDiv::new(unorm_max(p.fb), p.rounding == Rounding::Nearest),
+            div_c: PosDiv::new(unorm_max(p.texcoord), p.rounding == Rounding::Nearest),
+            div_index: StrengthReducedU64::new(2 * unorm_max(p.transfer) as u64),
         }
     }
 
@@ -383,12 +435,25 @@ impl Arith for Fixed {
     #[inline]
     fn index(&self, s: i32, width: usize) -> usize {
         let m = self.tmax();
-        ((2 * s as i64 * (width as i64 - 1) + m) / (2 * m)) as usize
+        ((2 * s as i64 * (width as i64 - 1) + m) as u64 / self.div_index) as usize
+    }
+
+    fn transfer_codes(&self) -> Option<usize> {
+        Some(self.tmax() as usize + 1)
+    }
+    #[inline]
+    fn code(&self, s: i32) -> usize {
+        s as usize
+    }
+    #[inline]
+    fn from_code(&self, k: usize) -> i32 {
+        k as i32
     }
 
     /// rdiv(a·b, M_t).
+    #[inline]
     fn mul(&self, a: i32, b: i32) -> i32 {
-        self.rdiv(a as i64 * b as i64, self.tmax()) as i32
+        self.rdiv_by(a as i64 * b as i64, self.div_t) as i32
     }
     fn add_sat(&self, a: i32, b: i32) -> i32 {
         self.clamp_t(a as i64 + b as i64)
@@ -400,8 +465,8 @@ impl Arith for Fixed {
     /// Then CLAMP_TO_EDGE clamps indices to [0, size−1]; REPEAT wraps them modulo size.
     fn tex_axis(&self, s: i32, size: u32, linear: bool, repeat: bool) -> (u32, u32, i64) {
         let b = self.weight_bits;
-        let c = self.rdiv(s as i64 * self.texcoord_max, self.tmax());
-        let u = self.rdiv(c * size as i64 * (1i64 << b), self.texcoord_max);
+        let c = self.rdiv_by(s as i64 * self.texcoord_max, self.div_t);
+        let u = self.rdiv_by(c * size as i64 * (1i64 << b), self.div_c);
         let n = size as i64;
         let wrap = |i: i64| -> u32 {
             if repeat {
@@ -425,6 +490,7 @@ impl Arith for Fixed {
     }
     /// Σ tₖ·Π(axis weights) in units of 2^(−dims·B) of a texel code, rounded once, then converted
     /// to the transfer slot by rdiv(·, M_texel) after multiplying by M_t.
+    #[inline]
     fn tex_filter(&self, t: &[i32], w: &[i64]) -> i32 {
         let b = self.weight_bits;
         let one = 1i64 << b;
@@ -440,7 +506,14 @@ impl Arith for Fixed {
                 }
                 sum += p;
             }
-            let q = self.rdiv(sum * self.tmax(), self.max[Slot::Texel as usize] << shift);
+            let mx = self.max[Slot::Texel as usize];
+            let q = if mx == self.tmax() {
+                // M_x = M_t: rdiv(sum·M, M·2^shift) = rshift(sum, shift), the fractions being
+                // equal ((2·sum·M + M·2^s) / (2·M·2^s) = (2·sum + 2^s) / 2^(s+1)).
+                self.rshift(sum, shift)
+            } else {
+                self.rdiv(sum * self.tmax(), mx << shift)
+            };
             return q.clamp(0, self.tmax()) as i32;
         }
         let mut sum: i128 = 0;
@@ -476,7 +549,7 @@ impl Arith for Fixed {
         let m = self.max[Slot::Fb as usize];
         let (a, b) = (s as i64 * fs as i64, d as i64 * fd as i64);
         let x = if subtract { a - b } else { a + b };
-        self.rdiv(x.max(0), m).min(m) as i32
+        self.rdiv_by(x.max(0), self.div_f).min(m) as i32
     }
 
     /// rdiv(K·c·M_a, 2^F·M_f), clamped to ±M_a (in 128 bits: s32 buffers overflow 64).
@@ -802,6 +875,16 @@ impl<F: Real> Arith for Float<F> {
         ((x + 0.5).floor() as usize).min(width - 1)
     }
 
+    fn transfer_codes(&self) -> Option<usize> {
+        None
+    }
+    fn code(&self, _: F) -> usize {
+        unreachable!("float samples have no codes (transfer_codes() is None)")
+    }
+    fn from_code(&self, _: usize) -> F {
+        unreachable!("float samples have no codes (transfer_codes() is None)")
+    }
+
     fn mul(&self, a: F, b: F) -> F {
         self.put(a * b, self.slot(Slot::Transfer))
     }
@@ -923,6 +1006,89 @@ mod tests {
 
     fn gl8() -> Fixed {
         Fixed::new(&Profile::gl8())
+    }
+
+    /// The strength-reduced divisions, the per-code shortcuts and the M_x = M_t filter shortcut
+    /// give exactly the documented formulas, written here with plain `rdiv` (random operands,
+    /// every fixed profile shape: widths 7–16, both roundings, texel ≠ transfer).
+    #[test]
+    fn fast_formulas_equal_the_plain_ones() {
+        let profiles = [
+            "gl8",
+            "gl10",
+            "gl12",
+            "gl16",
+            "gl12,round=truncate",
+            "transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12",
+            "transfer=unorm12,table=unorm7,texcoord=unorm9,texel=unorm16,fb=unorm16,weight=6,kernel=s6.20,matrix=s3.13,accum=s32,round=truncate",
+        ];
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = |m: i64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed % (m as u64 + 1)) as i64
+        };
+        for name in profiles {
+            let f = Fixed::new(&Profile::parse(name).unwrap());
+            let (mt, mf, mx, mc) = (f.max[0], f.max[3], f.max[2], f.texcoord_max);
+            for _ in 0..20_000 {
+                let (a, b) = (next(mt) as i32, next(mt) as i32);
+                assert_eq!(
+                    f.mul(a, b) as i64,
+                    f.rdiv(a as i64 * b as i64, mt),
+                    "{name}"
+                );
+                let (s, fs, d, fd) = (next(mf), next(mf), next(mf), next(mf));
+                for sub in [false, true] {
+                    let x = if sub {
+                        s * fs - d * fd
+                    } else {
+                        s * fs + d * fd
+                    };
+                    let want = f.rdiv(x.max(0), mf).min(mf);
+                    assert_eq!(
+                        f.blend_sum(s as i32, fs as i32, d as i32, fd as i32, sub) as i64,
+                        want
+                    );
+                }
+                let width = 1 + next(5000) as usize;
+                let want =
+                    ((2 * a as i64 * (width as i64 - 1) + mt) as f64 / (2 * mt) as f64).floor();
+                assert_eq!(f.index(a, width), want as usize, "{name} index");
+                let size = 1 + next(300) as u32;
+                let bits = f.weight_bits;
+                let c = f.rdiv(a as i64 * mc, mt);
+                let u = f.rdiv(c * size as i64 * (1 << bits), mc);
+                let (i0, i1, w) = f.tex_axis(a, size, true, false);
+                let u0 = u - (1 << (bits - 1));
+                let lo = (u0 >> bits).clamp(0, size as i64 - 1) as u32;
+                let hi = ((u0 >> bits) + 1).clamp(0, size as i64 - 1) as u32;
+                assert_eq!(
+                    (i0, i1, w),
+                    (lo, hi, u0 & ((1 << bits) - 1)),
+                    "{name} tex_axis"
+                );
+                let t = [
+                    next(mx) as i32,
+                    next(mx) as i32,
+                    next(mx) as i32,
+                    next(mx) as i32,
+                ];
+                let wts = [next((1 << bits) - 1), next((1 << bits) - 1)];
+                let one = 1i64 << bits;
+                let sum = t[0] as i64 * (one - wts[0]) * (one - wts[1])
+                    + t[1] as i64 * wts[0] * (one - wts[1])
+                    + t[2] as i64 * (one - wts[0]) * wts[1]
+                    + t[3] as i64 * wts[0] * wts[1];
+                let want = f.rdiv128(sum as i128 * mt as i128, (mx as i128) << (2 * bits));
+                assert_eq!(
+                    f.tex_filter(&t, &wts) as i128,
+                    want.clamp(0, mt as i128),
+                    "{name} filter"
+                );
+            }
+        }
     }
 
     #[test]

@@ -6,7 +6,7 @@ use crate::arith::{Arith, Slot};
 use crate::image::Image;
 use crate::ops::blend::{Blend, masked_store};
 use crate::ops::histogram::{Histogram, Minmax};
-use crate::ops::pixel_texture::{Texture, combine};
+use crate::ops::pixel_texture::{AxisTables, Texture, combine_wanted};
 use crate::pipeline::Transfer;
 use crate::vm::instr::{TexEnv, TexFilter, Wrap};
 use rayon::prelude::*;
@@ -104,6 +104,47 @@ pub struct PixelTexture<Ar: Arith> {
     pub env: TexEnv,
     pub filter: TexFilter,
     pub wrap: Wrap,
+    /// The texture's addresses tabulated per transfer code (integer profiles).
+    pub axes: Option<Arc<AxisTables<Ar>>>,
+}
+
+impl<Ar: Arith> PixelTexture<Ar> {
+    pub fn new(
+        ar: &Ar,
+        texture: Arc<Texture<Ar>>,
+        env: TexEnv,
+        filter: TexFilter,
+        wrap: Wrap,
+    ) -> Self {
+        let axes = AxisTables::build(ar, &texture, filter, wrap).map(Arc::new);
+        PixelTexture {
+            texture,
+            env,
+            filter,
+            wrap,
+            axes,
+        }
+    }
+
+    /// The texture environment's result for a fragment colour; only the components in
+    /// `wanted` are filtered (the others come back unspecified and must not be used).
+    #[inline]
+    pub fn apply(&self, ar: &Ar, px: [Ar::S; 4], wanted: [bool; 4]) -> [Ar::S; 4] {
+        let linear = self.filter == TexFilter::Linear;
+        let axes = match &self.axes {
+            Some(tables) => tables.address(ar, &px),
+            None => {
+                let repeat = self.wrap == Wrap::Repeat;
+                let mut axes = [(0, 0, ar.wide_weight_zero()); 3];
+                for (a, axis) in axes.iter_mut().enumerate().take(self.texture.dims as usize) {
+                    *axis = ar.tex_axis(px[a], self.texture.size[a], linear, repeat);
+                }
+                axes
+            }
+        };
+        let t = self.texture.filter(ar, &axes, linear, wanted);
+        combine_wanted(ar, self.env, self.texture.format, px, t, wanted)
+    }
 }
 
 impl<Ar: Arith> Clone for PixelTexture<Ar> {
@@ -113,6 +154,7 @@ impl<Ar: Arith> Clone for PixelTexture<Ar> {
             env: self.env,
             filter: self.filter,
             wrap: self.wrap,
+            axes: self.axes.clone(),
         }
     }
 }
@@ -147,6 +189,41 @@ impl<Ar: Arith> Fragment<Ar> {
     }
 }
 
+impl<Ar: Arith> Fragment<Ar> {
+    /// The components the fragment stages must compute: those the colour mask writes, and
+    /// source alpha when a blend factor reads it. The rest are never stored.
+    pub fn wanted(&self) -> [bool; 4] {
+        let mut w = self.mask;
+        if self.blend.as_ref().is_some_and(|b| b.reads_src_alpha()) {
+            w[3] = true;
+        }
+        w
+    }
+
+    /// One fragment (transfer slot) through pixel texture, conversion to the framebuffer
+    /// format, blending and the colour mask into `d`.
+    #[inline]
+    pub fn shade(&self, ar: &Ar, mut px: [Ar::S; 4], wanted: [bool; 4], d: &mut [Ar::S; 4]) {
+        if let Some(pt) = &self.pixel_texture {
+            px = pt.apply(ar, px, wanted);
+        }
+        let s = px.map(|c| ar.convert(c, Slot::Transfer, Slot::Fb));
+        let out = match &self.blend {
+            Some(b) => b.apply_masked(ar, &s, d, self.mask),
+            None => s,
+        };
+        masked_store(d, out, self.mask);
+    }
+}
+
+/// The framebuffer rectangle `[xa, xb) × [ya, yb)` that an image of `sw × sh` pixels drawn at
+/// `(x0, y0)` covers after clipping, or `None` when nothing survives.
+pub fn clip(x0: i64, y0: i64, sw: i64, sh: i64, fw: i64, fh: i64) -> Option<(i64, i64, i64, i64)> {
+    let (xa, xb) = (x0.max(0), (x0 + sw).min(fw));
+    let (ya, yb) = (y0.max(0), (y0 + sh).min(fh));
+    (xa < xb && ya < yb).then_some((xa, xb, ya, yb))
+}
+
 /// Rasterises `src` (transfer slot) with its pixel (0,0) at `(x0, y0)` of the framebuffer,
 /// clipping fragments that fall outside, through the fragment operations.
 pub fn rasterize<Ar: Arith>(
@@ -158,30 +235,344 @@ pub fn rasterize<Ar: Arith>(
     fb: &mut Image<Ar::S>,
 ) {
     debug_assert_eq!(fb.slot, Slot::Fb);
-    let (fw, fh) = (fb.width as i64, fb.height as i64);
-    let (sw, sh) = (src.width as i64, src.height as i64);
-    let (xa, xb) = (x0.max(0), (x0 + sw).min(fw));
-    let (ya, yb) = (y0.max(0), (y0 + sh).min(fh));
-    if xa >= xb || ya >= yb {
+    let Some((xa, xb, ya, yb)) = clip(
+        x0,
+        y0,
+        src.width as i64,
+        src.height as i64,
+        fb.width as i64,
+        fb.height as i64,
+    ) else {
         return;
-    }
+    };
     let fwu = fb.width as usize;
+    let wanted = frag.wanted();
     let rows = &mut fb.data[ya as usize * fwu..yb as usize * fwu];
     rows.par_chunks_mut(fwu).enumerate().for_each(|(r, row)| {
-        let sy = ya + r as i64 - y0;
+        let sy = (ya + r as i64 - y0) as u32;
         for x in xa..xb {
-            let mut px = src.at((x - x0) as u32, sy as u32);
-            if let Some(pt) = &frag.pixel_texture {
-                let t = pt.texture.sample(ar, &px, pt.filter, pt.wrap);
-                px = combine(ar, pt.env, pt.texture.format, px, t);
-            }
-            let s = px.map(|c| ar.convert(c, Slot::Transfer, Slot::Fb));
-            let d = &mut row[x as usize];
-            let out = match &frag.blend {
-                Some(b) => b.apply(ar, &s, d),
-                None => s,
-            };
-            masked_store(d, out, frag.mask);
+            let px = src.at((x - x0) as u32, sy);
+            frag.shade(ar, px, wanted, &mut row[x as usize]);
         }
     });
+}
+
+/// A draw whose pixel transfer has only per-pixel stages (no convolution, histogram or
+/// minmax): transfer and fragment operations fused into one pass over the pixels that survive
+/// clipping, reading the source where it lies. Every pixel goes through exactly the stages, in
+/// the order and with the roundings, of [`run_transfer`] followed by [`rasterize`] — pixels are
+/// independent, so fusing changes no value — without copying the source or allocating.
+pub fn draw_point<Ar: Arith>(
+    ar: &Ar,
+    t: &Transfer<Ar>,
+    frag: &Fragment<Ar>,
+    src: &Image<Ar::S>,
+    x0: i64,
+    y0: i64,
+    fb: &mut Image<Ar::S>,
+) {
+    debug_assert!(t.conv.is_none() && t.histogram.is_none() && !t.minmax && !t.sink);
+    debug_assert_eq!(fb.slot, Slot::Fb);
+    let Some((xa, xb, ya, yb)) = clip(
+        x0,
+        y0,
+        src.width as i64,
+        src.height as i64,
+        fb.width as i64,
+        fb.height as i64,
+    ) else {
+        return;
+    };
+    let fwu = fb.width as usize;
+    let wanted = frag.wanted();
+    let from = src.slot;
+    let rows = &mut fb.data[ya as usize * fwu..yb as usize * fwu];
+    rows.par_chunks_mut(fwu).enumerate().for_each(|(r, row)| {
+        let sy = (ya + r as i64 - y0) as u32;
+        let line = src.row(sy);
+        let sx0 = (xa - x0) as usize;
+        for (s, d) in line[sx0..sx0 + (xb - xa) as usize]
+            .iter()
+            .zip(&mut row[xa as usize..xb as usize])
+        {
+            let mut px = if from == Slot::Transfer {
+                *s
+            } else {
+                s.map(|c| ar.convert(c, from, Slot::Transfer))
+            };
+            for stage in t.before_conv.iter().chain(&t.after_conv) {
+                stage.apply(ar, &mut px);
+            }
+            if t.final_clamp {
+                px = px.map(|c| ar.clamp_unit(c));
+            }
+            frag.shade(ar, px, wanted, d);
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    //! The fast paths of the CPU executor against the plain formulas they replace: the fused
+    //! point draw against transfer + rasterize, the per-code tables against the arithmetic.
+    use super::*;
+    use crate::arith::{Fixed, Float};
+    use crate::ops::BaseFormat;
+    use crate::ops::blend::BlendState;
+    use crate::ops::color_table::ColorTable;
+    use crate::ops::scale_bias::ScaleBiasState;
+    use crate::pipeline::{Purpose, TransferState};
+    use crate::precision::Profile;
+    use crate::vm::instr::{BlendEq, BlendFactor};
+    use proptest::prelude::*;
+
+    /// Every slot width, both roundings, texel ≠ transfer ≠ framebuffer formats.
+    const PROFILES: &[&str] = &[
+        "gl8",
+        "gl10",
+        "gl12",
+        "gl16",
+        "gl12,round=truncate",
+        "transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12",
+        "transfer=unorm12,table=unorm7,texcoord=unorm9,texel=unorm16,fb=unorm16,weight=6,kernel=s6.20,matrix=s3.13,accum=s32,round=truncate",
+        "f32",
+        "ideal",
+    ];
+
+    const FACTORS: &[BlendFactor] = &[
+        BlendFactor::Zero,
+        BlendFactor::One,
+        BlendFactor::SrcColor,
+        BlendFactor::OneMinusSrcColor,
+        BlendFactor::DstColor,
+        BlendFactor::SrcAlpha,
+        BlendFactor::OneMinusSrcAlpha,
+        BlendFactor::DstAlpha,
+        BlendFactor::ConstantColor,
+        BlendFactor::SrcAlphaSaturate,
+    ];
+
+    #[derive(Clone, Debug)]
+    struct Case {
+        seed: Vec<f64>,
+        sb: ([f64; 4], [f64; 4]),
+        matrix: Option<[[f64; 4]; 4]>,
+        table: Option<(usize, u8)>,
+        texture: Option<(u8, u8, bool, bool)>,
+        blend: Option<(usize, usize, u8)>,
+        mask: [bool; 4],
+        pos: (i64, i64),
+        src_in_fb: bool,
+    }
+
+    fn case() -> impl Strategy<Value = Case> {
+        (
+            prop::collection::vec(0.0f64..1.0, 64),
+            (
+                prop::array::uniform4(-2.0f64..2.0),
+                prop::array::uniform4(-1.0f64..1.0),
+            ),
+            prop::option::of(prop::array::uniform4(prop::array::uniform4(-1.5f64..1.5))),
+            prop::option::of((1usize..40, 0u8..3)),
+            prop::option::of((1u8..4, 0u8..3, any::<bool>(), any::<bool>())),
+            prop::option::of((0..FACTORS.len(), 0..FACTORS.len() - 1, 0u8..5)),
+            prop::array::uniform4(any::<bool>()),
+            (-9i64..9, -9i64..9),
+            any::<bool>(),
+        )
+            .prop_map(
+                |(seed, sb, matrix, table, texture, blend, mask, pos, src_in_fb)| Case {
+                    seed,
+                    sb,
+                    matrix,
+                    table,
+                    texture,
+                    blend,
+                    mask,
+                    pos,
+                    src_in_fb,
+                },
+            )
+    }
+
+    fn value(c: &Case, k: usize) -> f64 {
+        c.seed[k % c.seed.len()]
+    }
+
+    /// Fused point draw == transfer of the clipped source + rasterize, bit for bit.
+    fn check<Ar: Arith>(ar: &Ar, c: &Case) {
+        let (w, h) = (7u32, 5u32);
+        let slot = if c.src_in_fb {
+            Slot::Fb
+        } else {
+            Slot::Transfer
+        };
+        let mut src = Image::filled(w, h, slot, [Ar::S::default(); 4]);
+        for (i, px) in src.data.iter_mut().enumerate() {
+            *px = [0, 1, 2, 3].map(|k| ar.store(value(c, 4 * i + k), slot));
+        }
+        let mut fb = Image::filled(6, 6, Slot::Fb, [Ar::S::default(); 4]);
+        for (i, px) in fb.data.iter_mut().enumerate() {
+            *px = [0, 1, 2, 3].map(|k| ar.store(value(c, 7 * i + k + 3), Slot::Fb));
+        }
+        let mut st = TransferState::<Ar>::default();
+        st.scale_bias = ScaleBiasState {
+            scale: c.sb.0,
+            bias: c.sb.1,
+        };
+        if let Some(m) = c.matrix {
+            st.color_matrix = m;
+        }
+        if let Some((width, fmt)) = c.table {
+            let format = [BaseFormat::Rgba, BaseFormat::Luminance, BaseFormat::Alpha][fmt as usize];
+            let entries: Vec<Vec<f64>> = (0..width)
+                .map(|k| {
+                    (0..format.components())
+                        .map(|j| value(c, 3 * k + j))
+                        .collect()
+                })
+                .collect();
+            let t = ColorTable::define(ar, format, &entries, [1.0; 4], [0.0; 4]).unwrap();
+            st.tables[1] = Some(Arc::new(t));
+            st.table_enabled[1] = true;
+        }
+        let Ok(t) = Transfer::compile(ar, &st, Purpose::Draw) else {
+            return; // a coefficient outside this profile's range: nothing to compare
+        };
+        let pixel_texture = c.texture.map(|(dims, env, linear, repeat)| {
+            let size = [
+                3u32,
+                if dims > 1 { 4 } else { 1 },
+                if dims > 2 { 2 } else { 1 },
+            ];
+            let n = (size[0] * size[1] * size[2]) as usize;
+            let entries: Vec<Vec<f64>> = (0..n)
+                .map(|k| (0..4).map(|j| value(c, 5 * k + j + 1)).collect())
+                .collect();
+            let tex = Texture::define(ar, dims, size, BaseFormat::Rgba, &entries).unwrap();
+            PixelTexture::new(
+                ar,
+                Arc::new(tex),
+                [TexEnv::Replace, TexEnv::Modulate, TexEnv::Add][env as usize],
+                if linear {
+                    TexFilter::Linear
+                } else {
+                    TexFilter::Nearest
+                },
+                if repeat {
+                    Wrap::Repeat
+                } else {
+                    Wrap::ClampToEdge
+                },
+            )
+        });
+        let blend = c.blend.map(|(s, d, eq)| {
+            Blend::prepare(
+                ar,
+                &BlendState {
+                    src: FACTORS[s],
+                    // SRC_ALPHA_SATURATE is a source factor only (the last entry).
+                    dst: FACTORS[d],
+                    equation: [
+                        BlendEq::Add,
+                        BlendEq::Subtract,
+                        BlendEq::ReverseSubtract,
+                        BlendEq::Min,
+                        BlendEq::Max,
+                    ][eq as usize],
+                    color: [0.3, 0.6, 0.9, 0.45],
+                },
+            )
+        });
+        let frag = Fragment {
+            pixel_texture,
+            blend,
+            mask: c.mask,
+        };
+        let mut fused = fb.clone();
+        draw_point(ar, &t, &frag, &src, c.pos.0, c.pos.1, &mut fused);
+        let mut plain = fb.clone();
+        let r = run_transfer(ar, &t, src.to_slot(ar, Slot::Transfer));
+        rasterize(ar, &frag, &r.image, c.pos.0, c.pos.1, &mut plain);
+        assert_eq!(fused, plain, "{c:?}");
+        // And both against the fragment operations written without any shortcut: every
+        // component sampled, combined and blended, then masked.
+        let mut naive = fb.clone();
+        for y in 0..r.image.height as i64 {
+            for x in 0..r.image.width as i64 {
+                let (fx, fy) = (x + c.pos.0, y + c.pos.1);
+                if fx < 0 || fy < 0 || fx >= naive.width as i64 || fy >= naive.height as i64 {
+                    continue;
+                }
+                let mut px = r.image.at(x as u32, y as u32);
+                if let Some(pt) = &frag.pixel_texture {
+                    let t = pt.texture.sample(ar, &px, pt.filter, pt.wrap);
+                    px = crate::ops::pixel_texture::combine(ar, pt.env, pt.texture.format, px, t);
+                }
+                let s = px.map(|v| ar.convert(v, Slot::Transfer, Slot::Fb));
+                let d = &mut naive.data[(fy * 6 + fx) as usize];
+                let out = match &frag.blend {
+                    Some(b) => b.apply(ar, &s, d),
+                    None => s,
+                };
+                masked_store(d, out, frag.mask);
+            }
+        }
+        assert_eq!(fused, naive, "{c:?}");
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+        #[test]
+        fn fused_point_draw_is_transfer_then_rasterize(c in case(), p in 0..PROFILES.len()) {
+            let profile = Profile::parse(PROFILES[p]).unwrap();
+            if profile.is_fixed() {
+                check(&Fixed::new(&profile), &c);
+            } else if profile.wants_f64() {
+                check(&Float::<f64>::new(&profile), &c);
+            } else {
+                check(&Float::<f32>::new(&profile), &c);
+            }
+        }
+    }
+
+    /// The per-code tables hold the arithmetic's own results for every code.
+    #[test]
+    fn code_tables_equal_the_formulas_for_every_code() {
+        for name in &PROFILES[..7] {
+            let ar = Fixed::new(&Profile::parse(name).unwrap());
+            let n = ar.transfer_codes().unwrap();
+            let entries: Vec<Vec<f64>> = (0..37).map(|k| vec![(k as f64 * 0.37) % 1.0]).collect();
+            let table =
+                ColorTable::define(&ar, BaseFormat::Intensity, &entries, [1.0; 4], [0.0; 4])
+                    .unwrap();
+            let size = [5u32, 3, 7];
+            let texels: Vec<Vec<f64>> = (0..105).map(|k| vec![(k as f64 * 0.11) % 1.0]).collect();
+            let tex =
+                Arc::new(Texture::define(&ar, 3, size, BaseFormat::Luminance, &texels).unwrap());
+            for (filter, wrap) in [
+                (TexFilter::Linear, Wrap::ClampToEdge),
+                (TexFilter::Linear, Wrap::Repeat),
+                (TexFilter::Nearest, Wrap::Repeat),
+            ] {
+                let tables = AxisTables::build(&ar, &tex, filter, wrap).unwrap();
+                let linear = filter == TexFilter::Linear;
+                let repeat = wrap == Wrap::Repeat;
+                for k in (0..n).step_by(1 + n / 5000) {
+                    let q = ar.from_code(k);
+                    let px = [q, ar.from_code(n - 1 - k), q, q];
+                    let a = tables.address(&ar, &px);
+                    for axis in 0..3 {
+                        assert_eq!(a[axis], ar.tex_axis(px[axis], size[axis], linear, repeat));
+                    }
+                }
+            }
+            for k in (0..n).step_by(1 + n / 5000) {
+                let q = ar.from_code(k);
+                let mut px = [q; 4];
+                table.apply(&ar, &mut px);
+                assert_eq!(px[0], table.lookup[ar.index(q, 37)][0], "{name} code {k}");
+            }
+        }
+    }
 }

@@ -35,6 +35,25 @@ pub trait Executor<Ar: Arith>: Send {
         y0: i64,
         fb: &mut Image<Ar::S>,
     ) -> Result<(), String>;
+    /// True when the executor runs draws whose transfer has only per-pixel stages as one fused
+    /// pass ([`Executor::draw_point`]) instead of [`Executor::transfer`] + [`Executor::rasterize`].
+    fn fuses_point_draws(&self) -> bool {
+        false
+    }
+    /// A draw of `src` at (x0, y0) into `fb` whose transfer `t` has no convolution, histogram
+    /// or minmax: the same pixels as transfer + rasterize, in one pass.
+    fn draw_point(
+        &mut self,
+        _ar: &Ar,
+        _t: &Transfer<Ar>,
+        _f: &Fragment<Ar>,
+        _src: &Image<Ar::S>,
+        _x0: i64,
+        _y0: i64,
+        _fb: &mut Image<Ar::S>,
+    ) -> Result<(), String> {
+        Err(format!("the {} executor does not fuse draws", self.name()))
+    }
     /// One glAccum operation.
     fn accum(
         &mut self,
@@ -73,6 +92,22 @@ impl<Ar: Arith> Executor<Ar> for Cpu {
         fb: &mut Image<Ar::S>,
     ) -> Result<(), String> {
         cpu::rasterize(ar, f, src, x0, y0, fb);
+        Ok(())
+    }
+    fn fuses_point_draws(&self) -> bool {
+        true
+    }
+    fn draw_point(
+        &mut self,
+        ar: &Ar,
+        t: &Transfer<Ar>,
+        f: &Fragment<Ar>,
+        src: &Image<Ar::S>,
+        x0: i64,
+        y0: i64,
+        fb: &mut Image<Ar::S>,
+    ) -> Result<(), String> {
+        cpu::draw_point(ar, t, f, src, x0, y0, fb);
         Ok(())
     }
     fn accum(

@@ -72,8 +72,43 @@ impl<Ar: Arith> Blend<Ar> {
     /// The blended colour; MIN and MAX ignore the factors (EXT_blend_minmax).
     #[inline]
     pub fn apply(&self, ar: &Ar, s: &[Ar::S; 4], d: &[Ar::S; 4]) -> [Ar::S; 4] {
+        self.apply_masked(ar, s, d, [true; 4])
+    }
+
+    /// The source components a blend reads besides each written component's own: source alpha
+    /// for the SRC_ALPHA factors (and SRC_ALPHA_SATURATE). Used to skip work on components the
+    /// colour mask discards.
+    pub fn reads_src_alpha(&self) -> bool {
+        let eq = self.state.equation;
+        if matches!(eq, BlendEq::Min | BlendEq::Max) {
+            return false;
+        }
+        [self.state.src, self.state.dst].iter().any(|f| {
+            matches!(
+                f,
+                BlendFactor::SrcAlpha
+                    | BlendFactor::OneMinusSrcAlpha
+                    | BlendFactor::SrcAlphaSaturate
+            )
+        })
+    }
+
+    /// [`Blend::apply`] for the components in `mask` only (the others are returned as `d`): each
+    /// component's result depends on its own source and destination values and on alpha, so
+    /// the components that are computed are exactly those `apply` gives.
+    #[inline]
+    pub fn apply_masked(
+        &self,
+        ar: &Ar,
+        s: &[Ar::S; 4],
+        d: &[Ar::S; 4],
+        mask: [bool; 4],
+    ) -> [Ar::S; 4] {
         let mut out = *d;
         for c in 0..4 {
+            if !mask[c] {
+                continue;
+            }
             out[c] = match self.state.equation {
                 BlendEq::Min => ar.min(s[c], d[c]),
                 BlendEq::Max => ar.max(s[c], d[c]),

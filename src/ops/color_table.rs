@@ -18,6 +18,10 @@ pub struct ColorTable<Ar: Arith> {
     pub stored: Vec<[Ar::S; 4]>,
     /// The same entries converted once to the transfer format, for lookup.
     pub lookup: Vec<[Ar::S; 4]>,
+    /// When transfer samples are integer codes: the lookup result of every code, so a lookup
+    /// is one load instead of an index computation (`by_code[q] = lookup[index(q)]`, exact by
+    /// construction). Empty for float profiles.
+    by_code: Vec<[Ar::S; 4]>,
     replaced: [bool; 4],
 }
 
@@ -53,24 +57,43 @@ impl<Ar: Arith> ColorTable<Ar> {
                 .collect();
             stored.push(expand(format, &vals, Ar::S::default()));
         }
-        let lookup = stored
+        let lookup: Vec<[Ar::S; 4]> = stored
             .iter()
             .map(|e| e.map(|s| ar.convert(s, Slot::Table, Slot::Transfer)))
             .collect();
+        let width = entries.len();
+        let by_code = match ar.transfer_codes() {
+            Some(n) => (0..n)
+                .map(|k| {
+                    let i = ar.index(ar.from_code(k), width);
+                    lookup[i]
+                })
+                .collect(),
+            None => Vec::new(),
+        };
         Ok(ColorTable {
             format,
-            width: entries.len(),
+            width,
             stored,
             lookup,
+            by_code,
             replaced: touched(format),
         })
     }
 
     #[inline]
     pub fn apply(&self, ar: &Ar, px: &mut [Ar::S; 4]) {
-        for c in 0..4 {
-            if self.replaced[c] {
-                px[c] = self.lookup[ar.index(px[c], self.width)][c];
+        if self.by_code.is_empty() {
+            for c in 0..4 {
+                if self.replaced[c] {
+                    px[c] = self.lookup[ar.index(px[c], self.width)][c];
+                }
+            }
+        } else {
+            for c in 0..4 {
+                if self.replaced[c] {
+                    px[c] = self.by_code[ar.code(px[c])][c];
+                }
             }
         }
     }

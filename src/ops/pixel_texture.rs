@@ -62,18 +62,33 @@ impl<Ar: Arith> Texture<Ar> {
     pub fn sample(&self, ar: &Ar, px: &[Ar::S; 4], filter: TexFilter, wrap: Wrap) -> [Ar::S; 4] {
         let linear = filter == TexFilter::Linear;
         let repeat = wrap == Wrap::Repeat;
-        let d = self.dims as usize;
-        let mut lo = [0u32; 3];
-        let mut hi = [0u32; 3];
-        let mut w = [ar.wide_weight_zero(); 3];
-        for a in 0..d {
-            let (i0, i1, wa) = ar.tex_axis(px[a], self.size[a], linear, repeat);
-            lo[a] = i0;
-            hi[a] = i1;
-            w[a] = wa;
+        let mut axes = [(0, 0, ar.wide_weight_zero()); 3];
+        for (a, axis) in axes.iter_mut().enumerate().take(self.dims as usize) {
+            *axis = ar.tex_axis(px[a], self.size[a], linear, repeat);
         }
+        self.filter(ar, &axes, linear, [true; 4])
+    }
+
+    /// Filters the texels that the per-axis addresses (lower texel, upper texel, weight of the
+    /// upper one; from [`Arith::tex_axis`]) select, for the components in `wanted` (the others
+    /// are left 0: the caller does not use them).
+    #[inline]
+    pub fn filter(
+        &self,
+        ar: &Ar,
+        axes: &[(u32, u32, Ar::Wt); 3],
+        linear: bool,
+        wanted: [bool; 4],
+    ) -> [Ar::S; 4] {
+        let d = self.dims as usize;
         let idx = |k: usize| -> usize {
-            let c = |a: usize| if k >> a & 1 == 1 { hi[a] } else { lo[a] } as usize;
+            let c = |a: usize| {
+                if k >> a & 1 == 1 {
+                    axes[a].1
+                } else {
+                    axes[a].0
+                }
+            } as usize;
             let (x, y, z) = (
                 c(0),
                 if d > 1 { c(1) } else { 0 },
@@ -84,18 +99,63 @@ impl<Ar: Arith> Texture<Ar> {
         let mut out = [Ar::S::default(); 4];
         if linear {
             let n = 1usize << d;
+            let mut corner = [0usize; 8];
+            for (k, i) in corner.iter_mut().enumerate().take(n) {
+                *i = idx(k);
+            }
+            let w = [axes[0].2, axes[1].2, axes[2].2];
             let mut t = [Ar::S::default(); 8];
             for (c, o) in out.iter_mut().enumerate() {
-                for (k, tk) in t.iter_mut().enumerate().take(n) {
-                    *tk = self.texels[idx(k)][c];
+                if !wanted[c] {
+                    continue;
+                }
+                for (tk, &i) in t.iter_mut().zip(&corner).take(n) {
+                    *tk = self.texels[i][c];
                 }
                 *o = ar.tex_filter(&t[..n], &w[..d]);
             }
         } else {
             let texel = self.texels[idx(0)];
             for c in 0..4 {
-                out[c] = ar.tex_filter(&[texel[c]], &[]);
+                if wanted[c] {
+                    out[c] = ar.tex_filter(&[texel[c]], &[]);
+                }
             }
+        }
+        out
+    }
+}
+
+/// Texture addresses tabulated per transfer code, one table per axis: `axes[a][q]` is
+/// `tex_axis(q, size[a], linear, repeat)`, so a lookup replaces two divisions per axis and
+/// is exact by construction. Built only for integer profiles (see [`Arith::transfer_codes`]).
+#[derive(Debug)]
+pub struct AxisTables<Ar: Arith> {
+    axes: Vec<Vec<(u32, u32, Ar::Wt)>>,
+}
+
+impl<Ar: Arith> AxisTables<Ar> {
+    pub fn build(ar: &Ar, tex: &Texture<Ar>, filter: TexFilter, wrap: Wrap) -> Option<Self> {
+        let n = ar.transfer_codes()?;
+        let linear = filter == TexFilter::Linear;
+        let repeat = wrap == Wrap::Repeat;
+        Some(AxisTables {
+            axes: (0..tex.dims as usize)
+                .map(|a| {
+                    (0..n)
+                        .map(|k| ar.tex_axis(ar.from_code(k), tex.size[a], linear, repeat))
+                        .collect()
+                })
+                .collect(),
+        })
+    }
+
+    /// The addresses of a fragment colour on every axis the texture has.
+    #[inline]
+    pub fn address(&self, ar: &Ar, px: &[Ar::S; 4]) -> [(u32, u32, Ar::Wt); 3] {
+        let mut out = [(0, 0, ar.wide_weight_zero()); 3];
+        for (a, table) in self.axes.iter().enumerate() {
+            out[a] = table[ar.code(px[a])];
         }
         out
     }
@@ -119,11 +179,24 @@ pub fn combine<Ar: Arith>(
     frag: [Ar::S; 4],
     tex: [Ar::S; 4],
 ) -> [Ar::S; 4] {
+    combine_wanted(ar, env, format, frag, tex, [true; 4])
+}
+
+/// [`combine`] for the components in `wanted` only (the others keep the fragment's value).
+#[inline]
+pub fn combine_wanted<Ar: Arith>(
+    ar: &Ar,
+    env: TexEnv,
+    format: BaseFormat,
+    frag: [Ar::S; 4],
+    tex: [Ar::S; 4],
+    wanted: [bool; 4],
+) -> [Ar::S; 4] {
     let (color, alpha) = provides(format);
     let mut out = frag;
     for c in 0..4 {
         let has = if c < 3 { color } else { alpha };
-        if !has {
+        if !has || !wanted[c] {
             continue;
         }
         out[c] = match env {

@@ -34,23 +34,31 @@ impl ScaleBiasState {
 pub struct ScaleBias<Ar: Arith> {
     pub scale: [Ar::K; 4],
     pub bias: [Ar::K; 4],
+    /// Components with scale 1 and bias 0 in an integer profile, where finish(q·2^F) = q
+    /// exactly: they are skipped. (In float profiles the stage's rounding/clamp may matter.)
+    skip: [bool; 4],
 }
 
 impl<Ar: Arith> ScaleBias<Ar> {
     pub fn prepare(ar: &Ar, st: &ScaleBiasState) -> Result<Self, String> {
         let mut scale = [ar.coef(1.0, CoefKind::Matrix)?; 4];
         let mut bias = [ar.coef(0.0, CoefKind::Matrix)?; 4];
+        let mut skip = [false; 4];
         for c in 0..4 {
             scale[c] = ar.coef(st.scale[c], CoefKind::Matrix)?;
             bias[c] = ar.coef(st.bias[c], CoefKind::Matrix)?;
+            skip[c] = ar.transfer_codes().is_some() && st.scale[c] == 1.0 && st.bias[c] == 0.0;
         }
-        Ok(ScaleBias { scale, bias })
+        Ok(ScaleBias { scale, bias, skip })
     }
 
     /// c' = finish(c·s + b): one product, one rounding.
     #[inline]
     pub fn apply(&self, ar: &Ar, px: &mut [Ar::S; 4]) {
         for c in 0..4 {
+            if self.skip[c] {
+                continue;
+            }
             let w = ar.add_bias(ar.mac(ar.wide_zero(), px[c], self.scale[c]), self.bias[c]);
             px[c] = ar.finish(w, CoefKind::Matrix);
         }

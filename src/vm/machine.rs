@@ -735,12 +735,7 @@ impl<Ar: Arith> Machine<Ar> {
                     .ok_or_else(|| format!("no texture named `{texture}`"))?
                     .value
                     .clone();
-                self.pixel_texture = Some(PixelTexture {
-                    texture: t,
-                    env: *env,
-                    filter: *filter,
-                    wrap: *wrap,
-                });
+                self.pixel_texture = Some(PixelTexture::new(&self.ar, t, *env, *filter, *wrap));
             }
             Instr::BlendFunc { src, dst } => {
                 if *dst == BlendFactor::SrcAlphaSaturate {
@@ -770,6 +765,9 @@ impl<Ar: Arith> Machine<Ar> {
             Instr::Draw { image } => {
                 self.stats.draws += 1;
                 let target = self.target_name()?;
+                if self.draw_fused(index, image, &target)? {
+                    return Ok(());
+                }
                 let src = self.image(image)?;
                 let (fw, fh) = {
                     let fb = self.image(&target)?;
@@ -1120,7 +1118,8 @@ impl<Ar: Arith> Machine<Ar> {
         Ok(if t.sink { None } else { Some(r.image) })
     }
 
-    fn fragments(&mut self, index: usize, target: &str, img: &Image<Ar::S>) -> Result<(), String> {
+    /// The fragment operations the current state enables, noted for `--explain`.
+    fn fragment_state(&mut self, index: usize) -> Result<Fragment<Ar>, String> {
         let frag = Fragment {
             pixel_texture: if self.pixel_texture_enabled {
                 Some(
@@ -1148,11 +1147,58 @@ impl<Ar: Arith> Machine<Ar> {
                 }
             )
         });
+        Ok(frag)
+    }
+
+    fn fragments(&mut self, index: usize, target: &str, img: &Image<Ar::S>) -> Result<(), String> {
+        let frag = self.fragment_state(index)?;
+        let (x0, y0) = self.raster;
         let fb = self
             .images
             .get_mut(target)
             .ok_or_else(|| format!("no image named `{target}`"))?;
         self.executor.rasterize(&self.ar, &frag, img, x0, y0, fb)
+    }
+
+    /// A draw whose transfer has only per-pixel stages, on an executor that fuses them: no
+    /// copy of the source, one pass. Returns `false` (having done nothing) when the draw
+    /// needs the general path.
+    fn draw_fused(&mut self, index: usize, image: &str, target: &str) -> Result<bool, String> {
+        if image == target || !self.executor.fuses_point_draws() {
+            return Ok(false);
+        }
+        let t = Transfer::compile(&self.ar, &self.transfer, Purpose::Draw)?;
+        if t.conv.is_some() || t.histogram.is_some() || t.minmax || t.sink {
+            return Ok(false);
+        }
+        let (rx, ry) = self.raster;
+        let (sw, sh) = {
+            let src = self.image(image)?;
+            (src.width as i64, src.height as i64)
+        };
+        let (fw, fh) = {
+            let fb = self.image(target)?;
+            (fb.width as i64, fb.height as i64)
+        };
+        let Some((xa, xb, ya, yb)) = crate::backend::cpu::clip(rx, ry, sw, sh, fw, fh) else {
+            return Ok(false);
+        };
+        self.note(index, || {
+            let names = t.stage_names();
+            if names.is_empty() {
+                "transfer: no stage enabled (pixels pass unchanged)".into()
+            } else {
+                format!("transfer: {}", names.join(" → "))
+            }
+        });
+        self.stats.pixels_transferred += ((xb - xa) * (yb - ya)) as u64;
+        let frag = self.fragment_state(index)?;
+        let [Some(src), Some(fb)] = self.images.get_disjoint_mut([image, target]) else {
+            return Err(format!("no image named `{image}` or `{target}`"));
+        };
+        self.executor
+            .draw_point(&self.ar, &t, &frag, src, rx, ry, fb)?;
+        Ok(true)
     }
 
     /// A host copy of an image (values as stored).
