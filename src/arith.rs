@@ -60,6 +60,9 @@ pub trait Arith: Sync + Send + Sized + 'static {
     fn value(&self, s: Self::S, slot: Slot) -> f64;
     /// Moves a sample between slots (re-rounding to the destination's grid).
     fn convert(&self, s: Self::S, from: Slot, to: Slot) -> Self::S;
+    /// True when [`Arith::convert`] from `from` to `to` returns every sample unchanged (the
+    /// two formats are the same grid), so callers may skip it.
+    fn convert_is_identity(&self, from: Slot, to: Slot) -> bool;
     /// 1.0 in a slot.
     fn one(&self, slot: Slot) -> Self::S;
     /// True when the transfer format clamps after every stage (unorm): the final clamp is a no-op.
@@ -361,6 +364,9 @@ impl Arith for Fixed {
         } else {
             self.rdiv(s as i64 * mt, mf) as i32
         }
+    }
+    fn convert_is_identity(&self, from: Slot, to: Slot) -> bool {
+        self.max[from as usize] == self.max[to as usize]
     }
     fn one(&self, slot: Slot) -> i32 {
         self.max[slot as usize] as i32
@@ -800,6 +806,10 @@ impl<F: Real> Arith for Float<F> {
     }
     fn convert(&self, s: F, _from: Slot, to: Slot) -> F {
         self.put(s, self.slot(to))
+    }
+    fn convert_is_identity(&self, _from: Slot, to: Slot) -> bool {
+        let t = self.slot(to);
+        !t.clamp && t.grid.is_none()
     }
     fn one(&self, _slot: Slot) -> F {
         F::ONE

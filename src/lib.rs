@@ -9,6 +9,7 @@ pub mod cli;
 pub mod compare;
 #[cfg(feature = "gpu")]
 pub mod crosscheck;
+pub mod handwritten;
 pub mod image;
 pub mod lang;
 pub mod ops;

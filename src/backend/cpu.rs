@@ -7,7 +7,7 @@ use crate::image::Image;
 use crate::ops::blend::{Blend, masked_store};
 use crate::ops::histogram::{Histogram, Minmax};
 use crate::ops::pixel_texture::{AxisTables, Texture, combine_wanted};
-use crate::pipeline::Transfer;
+use crate::pipeline::{PointStage, Transfer};
 use crate::vm::instr::{TexEnv, TexFilter, Wrap};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -200,14 +200,32 @@ impl<Ar: Arith> Fragment<Ar> {
         w
     }
 
+    /// True when the fragment stages store the fragment colour unchanged: no pixel texture,
+    /// no blend, every component written.
+    pub fn is_plain_store(&self) -> bool {
+        self.pixel_texture.is_none() && self.blend.is_none() && self.mask == [true; 4]
+    }
+
     /// One fragment (transfer slot) through pixel texture, conversion to the framebuffer
-    /// format, blending and the colour mask into `d`.
-    #[inline]
-    pub fn shade(&self, ar: &Ar, mut px: [Ar::S; 4], wanted: [bool; 4], d: &mut [Ar::S; 4]) {
+    /// format (`to_fb`: false when that conversion is the identity), blending and the colour
+    /// mask into `d`.
+    #[inline(always)]
+    pub fn shade(
+        &self,
+        ar: &Ar,
+        mut px: [Ar::S; 4],
+        wanted: [bool; 4],
+        to_fb: bool,
+        d: &mut [Ar::S; 4],
+    ) {
         if let Some(pt) = &self.pixel_texture {
             px = pt.apply(ar, px, wanted);
         }
-        let s = px.map(|c| ar.convert(c, Slot::Transfer, Slot::Fb));
+        let s = if to_fb {
+            px.map(|c| ar.convert(c, Slot::Transfer, Slot::Fb))
+        } else {
+            px
+        };
         let out = match &self.blend {
             Some(b) => b.apply_masked(ar, &s, d, self.mask),
             None => s,
@@ -247,12 +265,13 @@ pub fn rasterize<Ar: Arith>(
     };
     let fwu = fb.width as usize;
     let wanted = frag.wanted();
+    let to_fb = !ar.convert_is_identity(Slot::Transfer, Slot::Fb);
     let rows = &mut fb.data[ya as usize * fwu..yb as usize * fwu];
     rows.par_chunks_mut(fwu).enumerate().for_each(|(r, row)| {
         let sy = (ya + r as i64 - y0) as u32;
         for x in xa..xb {
             let px = src.at((x - x0) as u32, sy);
-            frag.shade(ar, px, wanted, &mut row[x as usize]);
+            frag.shade(ar, px, wanted, to_fb, &mut row[x as usize]);
         }
     });
 }
@@ -286,27 +305,35 @@ pub fn draw_point<Ar: Arith>(
     let fwu = fb.width as usize;
     let wanted = frag.wanted();
     let from = src.slot;
+    let to_transfer = !ar.convert_is_identity(from, Slot::Transfer);
+    let to_fb = !ar.convert_is_identity(Slot::Transfer, Slot::Fb);
+    let stages: Vec<&PointStage<Ar>> = t.before_conv.iter().chain(&t.after_conv).collect();
+    // Nothing changes a sample on the way: the draw is a copy of rows.
+    let copy =
+        !to_transfer && !to_fb && stages.is_empty() && !t.final_clamp && frag.is_plain_store();
     let rows = &mut fb.data[ya as usize * fwu..yb as usize * fwu];
     rows.par_chunks_mut(fwu).enumerate().for_each(|(r, row)| {
         let sy = (ya + r as i64 - y0) as u32;
-        let line = src.row(sy);
         let sx0 = (xa - x0) as usize;
-        for (s, d) in line[sx0..sx0 + (xb - xa) as usize]
-            .iter()
-            .zip(&mut row[xa as usize..xb as usize])
-        {
-            let mut px = if from == Slot::Transfer {
-                *s
-            } else {
+        let line = &src.row(sy)[sx0..sx0 + (xb - xa) as usize];
+        let out = &mut row[xa as usize..xb as usize];
+        if copy {
+            out.copy_from_slice(line);
+            return;
+        }
+        for (s, d) in line.iter().zip(out) {
+            let mut px = if to_transfer {
                 s.map(|c| ar.convert(c, from, Slot::Transfer))
+            } else {
+                *s
             };
-            for stage in t.before_conv.iter().chain(&t.after_conv) {
+            for stage in &stages {
                 stage.apply(ar, &mut px);
             }
             if t.final_clamp {
                 px = px.map(|c| ar.clamp_unit(c));
             }
-            frag.shade(ar, px, wanted, d);
+            frag.shade(ar, px, wanted, to_fb, d);
         }
     });
 }
