@@ -155,17 +155,21 @@ impl<Ar: Arith> Filter<Ar> {
         let conv = touched(self.format);
         match &self.taps {
             Taps::Full(taps) => {
-                let fw = self.width as i64;
+                let (fw, fh) = (self.width as i64, self.height as i64);
+                let (sw, sh) = (src.width as i64, src.height as i64);
+                // Outputs whose window lies inside the source need no border rule: they are
+                // computed a tap at a time over contiguous row slices (the same products, summed
+                // in the same tap order, as the per-pixel loop below).
+                let (i_lo, i_hi) = ((-ox).max(0), (sw - fw + 1 - ox).min(ow as i64));
                 out.data
                     .par_chunks_mut(ow as usize)
                     .enumerate()
                     .for_each(|(j, row)| {
                         let j = j as i64;
-                        for (i, o) in row.iter_mut().enumerate() {
-                            let i = i as i64;
+                        let per_pixel = |i: i64| -> [Ar::S; 4] {
                             let centre = sampler.at(i + ox + cx, j + oy + cy);
                             let mut acc = [ar.wide_zero(); 4];
-                            for m in 0..self.height as i64 {
+                            for m in 0..fh {
                                 for n in 0..fw {
                                     let s = sampler.at(i + ox + n, j + oy + m);
                                     let k = &taps[(m * fw + n) as usize];
@@ -174,11 +178,49 @@ impl<Ar: Arith> Filter<Ar> {
                                     }
                                 }
                             }
+                            let mut o = centre;
+                            for c in 0..4 {
+                                if conv[c] {
+                                    o[c] = ar.finish(acc[c], CoefKind::Kernel);
+                                }
+                            }
+                            o
+                        };
+                        let rows_inside = j + oy >= 0 && j + oy + fh <= sh;
+                        if !rows_inside || i_lo >= i_hi {
+                            for (i, o) in row.iter_mut().enumerate() {
+                                *o = per_pixel(i as i64);
+                            }
+                            return;
+                        }
+                        for i in (0..i_lo).chain(i_hi..ow as i64) {
+                            row[i as usize] = per_pixel(i);
+                        }
+                        let len = (i_hi - i_lo) as usize;
+                        let mut acc = vec![[ar.wide_zero(); 4]; len];
+                        for m in 0..fh {
+                            let line = src.row((j + oy + m) as u32);
+                            for n in 0..fw {
+                                let k = taps[(m * fw + n) as usize];
+                                let base = (i_lo + ox + n) as usize;
+                                for (a, s) in acc.iter_mut().zip(&line[base..base + len]) {
+                                    for c in 0..4 {
+                                        a[c] = ar.mac(a[c], s[c], k[c]);
+                                    }
+                                }
+                            }
+                        }
+                        let centre = &src.row((j + oy + cy) as u32)[(i_lo + ox + cx) as usize..];
+                        for ((o, a), ctr) in row[i_lo as usize..i_hi as usize]
+                            .iter_mut()
+                            .zip(&acc)
+                            .zip(centre)
+                        {
                             for c in 0..4 {
                                 o[c] = if conv[c] {
-                                    ar.finish(acc[c], CoefKind::Kernel)
+                                    ar.finish(a[c], CoefKind::Kernel)
                                 } else {
-                                    centre[c]
+                                    ctr[c]
                                 };
                             }
                         }
@@ -192,12 +234,24 @@ impl<Ar: Arith> Filter<Ar> {
                     .enumerate()
                     .for_each(|(r, line)| {
                         let y = r as i64 + oy;
+                        let (sw, sh, fw) = (src.width as i64, src.height as i64, row.len() as i64);
                         for (i, o) in line.iter_mut().enumerate() {
+                            let x0 = i as i64 + ox;
                             let mut acc = [ar.wide_zero(); 4];
-                            for (n, k) in row.iter().enumerate() {
-                                let s = sampler.at(i as i64 + ox + n as i64, y);
-                                for c in 0..4 {
-                                    acc[c] = ar.mac(acc[c], s[c], k[c]);
+                            if (0..sh).contains(&y) && x0 >= 0 && x0 + fw <= sw {
+                                // Inside the source: no border rule (same products, same order).
+                                let srow = &src.row(y as u32)[x0 as usize..(x0 + fw) as usize];
+                                for (s, k) in srow.iter().zip(row) {
+                                    for c in 0..4 {
+                                        acc[c] = ar.mac(acc[c], s[c], k[c]);
+                                    }
+                                }
+                            } else {
+                                for (n, k) in row.iter().enumerate() {
+                                    let s = sampler.at(x0 + n as i64, y);
+                                    for c in 0..4 {
+                                        acc[c] = ar.mac(acc[c], s[c], k[c]);
+                                    }
                                 }
                             }
                             *o = acc;
@@ -260,6 +314,107 @@ mod tests {
     use super::*;
     use crate::arith::{Fixed, Float, Slot};
     use crate::precision::Profile;
+
+    /// The filter written per output pixel with the border rule on every tap — what
+    /// [`Filter::apply`] computes with its interior fast paths.
+    fn naive<Ar: Arith>(
+        ar: &Ar,
+        f: &Filter<Ar>,
+        src: &Image<Ar::S>,
+        mode: BorderMode,
+        border: [Ar::S; 4],
+    ) -> Image<Ar::S> {
+        let (ow, oh) = f.output_size(src.width, src.height, mode);
+        let (cx, cy) = ((f.width / 2) as i64, (f.height / 2) as i64);
+        let (ox, oy) = if mode == BorderMode::Reduce {
+            (0, 0)
+        } else {
+            (-cx, -cy)
+        };
+        let sampler = Sampler { src, mode, border };
+        let conv = touched(f.format);
+        let mut data = Vec::new();
+        for j in 0..oh as i64 {
+            for i in 0..ow as i64 {
+                let mut o = sampler.at(i + ox + cx, j + oy + cy);
+                for c in 0..4 {
+                    if !conv[c] {
+                        continue;
+                    }
+                    o[c] = match &f.taps {
+                        Taps::Full(taps) => {
+                            let mut acc = ar.wide_zero();
+                            for m in 0..f.height as i64 {
+                                for n in 0..f.width as i64 {
+                                    let k = taps[(m * f.width as i64 + n) as usize][c];
+                                    acc = ar.mac(acc, sampler.at(i + ox + n, j + oy + m)[c], k);
+                                }
+                            }
+                            ar.finish(acc, CoefKind::Kernel)
+                        }
+                        Taps::Separable { row, column } => {
+                            let sums: Vec<_> = (0..f.height as i64)
+                                .map(|m| {
+                                    let mut acc = ar.wide_zero();
+                                    for (n, k) in row.iter().enumerate() {
+                                        acc = ar.mac(
+                                            acc,
+                                            sampler.at(i + ox + n as i64, j + oy + m)[c],
+                                            k[c],
+                                        );
+                                    }
+                                    acc
+                                })
+                                .collect();
+                            let ks: Vec<_> = column.iter().map(|k| k[c]).collect();
+                            ar.finish_separable(&sums, &ks)
+                        }
+                    };
+                }
+                data.push(o);
+            }
+        }
+        Image {
+            width: ow,
+            height: oh,
+            slot: src.slot,
+            data,
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(200))]
+        /// Bit-identical to the per-pixel formula in every border mode, for images smaller and
+        /// larger than the kernel, in the integer and the f64 path.
+        #[test]
+        fn interior_fast_path_equals_per_pixel_formula(
+            (w, h) in (1u32..20, 1u32..14),
+            (fw, fh) in (1u32..8, 1u32..8),
+            mode in 0u8..3,
+            separable in proptest::bool::ANY,
+            seed in proptest::collection::vec(-1.0f64..1.0, 16),
+        ) {
+            let mode = [BorderMode::Reduce, BorderMode::Constant, BorderMode::Replicate][mode as usize];
+            let fixed = Fixed::new(&Profile::gl8());
+            let ideal: Float<f64> = Float::new(&Profile::ideal());
+            fn run<Ar: Arith>(ar: &Ar, w: u32, h: u32, fw: u32, fh: u32, mode: BorderMode, separable: bool, seed: &[f64]) {
+                let src = img(ar, w, h, |x, y| (0.37 * x as f64 + 0.61 * y as f64).fract());
+                let tap = |k: usize| vec![seed[k % seed.len()], seed[(k + 3) % seed.len()], 0.5, 0.25];
+                let f = if separable {
+                    let row: Vec<_> = (0..fw as usize).map(tap).collect();
+                    let col: Vec<_> = (0..fh as usize).map(|k| tap(k + 5)).collect();
+                    Filter::separable(ar, BaseFormat::Rgba, &row, &col, [1.0; 4], [0.0; 4]).unwrap()
+                } else {
+                    let taps: Vec<_> = (0..(fw * fh) as usize).map(tap).collect();
+                    Filter::full(ar, BaseFormat::Rgba, fw, fh, &taps, [1.0; 4], [0.0; 4]).unwrap()
+                };
+                let border = [0.2, 0.4, 0.6, 0.8].map(|v| ar.store(v, Slot::Transfer));
+                assert_eq!(f.apply(ar, &src, mode, border), naive(ar, &f, &src, mode, border));
+            }
+            run(&fixed, w, h, fw, fh, mode, separable, &seed);
+            run(&ideal, w, h, fw, fh, mode, separable, &seed);
+        }
+    }
 
     fn img<Ar: Arith>(ar: &Ar, w: u32, h: u32, f: impl Fn(u32, u32) -> f64) -> Image<Ar::S> {
         let mut data = Vec::new();
