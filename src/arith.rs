@@ -261,6 +261,33 @@ impl Fixed {
             x >> f
         }
     }
+    /// [`Arith::tex_filter`] in 128 bits, for weights too wide for the 64-bit form (kept out of
+    /// line so that the common path inlines).
+    #[cold]
+    #[inline(never)]
+    fn tex_filter_wide(&self, t: &[i32], w: &[i64]) -> i32 {
+        let b = self.weight_bits;
+        let one = 1i64 << b;
+        let shift = b * w.len() as u32;
+        let mut sum: i128 = 0;
+        for (k, &tk) in t.iter().enumerate() {
+            let mut p = tk as i128;
+            for (a, &wa) in w.iter().enumerate() {
+                p *= if k >> a & 1 == 1 { wa } else { one - wa } as i128;
+            }
+            sum += p;
+        }
+        // Convert texel code → transfer code in the same rounding: rdiv(sum·M_t, M_x·2^shift).
+        let num = sum * self.tmax() as i128;
+        let den = (self.max[Slot::Texel as usize] as i128) << shift;
+        let q = if self.nearest {
+            (2 * num + den).div_euclid(2 * den)
+        } else {
+            num.div_euclid(den)
+        };
+        q.clamp(0, self.tmax() as i128) as i32
+    }
+
     /// rdiv(n, d) for n ≥ 0 and a precomputed d: the same value as [`Fixed::rdiv`] (for n ≥ 0
     /// `div_euclid` is plain floor division, which the strength-reduced divisor computes).
     #[inline]
@@ -522,23 +549,7 @@ impl Arith for Fixed {
             };
             return q.clamp(0, self.tmax()) as i32;
         }
-        let mut sum: i128 = 0;
-        for (k, &tk) in t.iter().enumerate() {
-            let mut p = tk as i128;
-            for (a, &wa) in w.iter().enumerate() {
-                p *= if k >> a & 1 == 1 { wa } else { one - wa } as i128;
-            }
-            sum += p;
-        }
-        // Convert texel code → transfer code in the same rounding: rdiv(sum·M_t, M_x·2^shift).
-        let num = sum * self.tmax() as i128;
-        let den = (self.max[Slot::Texel as usize] as i128) << shift;
-        let q = if self.nearest {
-            (2 * num + den).div_euclid(2 * den)
-        } else {
-            num.div_euclid(den)
-        };
-        q.clamp(0, self.tmax() as i128) as i32
+        self.tex_filter_wide(t, w)
     }
 
     fn one_minus(&self, f: i32) -> i32 {

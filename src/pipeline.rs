@@ -93,6 +93,15 @@ impl<Ar: Arith> PointStage<Ar> {
             PointStage::ColorMatrix(m) => m.apply(ar, px),
         }
     }
+    /// [`PointStage::apply`] over a span of pixels, choosing the stage's formula once.
+    #[inline]
+    pub fn apply_span(&self, ar: &Ar, span: &mut [[Ar::S; 4]]) {
+        match self {
+            PointStage::ScaleBias(sb, _) => span.iter_mut().for_each(|px| sb.apply(ar, px)),
+            PointStage::ColorTable(t, _) => span.iter_mut().for_each(|px| t.apply(ar, px)),
+            PointStage::ColorMatrix(m) => span.iter_mut().for_each(|px| m.apply(ar, px)),
+        }
+    }
     pub fn name(&self) -> String {
         match self {
             PointStage::ScaleBias(_, n) => n.to_string(),

@@ -206,33 +206,47 @@ impl<Ar: Arith> Fragment<Ar> {
         self.pixel_texture.is_none() && self.blend.is_none() && self.mask == [true; 4]
     }
 
-    /// One fragment (transfer slot) through pixel texture, conversion to the framebuffer
-    /// format (`to_fb`: false when that conversion is the identity), blending and the colour
-    /// mask into `d`.
-    #[inline(always)]
-    pub fn shade(
+    /// A span of fragments (transfer slot) through pixel texture, conversion to the
+    /// framebuffer format (`to_fb`: false when that conversion is the identity), blending and
+    /// the colour mask into the framebuffer span `d`. One stage at a time over the span, so
+    /// each stage's choice of formula is made once per span, not once per pixel.
+    #[inline]
+    pub fn shade_span(
         &self,
         ar: &Ar,
-        mut px: [Ar::S; 4],
+        px: &mut [[Ar::S; 4]],
         wanted: [bool; 4],
         to_fb: bool,
-        d: &mut [Ar::S; 4],
+        d: &mut [[Ar::S; 4]],
     ) {
         if let Some(pt) = &self.pixel_texture {
-            px = pt.apply(ar, px, wanted);
+            for p in px.iter_mut() {
+                *p = pt.apply(ar, *p, wanted);
+            }
         }
-        let s = if to_fb {
-            px.map(|c| ar.convert(c, Slot::Transfer, Slot::Fb))
-        } else {
-            px
-        };
-        let out = match &self.blend {
-            Some(b) => b.apply_masked(ar, &s, d, self.mask),
-            None => s,
-        };
-        masked_store(d, out, self.mask);
+        if to_fb {
+            for p in px.iter_mut() {
+                *p = p.map(|c| ar.convert(c, Slot::Transfer, Slot::Fb));
+            }
+        }
+        match &self.blend {
+            Some(b) => {
+                for (s, d) in px.iter().zip(d) {
+                    let out = b.apply_masked(ar, s, d, self.mask);
+                    masked_store(d, out, self.mask);
+                }
+            }
+            None => {
+                for (s, d) in px.iter().zip(d) {
+                    masked_store(d, *s, self.mask);
+                }
+            }
+        }
     }
 }
+
+/// Pixels per span of the span-at-a-time loops: small enough to stay in L1 (64 × 16 bytes).
+const SPAN: usize = 64;
 
 /// The framebuffer rectangle `[xa, xb) × [ya, yb)` that an image of `sw × sh` pixels drawn at
 /// `(x0, y0)` covers after clipping, or `None` when nothing survives.
@@ -269,9 +283,16 @@ pub fn rasterize<Ar: Arith>(
     let rows = &mut fb.data[ya as usize * fwu..yb as usize * fwu];
     rows.par_chunks_mut(fwu).enumerate().for_each(|(r, row)| {
         let sy = (ya + r as i64 - y0) as u32;
-        for x in xa..xb {
-            let px = src.at((x - x0) as u32, sy);
-            frag.shade(ar, px, wanted, to_fb, &mut row[x as usize]);
+        let sx0 = (xa - x0) as usize;
+        let line = &src.row(sy)[sx0..sx0 + (xb - xa) as usize];
+        let mut buf = [[Ar::S::default(); 4]; SPAN];
+        for (s, d) in line
+            .chunks(SPAN)
+            .zip(row[xa as usize..xb as usize].chunks_mut(SPAN))
+        {
+            let px = &mut buf[..s.len()];
+            px.copy_from_slice(s);
+            frag.shade_span(ar, px, wanted, to_fb, d);
         }
     });
 }
@@ -321,19 +342,25 @@ pub fn draw_point<Ar: Arith>(
             out.copy_from_slice(line);
             return;
         }
-        for (s, d) in line.iter().zip(out) {
-            let mut px = if to_transfer {
-                s.map(|c| ar.convert(c, from, Slot::Transfer))
+        let mut buf = [[Ar::S::default(); 4]; SPAN];
+        for (s, d) in line.chunks(SPAN).zip(out.chunks_mut(SPAN)) {
+            let px = &mut buf[..s.len()];
+            if to_transfer {
+                for (p, s) in px.iter_mut().zip(s) {
+                    *p = s.map(|c| ar.convert(c, from, Slot::Transfer));
+                }
             } else {
-                *s
-            };
+                px.copy_from_slice(s);
+            }
             for stage in &stages {
-                stage.apply(ar, &mut px);
+                stage.apply_span(ar, px);
             }
             if t.final_clamp {
-                px = px.map(|c| ar.clamp_unit(c));
+                for p in px.iter_mut() {
+                    *p = p.map(|c| ar.clamp_unit(c));
+                }
             }
-            frag.shade(ar, px, wanted, to_fb, d);
+            frag.shade_span(ar, px, wanted, to_fb, d);
         }
     });
 }
