@@ -29,6 +29,15 @@ pub enum Backend {
     Wgpu,
 }
 
+/// How much `run --explain` prints.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ExplainLevel {
+    /// Per stage and per pass (`when` block).
+    Summary,
+    /// The summary and one line per executed instruction.
+    Full,
+}
+
 #[derive(clap::Args, Debug, Clone)]
 pub struct ProgramArgs {
     /// The pipeline program (.pipe).
@@ -62,9 +71,10 @@ pub enum Command {
         /// Frames per second for --frames (default: the scene's `time.fps`, else 24).
         #[arg(long)]
         fps: Option<f64>,
-        /// Print what ran, what was skipped or reused, and why.
-        #[arg(long)]
-        explain: bool,
+        /// Print what ran, what was skipped or reused, and why: per stage and per pass
+        /// (`summary`, the default), or that and one line per instruction (`full`).
+        #[arg(long, value_enum, num_args = 0..=1, default_missing_value = "summary", require_equals = true)]
+        explain: Option<ExplainLevel>,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -433,7 +443,7 @@ fn run_cmd(
     out: Option<&Path>,
     frames: u32,
     fps: Option<f64>,
-    explain: bool,
+    explain: Option<ExplainLevel>,
     json: bool,
     backend: Backend,
 ) -> Result<(), Failure> {
@@ -491,7 +501,7 @@ fn run_cmd(
         }
         if machine.is_none() {
             let mut m = new_machine(&profile, backend)?;
-            m.set_explain(explain);
+            m.set_explain(explain.is_some());
             machine = Some(m);
         }
         let m = machine.as_mut().unwrap();
@@ -502,11 +512,20 @@ fn run_cmd(
                 gif_frames.push(s.path.clone());
             }
         }
-        frame_reports.push(frame_json(m));
-        if explain && !json {
-            println!("# frame {f}");
-            for e in m.explain() {
-                println!("[{}] {}", e.index, e.text);
+        let summary = explain.map(|_| crate::vm::explain::summarize(&prog, m.explain()));
+        let mut report = frame_json(m);
+        if let Some(s) = &summary {
+            report["explain_summary"] = serde_json::to_value(s).unwrap();
+        }
+        frame_reports.push(report);
+        if let (Some(level), Some(s), false) = (explain, &summary, json) {
+            println!("# frame {f}: by stage and pass");
+            print!("{}", s.render());
+            if level == ExplainLevel::Full {
+                println!("# frame {f}: by instruction");
+                for e in m.explain() {
+                    println!("[{}] line {}: {}", e.index, e.line, e.text);
+                }
             }
         }
         if let Some(pb) = &progress {

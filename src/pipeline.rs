@@ -76,6 +76,27 @@ impl<Ar: Arith> Default for TransferState<Ar> {
     }
 }
 
+/// A transfer stage that did not run, and why ([`Transfer::dropped`]).
+pub type Dropped = (&'static str, &'static str);
+
+/// `a, b (disabled); c (identity)`: dropped stages grouped by reason, in pipeline order.
+pub fn describe_dropped(d: &[Dropped]) -> String {
+    let mut reasons: Vec<&str> = Vec::new();
+    for (_, r) in d {
+        if !reasons.contains(r) {
+            reasons.push(r);
+        }
+    }
+    reasons
+        .iter()
+        .map(|r| {
+            let names: Vec<&str> = d.iter().filter(|x| x.1 == *r).map(|x| x.0).collect();
+            format!("{} ({r})", names.join(", "))
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
 /// A per-pixel stage.
 #[derive(Clone, Debug)]
 pub enum PointStage<Ar: Arith> {
@@ -191,6 +212,72 @@ impl<Ar: Arith> Transfer<Ar> {
             minmax: st.minmax,
             sink: (st.histogram && st.histogram_sink) || (st.minmax && st.minmax_sink),
         })
+    }
+
+    /// The GL transfer stages that the program configured but that do not run for this state
+    /// and purpose, each with the reason (`--explain`): an identity (scale/bias, colour matrix),
+    /// a bound table or filter that is disabled, enabled with nothing bound, shadowed by another
+    /// filter, or a final clamp the transfer format already applies. Stages that are simply off
+    /// (disabled with nothing bound, histogram and minmax disabled) are left out. Every stage
+    /// listed here is one [`Transfer::compile`] leaves out.
+    pub fn dropped(ar: &Ar, st: &TransferState<Ar>, purpose: Purpose) -> Vec<Dropped> {
+        let mut v = Vec::new();
+        let sb = |v: &mut Vec<Dropped>, s: &ScaleBiasState, name| {
+            if s.is_identity() {
+                v.push((name, "identity"));
+            }
+        };
+        let table =
+            |v: &mut Vec<Dropped>, k: usize, name| match (&st.tables[k], st.table_enabled[k]) {
+                (Some(_), true) => {}
+                (None, true) => v.push((name, "enabled but no table bound")),
+                (Some(_), false) => v.push((name, "bound but disabled")),
+                (None, false) => {}
+            };
+        sb(&mut v, &st.scale_bias, "scale_bias");
+        table(&mut v, 0, "color_table");
+        let on = |k: usize| st.filters[k].is_some() && st.filter_enabled[k];
+        let names = ["convolution_1d", "convolution_2d", "separable_2d"];
+        for k in 0..3 {
+            let applies = match purpose {
+                Purpose::Texture1D => k == 0,
+                _ => k != 0,
+            };
+            let reason = if !st.filter_enabled[k] {
+                if st.filters[k].is_none() {
+                    continue;
+                }
+                "bound but disabled"
+            } else if st.filters[k].is_none() {
+                "enabled but no filter bound"
+            } else if !applies {
+                if k == 0 {
+                    "applies to 1D textures only"
+                } else {
+                    "does not apply to 1D textures"
+                }
+            } else if k == 2 && on(1) {
+                "convolution_2d takes precedence"
+            } else {
+                continue;
+            };
+            v.push((names[k], reason));
+        }
+        sb(&mut v, &st.post_convolution, "post_convolution_scale_bias");
+        table(&mut v, 1, "post_convolution_color_table");
+        if st.color_matrix == IDENTITY {
+            v.push(("color_matrix", "identity"));
+        }
+        sb(
+            &mut v,
+            &st.post_color_matrix,
+            "post_color_matrix_scale_bias",
+        );
+        table(&mut v, 2, "post_color_matrix_color_table");
+        if ar.transfer_clamps() {
+            v.push(("final_clamp", "unorm format clamps already"));
+        }
+        v
     }
 
     /// Stage names in execution order, for `--explain` and timings.

@@ -83,8 +83,31 @@ pub struct Timing {
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Explain {
     pub index: usize,
+    /// The source line of the instruction (its span).
     pub line: u32,
+    /// What kind of event this is, for the per-stage summary (`vm::explain`).
+    pub kind: ExplainKind,
     pub text: String,
+}
+
+/// The kinds of `--explain` records.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExplainKind {
+    /// A table, kernel or texture was evaluated and built.
+    Built,
+    /// A table, kernel or texture was not rebuilt (definition or contents unchanged).
+    Reused,
+    /// A `when` condition was true: its block ran.
+    WhenTrue,
+    /// A `when` condition was false: its block was skipped.
+    WhenFalse,
+    /// Pixels went through pixel transfer (the stages that ran, and those dropped).
+    Transfer,
+    /// Pixels went through the fragment operations.
+    Fragments,
+    /// Anything else (image definitions, culled draws, …).
+    Info,
 }
 
 /// A cached resource: the instruction and evaluated contents it was built from.
@@ -209,10 +232,21 @@ impl<Ar: Arith> Machine<Ar> {
                     self.stats.skipped_blocks += 1;
                     self.stats.skipped_instructions += *count as u64;
                     skip_until = index + 1 + count;
-                    self.note(index, || {
-                        format!("when: condition false, {count} instructions skipped")
+                    self.note_kind(index, ExplainKind::WhenFalse, || {
+                        format!(
+                            "when `{}`: false, {count} instructions skipped",
+                            crate::lang::print_expr(cond)
+                        )
+                    });
+                } else {
+                    self.note_kind(index, ExplainKind::WhenTrue, || {
+                        format!(
+                            "when `{}`: true, its {count} instructions run",
+                            crate::lang::print_expr(cond)
+                        )
                     });
                 }
+                self.set_explain_line(index, li.span.line);
                 continue;
             }
             let start = Instant::now();
@@ -222,6 +256,7 @@ impl<Ar: Arith> Machine<Ar> {
                 message,
             })?;
             self.stats.instructions += 1;
+            self.set_explain_line(index, li.span.line);
             self.timings.push(Timing {
                 index,
                 line: li.span.line,
@@ -238,12 +273,26 @@ impl<Ar: Arith> Machine<Ar> {
     }
 
     fn note(&mut self, index: usize, text: impl FnOnce() -> String) {
+        self.note_kind(index, ExplainKind::Info, text)
+    }
+
+    fn note_kind(&mut self, index: usize, kind: ExplainKind, text: impl FnOnce() -> String) {
         if let Some(e) = &mut self.explain {
             e.push(Explain {
                 index,
                 line: 0,
+                kind,
                 text: text(),
             });
+        }
+    }
+
+    /// Gives the records of instruction `index` its source line.
+    fn set_explain_line(&mut self, index: usize, line: u32) {
+        if let Some(e) = &mut self.explain {
+            for r in e.iter_mut().rev().take_while(|r| r.index == index) {
+                r.line = line;
+            }
         }
     }
 
@@ -379,7 +428,7 @@ impl<Ar: Arith> Machine<Ar> {
                 let (scale, bias) = (self.eval4(scale)?, self.eval4(bias)?);
                 if self.reuse(&self.tables, name, instr) {
                     self.stats.tables_reused += 1;
-                    self.note(index, || {
+                    self.note_kind(index, ExplainKind::Reused, || {
                         format!("table {name}: reused (definition unchanged)")
                     });
                     return Ok(());
@@ -403,12 +452,14 @@ impl<Ar: Arith> Machine<Ar> {
                 if let Some(c) = self.tables.get_mut(name).filter(|c| c.values == values) {
                     c.instr = instr.clone();
                     self.stats.tables_reused += 1;
-                    self.note(index, || format!("table {name}: reused (same entries)"));
+                    self.note_kind(index, ExplainKind::Reused, || {
+                        format!("table {name}: reused (same entries)")
+                    });
                     return Ok(());
                 }
                 let t = ColorTable::define(&self.ar, *format, &entries, scale, bias)?;
                 self.stats.tables_built += 1;
-                self.note(index, || {
+                self.note_kind(index, ExplainKind::Built, || {
                     format!("table {name}: built ({w} × {})", format.name())
                 });
                 self.tables.insert(
@@ -434,7 +485,9 @@ impl<Ar: Arith> Machine<Ar> {
                 let (scale, bias) = (self.eval4(scale)?, self.eval4(bias)?);
                 if self.reuse(&self.kernels, name, instr) {
                     self.stats.kernels_reused += 1;
-                    self.note(index, || format!("kernel {name}: reused"));
+                    self.note_kind(index, ExplainKind::Reused, || {
+                        format!("kernel {name}: reused (definition unchanged)")
+                    });
                     return Ok(());
                 }
                 let (cx, cy) = ((w / 2) as f64, (h / 2) as f64);
@@ -446,7 +499,9 @@ impl<Ar: Arith> Machine<Ar> {
                 let values = flat(&entries, &scale, &bias);
                 let f = Filter::full(&self.ar, *format, w, h, &entries, scale, bias)?;
                 self.stats.kernels_built += 1;
-                self.note(index, || format!("kernel {name}: built ({w}×{h})"));
+                self.note_kind(index, ExplainKind::Built, || {
+                    format!("kernel {name}: built ({w}×{h})")
+                });
                 self.kernels.insert(
                     name.clone(),
                     Cached {
@@ -471,6 +526,9 @@ impl<Ar: Arith> Machine<Ar> {
                 let (scale, bias) = (self.eval4(scale)?, self.eval4(bias)?);
                 if self.reuse(&self.kernels, name, instr) {
                     self.stats.kernels_reused += 1;
+                    self.note_kind(index, ExplainKind::Reused, || {
+                        format!("separable {name}: reused (definition unchanged)")
+                    });
                     return Ok(());
                 }
                 let i_of = |c: usize| {
@@ -503,6 +561,9 @@ impl<Ar: Arith> Machine<Ar> {
                 values.extend(flat(&c, &[0.0; 4], &[0.0; 4]));
                 let f = Filter::separable(&self.ar, *format, &r, &c, scale, bias)?;
                 self.stats.kernels_built += 1;
+                self.note_kind(index, ExplainKind::Built, || {
+                    format!("separable {name}: built ({w}×{h})")
+                });
                 self.kernels.insert(
                     name.clone(),
                     Cached {
@@ -540,7 +601,9 @@ impl<Ar: Arith> Machine<Ar> {
                 }
                 if self.reuse(&self.textures, name, instr) {
                     self.stats.textures_reused += 1;
-                    self.note(index, || format!("texture {name}: reused"));
+                    self.note_kind(index, ExplainKind::Reused, || {
+                        format!("texture {name}: reused (definition unchanged)")
+                    });
                     return Ok(());
                 }
                 let uvw = |k: usize| -> [Option<f64>; 6] {
@@ -557,11 +620,14 @@ impl<Ar: Arith> Machine<Ar> {
                 if let Some(c) = self.textures.get_mut(name).filter(|c| c.values == values) {
                     c.instr = instr.clone();
                     self.stats.textures_reused += 1;
+                    self.note_kind(index, ExplainKind::Reused, || {
+                        format!("texture {name}: reused (same texels)")
+                    });
                     return Ok(());
                 }
                 let t = Texture::define(&self.ar, *dims, sz, *format, &entries)?;
                 self.stats.textures_built += 1;
-                self.note(index, || {
+                self.note_kind(index, ExplainKind::Built, || {
                     format!("texture {name}: built ({}×{}×{})", sz[0], sz[1], sz[2])
                 });
                 self.textures.insert(
@@ -600,6 +666,9 @@ impl<Ar: Arith> Machine<Ar> {
                     texels,
                 };
                 self.stats.textures_built += 1;
+                self.note_kind(index, ExplainKind::Built, || {
+                    format!("texture {name}: built from image {image}")
+                });
                 self.textures.insert(
                     name.clone(),
                     Cached {
@@ -1098,12 +1167,20 @@ impl<Ar: Arith> Machine<Ar> {
         purpose: Purpose,
     ) -> Result<Option<Image<Ar::S>>, String> {
         let t = Transfer::compile(&self.ar, &self.transfer, purpose)?;
-        self.note(index, || {
+        let dropped = self
+            .explain
+            .is_some()
+            .then(|| Transfer::dropped(&self.ar, &self.transfer, purpose));
+        self.note_kind(index, ExplainKind::Transfer, || {
             let names = t.stage_names();
-            if names.is_empty() {
+            let ran = if names.is_empty() {
                 "transfer: no stage enabled (pixels pass unchanged)".into()
             } else {
                 format!("transfer: {}", names.join(" → "))
+            };
+            match dropped.filter(|d| !d.is_empty()) {
+                Some(d) => format!("{ran}; dropped: {}", crate::pipeline::describe_dropped(&d)),
+                None => ran,
             }
         });
         self.stats.pixels_transferred += src.len() as u64;
@@ -1137,7 +1214,7 @@ impl<Ar: Arith> Machine<Ar> {
             mask: self.mask,
         };
         let (x0, y0) = self.raster;
-        self.note(index, || {
+        self.note_kind(index, ExplainKind::Fragments, || {
             let n = frag.stage_names();
             format!(
                 "fragments at ({x0}, {y0}): {}",
