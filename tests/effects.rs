@@ -402,3 +402,46 @@ fn frame_two_rebuilds_no_table_that_frame_one_built_with_every_effect() {
         }
     }
 }
+
+#[test]
+fn run_explain_prints_per_stage_and_per_pass() {
+    let out = std::env::temp_dir().join(format!("fixedpipe-explain-{}.png", std::process::id()));
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
+        .args([
+            "run",
+            "programs/caustics.pipe",
+            "--set",
+            "size=24",
+            "--explain",
+            "--out",
+        ])
+        .arg(&out)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let text = String::from_utf8(output.stdout).unwrap();
+    for want in [
+        "Stage 0: tables and kernels:",
+        "built: table transmit: built",
+        "Stage 6: gather:",
+        "skipped by `when`",
+        "dropped",
+        "when blocks (passes):",
+        "skipped (condition false)",
+        "ran (condition true)",
+    ] {
+        assert!(text.contains(want), "`{want}` missing from:\n{text}");
+    }
+    // The summary is per stage, not per instruction: far fewer lines than instructions run.
+    let lines = text.lines().filter(|l| l.starts_with('[')).count();
+    assert_eq!(
+        lines, 0,
+        "--explain (summary) printed the per-instruction log"
+    );
+    let _ = std::fs::remove_file(&out);
+}
