@@ -49,6 +49,8 @@ pub struct WhenPass {
     pub index: usize,
     pub line: u32,
     pub condition: String,
+    /// The registers the condition read, with their values (`rx0 = -0.6123, …`).
+    pub values: String,
     pub ran: bool,
     /// Instructions and pixel passes the block holds (run or skipped with it).
     pub instructions: usize,
@@ -133,11 +135,16 @@ pub fn summarize(program: &Program, records: &[Explain]) -> Summary {
                     Instr::SkipUnless { cond, .. } => crate::lang::print_expr(cond),
                     _ => unreachable!(),
                 };
+                let values = rec
+                    .and_then(|r| r.text.split_once(" at "))
+                    .map(|(_, v)| v.rsplit_once(", ").map_or(v, |x| x.0).to_string())
+                    .unwrap_or_default();
                 whens.push(WhenPass {
                     stage: name,
                     index,
                     line: li.span.line,
                     condition,
+                    values,
                     ran,
                     instructions: *count,
                     passes: program.instrs[index + 1..end]
@@ -235,11 +242,16 @@ impl Summary {
             for w in &self.whens {
                 let _ = writeln!(
                     s,
-                    "  [{}] line {} {}: {} — {} pass{} {}",
+                    "  [{}] line {} {}: {}{} — {} pass{} {}",
                     w.index,
                     w.line,
                     w.stage,
                     w.condition,
+                    if w.values.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" (at {})", w.values)
+                    },
                     w.passes,
                     if w.passes == 1 { "" } else { "es" },
                     if w.ran {

@@ -230,6 +230,36 @@ impl Expr {
         }
     }
 
+    /// The registers the expression reads, each once, in order of first use (`--explain` shows
+    /// their values next to a `when` condition).
+    pub fn registers(&self) -> Vec<&str> {
+        fn walk<'a>(e: &'a Expr, out: &mut Vec<&'a str>) {
+            match e {
+                Expr::Lit(_) | Expr::Var(_) => {}
+                Expr::Query(Query::Register(n)) => {
+                    if !out.contains(&n.as_str()) {
+                        out.push(n);
+                    }
+                }
+                Expr::Query(_) => {}
+                Expr::Neg(a) => walk(a, out),
+                Expr::Bin(_, a, b) => {
+                    walk(a, out);
+                    walk(b, out);
+                }
+                Expr::Call(_, args) => args.iter().for_each(|a| walk(a, out)),
+                Expr::Select(c, a, b) => {
+                    walk(c, out);
+                    walk(a, out);
+                    walk(b, out);
+                }
+            }
+        }
+        let mut out = Vec::new();
+        walk(self, &mut out);
+        out
+    }
+
     /// Evaluates the expression. A non-finite result (0/0, log of a negative, …) is an error
     /// that names the expression, never a NaN that flows into a table.
     pub fn eval(&self, env: &dyn Env) -> Result<f64, String> {

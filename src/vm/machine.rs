@@ -232,17 +232,21 @@ impl<Ar: Arith> Machine<Ar> {
                     self.stats.skipped_blocks += 1;
                     self.stats.skipped_instructions += *count as u64;
                     skip_until = index + 1 + count;
+                    let at = self.explain.is_some().then(|| self.register_values(cond));
                     self.note_kind(index, ExplainKind::WhenFalse, || {
                         format!(
-                            "when `{}`: false, {count} instructions skipped",
-                            crate::lang::print_expr(cond)
+                            "when `{}`: false{}, {count} instructions skipped",
+                            crate::lang::print_expr(cond),
+                            at.unwrap_or_default()
                         )
                     });
                 } else {
+                    let at = self.explain.is_some().then(|| self.register_values(cond));
                     self.note_kind(index, ExplainKind::WhenTrue, || {
                         format!(
-                            "when `{}`: true, its {count} instructions run",
-                            crate::lang::print_expr(cond)
+                            "when `{}`: true{}, its {count} instructions run",
+                            crate::lang::print_expr(cond),
+                            at.unwrap_or_default()
                         )
                     });
                 }
@@ -285,6 +289,22 @@ impl<Ar: Arith> Machine<Ar> {
                 text: text(),
             });
         }
+    }
+
+    /// ` at rx0 = …, rxs = …`: the registers an expression reads, with their values.
+    fn register_values(&self, e: &Expr) -> String {
+        let regs = e.registers();
+        if regs.is_empty() {
+            return String::new();
+        }
+        let vals: Vec<String> = regs
+            .iter()
+            .map(|r| match self.registers.get(*r) {
+                Some(v) => format!("{r} = {v:.4}"),
+                None => format!("{r} unset"),
+            })
+            .collect();
+        format!(" at {}", vals.join(", "))
     }
 
     /// Gives the records of instruction `index` its source line.
