@@ -2,13 +2,19 @@
 //! no effects, each effect alone, all of them, dispersion; a calm against a stormy surface; the
 //! first frame of an animation (Stage 0 built) against later ones (Stage 0 reused).
 //!
-//!     cargo bench --no-default-features --bench effects
+//!     cargo bench --no-default-features --bench effects                     # CPU time
+//!     FIXEDPIPE_BENCH_CLOCK=wall cargo bench --no-default-features --bench effects   # wall time
+//!
+//! The default clock is the process's CPU time (all threads, `CLOCK_PROCESS_CPUTIME_ID`): on a
+//! machine shared with other jobs it counts the work a frame does rather than the time it waited
+//! for a core. Group names carry the clock (`cpu/…`, `wall/…`).
 //!
 //! 64² cells, gl8, the built-in pool unless named. "Later frame" benchmarks run the program on a
 //! machine that has already run it once, as every frame after the first of an animation does;
 //! the time is `Machine::run` only (compiling the program for a frame is not included).
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{BenchmarkGroup, Criterion, Throughput};
 use fixedpipe::cli::scene_params;
 use fixedpipe::lang::{CompileOptions, ParamValue, compile_file, params_of};
 use fixedpipe::precision::Profile;
@@ -75,12 +81,71 @@ fn scene_file(name: &str, f: impl FnOnce(&mut Scene)) -> Scene {
     s
 }
 
+/// Process CPU time in nanoseconds, all threads together.
+#[cfg(unix)]
+fn cpu_ns() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_PROCESS_CPUTIME_ID) failed");
+    ts.tv_sec as f64 * 1e9 + ts.tv_nsec as f64
+}
+
+/// Criterion measurement: process CPU time.
+#[cfg(unix)]
+struct CpuTime;
+
+/// Formats nanoseconds as ns, µs, ms or s.
+struct Nanos;
+
+impl ValueFormatter for Nanos {
+    fn scale_values(&self, typical: f64, values: &mut [f64]) -> &'static str {
+        let (d, unit) = match typical {
+            t if t < 1e3 => (1.0, "ns"),
+            t if t < 1e6 => (1e3, "µs"),
+            t if t < 1e9 => (1e6, "ms"),
+            _ => (1e9, "s"),
+        };
+        values.iter_mut().for_each(|v| *v /= d);
+        unit
+    }
+    fn scale_throughputs(&self, typical: f64, _: &Throughput, values: &mut [f64]) -> &'static str {
+        self.scale_values(typical, values)
+    }
+    fn scale_for_machines(&self, _: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
+
+#[cfg(unix)]
+impl Measurement for CpuTime {
+    type Intermediate = f64;
+    type Value = f64;
+    fn start(&self) -> f64 {
+        cpu_ns()
+    }
+    fn end(&self, start: f64) -> f64 {
+        cpu_ns() - start
+    }
+    fn add(&self, a: &f64, b: &f64) -> f64 {
+        a + b
+    }
+    fn zero(&self) -> f64 {
+        0.0
+    }
+    fn to_f64(&self, v: &f64) -> f64 {
+        *v
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &Nanos
+    }
+}
+
 /// Later frames: the machine has run the program once (Stage 0 is cached).
-fn later(
-    c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
-    name: &str,
-    s: &Scene,
-) {
+fn later<M: Measurement>(c: &mut BenchmarkGroup<'_, M>, name: &str, s: &Scene) {
     let prog = program(s);
     let mut m = machine();
     m.run(&prog).unwrap();
@@ -92,8 +157,8 @@ fn later(
     });
 }
 
-fn effects(c: &mut Criterion) {
-    let mut g = c.benchmark_group("effects_frame");
+fn effects<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
+    let mut g = c.benchmark_group(format!("{clock}/effects_frame"));
     g.sample_size(10)
         .measurement_time(Duration::from_secs(4))
         .warm_up_time(Duration::from_secs(1));
@@ -125,7 +190,7 @@ fn effects(c: &mut Criterion) {
 
     // Calm and stormy surfaces over the same 0.05-deep pool (storm.toml's own depth puts its
     // window past the instruction limit at this grid), Fresnel on as in the scene files.
-    let mut g = c.benchmark_group("surface_frame");
+    let mut g = c.benchmark_group(format!("{clock}/surface_frame"));
     g.sample_size(10)
         .measurement_time(Duration::from_secs(4))
         .warm_up_time(Duration::from_secs(1));
@@ -143,7 +208,7 @@ fn effects(c: &mut Criterion) {
 
     // First frame (a fresh machine builds every Stage 0 table, kernel and texture) against a
     // later one (all reused), on the default pool with Fresnel, and with dispersion.
-    let mut g = c.benchmark_group("animation_frame");
+    let mut g = c.benchmark_group(format!("{clock}/animation_frame"));
     g.sample_size(10)
         .measurement_time(Duration::from_secs(4))
         .warm_up_time(Duration::from_secs(1));
@@ -170,5 +235,21 @@ fn effects(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, effects);
-criterion_main!(benches);
+fn main() {
+    let wall = std::env::var("FIXEDPIPE_BENCH_CLOCK").is_ok_and(|v| v == "wall");
+    #[cfg(unix)]
+    if !wall {
+        let mut c = Criterion::default()
+            .with_measurement(CpuTime)
+            .configure_from_args();
+        effects(&mut c, "cpu");
+        c.final_summary();
+        return;
+    }
+    let _ = wall;
+    let mut c = Criterion::default()
+        .with_measurement(WallTime)
+        .configure_from_args();
+    effects(&mut c, "wall");
+    c.final_summary();
+}

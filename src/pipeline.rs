@@ -314,3 +314,66 @@ impl<Ar: Arith> Transfer<Ar> {
             && !self.final_clamp
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arith::{Fixed, Float};
+    use crate::precision::Profile;
+
+    fn names<Ar: Arith>(
+        ar: &Ar,
+        st: &TransferState<Ar>,
+        purpose: Purpose,
+    ) -> (Vec<String>, Vec<Dropped>) {
+        let t = Transfer::compile(ar, st, purpose).unwrap();
+        (t.stage_names(), Transfer::dropped(ar, st, purpose))
+    }
+
+    /// No stage is both run and reported dropped, and what the state configured is accounted for.
+    #[test]
+    fn dropped_stages_are_exactly_those_configured_but_not_run() {
+        let ar = Fixed::new(&Profile::preset("gl8").unwrap());
+        let table = Arc::new(
+            ColorTable::define(
+                &ar,
+                crate::vm::instr::Format::Luminance,
+                &[vec![0.0], vec![1.0]],
+                [1.0; 4],
+                [0.0; 4],
+            )
+            .unwrap(),
+        );
+        let mut st = TransferState::<Fixed>::default();
+        st.tables[0] = Some(table.clone());
+        st.table_enabled[2] = true; // enabled, nothing bound
+        st.scale_bias.scale = [2.0, 1.0, 1.0, 1.0];
+        let (ran, dropped) = names(&ar, &st, Purpose::Draw);
+        let dropped_names: Vec<&str> = dropped.iter().map(|d| d.0).collect();
+        for d in &dropped_names {
+            assert!(
+                !ran.iter().any(|r| r.starts_with(d)),
+                "{d} ran and was dropped: {ran:?}"
+            );
+        }
+        assert!(ran.iter().any(|r| r == "scale_bias"));
+        assert!(dropped.contains(&("color_table", "bound but disabled")));
+        assert!(dropped.contains(&(
+            "post_color_matrix_color_table",
+            "enabled but no table bound"
+        )));
+        assert!(dropped.contains(&("color_matrix", "identity")));
+        assert!(dropped.contains(&("final_clamp", "unorm format clamps already")));
+        // Enabling the bound table moves it from dropped to ran.
+        st.table_enabled[0] = true;
+        let (ran, dropped) = names(&ar, &st, Purpose::Draw);
+        assert!(ran.iter().any(|r| r.starts_with("color_table")));
+        assert!(!dropped.iter().any(|d| d.0 == "color_table"));
+        // A float transfer format runs the final clamp.
+        let f = Float::<f32>::new(&Profile::preset("f32").unwrap());
+        let st = TransferState::<Float<f32>>::default();
+        let (ran, dropped) = names(&f, &st, Purpose::Draw);
+        assert!(ran.iter().any(|r| r == "final_clamp"));
+        assert!(!dropped.iter().any(|d| d.0 == "final_clamp"));
+    }
+}
