@@ -238,7 +238,7 @@ impl<Ar: Arith> Transfer<Ar> {
         table(&mut v, 0, "color_table");
         let on = |k: usize| st.filters[k].is_some() && st.filter_enabled[k];
         let names = ["convolution_1d", "convolution_2d", "separable_2d"];
-        for k in 0..3 {
+        for (k, name) in names.into_iter().enumerate() {
             let applies = match purpose {
                 Purpose::Texture1D => k == 0,
                 _ => k != 0,
@@ -261,7 +261,7 @@ impl<Ar: Arith> Transfer<Ar> {
             } else {
                 continue;
             };
-            v.push((names[k], reason));
+            v.push((name, reason));
         }
         sb(&mut v, &st.post_convolution, "post_convolution_scale_bias");
         table(&mut v, 1, "post_convolution_color_table");
