@@ -1177,14 +1177,8 @@ impl<Ar: Arith> Machine<Ar> {
         })
     }
 
-    /// Runs pixel transfer; records histogram/minmax; `None` when a sink swallowed the pixels.
-    fn transfer(
-        &mut self,
-        index: usize,
-        src: Image<Ar::S>,
-        purpose: Purpose,
-    ) -> Result<Option<Image<Ar::S>>, String> {
-        let t = Transfer::compile(&self.ar, &self.transfer, purpose)?;
+    /// The `--explain` record of a transfer: the stages that run and those dropped.
+    fn note_transfer(&mut self, index: usize, t: &Transfer<Ar>, purpose: Purpose) {
         let dropped = self
             .explain
             .is_some()
@@ -1201,6 +1195,17 @@ impl<Ar: Arith> Machine<Ar> {
                 None => ran,
             }
         });
+    }
+
+    /// Runs pixel transfer; records histogram/minmax; `None` when a sink swallowed the pixels.
+    fn transfer(
+        &mut self,
+        index: usize,
+        src: Image<Ar::S>,
+        purpose: Purpose,
+    ) -> Result<Option<Image<Ar::S>>, String> {
+        let t = Transfer::compile(&self.ar, &self.transfer, purpose)?;
+        self.note_transfer(index, &t, purpose);
         self.stats.pixels_transferred += src.len() as u64;
         let r = self.executor.transfer(&self.ar, &t, src)?;
         if let Some(h) = r.histogram {
@@ -1280,14 +1285,7 @@ impl<Ar: Arith> Machine<Ar> {
         let Some((xa, xb, ya, yb)) = crate::backend::cpu::clip(rx, ry, sw, sh, fw, fh) else {
             return Ok(false);
         };
-        self.note(index, || {
-            let names = t.stage_names();
-            if names.is_empty() {
-                "transfer: no stage enabled (pixels pass unchanged)".into()
-            } else {
-                format!("transfer: {}", names.join(" → "))
-            }
-        });
+        self.note_transfer(index, &t, Purpose::Draw);
         self.stats.pixels_transferred += ((xb - xa) * (yb - ya)) as u64;
         let frag = self.fragment_state(index)?;
         let [Some(src), Some(fb)] = self.images.get_disjoint_mut([image, target]) else {
