@@ -127,9 +127,9 @@ const FORMATS: [Format; 6] = [
 fn noise(name: &str, w: u32, h: u32, seed: u64) -> Instr {
     Instr::Image {
         name: name.into(),
-        width: lit(w as f64),
-        height: lit(h as f64),
-        source: ImageSource::Noise { seed },
+        width: Box::new(lit(w as f64)),
+        height: Box::new(lit(h as f64)),
+        source: Box::new(ImageSource::Noise { seed }),
     }
 }
 
@@ -151,16 +151,16 @@ fn entries(rng: &mut Rng, n: usize, comps: usize, lo: f64, hi: f64) -> Vec<Vec<E
 fn table(rng: &mut Rng, name: &str, width: usize, format: Format) -> Instr {
     Instr::Table {
         name: name.into(),
-        width: lit(width as f64),
+        width: Box::new(lit(width as f64)),
         format,
         body: Body::List(entries(rng, width, format.components(), -0.2, 1.2)),
-        scale: l4([
+        scale: Box::new(l4([
             rng.range(0.5, 1.5),
             rng.range(0.5, 1.5),
             1.0,
             rng.range(0.5, 1.5),
-        ]),
-        bias: l4([rng.range(-0.1, 0.1), 0.0, rng.range(-0.1, 0.1), 0.0]),
+        ])),
+        bias: Box::new(l4([rng.range(-0.1, 0.1), 0.0, rng.range(-0.1, 0.1), 0.0])),
     }
 }
 
@@ -168,8 +168,8 @@ fn table(rng: &mut Rng, name: &str, width: usize, format: Format) -> Instr {
 fn kernel(rng: &mut Rng, name: &str, w: u32, h: u32, format: Format, lim: f64) -> Instr {
     Instr::Kernel {
         name: name.into(),
-        width: lit(w as f64),
-        height: lit(h as f64),
+        width: Box::new(lit(w as f64)),
+        height: Box::new(lit(h as f64)),
         format,
         body: Body::List(entries(
             rng,
@@ -178,8 +178,8 @@ fn kernel(rng: &mut Rng, name: &str, w: u32, h: u32, format: Format, lim: f64) -
             -lim,
             lim,
         )),
-        scale: l4([rng.range(0.5, 1.0); 4]),
-        bias: l4([rng.range(-0.05, 0.05); 4]),
+        scale: Box::new(l4([rng.range(0.5, 1.0); 4])),
+        bias: Box::new(l4([rng.range(-0.05, 0.05); 4])),
     }
 }
 
@@ -187,13 +187,13 @@ fn separable(rng: &mut Rng, name: &str, w: u32, h: u32, format: Format, lim: f64
     let n = format.components();
     Instr::Separable {
         name: name.into(),
-        width: lit(w as f64),
-        height: lit(h as f64),
+        width: Box::new(lit(w as f64)),
+        height: Box::new(lit(h as f64)),
         format,
-        row: Body::List(entries(rng, w as usize, n, -lim, lim)),
-        column: Body::List(entries(rng, h as usize, n, -lim, lim)),
-        scale: l4([rng.range(0.5, 1.0); 4]),
-        bias: l4([0.0; 4]),
+        row: Box::new(Body::List(entries(rng, w as usize, n, -lim, lim))),
+        column: Box::new(Body::List(entries(rng, h as usize, n, -lim, lim))),
+        scale: Box::new(l4([rng.range(0.5, 1.0); 4])),
+        bias: Box::new(l4([0.0; 4])),
     }
 }
 
@@ -201,7 +201,7 @@ fn texture(rng: &mut Rng, name: &str, dims: u8, size: [u32; 3], format: Format) 
     let n = (size[0] * size[1] * size[2]) as usize;
     Instr::Texture {
         name: name.into(),
-        size: size.map(|s| lit(s as f64)),
+        size: Box::new(size.map(|s| lit(s as f64))),
         dims,
         format,
         body: Body::List(entries(rng, n, format.components(), 0.0, 1.0)),
@@ -215,7 +215,7 @@ fn matrix(rng: &mut Rng, lim: f64) -> Instr {
             *e = lit(rng.range(-lim, lim));
         }
     }
-    Instr::ColorMatrix(m)
+    Instr::ColorMatrix(Box::new(m))
 }
 
 fn scale_bias(rng: &mut Rng, stage: ScaleBiasStage) -> Instr {
@@ -223,8 +223,8 @@ fn scale_bias(rng: &mut Rng, stage: ScaleBiasStage) -> Instr {
     let b = [0; 4].map(|_| rng.range(-1.0, 1.0));
     Instr::ScaleBias {
         stage,
-        scale: some4(s),
-        bias: some4(b),
+        scale: Box::new(some4(s)),
+        bias: Box::new(some4(b)),
     }
 }
 
@@ -310,7 +310,7 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
                     },
                     Instr::ConvolutionBorder {
                         mode,
-                        color: l4(border),
+                        color: Box::new(l4(border)),
                     },
                     Instr::Enable(Cap::Convolution2D, true),
                     scale_bias(&mut rng, ScaleBiasStage::PostConvolution),
@@ -328,13 +328,13 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
                     },
                     Instr::ConvolutionBorder {
                         mode,
-                        color: l4(border),
+                        color: Box::new(l4(border)),
                     },
                     Instr::Enable(Cap::Separable2D, true),
                     Instr::ScaleBias {
                         stage: ScaleBiasStage::PostConvolution,
-                        scale: some4([1.0; 4]),
-                        bias: some4([0.5; 4]),
+                        scale: Box::new(some4([1.0; 4])),
+                        bias: Box::new(some4([0.5; 4])),
                     },
                 ],
                 &mut rng,
@@ -353,7 +353,7 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
             },
             Instr::ConvolutionBorder {
                 mode: BorderMode::Replicate,
-                color: l4([0.0; 4]),
+                color: Box::new(l4([0.0; 4])),
             },
             Instr::Enable(Cap::Convolution2D, true),
             scale_bias(&mut rng, ScaleBiasStage::PostConvolution),
@@ -455,7 +455,7 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
                 vec![
                     Instr::BlendFunc { src, dst },
                     Instr::BlendEquation(eq),
-                    Instr::BlendColor(l4(c)),
+                    Instr::BlendColor(Box::new(l4(c))),
                     Instr::Enable(Cap::Blend, true),
                 ],
                 &mut rng,
@@ -471,7 +471,7 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
             format!("color_mask {mask:?}"),
             vec![
                 Instr::ColorMask(mask),
-                Instr::Clear(l4([0.2, 0.4, 0.6, 0.8])),
+                Instr::Clear(Box::new(l4([0.2, 0.4, 0.6, 0.8]))),
             ],
             &mut rng,
         );
@@ -507,16 +507,16 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
             y: lit(-1.0),
         },
         Instr::Copy {
-            x: lit(-2.0),
-            y: lit(1.0),
-            width: lit(9.0),
-            height: lit(6.0),
+            x: Box::new(lit(-2.0)),
+            y: Box::new(lit(1.0)),
+            width: Box::new(lit(9.0)),
+            height: Box::new(lit(6.0)),
         },
         Instr::Read {
-            x: lit(1.0),
-            y: lit(2.0),
-            width: lit(8.0),
-            height: lit(5.0),
+            x: Box::new(lit(1.0)),
+            y: Box::new(lit(2.0)),
+            width: Box::new(lit(8.0)),
+            height: Box::new(lit(5.0)),
             into: "readback".into(),
         },
     ]);
@@ -531,7 +531,7 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
         },
         Instr::ConvolutionBorder {
             mode: BorderMode::Constant,
-            color: l4([0.1, 0.9, 0.5, 1.0]),
+            color: Box::new(l4([0.1, 0.9, 0.5, 1.0])),
         },
         Instr::Enable(Cap::Convolution1D, true),
         Instr::TextureFromImage {
@@ -555,7 +555,7 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
     // Accumulation buffer: every operation, negative values, the mask on RETURN.
     let mut v = scene(w, h, rng.next());
     v.extend([
-        Instr::ClearAccum(l4([0.1, -0.2, 0.3, -0.4])),
+        Instr::ClearAccum(Box::new(l4([0.1, -0.2, 0.3, -0.4]))),
         Instr::Accum {
             op: AccumOp::Accum,
             value: lit(rng.range(-1.0, 1.0)),
@@ -730,7 +730,7 @@ fn random_program(seed: u64) -> Vec<Instr> {
             rng.next(),
         ),
         Instr::Target("fb".into()),
-        Instr::ClearAccum(l4([0; 4].map(|_| rng.range(-1.0, 1.0)))),
+        Instr::ClearAccum(Box::new(l4([0; 4].map(|_| rng.range(-1.0, 1.0))))),
     ];
     let steps = 4 + rng.below(16);
     let mut reads = 0;
@@ -789,7 +789,7 @@ fn random_program(seed: u64) -> Vec<Instr> {
                 ]);
                 v.push(Instr::ConvolutionBorder {
                     mode,
-                    color: l4([0; 4].map(|_| rng.unit())),
+                    color: Box::new(l4([0; 4].map(|_| rng.unit()))),
                 });
             }
             3 => v.push(matrix(&mut rng, 2.5)),
@@ -815,7 +815,7 @@ fn random_program(seed: u64) -> Vec<Instr> {
                 let dst = rng.pick(&FACTORS[..14]);
                 v.push(Instr::BlendFunc { src, dst });
                 v.push(Instr::BlendEquation(rng.pick(&EQUATIONS)));
-                v.push(Instr::BlendColor(l4([0; 4].map(|_| rng.unit()))));
+                v.push(Instr::BlendColor(Box::new(l4([0; 4].map(|_| rng.unit())))));
                 v.push(Instr::Enable(Cap::Blend, rng.below(3) != 0));
             }
             6 => v.push(Instr::ColorMask([0; 4].map(|_| rng.below(4) != 0))),
@@ -827,10 +827,10 @@ fn random_program(seed: u64) -> Vec<Instr> {
                 image: rng.pick(&["a", "b"]).into(),
             }),
             10 => v.push(Instr::Copy {
-                x: lit(rng.range(-5.0, fw as f64).round()),
-                y: lit(rng.range(-5.0, fh as f64).round()),
-                width: lit(rng.below(15) as f64),
-                height: lit(rng.below(15) as f64),
+                x: Box::new(lit(rng.range(-5.0, fw as f64).round())),
+                y: Box::new(lit(rng.range(-5.0, fh as f64).round())),
+                width: Box::new(lit(rng.below(15) as f64)),
+                height: Box::new(lit(rng.below(15) as f64)),
             }),
             11 => {
                 let (x, y) = (rng.below(fw as usize), rng.below(fh as usize));
@@ -840,10 +840,10 @@ fn random_program(seed: u64) -> Vec<Instr> {
                 );
                 reads += 1;
                 v.push(Instr::Read {
-                    x: lit(x as f64),
-                    y: lit(y as f64),
-                    width: lit(w as f64),
-                    height: lit(h as f64),
+                    x: Box::new(lit(x as f64)),
+                    y: Box::new(lit(y as f64)),
+                    width: Box::new(lit(w as f64)),
+                    height: Box::new(lit(h as f64)),
                     into: format!("read{reads}"),
                 });
             }
@@ -868,7 +868,7 @@ fn random_program(seed: u64) -> Vec<Instr> {
                 v.push(Instr::Enable(Cap::Histogram, rng.below(2) == 0));
                 v.push(Instr::Enable(Cap::Minmax, rng.below(2) == 0));
             }
-            15 => v.push(Instr::Clear(l4([0; 4].map(|_| rng.unit())))),
+            15 => v.push(Instr::Clear(Box::new(l4([0; 4].map(|_| rng.unit()))))),
             17 => {
                 for cap in [
                     Cap::ColorTable,
@@ -1093,7 +1093,7 @@ fn draw_512_squared_matches_and_is_timed() {
         },
         Instr::ConvolutionBorder {
             mode: BorderMode::Replicate,
-            color: l4([0.0; 4]),
+            color: Box::new(l4([0.0; 4])),
         },
         Instr::Enable(Cap::Convolution2D, true),
         matrix(&mut rng, 1.0),
@@ -1142,13 +1142,13 @@ fn limits_of_sizes_are_bit_exact() {
                 },
                 Instr::ConvolutionBorder {
                     mode: BorderMode::Replicate,
-                    color: l4([0.0; 4]),
+                    color: Box::new(l4([0.0; 4])),
                 },
                 Instr::Enable(Cap::Convolution2D, true),
                 Instr::ScaleBias {
                     stage: ScaleBiasStage::PostConvolution,
-                    scale: some4([1.0; 4]),
-                    bias: some4([0.5; 4]),
+                    scale: Box::new(some4([1.0; 4])),
+                    bias: Box::new(some4([0.5; 4])),
                 },
             ],
             vec![
@@ -1159,13 +1159,13 @@ fn limits_of_sizes_are_bit_exact() {
                 },
                 Instr::ConvolutionBorder {
                     mode: BorderMode::Constant,
-                    color: l4([0.3; 4]),
+                    color: Box::new(l4([0.3; 4])),
                 },
                 Instr::Enable(Cap::Separable2D, true),
                 Instr::ScaleBias {
                     stage: ScaleBiasStage::PostConvolution,
-                    scale: some4([0.01; 4]),
-                    bias: some4([0.5; 4]),
+                    scale: Box::new(some4([0.01; 4])),
+                    bias: Box::new(some4([0.5; 4])),
                 },
             ],
             vec![

@@ -34,9 +34,9 @@ const PROFILES: &[&str] = &["gl8", "gl10", "gl12", "gl16", "spec", "f32", "ideal
 fn src_image(w: u32, h: u32, seed: u64) -> Instr {
     Instr::Image {
         name: "src".into(),
-        width: lit(w as f64),
-        height: lit(h as f64),
-        source: ImageSource::Noise { seed },
+        width: Box::new(lit(w as f64)),
+        height: Box::new(lit(h as f64)),
+        source: Box::new(ImageSource::Noise { seed }),
     }
 }
 
@@ -44,9 +44,9 @@ fn fb(w: u32, h: u32) -> Vec<Instr> {
     vec![
         Instr::Image {
             name: "fb".into(),
-            width: lit(w as f64),
-            height: lit(h as f64),
-            source: ImageSource::Constant(l4([0.0; 4])),
+            width: Box::new(lit(w as f64)),
+            height: Box::new(lit(h as f64)),
+            source: Box::new(ImageSource::Constant(l4([0.0; 4]))),
         },
         Instr::Target("fb".into()),
     ]
@@ -99,23 +99,23 @@ fn table(name: &str, w: usize, f: impl Fn(f64) -> f64) -> Instr {
         .collect();
     Instr::Table {
         name: name.into(),
-        width: lit(w as f64),
+        width: Box::new(lit(w as f64)),
         format: Format::Rgba,
         body: Body::List(entries),
-        scale: l4([1.0; 4]),
-        bias: l4([0.0; 4]),
+        scale: Box::new(l4([1.0; 4])),
+        bias: Box::new(l4([0.0; 4])),
     }
 }
 
 fn kernel(name: &str, w: u32, h: u32, taps: &[f64]) -> Instr {
     Instr::Kernel {
         name: name.into(),
-        width: lit(w as f64),
-        height: lit(h as f64),
+        width: Box::new(lit(w as f64)),
+        height: Box::new(lit(h as f64)),
         format: Format::Luminance,
         body: Body::List(taps.iter().map(|&t| vec![lit(t)]).collect()),
-        scale: l4([1.0; 4]),
-        bias: l4([0.0; 4]),
+        scale: Box::new(l4([1.0; 4])),
+        bias: Box::new(l4([0.0; 4])),
     }
 }
 
@@ -129,9 +129,9 @@ proptest! {
         let plain = draw_with(p, w, h, seed, vec![]);
         let state = vec![
             // Identity scale/bias, identity matrix, post-stage identities.
-            Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: some4([1.0; 4]), bias: some4([0.0; 4]) },
-            Instr::ScaleBias { stage: ScaleBiasStage::PostConvolution, scale: some4([1.0; 4]), bias: some4([0.0; 4]) },
-            Instr::ColorMatrix(identity_matrix()),
+            Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: Box::new(some4([1.0; 4])), bias: Box::new(some4([0.0; 4])) },
+            Instr::ScaleBias { stage: ScaleBiasStage::PostConvolution, scale: Box::new(some4([1.0; 4])), bias: Box::new(some4([0.0; 4])) },
+            Instr::ColorMatrix(Box::new(identity_matrix())),
             // Non-identity tables and kernels bound but disabled.
             table("sq", 16, |x| x * x),
             Instr::BindTable { target: TableTarget::ColorTable, table: "sq".into() },
@@ -164,7 +164,7 @@ proptest! {
             let state = vec![
                 kernel("d", kw, kh, &taps),
                 Instr::BindKernel { target: ConvTarget::Convolution2D, kernel: "d".into() },
-                Instr::ConvolutionBorder { mode, color: l4([0.3, 0.6, 0.9, 1.0]) },
+                Instr::ConvolutionBorder { mode, color: Box::new(l4([0.3, 0.6, 0.9, 1.0])) },
                 Instr::Enable(Cap::Convolution2D, true),
             ];
             let with = draw_with(p, w, h, seed, state);
@@ -195,24 +195,24 @@ proptest! {
         let outer: Vec<f64> = col.iter().flat_map(|c| row.iter().map(move |r| r * c)).collect();
         let sep = Instr::Separable {
             name: "s".into(),
-            width: lit(row.len() as f64),
-            height: lit(col.len() as f64),
+            width: Box::new(lit(row.len() as f64)),
+            height: Box::new(lit(col.len() as f64)),
             format: Format::Rgba,
-            row: Body::List(row.iter().map(|&t| vec![lit(t); 4]).collect()),
-            column: Body::List(col.iter().map(|&t| vec![lit(t); 4]).collect()),
-            scale: l4([1.0; 4]),
-            bias: l4([0.0; 4]),
+            row: Box::new(Body::List(row.iter().map(|&t| vec![lit(t); 4]).collect())),
+            column: Box::new(Body::List(col.iter().map(|&t| vec![lit(t); 4]).collect())),
+            scale: Box::new(l4([1.0; 4])),
+            bias: Box::new(l4([0.0; 4])),
         };
         // Bias the image so negative taps do not clamp everything: post-convolution bias ½.
-        let post = Instr::ScaleBias { stage: ScaleBiasStage::PostConvolution, scale: some4([1.0; 4]), bias: some4([0.5; 4]) };
+        let post = Instr::ScaleBias { stage: ScaleBiasStage::PostConvolution, scale: Box::new(some4([1.0; 4])), bias: Box::new(some4([0.5; 4])) };
         let a = draw_with(p, w, h, seed, vec![sep, Instr::BindKernel { target: ConvTarget::Separable2D, kernel: "s".into() },
-            Instr::ConvolutionBorder { mode: BorderMode::Replicate, color: l4([0.0; 4]) }, Instr::Enable(Cap::Separable2D, true), post.clone()]);
+            Instr::ConvolutionBorder { mode: BorderMode::Replicate, color: Box::new(l4([0.0; 4])) }, Instr::Enable(Cap::Separable2D, true), post.clone()]);
         let full = Instr::Kernel {
-            name: "f".into(), width: lit(row.len() as f64), height: lit(col.len() as f64), format: Format::Rgba,
-            body: Body::List(outer.iter().map(|&t| vec![lit(t); 4]).collect()), scale: l4([1.0; 4]), bias: l4([0.0; 4]),
+            name: "f".into(), width: Box::new(lit(row.len() as f64)), height: Box::new(lit(col.len() as f64)), format: Format::Rgba,
+            body: Body::List(outer.iter().map(|&t| vec![lit(t); 4]).collect()), scale: Box::new(l4([1.0; 4])), bias: Box::new(l4([0.0; 4])),
         };
         let b = draw_with(p, w, h, seed, vec![full, Instr::BindKernel { target: ConvTarget::Convolution2D, kernel: "f".into() },
-            Instr::ConvolutionBorder { mode: BorderMode::Replicate, color: l4([0.0; 4]) }, Instr::Enable(Cap::Convolution2D, true), post]);
+            Instr::ConvolutionBorder { mode: BorderMode::Replicate, color: Box::new(l4([0.0; 4])) }, Instr::Enable(Cap::Convolution2D, true), post]);
         let prof = Profile::parse(p).unwrap();
         let bound = match (prof.transfer, prof.kernel) {
             (fixedpipe::precision::Format::Unorm(n), fixedpipe::precision::CoefFormat::Fixed { frac_bits, .. }) => {
@@ -243,8 +243,8 @@ proptest! {
         let mut cm: [[Expr; 4]; 4] = Default::default();
         for r in 0..4 { for c in 0..4 { cm[r][c] = lit(m[r * 4 + c]); } }
         let o = draw_with(p, w, h, seed, vec![
-            Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: some4([s; 4]), bias: some4([b; 4]) },
-            Instr::ColorMatrix(cm),
+            Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: Box::new(some4([s; 4])), bias: Box::new(some4([b; 4])) },
+            Instr::ColorMatrix(Box::new(cm)),
             Instr::BlendFunc { src: BlendFactor::One, dst: BlendFactor::One },
             Instr::Enable(Cap::Blend, true),
         ]);
@@ -259,13 +259,13 @@ proptest! {
             let mut v = vec![src_image(w, h, seed)];
             v.extend(fb(w, h));
             v.extend([
-                Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: some4([0.9; 4]), bias: some4([0.05; 4]) },
+                Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: Box::new(some4([0.9; 4])), bias: Box::new(some4([0.05; 4])) },
                 table("sq", 64, |x| x.sqrt()),
                 Instr::BindTable { target: TableTarget::ColorTable, table: "sq".into() },
                 Instr::Enable(Cap::ColorTable, true),
                 kernel("k", 3, 3, &[0.05, 0.1, 0.05, 0.1, 0.4, 0.1, 0.05, 0.1, 0.05]),
                 Instr::BindKernel { target: ConvTarget::Convolution2D, kernel: "k".into() },
-                Instr::ConvolutionBorder { mode: BorderMode::Replicate, color: l4([0.0; 4]) },
+                Instr::ConvolutionBorder { mode: BorderMode::Replicate, color: Box::new(l4([0.0; 4])) },
                 Instr::Enable(Cap::Convolution2D, true),
                 Instr::HistogramParams { width: lit(16.0), sink: false },
                 Instr::Enable(Cap::Histogram, true),
@@ -275,7 +275,7 @@ proptest! {
                 Instr::Draw { image: "src".into() },
                 Instr::RasterPos { x: lit(1.0), y: lit(-1.0) },
                 Instr::Draw { image: "src".into() },
-                Instr::ClearAccum(l4([0.0; 4])),
+                Instr::ClearAccum(Box::new(l4([0.0; 4]))),
                 Instr::Accum { op: AccumOp::Accum, value: lit(0.5) },
                 Instr::Accum { op: AccumOp::Return, value: lit(1.5) },
             ]);
@@ -414,17 +414,17 @@ proptest! {
             let mut v = vec![src_image(w as u32, h as u32, seed)];
             v.extend(fb(w as u32, h as u32));
             v.extend([
-                Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: scale.map(|x| Some(lit(x))), bias: bias.map(|x| Some(lit(x))) },
+                Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: Box::new(scale.map(|x| Some(lit(x)))), bias: Box::new(bias.map(|x| Some(lit(x)))) },
                 table("t", tw, tf),
                 Instr::BindTable { target: TableTarget::ColorTable, table: "t".into() },
                 Instr::Enable(Cap::ColorTable, true),
                 kernel("k", kw as u32, kh as u32, &k),
                 Instr::BindKernel { target: ConvTarget::Convolution2D, kernel: "k".into() },
-                Instr::ConvolutionBorder { mode: BorderMode::Replicate, color: l4([0.0; 4]) },
+                Instr::ConvolutionBorder { mode: BorderMode::Replicate, color: Box::new(l4([0.0; 4])) },
                 Instr::Enable(Cap::Convolution2D, true),
-                Instr::ScaleBias { stage: ScaleBiasStage::PostConvolution, scale: [None, None, None, None], bias: [Some(lit(pcb)), Some(lit(pcb)), Some(lit(pcb)), None] },
-                Instr::ColorMatrix(cm),
-                Instr::ScaleBias { stage: ScaleBiasStage::PostColorMatrix, scale: some4([pcms; 4]), bias: some4([0.0; 4]) },
+                Instr::ScaleBias { stage: ScaleBiasStage::PostConvolution, scale: Box::new([None, None, None, None]), bias: Box::new([Some(lit(pcb)), Some(lit(pcb)), Some(lit(pcb)), None]) },
+                Instr::ColorMatrix(Box::new(cm)),
+                Instr::ScaleBias { stage: ScaleBiasStage::PostColorMatrix, scale: Box::new(some4([pcms; 4])), bias: Box::new(some4([0.0; 4])) },
                 table("p", ptw, ptf),
                 Instr::BindTable { target: TableTarget::PostColorMatrix, table: "p".into() },
                 Instr::Enable(Cap::PostColorMatrixColorTable, true),
@@ -456,7 +456,7 @@ proptest! {
         let p = PROFILES[pi];
         let state = |observe: bool| {
             let mut v = vec![
-                Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: some4([0.7; 4]), bias: some4([0.1; 4]) },
+                Instr::ScaleBias { stage: ScaleBiasStage::Transfer, scale: Box::new(some4([0.7; 4])), bias: Box::new(some4([0.1; 4])) },
                 Instr::RasterPos { x: lit(x as f64), y: lit(y as f64) },
             ];
             if observe { v.push(Instr::Enable(Cap::Minmax, true)); }
@@ -480,14 +480,14 @@ fn table_cache_reuses_constant_tables_and_rebuilds_changed_ones() {
             table("constant", 8, |x| x),
             Instr::Table {
                 name: "reads".into(),
-                width: lit(2.0),
+                width: Box::new(lit(2.0)),
                 format: Format::Luminance,
                 body: Body::List(vec![
                     vec![Expr::Query(Query::Register("r".into()))],
                     vec![lit(1.0)],
                 ]),
-                scale: l4([1.0; 4]),
-                bias: l4([0.0; 4]),
+                scale: Box::new(l4([1.0; 4])),
+                bias: Box::new(l4([0.0; 4])),
             },
         ])
     };

@@ -1606,9 +1606,9 @@ impl<'r> Expander<'r> {
                 a.end()?;
                 Instr::Image {
                     name,
-                    width,
-                    height,
-                    source: ImageSource::Constant(color),
+                    width: Box::new(width),
+                    height: Box::new(height),
+                    source: Box::new(ImageSource::Constant(color)),
                 }
             }
             "ramp_x" | "ramp_y" => {
@@ -1621,9 +1621,9 @@ impl<'r> Expander<'r> {
                 };
                 Instr::Image {
                     name,
-                    width,
-                    height,
-                    source,
+                    width: Box::new(width),
+                    height: Box::new(height),
+                    source: Box::new(source),
                 }
             }
             "noise" => {
@@ -1644,9 +1644,9 @@ impl<'r> Expander<'r> {
                 a.end()?;
                 Instr::Image {
                     name,
-                    width,
-                    height,
-                    source: ImageSource::Noise { seed },
+                    width: Box::new(width),
+                    height: Box::new(height),
+                    source: Box::new(ImageSource::Noise { seed }),
                 }
             }
             "waves" => {
@@ -1679,15 +1679,15 @@ impl<'r> Expander<'r> {
                 let [extent, time, scale, offset] = opts;
                 Instr::Image {
                     name,
-                    width,
-                    height,
-                    source: ImageSource::Waves {
+                    width: Box::new(width),
+                    height: Box::new(height),
+                    source: Box::new(ImageSource::Waves {
                         extent: extent.unwrap_or(Expr::Lit(1.0)),
                         time: time.unwrap_or(Expr::Lit(0.0)),
                         scale: scale.unwrap_or(Expr::Lit(1.0)),
                         offset: offset.unwrap_or(Expr::Lit(0.5)),
                         waves,
-                    },
+                    }),
                 }
             }
             "load" => {
@@ -1696,9 +1696,9 @@ impl<'r> Expander<'r> {
                 // The size comes from the file; 0 × 0 says so.
                 Instr::Image {
                     name,
-                    width: Expr::Lit(0.0),
-                    height: Expr::Lit(0.0),
-                    source: ImageSource::Load(PathBuf::from(path)),
+                    width: Box::new(Expr::Lit(0.0)),
+                    height: Box::new(Expr::Lit(0.0)),
+                    source: Box::new(ImageSource::Load(PathBuf::from(path))),
                 }
             }
             other => {
@@ -1744,11 +1744,11 @@ impl<'r> Expander<'r> {
         Ok((
             Instr::Table {
                 name: name.to_string(),
-                width,
+                width: Box::new(width),
                 format,
                 body,
-                scale,
-                bias,
+                scale: Box::new(scale),
+                bias: Box::new(bias),
             },
             None,
         ))
@@ -1772,12 +1772,12 @@ impl<'r> Expander<'r> {
         Ok((
             Instr::Kernel {
                 name: name.to_string(),
-                width,
-                height,
+                width: Box::new(width),
+                height: Box::new(height),
                 format,
                 body,
-                scale,
-                bias,
+                scale: Box::new(scale),
+                bias: Box::new(bias),
             },
             h,
         ))
@@ -1800,13 +1800,13 @@ impl<'r> Expander<'r> {
         Ok((
             Instr::Separable {
                 name: name.to_string(),
-                width,
-                height,
+                width: Box::new(width),
+                height: Box::new(height),
                 format,
-                row,
-                column,
-                scale,
-                bias,
+                row: Box::new(row),
+                column: Box::new(column),
+                scale: Box::new(scale),
+                bias: Box::new(bias),
             },
             h,
         ))
@@ -1887,7 +1887,7 @@ impl<'r> Expander<'r> {
         Ok((
             Instr::Texture {
                 name,
-                size,
+                size: Box::new(size),
                 dims,
                 format,
                 body,
@@ -2198,7 +2198,13 @@ impl<'r> Expander<'r> {
                     zero4()
                 };
                 a.end()?;
-                self.emit(Instr::ConvolutionBorder { mode, color }, at)
+                self.emit(
+                    Instr::ConvolutionBorder {
+                        mode,
+                        color: Box::new(color),
+                    },
+                    at,
+                )
             }
             "color_matrix" => {
                 let m = if a.take_word("identity") {
@@ -2209,7 +2215,7 @@ impl<'r> Expander<'r> {
                     self.matrix(a)?
                 };
                 a.end()?;
-                self.emit(Instr::ColorMatrix(m), at)
+                self.emit(Instr::ColorMatrix(Box::new(m)), at)
             }
             "histogram" => {
                 let max = self.limits.max_table;
@@ -2257,7 +2263,7 @@ impl<'r> Expander<'r> {
             "blend_color" => {
                 let c = self.vec4(a, "the blend colour")?;
                 a.end()?;
-                self.emit(Instr::BlendColor(c), at)
+                self.emit(Instr::BlendColor(Box::new(c)), at)
             }
             "color_mask" => {
                 let pos = a.peek().map_or(at, |x| x.pos);
@@ -2304,10 +2310,10 @@ impl<'r> Expander<'r> {
                 self.need_target(at, what)?;
                 self.emit(
                     Instr::Copy {
-                        x,
-                        y,
-                        width,
-                        height,
+                        x: Box::new(x),
+                        y: Box::new(y),
+                        width: Box::new(width),
+                        height: Box::new(height),
                     },
                     at,
                 )
@@ -2359,10 +2365,10 @@ impl<'r> Expander<'r> {
                 self.check_definable(&into, pos, ResKind::Image)?;
                 self.emit(
                     Instr::Read {
-                        x,
-                        y,
-                        width,
-                        height,
+                        x: Box::new(x),
+                        y: Box::new(y),
+                        width: Box::new(width),
+                        height: Box::new(height),
                         into: into.clone(),
                     },
                     at,
@@ -2381,9 +2387,9 @@ impl<'r> Expander<'r> {
                 self.need_target(at, what)?;
                 self.emit(
                     if what == "clear" {
-                        Instr::Clear(c)
+                        Instr::Clear(Box::new(c))
                     } else {
-                        Instr::ClearAccum(c)
+                        Instr::ClearAccum(Box::new(c))
                     },
                     at,
                 )
@@ -2485,7 +2491,14 @@ impl<'r> Expander<'r> {
             }
         }
         for (stage, (scale, bias)) in stages {
-            self.emit(Instr::ScaleBias { stage, scale, bias }, at)?;
+            self.emit(
+                Instr::ScaleBias {
+                    stage,
+                    scale: Box::new(scale),
+                    bias: Box::new(bias),
+                },
+                at,
+            )?;
         }
         Ok(())
     }
@@ -2601,8 +2614,8 @@ impl<'r> Expander<'r> {
                 image,
                 path,
                 bits: bits.unwrap_or(8),
-                scale: scale.unwrap_or(Expr::Lit(1.0)),
-                bias: bias.unwrap_or(Expr::Lit(0.0)),
+                scale: Box::new(scale.unwrap_or(Expr::Lit(1.0))),
+                bias: Box::new(bias.unwrap_or(Expr::Lit(0.0))),
             },
             at,
         )

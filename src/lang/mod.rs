@@ -28,8 +28,9 @@ use std::path::Path;
 
 /// Most instructions one program may expand to (see also [`MAX_PROGRAM_BYTES`]).
 pub const MAX_INSTRUCTIONS: usize = 1_000_000;
-/// Most memory the expanded instruction list may take. An instruction (`Located`) is several
-/// hundred bytes, so this bounds a runaway expansion's memory before the instruction count does.
+/// Most memory the expanded instruction list may take. An instruction (`Located`) is 144 bytes
+/// on 64-bit targets (large operands are boxed), so [`MAX_INSTRUCTIONS`] is the limit in force;
+/// this still bounds a runaway expansion's memory if instructions grow.
 pub const MAX_PROGRAM_BYTES: usize = 256 << 20;
 
 /// The instruction limit in force: [`MAX_INSTRUCTIONS`], or fewer if that many would not fit

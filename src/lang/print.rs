@@ -244,7 +244,7 @@ fn instr_text(i: &Instr) -> String {
             source,
         } => {
             let size = format!("{} {}", arg(width), arg(height));
-            match source {
+            match &**source {
                 ImageSource::Constant(c) => format!("image {name} = new {size} color {}", args(c)),
                 ImageSource::RampX => format!("image {name} = ramp_x {size}"),
                 ImageSource::RampY => format!("image {name} = ramp_y {size}"),
@@ -389,7 +389,9 @@ fn instr_text(i: &Instr) -> String {
             names::name_of(names::CONV_TARGETS, *target)
         ),
         Instr::ConvolutionBorder { mode, color } => match mode {
-            BorderMode::Constant => format!("convolution_border constant_border {}", args(color)),
+            BorderMode::Constant => {
+                format!("convolution_border constant_border {}", args(&color[..]))
+            }
             _ => format!(
                 "convolution_border {}",
                 names::name_of(names::BORDERS, *mode)
@@ -428,7 +430,7 @@ fn instr_text(i: &Instr) -> String {
         Instr::BlendEquation(eq) => {
             format!("blend_equation {}", names::name_of(names::EQUATIONS, *eq))
         }
-        Instr::BlendColor(c) => format!("blend_color {}", args(c)),
+        Instr::BlendColor(c) => format!("blend_color {}", args(&c[..])),
         Instr::ColorMask(m) => {
             format!(
                 "color_mask {}",
@@ -462,8 +464,8 @@ fn instr_text(i: &Instr) -> String {
                 arg(height)
             )
         }
-        Instr::Clear(c) => format!("clear {}", args(c)),
-        Instr::ClearAccum(c) => format!("clear_accum {}", args(c)),
+        Instr::Clear(c) => format!("clear {}", args(&c[..])),
+        Instr::ClearAccum(c) => format!("clear_accum {}", args(&c[..])),
         Instr::Accum { op, value } => format!(
             "accum {} {}",
             names::name_of(names::ACCUM_OPS, *op),
@@ -480,7 +482,7 @@ fn instr_text(i: &Instr) -> String {
                 "save {image} {} bits {bits}",
                 quote(&path.to_string_lossy())
             );
-            if *scale != Expr::Lit(1.0) || *bias != Expr::Lit(0.0) {
+            if **scale != Expr::Lit(1.0) || **bias != Expr::Lit(0.0) {
                 let _ = write!(s, " encoding scale {} bias {}", arg(scale), arg(bias));
             }
             s

@@ -104,10 +104,10 @@ fn constants_fold_to_literals() {
     assert_eq!(
         is[4],
         Instr::Copy {
-            x: lit(0.0),
-            y: lit(0.0),
-            width: lit(3.0),
-            height: lit(3.0)
+            x: Box::new(lit(0.0)),
+            y: Box::new(lit(0.0)),
+            width: Box::new(lit(3.0)),
+            height: Box::new(lit(3.0))
         }
     );
 }
@@ -171,7 +171,7 @@ fn bodies_use_coordinates_and_lists_group_entries() {
     else {
         panic!()
     };
-    assert_eq!((e.as_slice(), width), (&[xx][..], &lit(4.0)));
+    assert_eq!((e.as_slice(), &**width), (&[xx][..], &lit(4.0)));
     let Instr::Table {
         body: Body::Expr(e),
         ..
@@ -187,7 +187,7 @@ fn bodies_use_coordinates_and_lists_group_entries() {
     assert!(matches!(&is[2], Instr::Table { body: Body::List(l), .. } if *l == entries));
     assert!(matches!(&is[3], Instr::Table { body: Body::List(l), .. } if *l == entries));
     assert!(
-        matches!(&is[4], Instr::Kernel { body: Body::List(l), height, .. } if l.len() == 3 && *height == lit(1.0))
+        matches!(&is[4], Instr::Kernel { body: Body::List(l), height, .. } if l.len() == 3 && **height == lit(1.0))
     );
     assert!(
         matches!(&is[5], Instr::Texture { dims: 2, body: Body::Expr(e), .. } if e[1] == Expr::Var(Coord::V))
@@ -306,7 +306,7 @@ fn blocks_substitute_names_and_numbers() {
         }
     );
     assert!(
-        matches!(is[5], Instr::Image { name, width, .. } if name == "out" && *width == lit(3.0))
+        matches!(is[5], Instr::Image { name, width, .. } if name == "out" && **width == lit(3.0))
     );
     assert_eq!(is[7], &Instr::Draw { image: "fb".into() });
     assert_eq!(
@@ -354,11 +354,10 @@ fn use_splices_files_relative_to_the_includer() {
         ),
     ];
     let p = compile_with(&format!("use \"lib/common.pipe\"\n{HEADER}call show(tex)\nraster_pos gain leaf\nsave fb \"out.png\""), &files, &[]).unwrap_or_else(|d| panic!("{d}"));
-    let Instr::Image {
-        source: ImageSource::Load(path),
-        ..
-    } = &p.instrs[0].instr
-    else {
+    let Instr::Image { source, .. } = &p.instrs[0].instr else {
+        panic!()
+    };
+    let ImageSource::Load(path) = &**source else {
         panic!()
     };
     assert_eq!(
@@ -467,7 +466,7 @@ fn overrides_replace_defaults_and_are_checked() {
     )
     .unwrap();
     assert!(
-        matches!(&p.instrs[0].instr, Instr::Image { width, height, .. } if *width == lit(16.0) && *height == lit(3.0))
+        matches!(&p.instrs[0].instr, Instr::Image { width, height, .. } if **width == lit(16.0) && **height == lit(3.0))
     );
     let d = compile_with(src, &[], &[("sise", ParamValue::Num(1.0))])
         .unwrap_err()
@@ -715,7 +714,7 @@ fn run_time_sizes_and_registers() {
         "image a = new 4 4\nimage b = new width(a) height(a) * 2\ntarget b\nset s = 3\nraster_pos s -s\naccum load s / 2",
     );
     assert!(
-        matches!(&is[1], Instr::Image { width: Expr::Query(Query::ImageWidth(n)), .. } if n == "a")
+        matches!(&is[1], Instr::Image { width, .. } if matches!(&**width, Expr::Query(Query::ImageWidth(n)) if n == "a"))
     );
     assert_eq!(
         is[4],

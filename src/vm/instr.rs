@@ -225,53 +225,59 @@ pub struct Wave {
 }
 
 /// One VM instruction.
+///
+/// Large operands (expression arrays, image sources, bodies) are boxed so that an instruction
+/// stays small: the gather of `programs/caustics.pipe` expands to hundreds of thousands of
+/// instructions on steep waves, and [`crate::lang::instruction_limit`] divides a memory budget
+/// by `size_of::<Located>()`. The inline variants are those the hot loops emit (`RasterPos`,
+/// `Draw`, `ScaleBias`' boxes, `SkipUnless`); the test below holds the size down.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Instr {
     // ---- resources -------------------------------------------------------------------------
     /// Create (or replace) a named image of the given size.
     Image {
         name: String,
-        width: Expr,
-        height: Expr,
-        source: ImageSource,
+        width: Box<Expr>,
+        height: Box<Expr>,
+        source: Box<ImageSource>,
     },
     /// Define a named colour table (entries get `scale`/`bias` then clamp to [0,1], then are
     /// stored at the profile's `table` precision).
     Table {
         name: String,
-        width: Expr,
+        width: Box<Expr>,
         format: Format,
         body: Body,
-        scale: [Expr; 4],
-        bias: [Expr; 4],
+        scale: Box<[Expr; 4]>,
+        bias: Box<[Expr; 4]>,
     },
     /// Define a named convolution filter (entries get `scale`/`bias`, no clamp, then are stored at
     /// the profile's `kernel` precision). `height` is 1 for 1D filters.
     Kernel {
         name: String,
-        width: Expr,
-        height: Expr,
+        width: Box<Expr>,
+        height: Box<Expr>,
         format: Format,
         body: Body,
-        scale: [Expr; 4],
-        bias: [Expr; 4],
+        scale: Box<[Expr; 4]>,
+        bias: Box<[Expr; 4]>,
     },
     /// Define a named separable filter: a row filter of `width` and a column filter of `height`.
     Separable {
         name: String,
-        width: Expr,
-        height: Expr,
+        width: Box<Expr>,
+        height: Box<Expr>,
         format: Format,
-        row: Body,
-        column: Body,
-        scale: [Expr; 4],
-        bias: [Expr; 4],
+        row: Box<Body>,
+        column: Box<Body>,
+        scale: Box<[Expr; 4]>,
+        bias: Box<[Expr; 4]>,
     },
     /// Define a named 1D/2D/3D texture from per-texel expressions of (u,v,w) or a list. Texels
     /// are clamped to [0,1] and stored at the profile's `texel` precision.
     Texture {
         name: String,
-        size: [Expr; 3],
+        size: Box<[Expr; 3]>,
         dims: u8,
         format: Format,
         body: Body,
@@ -289,8 +295,8 @@ pub enum Instr {
     /// Set some components of a scale/bias pair; `None` leaves that component unchanged.
     ScaleBias {
         stage: ScaleBiasStage,
-        scale: [Option<Expr>; 4],
-        bias: [Option<Expr>; 4],
+        scale: Box<[Option<Expr>; 4]>,
+        bias: Box<[Option<Expr>; 4]>,
     },
     /// Bind a named table to a colour-table target (glColorTable copies; so does this).
     BindTable {
@@ -305,10 +311,10 @@ pub enum Instr {
     /// CONVOLUTION_BORDER_MODE and CONVOLUTION_BORDER_COLOR, for all filters.
     ConvolutionBorder {
         mode: BorderMode,
-        color: [Expr; 4],
+        color: Box<[Expr; 4]>,
     },
     /// Load the colour matrix, row-major: row r gives output component r.
-    ColorMatrix([[Expr; 4]; 4]),
+    ColorMatrix(Box<[[Expr; 4]; 4]>),
     /// Histogram width (power of two in GL; here any width ≥ 1 up to the table limit) and sink.
     HistogramParams {
         width: Expr,
@@ -331,7 +337,7 @@ pub enum Instr {
         dst: BlendFactor,
     },
     BlendEquation(BlendEq),
-    BlendColor([Expr; 4]),
+    BlendColor(Box<[Expr; 4]>),
     ColorMask([bool; 4]),
     /// Select the draw (and read) target: the current framebuffer.
     Target(String),
@@ -348,23 +354,23 @@ pub enum Instr {
     },
     /// glCopyPixels of a framebuffer region to the raster position.
     Copy {
-        x: Expr,
-        y: Expr,
-        width: Expr,
-        height: Expr,
+        x: Box<Expr>,
+        y: Box<Expr>,
+        width: Box<Expr>,
+        height: Box<Expr>,
     },
     /// glReadPixels of a framebuffer region through pixel transfer into a (new) image.
     Read {
-        x: Expr,
-        y: Expr,
-        width: Expr,
-        height: Expr,
+        x: Box<Expr>,
+        y: Box<Expr>,
+        width: Box<Expr>,
+        height: Box<Expr>,
         into: String,
     },
     /// glClear of the colour buffer with the given colour (through the colour mask, as in GL).
-    Clear([Expr; 4]),
+    Clear(Box<[Expr; 4]>),
     /// glClear of the accumulation buffer with a colour in [−1,1].
-    ClearAccum([Expr; 4]),
+    ClearAccum(Box<[Expr; 4]>),
     Accum {
         op: AccumOp,
         value: Expr,
@@ -375,8 +381,8 @@ pub enum Instr {
         image: String,
         path: PathBuf,
         bits: u8,
-        scale: Expr,
-        bias: Expr,
+        scale: Box<Expr>,
+        bias: Box<Expr>,
     },
     /// Evaluate a scalar now and keep it in a named run-time register (read back by
     /// `Query::Register`), e.g. a range measured by minmax before the next draw resets it.
@@ -396,4 +402,26 @@ pub enum Instr {
         cond: Expr,
         count: usize,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An instruction is at most the size of its largest inline variant, `RasterPos` (two
+    /// expressions), plus the span and stage label: 2·size_of::<Expr>() + tag + Span + stage.
+    /// Unboxed, the colour matrix alone made it 16·size_of::<Expr>() (808 bytes in all).
+    #[test]
+    fn instructions_stay_small() {
+        let expr = std::mem::size_of::<Expr>();
+        let bound =
+            2 * expr + 8 + std::mem::size_of::<Span>() + std::mem::size_of::<Option<Arc<str>>>();
+        let got = std::mem::size_of::<Located>();
+        println!(
+            "size_of::<Located>() = {got} bytes (Instr {})",
+            std::mem::size_of::<Instr>()
+        );
+        assert!(got <= bound, "size_of::<Located>() = {got} > {bound}");
+        assert!(std::mem::size_of::<Instr>() <= 2 * expr + 8);
+    }
 }

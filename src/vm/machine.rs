@@ -1213,7 +1213,7 @@ fn instr_has_query(i: &Instr) -> bool {
             scale,
             bias,
             ..
-        } => any(&[width]) || body(b) || scale.iter().chain(bias).any(Expr::has_query),
+        } => any(&[width]) || body(b) || scale.iter().chain(bias.iter()).any(Expr::has_query),
         Instr::Kernel {
             width,
             height,
@@ -1221,7 +1221,9 @@ fn instr_has_query(i: &Instr) -> bool {
             scale,
             bias,
             ..
-        } => any(&[width, height]) || body(b) || scale.iter().chain(bias).any(Expr::has_query),
+        } => {
+            any(&[width, height]) || body(b) || scale.iter().chain(bias.iter()).any(Expr::has_query)
+        }
         Instr::Separable {
             width,
             height,
@@ -1234,7 +1236,7 @@ fn instr_has_query(i: &Instr) -> bool {
             any(&[width, height])
                 || body(row)
                 || body(column)
-                || scale.iter().chain(bias).any(Expr::has_query)
+                || scale.iter().chain(bias.iter()).any(Expr::has_query)
         }
         Instr::Texture { size, body: b, .. } => size.iter().any(Expr::has_query) || body(b),
         _ => true,
