@@ -16,4 +16,6 @@ pub mod pipeline;
 pub mod precision;
 pub mod reference;
 pub mod scene;
+#[cfg(feature = "testing")]
+pub mod testing;
 pub mod vm;

@@ -1,0 +1,116 @@
+//! Property tests of `programs/caustics.pipe` over random physically valid scenes (issue 7),
+//! built on `fixedpipe::testing` — the same strategies a user gets with the `testing` feature.
+//! (Plain `cargo test` enables the feature through fixedpipe's dev-dependency on itself.)
+//!
+//! Scenes come from `SceneRanges::default()` (24²–40², up to 4 waves, slopes ≤ 0.3, depth
+//! 0.1–1, sun 30°–90°, Fresnel on or off, κ ≤ 2, β ≤ 0.02) unless a property says otherwise.
+//! Print the figures with `cargo test --release --no-default-features --test scene_properties
+//! -- --nocapture`.
+
+use fixedpipe::testing::{SceneRanges, run_scene, scene};
+use fixedpipe::vm::run::AnyMachine;
+use proptest::prelude::*;
+use std::path::PathBuf;
+
+fn program() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("programs/caustics.pipe")
+}
+
+/// The output encoding: stored = E / e_range.
+const E_RANGE: f64 = 4.0;
+const LSB8: f64 = E_RANGE / 255.0;
+
+fn irradiance(m: &AnyMachine, e_range: f64) -> Vec<f64> {
+    m.host_image("caustics")
+        .unwrap()
+        .data
+        .iter()
+        .map(|px| px[0] * e_range)
+        .collect()
+}
+
+fn report(m: &AnyMachine, name: &str) -> f64 {
+    m.reports().iter().find(|(n, _)| n == name).unwrap().1
+}
+
+/// Every image the machine holds, intermediates included: finite and in [0, 1].
+fn all_finite_and_bounded(m: &AnyMachine) -> Result<(), TestCaseError> {
+    for name in m.image_names() {
+        let img = m.host_image(&name).unwrap();
+        for v in img.data.iter().flatten() {
+            prop_assert!(
+                v.is_finite() && (0.0..=1.0).contains(v),
+                "image `{}` holds {}",
+                name,
+                v
+            );
+        }
+    }
+    for (name, v) in m.reports() {
+        prop_assert!(v.is_finite(), "report {} = {}", name, v);
+    }
+    Ok(())
+}
+
+/// The stated bound on gl8's mean absolute error against ideal (in E units), the same as in
+/// tests/hard_cases.rs (`gl8_mean_error_bound`, derived there): displacement codes of step q = 2·rho_max/255
+/// cells move each photon's bilinear weights by ≤ 2q in total (L1 over its 4 cells), so the
+/// mean over the frame is ≤ 4q·mean(E) from the two codes (Stage 4, Stage 5); the 8-bit
+/// power, splat-factor and framebuffer roundings add ≤ 10 LSB·max(1, mean E).
+fn gl8_mean_error_bound(rho_max: f64, mean_e: f64) -> f64 {
+    let q = 2.0 * rho_max / 255.0;
+    4.0 * q * mean_e + 10.0 * LSB8 * mean_e.max(1.0)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 10, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// gl8 and ideal: no NaN or infinity in any image, every value in [0, 1], the output E in
+    /// [0, e_range], and gl8's error against ideal within the stated bound.
+    #[test]
+    fn random_scenes_stay_finite_bounded_and_close_to_ideal(s in scene(SceneRanges::default())) {
+        let ideal = run_scene(&program(), &s, "ideal", &[]).map_err(TestCaseError::fail)?;
+        let gl8 = run_scene(&program(), &s, "gl8", &[]).map_err(TestCaseError::fail)?;
+        all_finite_and_bounded(&ideal)?;
+        all_finite_and_bounded(&gl8)?;
+        let (a, b) = (irradiance(&gl8, E_RANGE), irradiance(&ideal, E_RANGE));
+        prop_assert!(a.iter().chain(&b).all(|e| (0.0..=E_RANGE).contains(e)));
+        let mean_e = b.iter().sum::<f64>() / b.len() as f64;
+        let mae = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum::<f64>() / a.len() as f64;
+        let bound = gl8_mean_error_bound(report(&ideal, "rho_max"), mean_e);
+        println!(
+            "N {:>2}, {} waves, slope ≤ {:.3}, d {:.2}, e {:4.1}°: gl8 mean |error| {:.2} LSB (bound {:.2})",
+            s.grid.size, s.water.waves.len(), s.max_slope() + 0.0, s.water.depth, s.light.elevation,
+            mae / LSB8, bound / LSB8
+        );
+        prop_assert!(mae <= bound, "gl8 mean |error| {} > bound {}", mae, bound);
+    }
+
+    /// Energy conservation in ideal: with Fresnel off and κ = 0 on the periodic domain, the
+    /// mean of E is 1. The entering power per unit horizontal area is L0·(sin e − ℓx·hx − ℓy·hy),
+    /// whose mean over the periodic domain is L0 sin e = E_flat (central-difference slopes sum
+    /// to exactly 0 on a periodic grid); the splat kernel and the diffusion Gaussian are
+    /// normalised, and the wrapped draws lose nothing. What is left is the LINEAR interpolation
+    /// of the Stage 1 and Stage 4 textures (257² and 33³ texels over ±smax): the area factor
+    /// √(1+|∇h|²) is convex, so interpolation overestimates it by at most Δ²/8·max f'' with
+    /// Δ = 2·smax/32 ≤ 0.019, i.e. ≤ 5e-5; the tolerance is 1e-3. A wide output range keeps
+    /// caustic peaks from clipping (slopes ≤ 0.3 and sun ≥ 30° keep every facet lit).
+    #[test]
+    fn energy_is_conserved_in_ideal(s in scene(SceneRanges {
+        fresnel: Some(false),
+        extinction: 0.0..=0.0,
+        ..SceneRanges::default()
+    })) {
+        let range = 256.0;
+        let m = run_scene(&program(), &s, "ideal", &[("e_range", range)]).map_err(TestCaseError::fail)?;
+        all_finite_and_bounded(&m)?;
+        let e = irradiance(&m, range);
+        let mean = e.iter().sum::<f64>() / e.len() as f64;
+        println!(
+            "N {:>2}, {} waves, slope ≤ {:.3}, d {:.2}, e {:4.1}°, β {:.4}: mean E − 1 = {:+.2e}",
+            s.grid.size, s.water.waves.len(), s.max_slope() + 0.0, s.water.depth, s.light.elevation,
+            s.effects.diffusion, mean - 1.0
+        );
+        prop_assert!((mean - 1.0).abs() <= 1e-3, "mean E = {}", mean);
+    }
+}
