@@ -99,6 +99,14 @@ fn run_checked(case: &str, profile: &str, prog: &Program) -> Outcome {
 
 /// Compiles caustics.pipe for a scene under a profile's limits, with extra overrides.
 fn caustics_program(s: &Scene, profile: &str, extra: &[(&str, f64)]) -> Program {
+    try_caustics_program(s, profile, extra).unwrap_or_else(|d| panic!("{d}"))
+}
+
+fn try_caustics_program(
+    s: &Scene,
+    profile: &str,
+    extra: &[(&str, f64)],
+) -> Result<Program, fixedpipe::lang::Diagnostics> {
     let path = root().join("programs/caustics.pipe");
     let p = Profile::parse(profile).unwrap();
     let source = std::fs::read_to_string(&path).unwrap();
@@ -125,7 +133,7 @@ fn caustics_program(s: &Scene, profile: &str, extra: &[(&str, f64)]) -> Program 
         limits: p.limits,
         ..Default::default()
     };
-    compile_file(&path, &opts).unwrap_or_else(|d| panic!("{d}"))
+    compile_file(&path, &opts)
 }
 
 /// E at every cell (from the grey output image `caustics`).
@@ -428,5 +436,25 @@ fn constant_images_through_every_stage() {
         assert!(err <= 2.0 * step, "gl{n}: {err}");
         let first = got[0];
         assert!(got.iter().all(|v| *v == first), "gl{n}: not constant");
+    }
+}
+
+#[test]
+fn tables_of_width_1_in_the_program_are_clear_errors() {
+    // A width-1 c·T(c) table is one constant (every c reads entry 0) and a splat table without a
+    // centre entry weighs nothing: the program refuses both at the param's assert, with a place.
+    let s = Scene::load(root().join("programs/scenes/hard/sharp.toml")).unwrap();
+    for (param, value, says) in [
+        ("ctable", 1.0, "ctable must be at least 2"),
+        ("splat_width", 1.0, "splat_width must be odd"),
+        ("splat_width", 4.0, "splat_width must be odd"),
+    ] {
+        let err = try_caustics_program(&s, "gl8", &[(param, value)])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains(says) && err.contains("caustics.pipe:"),
+            "{param} = {value}: {err}"
+        );
     }
 }
