@@ -7,8 +7,10 @@
 //! Print the figures with `cargo test --release --no-default-features --test scene_properties
 //! -- --nocapture`.
 
-use fixedpipe::testing::{SceneRanges, run_scene, scene};
+use fixedpipe::precision::Profile;
+use fixedpipe::testing::{ProgramRanges, SceneRanges, program as random_program, run_scene, scene};
 use fixedpipe::vm::run::AnyMachine;
+use fixedpipe::vm::run::run_in_memory;
 use proptest::prelude::*;
 use std::path::PathBuf;
 
@@ -112,5 +114,25 @@ proptest! {
             s.effects.diffusion, mean - 1.0
         );
         prop_assert!((mean - 1.0).abs() <= 1e-3, "mean E = {}", mean);
+    }
+
+    /// Random whole programs (random images, state and clipped draws) under gl8, gl12 and
+    /// ideal: every image finite and in [0, 1], and the same bits on 1 and 2 threads.
+    #[test]
+    fn random_programs_are_finite_and_thread_independent(prog in random_program(ProgramRanges::default())) {
+        for name in ["gl8", "gl12", "ideal"] {
+            let p = Profile::parse(name).unwrap();
+            let run = |threads: usize| {
+                rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap()
+                    .install(|| run_in_memory(&p, &prog))
+            };
+            let (one, two) = (run(1).map_err(|e| TestCaseError::fail(e.to_string()))?, run(2).map_err(|e| TestCaseError::fail(e.to_string()))?);
+            all_finite_and_bounded(&one)?;
+            for img in one.image_names() {
+                let (a, b) = (one.host_image(&img).unwrap(), two.host_image(&img).unwrap());
+                prop_assert!(a.data.iter().flatten().zip(b.data.iter().flatten()).all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "{}: image `{}` differs between 1 and 2 threads", name, img);
+            }
+        }
     }
 }
