@@ -7,8 +7,12 @@
 //! Print the figures with `cargo test --release --no-default-features --test scene_properties
 //! -- --nocapture`.
 
+use fixedpipe::cli::scene_params;
+use fixedpipe::lang::{CompileOptions, ParamValue, compile_file, params_of};
 use fixedpipe::precision::Profile;
 use fixedpipe::testing::{ProgramRanges, SceneRanges, program as random_program, run_scene, scene};
+use fixedpipe::vm::expr::Expr;
+use fixedpipe::vm::instr::{Instr, Program};
 use fixedpipe::vm::run::AnyMachine;
 use fixedpipe::vm::run::run_in_memory;
 use proptest::prelude::*;
@@ -135,4 +139,113 @@ proptest! {
             }
         }
     }
+
+}
+
+proptest! {
+    // Compile-only (no run): cheap, so more cases.
+    #![proptest_config(ProptestConfig { cases: 64, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// The displacement bound of programs/caustics.pipe (`rho_max`, reported by the program)
+    /// covers every displacement the Stage 4 texture can be asked for: each axis of the residual ρ of BRIEF
+    /// §6's refraction (including back-facing facets, which the texture also holds), sampled
+    /// densely over the whole slope disc |∇h| ≤ Σ|A||k| (121 radii × 720 directions) at both
+    /// extreme heights. Steep and grazing scenes on small grids (the bound in cells scales with
+    /// N; small N keeps the window compilable).
+    #[test]
+    fn the_displacement_bound_covers_the_slope_disc(s in scene(SceneRanges {
+        size: 8..=24,
+        max_slope: 1.6,
+        depth: 0.05..=1.0,
+        elevation: 8.0..=90.0,
+        extinction: 0.0..=0.0,
+        diffusion: 0.0..=0.0,
+        ..SceneRanges::default()
+    })) {
+        let prog = compile_caustics(&s).map_err(TestCaseError::fail)?;
+        let rho_max = prog.instrs.iter().find_map(|li| match &li.instr {
+            Instr::Report { name, value: Expr::Lit(v) } if name == "rho_max" => Some(*v),
+            _ => None,
+        }).expect("the program reports rho_max as a constant");
+        let dense = dense_displacement_max(&s);
+        println!(
+            "N {:>2}, slope ≤ {:.3}, d {:.2}, e {:4.1}°: dense max |ρx|, |ρy| {:.3} cells, rho_max {:.3}",
+            s.grid.size, s.max_slope() + 0.0, s.water.depth, s.light.elevation, dense, rho_max
+        );
+        prop_assert!(dense < rho_max, "dense max |ρx|, |ρy| {} ≥ rho_max {}", dense, rho_max);
+    }
+}
+
+fn compile_caustics(s: &fixedpipe::scene::Scene) -> Result<Program, String> {
+    let path = program();
+    let source = std::fs::read_to_string(&path).map_err(|e| e.to_string())?;
+    let declared: Vec<String> = params_of(&source, &path, &CompileOptions::default())
+        .map_err(|d| d.to_string())?
+        .into_iter()
+        .map(|(n, _)| n)
+        .collect();
+    let overrides: Vec<(String, ParamValue)> = scene_params(s)
+        .into_iter()
+        .filter(|(n, _)| declared.contains(n))
+        .collect();
+    let opts = CompileOptions {
+        overrides,
+        ..Default::default()
+    };
+    compile_file(&path, &opts).map_err(|d| d.to_string())
+}
+
+/// max(|ρx|, |ρy|) in cells (Stage 4 encodes each axis over ±rho_max) over |∇h| ≤ smax and
+/// h = ±hmax, ρ = (d + h)·t_h/(−t_z)/Δ − round(shift),
+/// with t̂ = ηℓ + (ηc − √(1 − η²(1 − c²)))·n̂ (BRIEF §6) for every normal, lit or not.
+fn dense_displacement_max(s: &fixedpipe::scene::Scene) -> f64 {
+    let l = s.light_dir();
+    let eta = 1.0 / s.water.ior;
+    let cell = s.cell();
+    let hmax: f64 = s
+        .water
+        .waves
+        .iter()
+        .map(|w| w.amplitude.abs())
+        .sum::<f64>()
+        .max(1e-9);
+    let smax: f64 = s
+        .water
+        .waves
+        .iter()
+        .map(|w| w.amplitude.abs() * w.k_norm(s.grid.extent))
+        .sum::<f64>()
+        .max(1e-6);
+    let dir = |hx: f64, hy: f64| {
+        let r = (1.0 + hx * hx + hy * hy).sqrt();
+        let n = [-hx / r, -hy / r, 1.0 / r];
+        let c = -(l[0] * n[0] + l[1] * n[1] + l[2] * n[2]);
+        let b = eta * c - (1.0 - eta * eta * (1.0 - c * c)).sqrt();
+        [
+            eta * l[0] + b * n[0],
+            eta * l[1] + b * n[1],
+            eta * l[2] + b * n[2],
+        ]
+    };
+    let t0 = dir(0.0, 0.0);
+    let d = s.water.depth;
+    let shift = [
+        (d * t0[0] / -t0[2] / cell).round(),
+        (d * t0[1] / -t0[2] / cell).round(),
+    ];
+    let mut worst: f64 = 0.0;
+    for i in 0..=120 {
+        let g = smax * (i as f64 / 120.0).sqrt();
+        for j in 0..720 {
+            let th = std::f64::consts::TAU * j as f64 / 720.0;
+            let t = dir(g * th.cos(), g * th.sin());
+            for h in [-hmax, hmax] {
+                let k = (d + h) / -t[2] / cell;
+                worst = worst
+                    .max((k * t[0] - shift[0]).abs())
+                    .max((k * t[1] - shift[1]).abs());
+            }
+        }
+    }
+    worst
 }
