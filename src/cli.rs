@@ -29,6 +29,13 @@ pub enum Backend {
     Wgpu,
 }
 
+/// Attribution units of `fixedpipe study`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum By {
+    Stage,
+    Instruction,
+}
+
 #[derive(clap::Args, Debug, Clone)]
 pub struct ProgramArgs {
     /// The pipeline program (.pipe).
@@ -98,6 +105,47 @@ pub enum Command {
     Crosscheck {
         #[command(flatten)]
         args: ProgramArgs,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run a program under many profiles (and sizes, variants) against `ideal`: time per frame,
+    /// error, the Pareto front, and per-stage attribution of the error (docs/precision.md).
+    Study {
+        /// The pipeline program (.pipe).
+        program: PathBuf,
+        /// Bind a scene (TOML) to the program's params.
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Profiles, comma-separated; a custom profile's `key=value` parts join the preset before
+        /// them (`gl8,gl12,table=unorm8,ideal` is three profiles). `;` separates profiles too.
+        #[arg(long, default_value = "gl8,gl10,gl12,gl16,spec,f32,ideal")]
+        profiles: String,
+        /// Grid sizes, comma-separated, each bound as `--set size=N` (default: the program's).
+        #[arg(long)]
+        sizes: Option<String>,
+        /// Override a `param` for every row: NAME=VALUE. Repeatable.
+        #[arg(long = "set", value_name = "NAME=VALUE")]
+        set: Vec<String>,
+        /// A variant row group: NAME=VALUE[+NAME=VALUE…] on top of the baseline (e.g. ctable=256,
+        /// accum_buffer=1). Repeatable.
+        #[arg(long = "variant", value_name = "NAME=VALUE[+…]")]
+        variants: Vec<String>,
+        /// Timed frames per row; the median is reported (one untimed frame runs first).
+        #[arg(long, default_value_t = 3)]
+        runs: usize,
+        /// Profiles to attribute (comma-separated, as --profiles), or `none`. Default: every
+        /// studied profile with a fixed-point or unorm format.
+        #[arg(long)]
+        attribute: Option<String>,
+        /// Attribution units: each labelled stage, or each instruction.
+        #[arg(long, value_enum, default_value = "stage")]
+        by: By,
+        /// Write study.csv, study.json and the PNG figures here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
         #[arg(long)]
         json: bool,
     },
@@ -217,6 +265,44 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
             json,
         } => reference_cmd(scene.as_deref(), &out, photons, range, json),
         Command::Crosscheck { args, json } => crosscheck_cmd(&args, json),
+        Command::Study {
+            program,
+            scene,
+            profiles,
+            sizes,
+            set,
+            variants,
+            runs,
+            attribute,
+            by,
+            out,
+            threads,
+            json,
+        } => {
+            if let Some(n) = threads {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n.max(1))
+                    .build_global()
+                    .map_err(|e| Failure::usage(format!("--threads: {e}")))?;
+            }
+            let args = ProgramArgs {
+                program,
+                precision: "ideal".into(),
+                set,
+                scene,
+            };
+            study_cmd(
+                &args,
+                &profiles,
+                sizes.as_deref(),
+                &variants,
+                runs,
+                attribute.as_deref(),
+                by,
+                out.as_deref(),
+                json,
+            )
+        }
     }
 }
 
@@ -548,6 +634,151 @@ fn run_cmd(
         }
         for (k, v) in m.reports() {
             println!("{k} = {v}");
+        }
+    }
+    Ok(())
+}
+
+/// Splits a profile list: on `;` when there is one, else on `,` with `key=value` parts joining
+/// the profile before them.
+pub fn split_profiles(text: &str) -> Result<Vec<Profile>, Failure> {
+    let mut names: Vec<String> = Vec::new();
+    if text.contains(';') {
+        names = text.split(';').map(|s| s.trim().to_string()).collect();
+    } else {
+        for part in text.split(',').map(str::trim) {
+            match names.last_mut() {
+                Some(last) if part.contains('=') => {
+                    last.push(',');
+                    last.push_str(part);
+                }
+                _ => names.push(part.to_string()),
+            }
+        }
+    }
+    names
+        .iter()
+        .filter(|n| !n.is_empty())
+        .map(|n| Profile::parse(n).map_err(|e| Failure::usage(format!("error: {e}"))))
+        .collect::<Result<Vec<_>, _>>()
+        .and_then(|v| {
+            if v.is_empty() {
+                Err(Failure::usage(format!("error: no profiles in `{text}`")))
+            } else {
+                Ok(v)
+            }
+        })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn study_cmd(
+    args: &ProgramArgs,
+    profiles: &str,
+    sizes: Option<&str>,
+    variants: &[String],
+    runs: usize,
+    attribute: Option<&str>,
+    by: By,
+    out: Option<&Path>,
+    json: bool,
+) -> Result<(), Failure> {
+    use crate::study;
+    let profiles = split_profiles(profiles)?;
+    let sizes: Vec<Option<u32>> = match sizes {
+        None => vec![None],
+        Some(text) => text
+            .split(',')
+            .map(|s| {
+                let s = s.trim();
+                match s.parse::<u32>() {
+                    Ok(n) if n >= 1 => Ok(Some(n)),
+                    _ => Err(Failure::usage(format!(
+                        "error: --sizes: `{s}` is not a whole number ≥ 1"
+                    ))),
+                }
+            })
+            .collect::<Result<_, _>>()?,
+    };
+    if runs == 0 {
+        return Err(Failure::usage("error: --runs must be at least 1"));
+    }
+    let mut vs = vec![study::Variant::baseline()];
+    for v in variants {
+        vs.push(study::Variant::parse(v).map_err(|e| Failure::usage(format!("error: {e}")))?);
+    }
+    let attribute = match attribute {
+        Some("none") => Vec::new(),
+        Some(text) => split_profiles(text)?,
+        None => profiles
+            .iter()
+            .filter(|p| study::has_grid(p))
+            .cloned()
+            .collect(),
+    };
+    let grouping = match by {
+        By::Stage => study::Grouping::Stage,
+        By::Instruction => study::Grouping::Instruction,
+    };
+    // Every row compiles through the same path as `run`: --scene, then --set, then the row's
+    // size and variant overrides (later ones win).
+    let compiler = |p: &Profile, extra: &[String]| -> Result<Program, String> {
+        let mut a = args.clone();
+        a.precision = p.name.clone();
+        a.set.extend(extra.iter().cloned());
+        compile(&a, None, None)
+            .map(|(prog, _)| prog)
+            .map_err(|f| f.message)
+    };
+    // Fail on a bad program or override before anything runs.
+    let first = compiler(
+        &profiles[0],
+        &sizes[0]
+            .map(|n| vec![format!("size={n}")])
+            .unwrap_or_default(),
+    )
+    .map_err(Failure::usage)?;
+    for v in &vs[1..] {
+        compiler(&profiles[0], &v.overrides).map_err(Failure::usage)?;
+    }
+    let cfg = study::Config {
+        profiles,
+        sizes,
+        variants: vs,
+        runs,
+        attribute,
+        grouping,
+    };
+    let total = study::total_runs(&cfg, study::units(&first, grouping).1.len());
+    let progress = std::io::stderr().is_terminal().then(|| {
+        let pb = indicatif::ProgressBar::new(total);
+        pb.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs {elapsed} {eta}")
+                .unwrap(),
+        );
+        pb
+    });
+    let name = args.program.display().to_string();
+    let result = study::run(&cfg, &name, &compiler, || {
+        if let Some(pb) = &progress {
+            pb.inc(1);
+        }
+    });
+    if let Some(pb) = progress {
+        pb.finish_and_clear();
+    }
+    let st = result.map_err(|e| Failure::runtime(format!("error: {e}")))?;
+    let written = match out {
+        Some(dir) => st
+            .write(dir)
+            .map_err(|e| Failure::runtime(format!("error: {e}")))?,
+        None => Vec::new(),
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&st.json()).unwrap());
+    } else {
+        print!("{}", st.markdown());
+        for p in &written {
+            println!("wrote {}", p.display());
         }
     }
     Ok(())

@@ -16,4 +16,5 @@ pub mod pipeline;
 pub mod precision;
 pub mod reference;
 pub mod scene;
+pub mod study;
 pub mod vm;

@@ -124,6 +124,10 @@ pub struct Machine<Ar: Arith> {
     pub write_files: bool,
     /// Called after each instruction, when set (for divergence searches).
     pub on_step: Option<Box<dyn FnMut(usize, &Machine<Ar>) + Send>>,
+    /// Called before each instruction with its index, its stage label and the arithmetic, when
+    /// set: a precision study (src/study.rs) swaps the arithmetic between instructions to run one
+    /// stage at a profile's precision and the rest ideal. Never called inside an instruction.
+    pub before_step: Option<Box<dyn FnMut(usize, Option<&str>, &mut Ar) + Send>>,
     /// What runs the pixels: the CPU reference unless a GPU executor is installed.
     pub executor: Box<dyn Executor<Ar>>,
 }
@@ -160,6 +164,7 @@ impl<Ar: Arith> Machine<Ar> {
             explain: None,
             write_files: true,
             on_step: None,
+            before_step: None,
             executor: Box::new(Cpu),
         }
     }
@@ -214,6 +219,9 @@ impl<Ar: Arith> Machine<Ar> {
                     });
                 }
                 continue;
+            }
+            if let Some(f) = &mut self.before_step {
+                f(index, li.stage.as_deref(), &mut self.ar);
             }
             let start = Instant::now();
             self.step(index, &li.instr).map_err(|message| RunError {
