@@ -725,8 +725,16 @@ impl<F: Real> Arith for Float<F> {
     fn value(&self, s: F, _slot: Slot) -> f64 {
         s.to_f64()
     }
-    fn convert(&self, s: F, _from: Slot, to: Slot) -> F {
-        self.put(s, self.slot(to))
+    /// Re-rounds to the destination's grid; between slots of one format the value moves
+    /// unchanged, as in the integer path (in a run of one profile it is already on that grid, so
+    /// this changes nothing; in a precision study's mixed run it keeps a stage from re-rounding
+    /// an exact input it did not produce).
+    fn convert(&self, s: F, from: Slot, to: Slot) -> F {
+        let (f, t) = (self.slot(from), self.slot(to));
+        if f.clamp == t.clamp && f.grid == t.grid {
+            return s;
+        }
+        self.put(s, t)
     }
     fn one(&self, _slot: Slot) -> F {
         F::ONE

@@ -128,10 +128,15 @@ pub struct UnitError {
     pub alone_max_lsb: f64,
     /// alone_rms² / Σ alone_rms²: this unit's part of the mean-square error, were the units'
     /// errors uncorrelated.
-    pub share: f64,
+    pub alone_share: f64,
     /// Output error with the profile in every unit up to and including this one.
     pub cumulative_rms_lsb: f64,
     pub cumulative_max_lsb: f64,
+    /// (cumulative_rms² − the previous unit's cumulative_rms²) / the last cumulative_rms²: the
+    /// mean-square error this unit adds to what the units before it already lost. These add up
+    /// to 1 exactly; a unit that only moves exact data (a copy, a channel swap) adds nothing,
+    /// whereas alone it rounds the exact values it is given.
+    pub incremental_share: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -322,18 +327,28 @@ pub fn attribute(
             instructions: unit_of.iter().filter(|&&u| u == k).count(),
             alone_rms_lsb: alone.rms_lsb,
             alone_max_lsb: alone.max_lsb,
-            share: 0.0,
+            alone_share: 0.0,
+            incremental_share: 0.0,
             cumulative_rms_lsb: cum.rms_lsb,
             cumulative_max_lsb: cum.max_lsb,
         });
     }
     let ms: f64 = units.iter().map(|u| u.alone_rms_lsb.powi(2)).sum();
+    let total = units.last().map_or(0.0, |u| u.cumulative_rms_lsb.powi(2));
+    let mut before = 0.0;
     for u in &mut units {
-        u.share = if ms > 0.0 {
+        u.alone_share = if ms > 0.0 {
             u.alone_rms_lsb.powi(2) / ms
         } else {
             0.0
         };
+        let c = u.cumulative_rms_lsb.powi(2);
+        u.incremental_share = if total > 0.0 {
+            (c - before) / total
+        } else {
+            0.0
+        };
+        before = c;
     }
     let last = units.last();
     let act = cmp(actual, reference)?;
@@ -510,19 +525,20 @@ impl Study {
             )
             .to_lowercase()
             .replacen("### attribution", "### Attribution", 1);
-            s += "`alone`: only this unit at the profile's precision (emulated in f64), the rest exact. `cumulative`: the profile in every unit up to and including this one. `share`: alone RMS² / Σ alone RMS².\n\n";
-            s += "| unit | instrs | alone RMS | alone max | share | cumulative RMS | cumulative max |\n";
-            s += "|---|---|---|---|---|---|---|\n";
+            s += "`alone`: only this unit at the profile's precision (emulated in f64), the rest exact; `alone share`: alone RMS² / Σ alone RMS². `cumulative`: the profile in every unit up to and including this one; `added`: the part of the mean-square error this unit adds to the units before it (sums to 100 %).\n\n";
+            s += "| unit | instrs | alone RMS | alone max | alone share | cumulative RMS | cumulative max | added |\n";
+            s += "|---|---|---|---|---|---|---|---|\n";
             for u in &a.units {
                 s += &format!(
-                    "| {} | {} | {} | {} | {:.1}% | {} | {} |\n",
+                    "| {} | {} | {} | {} | {:.1}% | {} | {} | {:.1}% |\n",
                     u.unit,
                     u.instructions,
                     f(u.alone_rms_lsb, 4),
                     f(u.alone_max_lsb, 3),
-                    100.0 * u.share,
+                    100.0 * u.alone_share,
                     f(u.cumulative_rms_lsb, 4),
-                    f(u.cumulative_max_lsb, 3)
+                    f(u.cumulative_max_lsb, 3),
+                    100.0 * u.incremental_share
                 );
             }
             s += &format!(
