@@ -171,7 +171,8 @@ pub struct Study {
     pub rows: Vec<Row>,
     pub attributions: Vec<Attribution>,
     pub not_attributed: Vec<Skipped>,
-    /// Rows whose error heat maps are kept (the worst of the first size), worst first.
+    /// The outputs with the largest precision loss (`own_rms_lsb`) at the first size, worst
+    /// first, each with the `ideal` output of its variant: (label, output, ideal).
     #[serde(skip)]
     pub worst: Vec<(String, HostImage, HostImage)>,
 }
@@ -400,8 +401,8 @@ pub fn run(
                 let c = cmp(&out, &reference).map_err(ctx)?;
                 let own = cmp(&out, &own_ideal).map_err(ctx)?;
                 let label = format!("{} {} {}x{}", p.name, variant.label, out.width, out.height);
-                if si == 0 && c.rms_lsb > 0.0 {
-                    worst.push((c.rms_lsb, label, out.clone(), reference.clone()));
+                if si == 0 && own.rms_lsb > 0.0 {
+                    worst.push((own.rms_lsb, label, out.clone(), own_ideal.clone()));
                     worst.sort_by(|a, b| b.0.total_cmp(&a.0));
                     worst.truncate(2);
                 }
@@ -642,6 +643,18 @@ pub mod plot {
         format!("plotting: {e:?}")
     }
 
+    /// RMS errors below this (LSB) are f64 rounding, plotted as exact.
+    const EXACT: f64 = 1e-6;
+
+    fn tick(v: f64) -> String {
+        if v >= 0.01 {
+            let s = format!("{v:.3}");
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            format!("{v:.0e}")
+        }
+    }
+
     const PALETTE: [RGBColor; 8] = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
@@ -670,7 +683,12 @@ pub mod plot {
             if rs.is_empty() {
                 continue;
             }
-            let pos: Vec<f64> = rs.iter().map(|r| r.rms_lsb).filter(|&e| e > 0.0).collect();
+            // Below a millionth of an LSB a difference is f64 rounding: drawn as exact.
+            let pos: Vec<f64> = rs
+                .iter()
+                .map(|r| r.rms_lsb)
+                .filter(|&e| e > EXACT)
+                .collect();
             let ylo = pos.iter().cloned().fold(f64::INFINITY, f64::min);
             let yhi = pos.iter().cloned().fold(0.0, f64::max);
             let (ylo, yhi) = if pos.is_empty() {
@@ -682,7 +700,7 @@ pub mod plot {
             let thi = rs.iter().map(|r| r.median_ms).fold(0.0, f64::max);
             let _ = tlo;
             let thi = thi * 1.2;
-            let y_of = |e: f64| if e > 0.0 { e } else { ylo };
+            let y_of = |e: f64| if e > EXACT { e } else { ylo };
             let (pw, ph) = (900u32, 600u32);
             let mut buf = vec![0u8; (pw * ph * 3) as usize];
             {
@@ -702,6 +720,7 @@ pub mod plot {
                     .configure_mesh()
                     .x_desc("median time per frame (ms)")
                     .y_desc("RMS error vs ideal (8-bit LSB)")
+                    .y_label_formatter(&|v| tick(*v))
                     .label_style((FAMILY, 14))
                     .axis_desc_style((FAMILY, 16))
                     .draw()
@@ -739,7 +758,7 @@ pub mod plot {
                         .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
                     chart
                         .draw_series(pts.iter().map(|r| {
-                            let name = if r.rms_lsb > 0.0 {
+                            let name = if r.rms_lsb > EXACT {
                                 r.profile.clone()
                             } else {
                                 format!("{} (exact)", r.profile)
