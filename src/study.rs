@@ -3,7 +3,7 @@
 //!
 //! * **The sweep.** A program runs under every profile, size and variant asked for. Each row
 //!   reports the median wall time of K frames (after one untimed frame that builds Stage 0, as in
-//!   an animation) and the error of its output (the image the program saves last) against
+//!   an animation; the timed frames of one size and variant go round its profiles in turn) and the error of its output (the image the program saves last) against
 //!   `ideal` ([`crate::compare`]: max and RMS in 8-bit LSBs, PSNR, effective bits). The reference
 //!   is `ideal` running the *baseline* program at the same size, so a variant's row shows what
 //!   the variant changes; `own_*` columns compare it with its own `ideal` run instead (precision
@@ -191,24 +191,12 @@ fn output_of(m: &AnyMachine) -> Result<HostImage, String> {
         .ok_or_else(|| format!("the saved image `{}` no longer exists", s.image))
 }
 
-/// Runs one frame untimed, then `runs` timed frames; returns the output and the median (ms).
-fn timed(
-    profile: &Profile,
-    prog: &Program,
-    runs: usize,
-) -> Result<(HostImage, f64, String), String> {
+/// Runs the program once under a profile; returns its output.
+fn output_once(profile: &Profile, prog: &Program) -> Result<HostImage, String> {
     let mut m = AnyMachine::new(profile);
     m.set_write_files(false);
     m.run(prog).map_err(|e| e.to_string())?;
-    let out = output_of(&m)?;
-    let mut times = Vec::with_capacity(runs);
-    for _ in 0..runs {
-        m.begin_frame();
-        let t = Instant::now();
-        m.run(prog).map_err(|e| e.to_string())?;
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    Ok((out, median(&mut times), m.arithmetic().to_string()))
+    output_of(&m)
 }
 
 /// The median of the values (NaN when there are none).
@@ -391,12 +379,31 @@ pub fn run(
             extra.extend(variant.overrides.iter().cloned());
             let ctx = |e: String| format!("{} ({}): {e}", variant.label, extra.join(" "));
             let ideal_prog = compile(&ideal, &extra).map_err(ctx)?;
-            let (own_ideal, _, _) = timed(&ideal, &ideal_prog, 0).map_err(ctx)?;
+            let own_ideal = output_once(&ideal, &ideal_prog).map_err(ctx)?;
             let reference = reference.get_or_insert_with(|| own_ideal.clone()).clone();
+            // One machine per profile, each past its first frame; then the timed frames go
+            // round the profiles in turn, so that load from outside the study falls on every
+            // row of the group alike instead of on whichever row ran while it lasted.
+            let mut group = Vec::new();
             for p in &cfg.profiles {
                 let prog = compile(p, &extra).map_err(ctx)?;
-                let (out, ms, arithmetic) =
-                    timed(p, &prog, cfg.runs).map_err(|e| ctx(format!("{}: {e}", p.name)))?;
+                let mut m = AnyMachine::new(p);
+                m.set_write_files(false);
+                m.run(&prog).map_err(|e| ctx(format!("{}: {e}", p.name)))?;
+                let out = output_of(&m).map_err(ctx)?;
+                group.push((p, prog, m, out, Vec::with_capacity(cfg.runs)));
+            }
+            for _ in 0..cfg.runs {
+                for (p, prog, m, _, times) in group.iter_mut() {
+                    m.begin_frame();
+                    let t = Instant::now();
+                    m.run(prog).map_err(|e| ctx(format!("{}: {e}", p.name)))?;
+                    times.push(t.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            for (p, prog, m, out, mut times) in group {
+                let (ms, arithmetic) = (median(&mut times), m.arithmetic().to_string());
+                drop(m);
                 tick();
                 let c = cmp(&out, &reference).map_err(ctx)?;
                 let own = cmp(&out, &own_ideal).map_err(ctx)?;
@@ -509,7 +516,7 @@ impl Study {
                 r.height,
                 r.profile,
                 r.arithmetic,
-                f(r.median_ms, 1),
+                f(r.median_ms, if r.median_ms < 10.0 { 3 } else { 1 }),
                 f(r.max_lsb, 3),
                 f(r.rms_lsb, 4),
                 f(r.psnr_db, 2),
