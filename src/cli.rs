@@ -140,6 +140,10 @@ pub enum Command {
         /// Attribution units: each labelled stage, or each instruction.
         #[arg(long, value_enum, default_value = "stage")]
         by: By,
+        /// With --by stage: attribute each instruction of this stage (the others by stage).
+        /// Repeatable.
+        #[arg(long, value_name = "STAGE")]
+        within: Vec<String>,
         /// Write study.csv, study.json and the PNG figures here.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -275,6 +279,7 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
             runs,
             attribute,
             by,
+            within,
             out,
             threads,
             json,
@@ -299,6 +304,7 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
                 runs,
                 attribute.as_deref(),
                 by,
+                &within,
                 out.as_deref(),
                 json,
             )
@@ -679,6 +685,7 @@ fn study_cmd(
     runs: usize,
     attribute: Option<&str>,
     by: By,
+    within: &[String],
     out: Option<&Path>,
     json: bool,
 ) -> Result<(), Failure> {
@@ -715,9 +722,15 @@ fn study_cmd(
             .cloned()
             .collect(),
     };
-    let grouping = match by {
-        By::Stage => study::Grouping::Stage,
-        By::Instruction => study::Grouping::Instruction,
+    let grouping = match (by, within.is_empty()) {
+        (By::Stage, true) => study::Grouping::Stage,
+        (By::Stage, false) => study::Grouping::Within(within.to_vec()),
+        (By::Instruction, true) => study::Grouping::Instruction,
+        (By::Instruction, false) => {
+            return Err(Failure::usage(
+                "error: --within refines --by stage; --by instruction already splits every stage",
+            ));
+        }
     };
     // Every row compiles through the same path as `run`: --scene, then --set, then the row's
     // size and variant overrides (later ones win).
@@ -748,7 +761,20 @@ fn study_cmd(
         attribute,
         grouping,
     };
-    let total = study::total_runs(&cfg, study::units(&first, grouping).1.len());
+    if let study::Grouping::Within(stages) = &cfg.grouping {
+        for s in stages {
+            if !first
+                .instrs
+                .iter()
+                .any(|li| li.stage.as_deref() == Some(s.as_str()))
+            {
+                return Err(Failure::usage(format!(
+                    "error: --within `{s}`: the program has no stage of that name"
+                )));
+            }
+        }
+    }
+    let total = study::total_runs(&cfg, study::units(&first, &cfg.grouping).1.len());
     let progress = std::io::stderr().is_terminal().then(|| {
         let pb = indicatif::ProgressBar::new(total);
         pb.set_style(

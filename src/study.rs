@@ -3,7 +3,8 @@
 //!
 //! * **The sweep.** A program runs under every profile, size and variant asked for. Each row
 //!   reports the median wall time of K frames (after one untimed frame that builds Stage 0, as in
-//!   an animation; the timed frames of one size and variant go round its profiles in turn) and the error of its output (the image the program saves last) against
+//!   an animation; the timed frames of one size go round all its rows in turn, so every machine of
+//!   a size is held in memory at once) and the error of its output (the image the program saves last) against
 //!   `ideal` ([`crate::compare`]: max and RMS in 8-bit LSBs, PSNR, effective bits). The reference
 //!   is `ideal` running the *baseline* program at the same size, so a variant's row shows what
 //!   the variant changes; `own_*` columns compare it with its own `ideal` run instead (precision
@@ -38,6 +39,17 @@ pub struct Variant {
     pub overrides: Vec<String>,
 }
 
+impl Grouping {
+    /// In words, for captions.
+    pub fn describe(&self) -> String {
+        match self {
+            Grouping::Stage => "stage".into(),
+            Grouping::Instruction => "instruction".into(),
+            Grouping::Within(s) => format!("instruction within {}", s.join(", ")),
+        }
+    }
+}
+
 impl Variant {
     pub fn baseline() -> Variant {
         Variant {
@@ -65,13 +77,15 @@ impl Variant {
 }
 
 /// What an attribution unit is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Grouping {
     /// Each `stage "…"` label (instructions outside any stage form one more unit).
     Stage,
     /// Each instruction.
     Instruction,
+    /// Each instruction of the named stages; the other instructions by stage.
+    Within(Vec<String>),
 }
 
 /// What to study.
@@ -234,19 +248,20 @@ pub fn has_grid(p: &Profile) -> bool {
 
 /// The attribution units of a program: each instruction's unit index, and the units' names in
 /// order of first appearance.
-pub fn units(prog: &Program, grouping: Grouping) -> (Vec<usize>, Vec<String>) {
+pub fn units(prog: &Program, grouping: &Grouping) -> (Vec<usize>, Vec<String>) {
     let mut names: Vec<String> = Vec::new();
     let mut of = Vec::with_capacity(prog.instrs.len());
     for (i, li) in prog.instrs.iter().enumerate() {
-        let name = match grouping {
-            Grouping::Stage => li
-                .stage
-                .as_deref()
-                .unwrap_or("(outside any stage)")
-                .to_string(),
-            Grouping::Instruction => {
-                format!("#{i} line {}: {}", li.span.line, instr_name(&li.instr))
-            }
+        let stage = li.stage.as_deref().unwrap_or("(outside any stage)");
+        let own = match grouping {
+            Grouping::Stage => false,
+            Grouping::Instruction => true,
+            Grouping::Within(stages) => stages.iter().any(|s| s == stage),
+        };
+        let name = if own {
+            format!("#{i} line {}: {}", li.span.line, instr_name(&li.instr))
+        } else {
+            stage.to_string()
         };
         let u = names.iter().position(|n| *n == name).unwrap_or_else(|| {
             names.push(name);
@@ -298,7 +313,7 @@ pub fn attribute(
     actual: &HostImage,
     mut tick: impl FnMut(),
 ) -> Result<Attribution, String> {
-    let (unit_of, names) = units(prog, grouping);
+    let (unit_of, names) = units(prog, &grouping);
     let mut units = Vec::new();
     for (k, name) in names.iter().enumerate() {
         let alone = cmp(
@@ -373,71 +388,75 @@ pub fn run(
     let mut worst: Vec<(f64, String, HostImage, HostImage)> = Vec::new();
     let mut attributions = Vec::new();
     for (si, &size) in cfg.sizes.iter().enumerate() {
-        let mut reference: Option<HostImage> = None;
-        for variant in &cfg.variants {
+        // One machine per (variant, profile) of this size, each past its first frame; then the
+        // timed frames go round all of them in turn, so that load from outside the study falls
+        // on every row of the size alike instead of on whichever row ran while it lasted.
+        let mut group = Vec::new();
+        let mut ideals = Vec::new();
+        for (vi, variant) in cfg.variants.iter().enumerate() {
             let mut extra = label_size(size);
             extra.extend(variant.overrides.iter().cloned());
             let ctx = |e: String| format!("{} ({}): {e}", variant.label, extra.join(" "));
             let ideal_prog = compile(&ideal, &extra).map_err(ctx)?;
-            let own_ideal = output_once(&ideal, &ideal_prog).map_err(ctx)?;
-            let reference = reference.get_or_insert_with(|| own_ideal.clone()).clone();
-            // One machine per profile, each past its first frame; then the timed frames go
-            // round the profiles in turn, so that load from outside the study falls on every
-            // row of the group alike instead of on whichever row ran while it lasted.
-            let mut group = Vec::new();
+            ideals.push(output_once(&ideal, &ideal_prog).map_err(ctx)?);
             for p in &cfg.profiles {
                 let prog = compile(p, &extra).map_err(ctx)?;
                 let mut m = AnyMachine::new(p);
                 m.set_write_files(false);
                 m.run(&prog).map_err(|e| ctx(format!("{}: {e}", p.name)))?;
                 let out = output_of(&m).map_err(ctx)?;
-                group.push((p, prog, m, out, Vec::with_capacity(cfg.runs)));
+                group.push((vi, p, prog, m, out, Vec::with_capacity(cfg.runs)));
             }
-            for _ in 0..cfg.runs {
-                for (p, prog, m, _, times) in group.iter_mut() {
-                    m.begin_frame();
-                    let t = Instant::now();
-                    m.run(prog).map_err(|e| ctx(format!("{}: {e}", p.name)))?;
-                    times.push(t.elapsed().as_secs_f64() * 1e3);
-                }
+        }
+        for _ in 0..cfg.runs {
+            for (vi, p, prog, m, _, times) in group.iter_mut() {
+                m.begin_frame();
+                let t = Instant::now();
+                m.run(prog)
+                    .map_err(|e| format!("{} {}: {e}", cfg.variants[*vi].label, p.name))?;
+                times.push(t.elapsed().as_secs_f64() * 1e3);
             }
-            for (p, prog, m, out, mut times) in group {
-                let (ms, arithmetic) = (median(&mut times), m.arithmetic().to_string());
-                drop(m);
-                tick();
-                let c = cmp(&out, &reference).map_err(ctx)?;
-                let own = cmp(&out, &own_ideal).map_err(ctx)?;
-                let label = format!("{} {} {}x{}", p.name, variant.label, out.width, out.height);
-                if si == 0 && own.rms_lsb > 0.0 {
-                    worst.push((own.rms_lsb, label, out.clone(), own_ideal.clone()));
-                    worst.sort_by(|a, b| b.0.total_cmp(&a.0));
-                    worst.truncate(2);
-                }
-                rows.push(Row {
-                    variant: variant.label.clone(),
-                    width: out.width,
-                    height: out.height,
-                    profile: p.name.clone(),
-                    arithmetic,
-                    median_ms: ms,
-                    runs: cfg.runs,
-                    max_lsb: c.max_lsb,
-                    rms_lsb: c.rms_lsb,
-                    psnr_db: c.psnr_db,
-                    effective_bits: c.effective_bits,
-                    own_max_lsb: own.max_lsb,
-                    own_rms_lsb: own.rms_lsb,
-                    pareto: false,
-                });
-                if si == 0 && variant.overrides.is_empty() {
-                    if let Some(ap) = cfg.attribute.iter().find(|a| a.name == p.name) {
-                        if has_grid(ap) {
-                            let mut a =
-                                attribute(ap, &prog, cfg.grouping, &reference, &out, &mut tick)
-                                    .map_err(|e| ctx(format!("attributing {}: {e}", p.name)))?;
-                            a.variant = variant.label.clone();
-                            attributions.push(a);
-                        }
+        }
+        let reference = ideals[0].clone();
+        for (vi, p, prog, m, out, mut times) in group {
+            let variant = &cfg.variants[vi];
+            let own_ideal = &ideals[vi];
+            let ctx = |e: String| format!("{}: {e}", variant.label);
+            let (ms, arithmetic) = (median(&mut times), m.arithmetic().to_string());
+            drop(m);
+            tick();
+            let c = cmp(&out, &reference).map_err(ctx)?;
+            let own = cmp(&out, own_ideal).map_err(ctx)?;
+            let label = format!("{} {} {}x{}", p.name, variant.label, out.width, out.height);
+            if si == 0 && own.rms_lsb > 0.0 {
+                worst.push((own.rms_lsb, label, out.clone(), own_ideal.clone()));
+                worst.sort_by(|a, b| b.0.total_cmp(&a.0));
+                worst.truncate(2);
+            }
+            rows.push(Row {
+                variant: variant.label.clone(),
+                width: out.width,
+                height: out.height,
+                profile: p.name.clone(),
+                arithmetic,
+                median_ms: ms,
+                runs: cfg.runs,
+                max_lsb: c.max_lsb,
+                rms_lsb: c.rms_lsb,
+                psnr_db: c.psnr_db,
+                effective_bits: c.effective_bits,
+                own_max_lsb: own.max_lsb,
+                own_rms_lsb: own.rms_lsb,
+                pareto: false,
+            });
+            if si == 0 && variant.overrides.is_empty() {
+                if let Some(ap) = cfg.attribute.iter().find(|a| a.name == p.name) {
+                    if has_grid(ap) {
+                        let mut a =
+                            attribute(ap, &prog, cfg.grouping.clone(), &reference, &out, &mut tick)
+                                .map_err(|e| ctx(format!("attributing {}: {e}", p.name)))?;
+                        a.variant = variant.label.clone();
+                        attributions.push(a);
                     }
                 }
             }
@@ -528,11 +547,13 @@ impl Study {
         }
         for a in &self.attributions {
             s += &format!(
-                "\n### Attribution: {} ({}, {}×{}, by {:?})\n\n",
-                a.profile, a.variant, a.width, a.height, a.grouping
-            )
-            .to_lowercase()
-            .replacen("### attribution", "### Attribution", 1);
+                "\n### Attribution: {} ({}, {}×{}, by {})\n\n",
+                a.profile,
+                a.variant,
+                a.width,
+                a.height,
+                a.grouping.describe()
+            );
             s += "`alone`: only this unit at the profile's precision (emulated in f64), the rest exact; `alone share`: alone RMS² / Σ alone RMS². `cumulative`: the profile in every unit up to and including this one; `added`: the part of the mean-square error this unit adds to the units before it (sums to 100 %).\n\n";
             s += "| unit | instrs | alone RMS | alone max | alone share | cumulative RMS | cumulative max | added |\n";
             s += "|---|---|---|---|---|---|---|---|\n";
@@ -826,11 +847,12 @@ pub mod plot {
             let mut chart = ChartBuilder::on(&root)
                 .caption(
                     format!(
-                        "Where {} loses precision ({}x{}, by {:?})",
-                        a.profile, a.width, a.height, a.grouping
-                    )
-                    .replace("Stage)", "stage)")
-                    .replace("Instruction)", "instruction)"),
+                        "Where {} loses precision ({}x{}, by {})",
+                        a.profile,
+                        a.width,
+                        a.height,
+                        a.grouping.describe()
+                    ),
                     (FAMILY, 20),
                 )
                 .margin(15)
