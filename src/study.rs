@@ -838,7 +838,7 @@ pub mod plot {
             .map(|u| u.alone_rms_lsb.max(u.cumulative_rms_lsb))
             .fold(a.actual_rms_lsb, f64::max)
             .max(1e-9)
-            * 1.7; // room on the right for the legend
+            * 2.0; // room on the right for the legend
         let mut buf = vec![0u8; (pw * ph * 3) as usize];
         {
             let root = BitMapBackend::with_buffer(&mut buf, (pw, ph)).into_drawing_area();

@@ -138,6 +138,18 @@ fn the_only_lossy_stage_gets_at_least_90_percent_of_the_error() {
         })
         .unwrap();
     assert!(top.unit.starts_with(&format!("#{lossy_draw} ")), "{top:?}");
+    // Within one stage: that stage's instructions are units, the others stay whole stages.
+    let (of, names) = study::units(&prog, &Grouping::Within(vec!["lossy".into()]));
+    assert_eq!(names.first().map(String::as_str), Some("input"));
+    assert_eq!(names.last().map(String::as_str), Some("swap back"));
+    let lossy_instrs = prog
+        .instrs
+        .iter()
+        .filter(|li| li.stage.as_deref() == Some("lossy"))
+        .count();
+    assert_eq!(names.len(), 3 + lossy_instrs);
+    assert_eq!(of.len(), prog.instrs.len());
+    assert!(names[of[lossy_draw]].ends_with(": draw"));
 }
 
 /// A linear chain: noise input, then three scale/bias stages with coefficients exact in s8.12
@@ -320,6 +332,7 @@ fn the_study_command_writes_its_tables_and_figures() {
         (vec!["--sizes", "12x"], "12x"),
         (vec!["--variant", "fused"], "fused"),
         (vec!["--runs", "0"], "--runs"),
+        (vec!["--within", "no such stage"], "no such stage"),
     ] {
         let r = Command::new(bin)
             .args(["study", prog.to_str().unwrap()])
