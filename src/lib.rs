@@ -17,6 +17,7 @@ pub mod pipeline;
 pub mod precision;
 pub mod reference;
 pub mod scene;
+pub mod study;
 #[cfg(feature = "testing")]
 pub mod testing;
 pub mod vm;
