@@ -166,6 +166,9 @@ pub struct Fixed {
     div_c: PosDiv,
     /// 2·M_t, for table indices (which always round to nearest).
     div_index: StrengthReducedU64,
+    /// The accumulation formulas' products fit 64 bits (every profile but s32 buffers with
+    /// wide framebuffers): they are computed in i64, the same formula without the 128-bit cost.
+    accum_fits_i64: bool,
 }
 
 /// rdiv(n, d) for n ≥ 0 with the divisor d (or 2d when rounding to nearest) strength-reduced:
@@ -366,6 +369,17 @@ impl Arith for Fixed {
             div_f: PosDiv::new(unorm_max(p.fb), p.rounding == Rounding::Nearest),
             div_c: PosDiv::new(unorm_max(p.texcoord), p.rounding == Rounding::Nearest),
             div_index: StrengthReducedU64::new(2 * unorm_max(p.transfer) as u64),
+            accum_fits_i64: {
+                // |K·c·M_a| and |K·a·M_f| with |K| ≤ 2^(I+F), c ≤ M_f, |a| ≤ M_a; rdiv doubles
+                // the numerator and adds the divisor (M_f·2^F or M_a·2^F).
+                let k = matrix_range
+                    .1
+                    .unsigned_abs()
+                    .max(matrix_range.0.unsigned_abs()) as u128;
+                let (mf, ma) = (unorm_max(p.fb) as u128, accum_max as u128);
+                let n = 2 * k * mf * ma + (mf.max(ma) << (matrix_frac + 1));
+                n < 1u128 << 62
+            },
         }
     }
 
@@ -571,6 +585,11 @@ impl Arith for Fixed {
 
     /// rdiv(K·c·M_a, 2^F·M_f), clamped to ±M_a (in 128 bits: s32 buffers overflow 64).
     fn accum_scaled(&self, c: i32, v: i64) -> i32 {
+        if self.accum_fits_i64 {
+            let m = self.max[Slot::Fb as usize];
+            let x = self.rdiv(v * c as i64 * self.accum_max, m << self.matrix_frac);
+            return x.clamp(-self.accum_max, self.accum_max) as i32;
+        }
         let m = self.max[Slot::Fb as usize] as i128;
         let x = self.rdiv128(
             v as i128 * c as i128 * self.accum_max as i128,
@@ -596,6 +615,11 @@ impl Arith for Fixed {
     }
     /// clamp(rdiv(K·a·M_f, 2^F·M_a), 0, M_f).
     fn accum_return(&self, a: i32, v: i64) -> i32 {
+        if self.accum_fits_i64 {
+            let m = self.max[Slot::Fb as usize];
+            let x = self.rdiv(v * a as i64 * m, self.accum_max << self.matrix_frac);
+            return x.clamp(0, m) as i32;
+        }
         let m = self.max[Slot::Fb as usize] as i128;
         let x = self.rdiv128(
             v as i128 * a as i128 * m,
@@ -1115,6 +1139,26 @@ mod tests {
                     f.tex_filter(&t, &wts) as i128,
                     want.clamp(0, mt as i128),
                     "{name} filter"
+                );
+                // Accumulation: the 64-bit form (where the bound allows it) is the 128-bit one.
+                let (ma, (klo, khi)) = (f.accum_max, f.matrix_range);
+                let v = klo + next(khi - klo);
+                let acc = next(2 * ma) - ma;
+                let want = f.rdiv128(
+                    v as i128 * s as i128 * ma as i128,
+                    (mf as i128) << f.matrix_frac,
+                );
+                assert_eq!(
+                    f.accum_scaled(s as i32, v) as i128,
+                    want.clamp(-ma as i128, ma as i128)
+                );
+                let want = f.rdiv128(
+                    v as i128 * acc as i128 * mf as i128,
+                    (ma as i128) << f.matrix_frac,
+                );
+                assert_eq!(
+                    f.accum_return(acc as i32, v) as i128,
+                    want.clamp(0, mf as i128)
                 );
             }
         }

@@ -944,9 +944,32 @@ impl<Ar: Arith> Machine<Ar> {
                     });
                     return Ok(());
                 }
-                let region = crop(fb, xa as u32, ya as u32, (xb - xa) as u32, (yb - ya) as u32)
-                    .to_slot(&self.ar, Slot::Transfer);
+                let region = crop(fb, xa as u32, ya as u32, (xb - xa) as u32, (yb - ya) as u32);
                 let saved_raster = self.raster;
+                let t = Transfer::compile(&self.ar, &self.transfer, Purpose::Copy)?;
+                if self.executor.fuses_point_draws()
+                    && t.conv.is_none()
+                    && t.histogram.is_none()
+                    && !t.minmax
+                {
+                    // Per-pixel stages only: the copied region (read before anything is
+                    // written) goes through transfer and fragments in one fused pass.
+                    self.note_transfer(index, &t, Purpose::Copy);
+                    self.stats.pixels_transferred += region.len() as u64;
+                    self.raster = (saved_raster.0 + (xa - x), saved_raster.1 + (ya - y));
+                    let frag = self.fragment_state(index);
+                    let (rx, ry) = self.raster;
+                    self.raster = saved_raster;
+                    let frag = frag?;
+                    let fb = self
+                        .images
+                        .get_mut(&target)
+                        .ok_or_else(|| format!("no image named `{target}`"))?;
+                    return self
+                        .executor
+                        .draw_point(&self.ar, &t, &frag, &region, rx, ry, fb);
+                }
+                let region = region.to_slot(&self.ar, Slot::Transfer);
                 if let Some(out) = self.transfer(index, region, Purpose::Copy)? {
                     self.raster = (saved_raster.0 + (xa - x), saved_raster.1 + (ya - y));
                     let r = self.fragments(index, &target, &out);
