@@ -325,7 +325,7 @@ fn dispersed_channels_match_the_reference() {
 
 #[test]
 fn a_calm_scene_runs_fewer_gather_passes_than_a_stormy_one() {
-    // storm.toml at 256² is beyond the instruction limit (its window is hundreds of cells); the
+    // storm.toml at 256² has a 74-cell window (hundreds of thousands of instructions); the
     // same waves over a 0.2-deep pool on a 32² grid keep it small. Calm water at the same grid
     // and depth: the residual displacement is a fraction of a cell, so the culled window leaves
     // only the passes of the one or two offsets around 0.
