@@ -15,8 +15,7 @@
 
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{BenchmarkGroup, Criterion, Throughput};
-use fixedpipe::cli::scene_params;
-use fixedpipe::lang::{CompileOptions, ParamValue, compile_file, params_of};
+use fixedpipe::cli::compile_for_scene;
 use fixedpipe::precision::Profile;
 use fixedpipe::scene::Scene;
 use fixedpipe::vm::instr::Program;
@@ -32,28 +31,9 @@ fn root() -> PathBuf {
 }
 
 fn program(s: &Scene) -> Program {
-    let path = root().join("programs/caustics.pipe");
     let p = Profile::parse(PROFILE).unwrap();
-    let source = std::fs::read_to_string(&path).unwrap();
-    let base = CompileOptions {
-        limits: p.limits,
-        ..Default::default()
-    };
-    let declared: Vec<String> = params_of(&source, &path, &base)
-        .unwrap()
-        .into_iter()
-        .map(|(n, _)| n)
-        .collect();
-    let overrides: Vec<(String, ParamValue)> = scene_params(s)
-        .into_iter()
-        .filter(|(n, _)| declared.contains(n))
-        .collect();
-    let opts = CompileOptions {
-        overrides,
-        limits: p.limits,
-        ..Default::default()
-    };
-    compile_file(&path, &opts).unwrap_or_else(|d| panic!("{d}"))
+    compile_for_scene(&root().join("programs/caustics.pipe"), s, p.limits, &[])
+        .unwrap_or_else(|d| panic!("{d}"))
 }
 
 fn machine() -> AnyMachine {

@@ -390,6 +390,34 @@ pub fn scene_params(s: &Scene) -> Vec<(String, ParamValue)> {
     ]
 }
 
+/// Compiles the program at `path` for a scene, as `run --scene` does: the scene's params that the
+/// program declares, then `extra` overrides, which win (a scene param they name is not bound).
+/// For library users, tests and benches that run a program on a [`Scene`].
+pub fn compile_for_scene(
+    path: &Path,
+    scene: &Scene,
+    limits: crate::precision::Limits,
+    extra: &[(&str, f64)],
+) -> Result<Program, lang::Diagnostics> {
+    let mut opts = CompileOptions {
+        overrides: Vec::new(),
+        limits,
+        read_file: &read_file,
+    };
+    let source = lang::read_source(path, &opts)?;
+    let declared = lang::params_of(&source, path, &opts)?;
+    opts.overrides = scene_params(scene)
+        .into_iter()
+        .filter(|(n, _)| declared.iter().any(|(d, _)| d == n) && !extra.iter().any(|(e, _)| e == n))
+        .chain(
+            extra
+                .iter()
+                .map(|(n, v)| (n.to_string(), ParamValue::Num(*v))),
+        )
+        .collect();
+    lang::compile(&source, path, &opts)
+}
+
 fn read_file(p: &Path) -> std::io::Result<String> {
     std::fs::read_to_string(p)
 }

@@ -28,9 +28,8 @@
 //!     .unwrap();
 //! ```
 
-use crate::cli::scene_params;
+use crate::cli::compile_for_scene;
 use crate::image::HostImage;
-use crate::lang::{CompileOptions, ParamValue, compile_file, params_of};
 use crate::precision::Profile;
 use crate::scene::{Effects, Grid, Light, Scene, Time, Water, Wave};
 use crate::vm::expr::Expr;
@@ -443,30 +442,6 @@ pub fn run_scene(
     extra: &[(&str, f64)],
 ) -> Result<AnyMachine, String> {
     let p = Profile::parse(profile).map_err(|e| e.to_string())?;
-    let source = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let base = CompileOptions {
-        limits: p.limits,
-        ..Default::default()
-    };
-    let declared: Vec<String> = params_of(&source, path, &base)
-        .map_err(|d| d.to_string())?
-        .into_iter()
-        .map(|(n, _)| n)
-        .collect();
-    let mut overrides: Vec<(String, ParamValue)> = scene_params(s)
-        .into_iter()
-        .filter(|(n, _)| declared.contains(n))
-        .collect();
-    overrides.extend(
-        extra
-            .iter()
-            .map(|(n, v)| (n.to_string(), ParamValue::Num(*v))),
-    );
-    let opts = CompileOptions {
-        overrides,
-        limits: p.limits,
-        ..Default::default()
-    };
-    let prog = compile_file(path, &opts).map_err(|d| d.to_string())?;
+    let prog = compile_for_scene(path, s, p.limits, extra).map_err(|d| d.to_string())?;
     run_in_memory(&p, &prog).map_err(|e| e.to_string())
 }

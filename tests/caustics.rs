@@ -1,8 +1,7 @@
 //! The refraction program (`programs/caustics.pipe`) against the invariants of BRIEF §8 and the
 //! physical reference (issue 4).
 
-use fixedpipe::cli::scene_params;
-use fixedpipe::lang::{CompileOptions, ParamValue, compile_file, params_of};
+use fixedpipe::cli::compile_for_scene;
 use fixedpipe::precision::Profile;
 use fixedpipe::reference::{self, Field};
 use fixedpipe::scene::Scene;
@@ -19,37 +18,13 @@ fn scene(name: &str) -> Scene {
 
 /// Runs caustics.pipe on a scene under a profile, with extra param overrides; returns E.
 fn caustics(s: &Scene, profile: &str, extra: &[(&str, f64)]) -> (Field, f64) {
-    let path = root().join("programs/caustics.pipe");
     let p = Profile::parse(profile).unwrap();
-    let source = std::fs::read_to_string(&path).unwrap();
-    let base = CompileOptions {
-        limits: p.limits,
-        ..Default::default()
-    };
-    let declared: Vec<String> = params_of(&source, &path, &base)
-        .unwrap()
-        .into_iter()
-        .map(|(n, _)| n)
-        .collect();
-    let mut overrides: Vec<(String, ParamValue)> = scene_params(s)
-        .into_iter()
-        .filter(|(n, _)| declared.contains(n))
-        .collect();
-    overrides.extend(
-        extra
-            .iter()
-            .map(|(n, v)| (n.to_string(), ParamValue::Num(*v))),
-    );
     let e_range = extra
         .iter()
         .find(|(n, _)| *n == "e_range")
         .map_or(4.0, |x| x.1);
-    let opts = CompileOptions {
-        overrides,
-        limits: p.limits,
-        ..Default::default()
-    };
-    let prog = compile_file(&path, &opts).unwrap_or_else(|d| panic!("{d}"));
+    let prog = compile_for_scene(&root().join("programs/caustics.pipe"), s, p.limits, extra)
+        .unwrap_or_else(|d| panic!("{d}"));
     let m = run_in_memory(&p, &prog).unwrap_or_else(|e| panic!("{e}"));
     let img = m.host_image("caustics").unwrap();
     let n = img.width as usize;

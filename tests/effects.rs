@@ -9,9 +9,9 @@
 //! comparison: the same instructions the effect adds when it is on, evaluated where the effect
 //! does nothing, against the program without them.
 
-use fixedpipe::cli::scene_params;
+use fixedpipe::cli::compile_for_scene;
 use fixedpipe::image::HostImage;
-use fixedpipe::lang::{CompileOptions, ParamValue, compile_file, params_of, print_program};
+use fixedpipe::lang::print_program;
 use fixedpipe::precision::Profile;
 use fixedpipe::reference::{self, Field};
 use fixedpipe::scene::Scene;
@@ -35,33 +35,9 @@ fn with(mut s: Scene, f: impl FnOnce(&mut Scene)) -> Scene {
 
 /// caustics.pipe compiled for a scene under a profile, with extra overrides (they win).
 fn program(s: &Scene, profile: &str, extra: &[(&str, f64)]) -> Program {
-    let path = root().join("programs/caustics.pipe");
     let p = Profile::parse(profile).unwrap();
-    let source = std::fs::read_to_string(&path).unwrap();
-    let base = CompileOptions {
-        limits: p.limits,
-        ..Default::default()
-    };
-    let declared: Vec<String> = params_of(&source, &path, &base)
-        .unwrap()
-        .into_iter()
-        .map(|(n, _)| n)
-        .collect();
-    let mut overrides: Vec<(String, ParamValue)> = scene_params(s)
-        .into_iter()
-        .filter(|(n, _)| declared.contains(n) && !extra.iter().any(|(e, _)| e == n))
-        .collect();
-    overrides.extend(
-        extra
-            .iter()
-            .map(|(n, v)| (n.to_string(), ParamValue::Num(*v))),
-    );
-    let opts = CompileOptions {
-        overrides,
-        limits: p.limits,
-        ..Default::default()
-    };
-    compile_file(&path, &opts).unwrap_or_else(|d| panic!("{d}"))
+    compile_for_scene(&root().join("programs/caustics.pipe"), s, p.limits, extra)
+        .unwrap_or_else(|d| panic!("{d}"))
 }
 
 fn machine(profile: &str) -> AnyMachine {

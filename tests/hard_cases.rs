@@ -8,8 +8,8 @@
 //! beyond a stated noise bound. docs/stability.md quotes the figures this prints
 //! (`cargo test --release --no-default-features --test hard_cases -- --nocapture`).
 
-use fixedpipe::cli::scene_params;
-use fixedpipe::lang::{CompileOptions, ParamValue, compile, compile_file, params_of};
+use fixedpipe::cli::compile_for_scene;
+use fixedpipe::lang::{CompileOptions, compile};
 use fixedpipe::precision::Profile;
 use fixedpipe::scene::Scene;
 use fixedpipe::vm::instr::Program;
@@ -107,33 +107,8 @@ fn try_caustics_program(
     profile: &str,
     extra: &[(&str, f64)],
 ) -> Result<Program, fixedpipe::lang::Diagnostics> {
-    let path = root().join("programs/caustics.pipe");
     let p = Profile::parse(profile).unwrap();
-    let source = std::fs::read_to_string(&path).unwrap();
-    let base = CompileOptions {
-        limits: p.limits,
-        ..Default::default()
-    };
-    let declared: Vec<String> = params_of(&source, &path, &base)
-        .unwrap()
-        .into_iter()
-        .map(|(n, _)| n)
-        .collect();
-    let mut overrides: Vec<(String, ParamValue)> = scene_params(s)
-        .into_iter()
-        .filter(|(n, _)| declared.contains(n))
-        .collect();
-    overrides.extend(
-        extra
-            .iter()
-            .map(|(n, v)| (n.to_string(), ParamValue::Num(*v))),
-    );
-    let opts = CompileOptions {
-        overrides,
-        limits: p.limits,
-        ..Default::default()
-    };
-    compile_file(&path, &opts)
+    compile_for_scene(&root().join("programs/caustics.pipe"), s, p.limits, extra)
 }
 
 /// E at every cell (from the grey output image `caustics`).

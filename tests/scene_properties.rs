@@ -7,8 +7,8 @@
 //! Print the figures with `cargo test --release --no-default-features --test scene_properties
 //! -- --nocapture`.
 
-use fixedpipe::cli::scene_params;
-use fixedpipe::lang::{CompileOptions, ParamValue, compile_file, params_of};
+use fixedpipe::cli::compile_for_scene;
+use fixedpipe::lang::CompileOptions;
 use fixedpipe::precision::Profile;
 use fixedpipe::testing::{ProgramRanges, SceneRanges, program as random_program, run_scene, scene};
 use fixedpipe::vm::expr::Expr;
@@ -177,22 +177,8 @@ proptest! {
 }
 
 fn compile_caustics(s: &fixedpipe::scene::Scene) -> Result<Program, String> {
-    let path = program();
-    let source = std::fs::read_to_string(&path).map_err(|e| e.to_string())?;
-    let declared: Vec<String> = params_of(&source, &path, &CompileOptions::default())
-        .map_err(|d| d.to_string())?
-        .into_iter()
-        .map(|(n, _)| n)
-        .collect();
-    let overrides: Vec<(String, ParamValue)> = scene_params(s)
-        .into_iter()
-        .filter(|(n, _)| declared.contains(n))
-        .collect();
-    let opts = CompileOptions {
-        overrides,
-        ..Default::default()
-    };
-    compile_file(&path, &opts).map_err(|d| d.to_string())
+    compile_for_scene(&program(), s, CompileOptions::default().limits, &[])
+        .map_err(|d| d.to_string())
 }
 
 /// max(|ρx|, |ρy|) in cells (Stage 4 encodes each axis over ±rho_max) over |∇h| ≤ smax and

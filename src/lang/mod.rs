@@ -116,7 +116,12 @@ pub fn compile(source: &str, file: &Path, opts: &CompileOptions) -> Result<Progr
 
 /// Reads (with `opts.read_file`) and compiles a program file.
 pub fn compile_file(path: &Path, opts: &CompileOptions) -> Result<Program, Diagnostics> {
-    let source = (opts.read_file)(path).map_err(|e| {
+    compile(&read_source(path, opts)?, path, opts)
+}
+
+/// A program's text through `opts.read_file`; a file that cannot be read is a diagnostic at 1:1.
+pub fn read_source(path: &Path, opts: &CompileOptions) -> Result<String, Diagnostics> {
+    (opts.read_file)(path).map_err(|e| {
         Diagnostics(vec![Diagnostic {
             file: path.to_path_buf(),
             line: 1,
@@ -125,8 +130,7 @@ pub fn compile_file(path: &Path, opts: &CompileOptions) -> Result<Program, Diagn
             help: None,
             source_line: String::new(),
         }])
-    })?;
-    compile(&source, path, opts)
+    })
 }
 
 /// The params a program declares (including those of `use`d files), with their defaults, in
