@@ -14,6 +14,7 @@ use crate::ops::histogram::{Histogram, Minmax};
 use crate::ops::pixel_texture::Texture;
 use crate::pipeline::{Purpose, Transfer, TransferState};
 use crate::precision::{Limits, Profile};
+use rayon::prelude::*;
 use std::collections::HashMap;
 use std::fmt;
 use std::path::PathBuf;
@@ -325,7 +326,7 @@ impl<Ar: Arith> Machine<Ar> {
     }
 
     fn eval(&self, e: &Expr) -> Result<f64, String> {
-        e.eval(&MachineEnv { m: self })
+        e.eval(&MachineEnv::of(self))
     }
     fn eval4(&self, e: &[Expr; 4]) -> Result<[f64; 4], String> {
         Ok([
@@ -384,7 +385,7 @@ impl<Ar: Arith> Machine<Ar> {
         body: &Body,
         n: usize,
         comps: usize,
-        coords: impl Fn(usize) -> [Option<f64>; 6],
+        coords: impl Fn(usize) -> [Option<f64>; 6] + Sync,
     ) -> Result<Vec<Vec<f64>>, String> {
         match body {
             Body::List(entries) => {
@@ -415,8 +416,12 @@ impl<Ar: Arith> Machine<Ar> {
                         exprs.len()
                     ));
                 }
-                let base = MachineEnv { m: self };
-                (0..n)
+                // Entries are independent: filled in parallel, collected in order; the error
+                // reported is the first failing entry's, whatever the thread count.
+                let base = MachineEnv::of(self);
+                let entries: Vec<Result<Vec<f64>, String>> = (0..n)
+                    .into_par_iter()
+                    .with_min_len(256)
                     .map(|k| {
                         let env = CoordEnv {
                             base: &base,
@@ -424,7 +429,8 @@ impl<Ar: Arith> Machine<Ar> {
                         };
                         exprs.iter().map(|e| e.eval(&env)).collect()
                     })
-                    .collect()
+                    .collect();
+                entries.into_iter().collect()
             }
         }
     }
@@ -1454,9 +1460,26 @@ pub fn instr_name(i: &Instr) -> &'static str {
     }
 }
 
-/// What expressions can read from a running machine.
+/// What expressions can read from a running machine: the parts of its state queries see (all
+/// shared references, so one environment can serve threads that fill a table in parallel).
 struct MachineEnv<'a, Ar: Arith> {
-    m: &'a Machine<Ar>,
+    ar: &'a Ar,
+    minmax: &'a Minmax,
+    histogram: &'a Option<Histogram>,
+    registers: &'a HashMap<String, f64>,
+    images: &'a HashMap<String, Image<Ar::S>>,
+}
+
+impl<'a, Ar: Arith> MachineEnv<'a, Ar> {
+    fn of(m: &'a Machine<Ar>) -> Self {
+        MachineEnv {
+            ar: &m.ar,
+            minmax: &m.minmax,
+            histogram: &m.histogram,
+            registers: &m.registers,
+            images: &m.images,
+        }
+    }
 }
 
 impl<Ar: Arith> Env for MachineEnv<'_, Ar> {
@@ -1464,7 +1487,7 @@ impl<Ar: Arith> Env for MachineEnv<'_, Ar> {
         None
     }
     fn query(&self, q: &Query, eval: &dyn Fn(&Expr) -> Result<f64, String>) -> Result<f64, String> {
-        let m = self.m;
+        let m = self;
         let comp = |c: usize| -> Result<usize, String> {
             if c < 4 {
                 Ok(c)
