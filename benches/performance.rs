@@ -82,7 +82,13 @@ fn op_programs() -> Vec<(&'static str, String, &'static str)> {
             "blend_func src_alpha one_minus_src_alpha\nenable blend".into(),
             "draw src",
         ),
-        ("accum", "clear_accum 0 0 0 0".into(), "accum accum 0.5"),
+        // LOAD first so that every iteration accumulates onto the same buffer (ACCUM alone would
+        // drift towards the clamp, and its time with it): the figure is LOAD + ACCUM.
+        (
+            "accum",
+            "clear_accum 0 0 0 0".into(),
+            "accum load 0.5\naccum accum 0.5",
+        ),
     ]
 }
 

@@ -665,8 +665,14 @@ impl Real for f32 {
     fn to_f64(self) -> f64 {
         self as f64
     }
+    #[inline]
     fn floor(self) -> f32 {
-        f32::floor(self)
+        // |x| < 2^23 is below f32's integer threshold; larger values (and NaN) are integral.
+        if !(self.abs() < 8_388_608.0) {
+            return self;
+        }
+        let t = self as i32 as f32;
+        (if t > self { t - 1.0 } else { t }).copysign(self)
     }
 }
 impl Real for f64 {
@@ -678,9 +684,23 @@ impl Real for f64 {
     fn to_f64(self) -> f64 {
         self
     }
+    #[inline]
     fn floor(self) -> f64 {
-        f64::floor(self)
+        floor64(self)
     }
+}
+
+/// ⌊x⌋, bit-identical to `f64::floor` but without its libm call (x86-64's baseline has no
+/// rounding instruction, and the float path floors on every unorm store and texture address):
+/// truncate through i64 and step down below a negative non-integer. Magnitudes ≥ 2^52 (and NaN,
+/// ±∞) are integral already; `copysign` keeps the sign of zero (⌊−0⌋ = −0, ⌊−0.5⌋ = −1).
+#[inline]
+pub fn floor64(x: f64) -> f64 {
+    if !(x.abs() < 4_503_599_627_370_496.0) {
+        return x;
+    }
+    let t = x as i64 as f64;
+    (if t > x { t - 1.0 } else { t }).copysign(x)
 }
 
 /// How a float-path slot stores values: clamped or not, and on which grid.
@@ -872,9 +892,9 @@ impl<F: Real> Arith for Float<F> {
         match fmt {
             Some((scale, lo, hi)) => {
                 let k = if self.nearest {
-                    (v * scale + 0.5).floor()
+                    floor64(v * scale + 0.5)
                 } else {
-                    (v * scale).floor()
+                    floor64(v * scale)
                 };
                 if !(lo..=hi).contains(&k) {
                     return Err(format!(
@@ -925,7 +945,7 @@ impl<F: Real> Arith for Float<F> {
     #[inline]
     fn index(&self, s: F, width: usize) -> usize {
         let x = Self::clamp01(s).to_f64() * (width - 1) as f64;
-        ((x + 0.5).floor() as usize).min(width - 1)
+        (floor64(x + 0.5) as usize).min(width - 1)
     }
 
     fn transfer_codes(&self) -> Option<usize> {
@@ -970,14 +990,14 @@ impl<F: Real> Arith for Float<F> {
         let u = c * size as f64;
         if linear {
             let u = u - 0.5;
-            let i0 = u.floor();
+            let i0 = floor64(u);
             let mut alpha = F::from_f64(u - i0);
             if let Some(g) = self.weight_grid {
                 alpha = (alpha * g).floor() * (F::ONE / g);
             }
             (wrap(i0 as i64), wrap(i0 as i64 + 1), alpha)
         } else {
-            let i = wrap(u.floor() as i64);
+            let i = wrap(floor64(u) as i64);
             (i, i, F::ZERO)
         }
     }
@@ -1161,6 +1181,50 @@ mod tests {
                     want.clamp(0, mf as i128)
                 );
             }
+        }
+    }
+
+    /// The libm-free floors are bit-identical to std's, signs of zero and specials included.
+    #[test]
+    fn floors_equal_std_floor_bit_for_bit() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut specials64: Vec<f64> = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            0.999_999_999_999_9,
+            -1e-300,
+            1e-300,
+            f64::MIN_POSITIVE,
+            4_503_599_627_370_495.5,
+            -4_503_599_627_370_495.5,
+            4_503_599_627_370_496.0,
+            -4_503_599_627_370_497.0,
+            1e300,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for _ in 0..200_000 {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            let v = f64::from_bits(seed);
+            specials64.push(v);
+            specials64.push((seed % 20_000) as f64 / 97.0 - 100.0);
+        }
+        for &v in &specials64 {
+            assert_eq!(floor64(v).to_bits(), v.floor().to_bits(), "{v:e}");
+            let w = v as f32;
+            let (a, b) = (<f32 as Real>::floor(w), w.floor());
+            assert!(
+                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                "{w:e}"
+            );
         }
     }
 
