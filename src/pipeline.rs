@@ -315,6 +315,25 @@ impl<Ar: Arith> Transfer<Ar> {
         v
     }
 
+    /// No transfer stages at all (what fragments of an already transferred image pass through).
+    pub fn none() -> Self {
+        Transfer {
+            before_conv: Vec::new(),
+            conv: None,
+            after_conv: Vec::new(),
+            histogram: None,
+            minmax: false,
+            sink: false,
+            final_clamp: false,
+        }
+    }
+
+    /// Only per-pixel stages: no convolution (neighbours) and no histogram or minmax (which see
+    /// every pixel, clipped or not), so the transfer can be fused with the fragment operations.
+    pub fn is_point_only(&self) -> bool {
+        self.conv.is_none() && self.histogram.is_none() && !self.minmax && !self.sink
+    }
+
     /// True when nothing in the list changes a pixel.
     pub fn is_empty(&self) -> bool {
         self.before_conv.is_empty()

@@ -162,30 +162,8 @@ pub fn table(name: &str, widths: RangeInclusive<usize>) -> impl Strategy<Value =
         })
 }
 
-const FACTORS: [BlendFactor; 15] = [
-    BlendFactor::Zero,
-    BlendFactor::One,
-    BlendFactor::SrcColor,
-    BlendFactor::OneMinusSrcColor,
-    BlendFactor::DstColor,
-    BlendFactor::OneMinusDstColor,
-    BlendFactor::SrcAlpha,
-    BlendFactor::OneMinusSrcAlpha,
-    BlendFactor::DstAlpha,
-    BlendFactor::OneMinusDstAlpha,
-    BlendFactor::ConstantColor,
-    BlendFactor::OneMinusConstantColor,
-    BlendFactor::ConstantAlpha,
-    BlendFactor::OneMinusConstantAlpha,
-    BlendFactor::SrcAlphaSaturate,
-];
-const EQUATIONS: [BlendEq; 5] = [
-    BlendEq::Add,
-    BlendEq::Subtract,
-    BlendEq::ReverseSubtract,
-    BlendEq::Min,
-    BlendEq::Max,
-];
+const FACTORS: [BlendFactor; 15] = BlendFactor::ALL;
+const EQUATIONS: [BlendEq; 5] = BlendEq::ALL;
 
 /// Pipeline state: a sequence of 0..=`max_len` state settings — scale/bias, colour matrix,
 /// a colour table bound and enabled on a random target, blending with random factors and

@@ -228,30 +228,8 @@ fn scale_bias(rng: &mut Rng, stage: ScaleBiasStage) -> Instr {
     }
 }
 
-const FACTORS: [BlendFactor; 15] = [
-    BlendFactor::Zero,
-    BlendFactor::One,
-    BlendFactor::SrcColor,
-    BlendFactor::OneMinusSrcColor,
-    BlendFactor::DstColor,
-    BlendFactor::OneMinusDstColor,
-    BlendFactor::SrcAlpha,
-    BlendFactor::OneMinusSrcAlpha,
-    BlendFactor::DstAlpha,
-    BlendFactor::OneMinusDstAlpha,
-    BlendFactor::ConstantColor,
-    BlendFactor::OneMinusConstantColor,
-    BlendFactor::ConstantAlpha,
-    BlendFactor::OneMinusConstantAlpha,
-    BlendFactor::SrcAlphaSaturate,
-];
-const EQUATIONS: [BlendEq; 5] = [
-    BlendEq::Add,
-    BlendEq::Subtract,
-    BlendEq::ReverseSubtract,
-    BlendEq::Min,
-    BlendEq::Max,
-];
+const FACTORS: [BlendFactor; 15] = BlendFactor::ALL;
+const EQUATIONS: [BlendEq; 5] = BlendEq::ALL;
 
 /// One program per op (or small group of ops), each on random images. `lim` bounds kernel and
 /// matrix coefficients (s4.F formats hold [−16, 16)).

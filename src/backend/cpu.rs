@@ -133,14 +133,9 @@ impl<Ar: Arith> PixelTexture<Ar> {
         let linear = self.filter == TexFilter::Linear;
         let axes = match &self.axes {
             Some(tables) => tables.address(ar, &px),
-            None => {
-                let repeat = self.wrap == Wrap::Repeat;
-                let mut axes = [(0, 0, ar.wide_weight_zero()); 3];
-                for (a, axis) in axes.iter_mut().enumerate().take(self.texture.dims as usize) {
-                    *axis = ar.tex_axis(px[a], self.texture.size[a], linear, repeat);
-                }
-                axes
-            }
+            None => self
+                .texture
+                .address(ar, &px, linear, self.wrap == Wrap::Repeat),
         };
         let t = self.texture.filter(ar, &axes, linear, wanted);
         combine_wanted(ar, self.env, self.texture.format, px, t, wanted)
@@ -257,7 +252,8 @@ pub fn clip(x0: i64, y0: i64, sw: i64, sh: i64, fw: i64, fh: i64) -> Option<(i64
 }
 
 /// Rasterises `src` (transfer slot) with its pixel (0,0) at `(x0, y0)` of the framebuffer,
-/// clipping fragments that fall outside, through the fragment operations.
+/// clipping fragments that fall outside, through the fragment operations: a point draw with no
+/// transfer stage.
 pub fn rasterize<Ar: Arith>(
     ar: &Ar,
     frag: &Fragment<Ar>,
@@ -266,35 +262,8 @@ pub fn rasterize<Ar: Arith>(
     y0: i64,
     fb: &mut Image<Ar::S>,
 ) {
-    debug_assert_eq!(fb.slot, Slot::Fb);
-    let Some((xa, xb, ya, yb)) = clip(
-        x0,
-        y0,
-        src.width as i64,
-        src.height as i64,
-        fb.width as i64,
-        fb.height as i64,
-    ) else {
-        return;
-    };
-    let fwu = fb.width as usize;
-    let wanted = frag.wanted();
-    let to_fb = !ar.convert_is_identity(Slot::Transfer, Slot::Fb);
-    let rows = &mut fb.data[ya as usize * fwu..yb as usize * fwu];
-    rows.par_chunks_mut(fwu).enumerate().for_each(|(r, row)| {
-        let sy = (ya + r as i64 - y0) as u32;
-        let sx0 = (xa - x0) as usize;
-        let line = &src.row(sy)[sx0..sx0 + (xb - xa) as usize];
-        let mut buf = [[Ar::S::default(); 4]; SPAN];
-        for (s, d) in line
-            .chunks(SPAN)
-            .zip(row[xa as usize..xb as usize].chunks_mut(SPAN))
-        {
-            let px = &mut buf[..s.len()];
-            px.copy_from_slice(s);
-            frag.shade_span(ar, px, wanted, to_fb, d);
-        }
-    });
+    debug_assert_eq!(src.slot, Slot::Transfer);
+    draw_point(ar, &Transfer::none(), frag, src, x0, y0, fb);
 }
 
 /// A draw whose pixel transfer has only per-pixel stages (no convolution, histogram or
@@ -311,7 +280,7 @@ pub fn draw_point<Ar: Arith>(
     y0: i64,
     fb: &mut Image<Ar::S>,
 ) {
-    debug_assert!(t.conv.is_none() && t.histogram.is_none() && !t.minmax && !t.sink);
+    debug_assert!(t.is_point_only());
     debug_assert_eq!(fb.slot, Slot::Fb);
     let Some((xa, xb, ya, yb)) = clip(
         x0,
@@ -393,18 +362,7 @@ mod tests {
         "ideal",
     ];
 
-    const FACTORS: &[BlendFactor] = &[
-        BlendFactor::Zero,
-        BlendFactor::One,
-        BlendFactor::SrcColor,
-        BlendFactor::OneMinusSrcColor,
-        BlendFactor::DstColor,
-        BlendFactor::SrcAlpha,
-        BlendFactor::OneMinusSrcAlpha,
-        BlendFactor::DstAlpha,
-        BlendFactor::ConstantColor,
-        BlendFactor::SrcAlphaSaturate,
-    ];
+    const FACTORS: [BlendFactor; 15] = BlendFactor::ALL;
 
     #[derive(Clone, Debug)]
     struct Case {
@@ -527,13 +485,7 @@ mod tests {
                     src: FACTORS[s],
                     // SRC_ALPHA_SATURATE is a source factor only (the last entry).
                     dst: FACTORS[d],
-                    equation: [
-                        BlendEq::Add,
-                        BlendEq::Subtract,
-                        BlendEq::ReverseSubtract,
-                        BlendEq::Min,
-                        BlendEq::Max,
-                    ][eq as usize],
+                    equation: BlendEq::ALL[eq as usize],
                     color: [0.3, 0.6, 0.9, 0.45],
                 },
             )

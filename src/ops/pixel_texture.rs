@@ -61,12 +61,25 @@ impl<Ar: Arith> Texture<Ar> {
     #[inline]
     pub fn sample(&self, ar: &Ar, px: &[Ar::S; 4], filter: TexFilter, wrap: Wrap) -> [Ar::S; 4] {
         let linear = filter == TexFilter::Linear;
-        let repeat = wrap == Wrap::Repeat;
+        let axes = self.address(ar, px, linear, wrap == Wrap::Repeat);
+        self.filter(ar, &axes, linear, [true; 4])
+    }
+
+    /// The per-axis addresses (lower texel, upper texel, weight of the upper one) of a fragment
+    /// colour, from [`Arith::tex_axis`] on every axis the texture has.
+    #[inline]
+    pub fn address(
+        &self,
+        ar: &Ar,
+        px: &[Ar::S; 4],
+        linear: bool,
+        repeat: bool,
+    ) -> [(u32, u32, Ar::Wt); 3] {
         let mut axes = [(0, 0, ar.wide_weight_zero()); 3];
         for (a, axis) in axes.iter_mut().enumerate().take(self.dims as usize) {
             *axis = ar.tex_axis(px[a], self.size[a], linear, repeat);
         }
-        self.filter(ar, &axes, linear, [true; 4])
+        axes
     }
 
     /// Filters the texels that the per-axis addresses (lower texel, upper texel, weight of the

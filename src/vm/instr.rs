@@ -161,6 +161,17 @@ pub enum BlendEq {
     Max,
 }
 
+impl BlendEq {
+    /// Every blend equation.
+    pub const ALL: [BlendEq; 5] = [
+        BlendEq::Add,
+        BlendEq::Subtract,
+        BlendEq::ReverseSubtract,
+        BlendEq::Min,
+        BlendEq::Max,
+    ];
+}
+
 /// Blend factors (glBlendFunc with the imaging subset's constant-colour factors).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum BlendFactor {
@@ -179,6 +190,27 @@ pub enum BlendFactor {
     ConstantAlpha,
     OneMinusConstantAlpha,
     SrcAlphaSaturate,
+}
+
+impl BlendFactor {
+    /// Every factor, in GL table 4.2's order; SRC_ALPHA_SATURATE (a source factor only) last.
+    pub const ALL: [BlendFactor; 15] = [
+        BlendFactor::Zero,
+        BlendFactor::One,
+        BlendFactor::SrcColor,
+        BlendFactor::OneMinusSrcColor,
+        BlendFactor::DstColor,
+        BlendFactor::OneMinusDstColor,
+        BlendFactor::SrcAlpha,
+        BlendFactor::OneMinusSrcAlpha,
+        BlendFactor::DstAlpha,
+        BlendFactor::OneMinusDstAlpha,
+        BlendFactor::ConstantColor,
+        BlendFactor::OneMinusConstantColor,
+        BlendFactor::ConstantAlpha,
+        BlendFactor::OneMinusConstantAlpha,
+        BlendFactor::SrcAlphaSaturate,
+    ];
 }
 
 /// glAccum operations.

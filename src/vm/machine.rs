@@ -953,11 +953,7 @@ impl<Ar: Arith> Machine<Ar> {
                 let region = crop(fb, xa as u32, ya as u32, (xb - xa) as u32, (yb - ya) as u32);
                 let saved_raster = self.raster;
                 let t = Transfer::compile(&self.ar, &self.transfer, Purpose::Copy)?;
-                if self.executor.fuses_point_draws()
-                    && t.conv.is_none()
-                    && t.histogram.is_none()
-                    && !t.minmax
-                {
+                if self.executor.fuses_point_draws() && t.is_point_only() {
                     // Per-pixel stages only: the copied region (read before anything is
                     // written) goes through transfer and fragments in one fused pass.
                     self.note_transfer(index, &t, Purpose::Copy);
@@ -1307,7 +1303,7 @@ impl<Ar: Arith> Machine<Ar> {
             return Ok(false);
         }
         let t = Transfer::compile(&self.ar, &self.transfer, Purpose::Draw)?;
-        if t.conv.is_some() || t.histogram.is_some() || t.minmax || t.sink {
+        if !t.is_point_only() {
             return Ok(false);
         }
         let (rx, ry) = self.raster;
