@@ -93,6 +93,9 @@ pub trait Arith: Sync + Send + Sized + 'static {
     /// [`Arith::code`] — exact by construction, since the table holds the function's own
     /// results. `None` for float samples.
     fn transfer_codes(&self) -> Option<usize>;
+    /// [`Arith::transfer_codes`] for the samples of any slot (a source image may be stored in
+    /// the framebuffer slot): [`Arith::code`] maps them to `0..slot_codes(slot)`.
+    fn slot_codes(&self, slot: Slot) -> Option<usize>;
     /// The code of a transfer sample, in `0..transfer_codes()`. Only called when
     /// [`Arith::transfer_codes`] is `Some`.
     fn code(&self, s: Self::S) -> usize;
@@ -488,6 +491,9 @@ impl Arith for Fixed {
     fn transfer_codes(&self) -> Option<usize> {
         Some(self.tmax() as usize + 1)
     }
+    fn slot_codes(&self, slot: Slot) -> Option<usize> {
+        Some(self.max[slot as usize] as usize + 1)
+    }
     #[inline]
     fn code(&self, s: i32) -> usize {
         s as usize
@@ -578,6 +584,12 @@ impl Arith for Fixed {
     /// clamp(rdiv(s·fs ± d·fd, M_f), 0, M_f).
     fn blend_sum(&self, s: i32, fs: i32, d: i32, fd: i32, subtract: bool) -> i32 {
         let m = self.max[Slot::Fb as usize];
+        if fs as i64 == m && fd as i64 == m {
+            // ONE, ONE: s·M ± d·M is a multiple of M, so the rounded quotient is exactly s ± d
+            // under either rounding rule (the same value, without the division).
+            let x = if subtract { s - d } else { s + d };
+            return x.clamp(0, m as i32);
+        }
         let (a, b) = (s as i64 * fs as i64, d as i64 * fd as i64);
         let x = if subtract { a - b } else { a + b };
         self.rdiv_by(x.max(0), self.div_f).min(m) as i32
@@ -949,6 +961,9 @@ impl<F: Real> Arith for Float<F> {
     }
 
     fn transfer_codes(&self) -> Option<usize> {
+        None
+    }
+    fn slot_codes(&self, _: Slot) -> Option<usize> {
         None
     }
     fn code(&self, _: F) -> usize {

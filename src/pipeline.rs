@@ -9,7 +9,7 @@
 //! disabled stages and identities (scale 1 bias 0, the identity matrix, a clamp the transfer
 //! format already applies) are not in the list.
 
-use crate::arith::Arith;
+use crate::arith::{Arith, Slot};
 use crate::ops::color_matrix::{ColorMatrix, IDENTITY};
 use crate::ops::color_table::ColorTable;
 use crate::ops::convolution::Filter;
@@ -128,6 +128,137 @@ impl<Ar: Arith> PointStage<Ar> {
             PointStage::ScaleBias(_, n) => n.to_string(),
             PointStage::ColorTable(t, n) => format!("{n} ({} × {})", t.width, t.format.name()),
             PointStage::ColorMatrix(_) => "color_matrix".into(),
+        }
+    }
+}
+
+/// The per-pixel stages of a point draw tabulated per component over the sample codes of an
+/// integer profile (tiny-skia's lowp idea, made exact by construction): scale/bias and colour
+/// tables act on each component alone, so the run of them before the colour matrix, with the
+/// conversion from the source's slot, is a function of one code per component and becomes one
+/// load; likewise the run after the matrix (with the final clamp). The matrix, which mixes
+/// components, stays a stage. Each table holds the stages' own results, so a lookup equals the
+/// stage list exactly.
+#[derive(Debug)]
+pub struct PointLut<'t, Ar: Arith> {
+    /// Indexed by the source sample's code: convert to the transfer slot, then the stages
+    /// before the matrix (all of them when there is none).
+    pre: CodeMap<Ar>,
+    /// The colour matrix and the table of what follows it, indexed by transfer code.
+    matrix: Option<(&'t ColorMatrix<Ar>, CodeMap<Ar>)>,
+}
+
+/// A per-component table and the components it changes (identity and unneeded components are
+/// left out of the loop).
+#[derive(Debug)]
+struct CodeMap<Ar: Arith> {
+    table: Vec<[Ar::S; 4]>,
+    comps: Vec<usize>,
+}
+
+impl<Ar: Arith> CodeMap<Ar> {
+    fn build(
+        ar: &Ar,
+        codes: usize,
+        from: Slot,
+        stages: &[&PointStage<Ar>],
+        clamp: bool,
+        needed: [bool; 4],
+    ) -> Self {
+        let table: Vec<[Ar::S; 4]> = (0..codes)
+            .map(|k| {
+                let mut px = [ar.convert(ar.from_code(k), from, Slot::Transfer); 4];
+                for s in stages {
+                    s.apply(ar, &mut px);
+                }
+                if clamp {
+                    px = px.map(|c| ar.clamp_unit(c));
+                }
+                px
+            })
+            .collect();
+        // A component whose every entry is its own code needs no lookup (source and transfer
+        // samples of equal codes are equal values only when the conversion is the identity).
+        let identity = |c: usize| {
+            ar.convert_is_identity(from, Slot::Transfer)
+                && table
+                    .iter()
+                    .enumerate()
+                    .all(|(k, e)| e[c] == ar.from_code(k))
+        };
+        let comps = (0..4).filter(|&c| needed[c] && !identity(c)).collect();
+        CodeMap { table, comps }
+    }
+
+    #[inline]
+    fn apply_span(&self, ar: &Ar, span: &mut [[Ar::S; 4]]) {
+        for px in span {
+            for &c in &self.comps {
+                px[c] = self.table[ar.code(px[c])][c];
+            }
+        }
+    }
+}
+
+impl<'t, Ar: Arith> PointLut<'t, Ar> {
+    /// The tables for a point-only transfer `t` reading samples of slot `from`, computing the
+    /// components in `needed` (the others are left as read and must not be used; a colour
+    /// matrix reads every component, so before one all are computed). `None` in float
+    /// profiles.
+    pub fn build(ar: &Ar, t: &'t Transfer<Ar>, from: Slot, needed: [bool; 4]) -> Option<Self> {
+        debug_assert!(t.is_point_only());
+        let source_codes = ar.slot_codes(from)?;
+        let codes = ar.transfer_codes()?;
+        let stages: Vec<&'t PointStage<Ar>> = t.before_conv.iter().chain(&t.after_conv).collect();
+        let m = stages
+            .iter()
+            .position(|s| matches!(s, PointStage::ColorMatrix(_)));
+        Some(match m {
+            None => PointLut {
+                pre: CodeMap::build(ar, source_codes, from, &stages, t.final_clamp, needed),
+                matrix: None,
+            },
+            Some(i) => {
+                let PointStage::ColorMatrix(cm) = stages[i] else {
+                    unreachable!()
+                };
+                PointLut {
+                    pre: CodeMap::build(ar, source_codes, from, &stages[..i], false, [true; 4]),
+                    matrix: Some((
+                        cm,
+                        CodeMap::build(
+                            ar,
+                            codes,
+                            Slot::Transfer,
+                            &stages[i + 1..],
+                            t.final_clamp,
+                            needed,
+                        ),
+                    )),
+                }
+            }
+        })
+    }
+
+    /// The number of table entries [`PointLut::build`] evaluates for `t` from slot `from`.
+    pub fn cost(ar: &Ar, t: &Transfer<Ar>, from: Slot) -> Option<usize> {
+        let mut n = ar.slot_codes(from)?;
+        if t.after_conv
+            .iter()
+            .any(|s| matches!(s, PointStage::ColorMatrix(_)))
+        {
+            n += ar.transfer_codes()?;
+        }
+        Some(n)
+    }
+
+    /// The transfer of a span of source samples (slot `from`) to transfer samples.
+    #[inline]
+    pub fn apply_span(&self, ar: &Ar, span: &mut [[Ar::S; 4]]) {
+        self.pre.apply_span(ar, span);
+        if let Some((m, post)) = &self.matrix {
+            span.iter_mut().for_each(|px| m.apply(ar, px));
+            post.apply_span(ar, span);
         }
     }
 }

@@ -6,11 +6,12 @@ use crate::arith::{Arith, Slot};
 use crate::image::Image;
 use crate::ops::blend::{Blend, masked_store};
 use crate::ops::histogram::{Histogram, Minmax};
-use crate::ops::pixel_texture::{AxisTables, Texture, combine_wanted};
-use crate::pipeline::{PointStage, Transfer};
+use crate::ops::pixel_texture::{AxisTables, CodeTable, Texture, combine_span, combine_wanted};
+use crate::pipeline::{PointLut, PointStage, Transfer};
 use crate::vm::instr::{TexEnv, TexFilter, Wrap};
 use rayon::prelude::*;
-use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, OnceLock};
 
 /// The image leaving pixel transfer, and what histogram/minmax saw.
 pub struct TransferResult<S> {
@@ -106,6 +107,19 @@ pub struct PixelTexture<Ar: Arith> {
     pub wrap: Wrap,
     /// The texture's addresses tabulated per transfer code (integer profiles).
     pub axes: Option<Arc<AxisTables<Ar>>>,
+    /// The filtered texel of every code combination, built once it pays (shared by the
+    /// clones of this binding, i.e. by every draw until the next `pixel_texture`).
+    codes: Arc<CodeTableCache<Ar>>,
+}
+
+/// A [`CodeTable`] built lazily: once the pixels drawn through the binding reach the table's
+/// size, so building it costs at most what the draws so far cost and a binding used for one
+/// small draw never builds it. Exact either way, so when it is built changes no output.
+#[derive(Debug)]
+struct CodeTableCache<Ar: Arith> {
+    entries: Option<usize>,
+    seen: AtomicUsize,
+    table: OnceLock<Option<CodeTable<Ar>>>,
 }
 
 impl<Ar: Arith> PixelTexture<Ar> {
@@ -117,27 +131,61 @@ impl<Ar: Arith> PixelTexture<Ar> {
         wrap: Wrap,
     ) -> Self {
         let axes = AxisTables::build(ar, &texture, filter, wrap).map(Arc::new);
+        let entries = axes.as_ref().and(CodeTable::entries(ar, &texture));
         PixelTexture {
             texture,
             env,
             filter,
             wrap,
             axes,
+            codes: Arc::new(CodeTableCache {
+                entries,
+                seen: AtomicUsize::new(0),
+                table: OnceLock::new(),
+            }),
         }
     }
 
-    /// The texture environment's result for a fragment colour; only the components in
-    /// `wanted` are filtered (the others come back unspecified and must not be used).
+    /// The code table for a draw of `pixels` fragments, if there is one and it pays (or
+    /// `force`, for tests); counts the pixels towards paying.
+    pub fn code_table(&self, ar: &Ar, pixels: usize, force: bool) -> Option<&CodeTable<Ar>> {
+        let cache = &*self.codes;
+        let entries = cache.entries?;
+        if let Some(t) = cache.table.get() {
+            return t.as_ref();
+        }
+        let seen = cache.seen.fetch_add(pixels, Ordering::Relaxed) + pixels;
+        if !force && seen < entries {
+            return None;
+        }
+        let axes = self.axes.as_ref()?;
+        cache
+            .table
+            .get_or_init(|| {
+                CodeTable::build(ar, &self.texture, axes, self.filter == TexFilter::Linear)
+            })
+            .as_ref()
+    }
+
+    /// The filtered texel for a fragment colour; only the components in `wanted` are
+    /// filtered (the others come back unspecified and must not be used).
     #[inline]
-    pub fn apply(&self, ar: &Ar, px: [Ar::S; 4], wanted: [bool; 4]) -> [Ar::S; 4] {
+    pub fn sample(&self, ar: &Ar, px: &[Ar::S; 4], wanted: [bool; 4]) -> [Ar::S; 4] {
         let linear = self.filter == TexFilter::Linear;
         let axes = match &self.axes {
-            Some(tables) => tables.address(ar, &px),
+            Some(tables) => tables.address(ar, px),
             None => self
                 .texture
-                .address(ar, &px, linear, self.wrap == Wrap::Repeat),
+                .address(ar, px, linear, self.wrap == Wrap::Repeat),
         };
-        let t = self.texture.filter(ar, &axes, linear, wanted);
+        self.texture.filter(ar, &axes, linear, wanted)
+    }
+
+    /// The texture environment's result for a fragment colour, for the components in
+    /// `wanted` (the others come back unspecified and must not be used).
+    #[inline]
+    pub fn apply(&self, ar: &Ar, px: [Ar::S; 4], wanted: [bool; 4]) -> [Ar::S; 4] {
+        let t = self.sample(ar, &px, wanted);
         combine_wanted(ar, self.env, self.texture.format, px, t, wanted)
     }
 }
@@ -150,6 +198,7 @@ impl<Ar: Arith> Clone for PixelTexture<Ar> {
             filter: self.filter,
             wrap: self.wrap,
             axes: self.axes.clone(),
+            codes: self.codes.clone(),
         }
     }
 }
@@ -201,23 +250,37 @@ impl<Ar: Arith> Fragment<Ar> {
         self.pixel_texture.is_none() && self.blend.is_none() && self.mask == [true; 4]
     }
 
-    /// A span of fragments (transfer slot) through pixel texture, conversion to the
-    /// framebuffer format (`to_fb`: false when that conversion is the identity), blending and
-    /// the colour mask into the framebuffer span `d`. One stage at a time over the span, so
-    /// each stage's choice of formula is made once per span, not once per pixel.
+    /// A span of fragments (transfer slot) through pixel texture (looked up in `tex_codes`
+    /// when the binding has a code table), conversion to the framebuffer format (`to_fb`:
+    /// false when that conversion is the identity), blending and the colour mask into the
+    /// framebuffer span `d`. One stage at a time over the span, so each stage's choice of
+    /// formula is made once per span, not once per pixel.
     #[inline]
     pub fn shade_span(
         &self,
         ar: &Ar,
         px: &mut [[Ar::S; 4]],
         wanted: [bool; 4],
+        tex_codes: Option<&CodeTable<Ar>>,
         to_fb: bool,
         d: &mut [[Ar::S; 4]],
     ) {
         if let Some(pt) = &self.pixel_texture {
-            for p in px.iter_mut() {
-                *p = pt.apply(ar, *p, wanted);
+            let mut texels = [[Ar::S::default(); 4]; SPAN];
+            let texels = &mut texels[..px.len()];
+            match tex_codes {
+                Some(table) => {
+                    for (t, p) in texels.iter_mut().zip(px.iter()) {
+                        *t = table.lookup(ar, p);
+                    }
+                }
+                None => {
+                    for (t, p) in texels.iter_mut().zip(px.iter()) {
+                        *t = pt.sample(ar, p, wanted);
+                    }
+                }
             }
+            combine_span(ar, pt.env, pt.texture.format, px, texels, wanted);
         }
         if to_fb {
             for p in px.iter_mut() {
@@ -225,12 +288,7 @@ impl<Ar: Arith> Fragment<Ar> {
             }
         }
         match &self.blend {
-            Some(b) => {
-                for (s, d) in px.iter().zip(d) {
-                    let out = b.apply_masked(ar, s, d, self.mask);
-                    masked_store(d, out, self.mask);
-                }
-            }
+            Some(b) => b.apply_span(ar, px, d, self.mask),
             None => {
                 for (s, d) in px.iter().zip(d) {
                     masked_store(d, *s, self.mask);
@@ -238,6 +296,42 @@ impl<Ar: Arith> Fragment<Ar> {
             }
         }
     }
+
+    /// The components the transfer must deliver to the fragment stages: the wanted ones and
+    /// the pixel texture's coordinates.
+    pub fn needed(&self) -> [bool; 4] {
+        let mut n = self.wanted();
+        if let Some(pt) = &self.pixel_texture {
+            for c in n.iter_mut().take(pt.texture.dims as usize) {
+                *c = true;
+            }
+        }
+        n
+    }
+}
+
+/// The fewest pixels worth a parallel task: below this, handing rows to rayon's threads (and
+/// waking them) costs more than the rows themselves.
+const MIN_TASK: usize = 4096;
+
+/// Runs `f(r, row)` on every row of `rows` (rows of `width` samples): in parallel tasks of
+/// whole rows, at least [`MIN_TASK`] pixels each, or on this thread when the rows are fewer
+/// pixels than that. Rows are independent, so the split changes no output.
+fn for_each_row<T: Send>(rows: &mut [T], width: usize, f: impl Fn(usize, &mut [T]) + Sync) {
+    let per_task = MIN_TASK.div_ceil(width.max(1)).max(1);
+    if rows.len() <= MIN_TASK {
+        rows.chunks_mut(width.max(1))
+            .enumerate()
+            .for_each(|(r, row)| f(r, row));
+        return;
+    }
+    rows.par_chunks_mut(per_task * width)
+        .enumerate()
+        .for_each(|(k, block)| {
+            for (j, row) in block.chunks_mut(width).enumerate() {
+                f(k * per_task + j, row);
+            }
+        });
 }
 
 /// Pixels per span of the span-at-a-time loops: small enough to stay in L1 (64 × 16 bytes).
@@ -280,6 +374,34 @@ pub fn draw_point<Ar: Arith>(
     y0: i64,
     fb: &mut Image<Ar::S>,
 ) {
+    draw_point_with(ar, t, frag, src, x0, y0, fb, Tables::WhenTheyPay);
+}
+
+/// When [`draw_point`] uses the per-code tables of integer profiles ([`PointLut`] for the
+/// transfer, [`CodeTable`] for the pixel texture). Every choice gives the same output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tables {
+    /// A transfer table when the draw has at least as many pixels as the table entries; the
+    /// texture's once the binding has drawn as many pixels as its table has entries.
+    WhenTheyPay,
+    /// Whenever the profile has them (tests).
+    Always,
+    /// Never: the stage formulas for every pixel (tests).
+    Never,
+}
+
+/// [`draw_point`] with the choice of tables made explicit.
+#[allow(clippy::too_many_arguments)]
+pub fn draw_point_with<Ar: Arith>(
+    ar: &Ar,
+    t: &Transfer<Ar>,
+    frag: &Fragment<Ar>,
+    src: &Image<Ar::S>,
+    x0: i64,
+    y0: i64,
+    fb: &mut Image<Ar::S>,
+    tables: Tables,
+) {
     debug_assert!(t.is_point_only());
     debug_assert_eq!(fb.slot, Slot::Fb);
     let Some((xa, xb, ya, yb)) = clip(
@@ -292,6 +414,7 @@ pub fn draw_point<Ar: Arith>(
     ) else {
         return;
     };
+    let pixels = ((xb - xa) * (yb - ya)) as usize;
     let fwu = fb.width as usize;
     let wanted = frag.wanted();
     let from = src.slot;
@@ -301,8 +424,21 @@ pub fn draw_point<Ar: Arith>(
     // Nothing changes a sample on the way: the draw is a copy of rows.
     let copy =
         !to_transfer && !to_fb && stages.is_empty() && !t.final_clamp && frag.is_plain_store();
+    let has_transfer = to_transfer || !stages.is_empty() || t.final_clamp;
+    let lut = match tables {
+        Tables::Never => None,
+        _ if !has_transfer || copy => None,
+        Tables::Always => PointLut::build(ar, t, from, frag.needed()),
+        Tables::WhenTheyPay => PointLut::cost(ar, t, from)
+            .filter(|&n| n <= pixels)
+            .and_then(|_| PointLut::build(ar, t, from, frag.needed())),
+    };
+    let tex_codes = match (tables, &frag.pixel_texture) {
+        (Tables::Never, _) | (_, None) => None,
+        (tables, Some(pt)) => pt.code_table(ar, pixels, tables == Tables::Always),
+    };
     let rows = &mut fb.data[ya as usize * fwu..yb as usize * fwu];
-    rows.par_chunks_mut(fwu).enumerate().for_each(|(r, row)| {
+    for_each_row(rows, fwu, |r, row| {
         let sy = (ya + r as i64 - y0) as u32;
         let sx0 = (xa - x0) as usize;
         let line = &src.row(sy)[sx0..sx0 + (xb - xa) as usize];
@@ -314,22 +450,25 @@ pub fn draw_point<Ar: Arith>(
         let mut buf = [[Ar::S::default(); 4]; SPAN];
         for (s, d) in line.chunks(SPAN).zip(out.chunks_mut(SPAN)) {
             let px = &mut buf[..s.len()];
-            if to_transfer {
-                for (p, s) in px.iter_mut().zip(s) {
-                    *p = s.map(|c| ar.convert(c, from, Slot::Transfer));
-                }
+            px.copy_from_slice(s);
+            if let Some(lut) = &lut {
+                lut.apply_span(ar, px);
             } else {
-                px.copy_from_slice(s);
-            }
-            for stage in &stages {
-                stage.apply_span(ar, px);
-            }
-            if t.final_clamp {
-                for p in px.iter_mut() {
-                    *p = p.map(|c| ar.clamp_unit(c));
+                if to_transfer {
+                    for p in px.iter_mut() {
+                        *p = p.map(|c| ar.convert(c, from, Slot::Transfer));
+                    }
+                }
+                for stage in &stages {
+                    stage.apply_span(ar, px);
+                }
+                if t.final_clamp {
+                    for p in px.iter_mut() {
+                        *p = p.map(|c| ar.clamp_unit(c));
+                    }
                 }
             }
-            frag.shade_span(ar, px, wanted, to_fb, d);
+            frag.shade_span(ar, px, wanted, tex_codes, to_fb, d);
         }
     });
 }
@@ -501,6 +640,12 @@ mod tests {
         let r = run_transfer(ar, &t, src.to_slot(ar, Slot::Transfer));
         rasterize(ar, &frag, &r.image, c.pos.0, c.pos.1, &mut plain);
         assert_eq!(fused, plain, "{c:?}");
+        // The per-code tables (transfer and pixel texture), forced on and off.
+        for tables in [Tables::Always, Tables::Never] {
+            let mut out = fb.clone();
+            draw_point_with(ar, &t, &frag, &src, c.pos.0, c.pos.1, &mut out, tables);
+            assert_eq!(out, plain, "{tables:?} {c:?}");
+        }
         // And both against the fragment operations written without any shortcut: every
         // component sampled, combined and blended, then masked.
         let mut naive = fb.clone();
@@ -538,6 +683,107 @@ mod tests {
                 check(&Float::<f64>::new(&profile), &c);
             } else {
                 check(&Float::<f32>::new(&profile), &c);
+            }
+        }
+    }
+
+    /// A pixel texture's code table holds the filter's result for every code combination (2D
+    /// at 8 bits, 1D at 12 and 16), and a transfer's [`PointLut`] the stage list's result for
+    /// every source code, with and without a colour matrix between the runs of stages.
+    #[test]
+    fn code_tables_equal_the_per_pixel_path_for_every_code() {
+        for (name, dims) in [
+            ("gl8", 2u8),
+            ("gl8", 1),
+            ("gl12", 1),
+            ("gl16", 1),
+            ("gl10", 2),
+        ] {
+            // 2D at 10 bits would take 2^20 entries: above CODE_TABLE_MAX, so there is none.
+            let too_big = name == "gl10";
+            let ar = Fixed::new(&Profile::parse(name).unwrap());
+            let size = [5u32, if dims > 1 { 3 } else { 1 }, 1];
+            let n = (size[0] * size[1]) as usize;
+            let texels: Vec<Vec<f64>> = (0..n)
+                .map(|k| {
+                    (0..4)
+                        .map(|j| ((k * 7 + j * 3) as f64 * 0.13) % 1.0)
+                        .collect()
+                })
+                .collect();
+            let tex =
+                Arc::new(Texture::define(&ar, dims, size, BaseFormat::Rgba, &texels).unwrap());
+            for (filter, wrap) in [
+                (TexFilter::Linear, Wrap::ClampToEdge),
+                (TexFilter::Linear, Wrap::Repeat),
+                (TexFilter::Nearest, Wrap::ClampToEdge),
+            ] {
+                let pt = PixelTexture::new(&ar, tex.clone(), TexEnv::Replace, filter, wrap);
+                let Some(table) = pt.code_table(&ar, 0, true) else {
+                    assert!(too_big, "{name} {dims}D has no code table");
+                    continue;
+                };
+                assert!(!too_big);
+                let codes = ar.transfer_codes().unwrap();
+                let t_codes = if dims > 1 { codes } else { 1 };
+                for t in 0..t_codes {
+                    for s in 0..codes {
+                        let px = [s as i32, t as i32, 0, 0];
+                        let want = tex.sample(&ar, &px, filter, wrap);
+                        assert_eq!(table.lookup(&ar, &px), want, "{name} {dims}D ({s}, {t})");
+                    }
+                }
+            }
+        }
+        // The transfer tables: scale/bias and a table, then a matrix and a post-matrix table.
+        for name in [
+            "gl8",
+            "gl12",
+            "transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12",
+        ] {
+            let ar = Fixed::new(&Profile::parse(name).unwrap());
+            let entries: Vec<Vec<f64>> = (0..37).map(|k| vec![(k as f64 * 0.37) % 1.0]).collect();
+            let table = Arc::new(
+                ColorTable::define(&ar, BaseFormat::Luminance, &entries, [1.0; 4], [0.0; 4])
+                    .unwrap(),
+            );
+            for with_matrix in [false, true] {
+                let mut st = TransferState::<Fixed>::default();
+                st.scale_bias = ScaleBiasState {
+                    scale: [1.3, 0.7, 1.0, 2.0],
+                    bias: [-0.1, 0.2, 0.0, -0.5],
+                };
+                st.tables[0] = Some(table.clone());
+                st.table_enabled[0] = true;
+                if with_matrix {
+                    st.color_matrix = [
+                        [0.5, 0.25, 0.0, 0.1],
+                        [0.0, 1.0, 0.0, 0.0],
+                        [0.3, 0.3, 0.3, 0.0],
+                        [0.0, 0.0, -1.0, 1.0],
+                    ];
+                    st.tables[2] = Some(table.clone());
+                    st.table_enabled[2] = true;
+                }
+                let t = Transfer::compile(&ar, &st, Purpose::Draw).unwrap();
+                for from in [Slot::Fb, Slot::Transfer] {
+                    let lut = PointLut::build(&ar, &t, from, [true; 4]).unwrap();
+                    let codes = ar.slot_codes(from).unwrap();
+                    for k in 0..codes {
+                        // Every component a different code, so that mixing shows.
+                        let px: [i32; 4] = [0, 1, 2, 3].map(|j| ((k + 37 * j) % codes) as i32);
+                        let mut want = px.map(|c| ar.convert(c, from, Slot::Transfer));
+                        for s in t.before_conv.iter().chain(&t.after_conv) {
+                            s.apply(&ar, &mut want);
+                        }
+                        let mut got = [px];
+                        lut.apply_span(&ar, &mut got);
+                        assert_eq!(
+                            got[0], want,
+                            "{name} matrix={with_matrix} {from:?} code {k}"
+                        );
+                    }
+                }
             }
         }
     }

@@ -30,6 +30,9 @@ impl Default for BlendState {
 pub struct Blend<Ar: Arith> {
     pub state: BlendState,
     pub constant: [Ar::S; 4],
+    /// 0 and 1 in the framebuffer slot (the ZERO and ONE factors), converted once.
+    zero: Ar::S,
+    one: Ar::S,
 }
 
 impl<Ar: Arith> Blend<Ar> {
@@ -37,6 +40,8 @@ impl<Ar: Arith> Blend<Ar> {
         Blend {
             state: *state,
             constant: state.color.map(|v| ar.store(v, Slot::Fb)),
+            zero: ar.store(0.0, Slot::Fb),
+            one: ar.one(Slot::Fb),
         }
     }
 
@@ -44,8 +49,8 @@ impl<Ar: Arith> Blend<Ar> {
     fn factor(&self, ar: &Ar, f: BlendFactor, c: usize, s: &[Ar::S; 4], d: &[Ar::S; 4]) -> Ar::S {
         let k = &self.constant;
         match f {
-            BlendFactor::Zero => ar.store(0.0, Slot::Fb),
-            BlendFactor::One => ar.one(Slot::Fb),
+            BlendFactor::Zero => self.zero,
+            BlendFactor::One => self.one,
             BlendFactor::SrcColor => s[c],
             BlendFactor::OneMinusSrcColor => ar.one_minus(s[c]),
             BlendFactor::DstColor => d[c],
@@ -63,7 +68,7 @@ impl<Ar: Arith> Blend<Ar> {
                 if c < 3 {
                     ar.min(s[3], ar.one_minus(d[3]))
                 } else {
-                    ar.one(Slot::Fb)
+                    self.one
                 }
             }
         }
@@ -104,26 +109,42 @@ impl<Ar: Arith> Blend<Ar> {
         d: &[Ar::S; 4],
         mask: [bool; 4],
     ) -> [Ar::S; 4] {
-        let mut out = *d;
+        let mut out = [*d];
+        self.apply_span(ar, std::slice::from_ref(s), &mut out, mask);
+        out[0]
+    }
+
+    /// Blends a span of source samples into the destination span in place, writing only the
+    /// components in `mask` (the blend and the colour mask together). The one definition of
+    /// blending: the equation and factors are chosen once per component and span. Components
+    /// run in order R, G, B, A, and only alpha's own result reads destination alpha after it
+    /// is written, so updating in place equals blending every component from the old `d`.
+    #[inline]
+    pub fn apply_span(&self, ar: &Ar, src: &[[Ar::S; 4]], dst: &mut [[Ar::S; 4]], mask: [bool; 4]) {
+        let (fs_kind, fd_kind) = (self.state.src, self.state.dst);
         for c in 0..4 {
             if !mask[c] {
                 continue;
             }
-            out[c] = match self.state.equation {
-                BlendEq::Min => ar.min(s[c], d[c]),
-                BlendEq::Max => ar.max(s[c], d[c]),
+            let pairs = src.iter().zip(dst.iter_mut());
+            match self.state.equation {
+                BlendEq::Min => pairs.for_each(|(s, d)| d[c] = ar.min(s[c], d[c])),
+                BlendEq::Max => pairs.for_each(|(s, d)| d[c] = ar.max(s[c], d[c])),
                 eq => {
-                    let fs = self.factor(ar, self.state.src, c, s, d);
-                    let fd = self.factor(ar, self.state.dst, c, s, d);
-                    match eq {
-                        BlendEq::Add => ar.blend_sum(s[c], fs, d[c], fd, false),
-                        BlendEq::Subtract => ar.blend_sum(s[c], fs, d[c], fd, true),
-                        _ => ar.blend_sum(d[c], fd, s[c], fs, true),
-                    }
+                    let subtract = eq != BlendEq::Add;
+                    let reverse = eq == BlendEq::ReverseSubtract;
+                    pairs.for_each(|(s, d)| {
+                        let fs = self.factor(ar, fs_kind, c, s, d);
+                        let fd = self.factor(ar, fd_kind, c, s, d);
+                        d[c] = if reverse {
+                            ar.blend_sum(d[c], fd, s[c], fs, true)
+                        } else {
+                            ar.blend_sum(s[c], fs, d[c], fd, subtract)
+                        };
+                    });
                 }
-            };
+            }
         }
-        out
     }
 }
 

@@ -174,6 +174,66 @@ impl<Ar: Arith> AxisTables<Ar> {
     }
 }
 
+/// The most entries a [`CodeTable`] may have (1 MiB of `[i32; 4]`): a 2D texture in an 8-bit
+/// transfer format, a 1D one up to 16 bits.
+pub const CODE_TABLE_MAX: usize = 1 << 16;
+
+/// The filtered texel of every combination of transfer codes on the axes of a 1D or 2D texture:
+/// `texels[s + n·t]` is `filter(address(s, t))` with s, t the codes of R and G, all four
+/// components. A lookup replaces addressing and the 2^dims-texel weighted sum by one load, and
+/// is exact by construction: the table holds the filter's own results. Built for integer
+/// profiles when nᵈⁱᵐˢ ≤ [`CODE_TABLE_MAX`] (see [`PixelTexture`](crate::backend::cpu::PixelTexture)
+/// for when it pays).
+#[derive(Debug)]
+pub struct CodeTable<Ar: Arith> {
+    n: usize,
+    texels: Vec<[Ar::S; 4]>,
+}
+
+impl<Ar: Arith> CodeTable<Ar> {
+    /// The number of entries a table for `tex` would have, or `None` when there is none
+    /// (float profile, 3D texture, or more than [`CODE_TABLE_MAX`] entries).
+    pub fn entries(ar: &Ar, tex: &Texture<Ar>) -> Option<usize> {
+        let n = ar.transfer_codes()?;
+        match tex.dims {
+            1 => Some(n),
+            2 => n.checked_mul(n),
+            _ => None,
+        }
+        .filter(|&e| e <= CODE_TABLE_MAX)
+    }
+
+    pub fn build(ar: &Ar, tex: &Texture<Ar>, axes: &AxisTables<Ar>, linear: bool) -> Option<Self> {
+        use rayon::prelude::*;
+        let entries = Self::entries(ar, tex)?;
+        let n = ar.transfer_codes()?;
+        let mut texels = vec![[Ar::S::default(); 4]; entries];
+        texels.par_chunks_mut(n).enumerate().for_each(|(t, row)| {
+            for (s, out) in row.iter_mut().enumerate() {
+                let px = [
+                    ar.from_code(s),
+                    ar.from_code(t),
+                    ar.from_code(0),
+                    ar.from_code(0),
+                ];
+                *out = tex.filter(ar, &axes.address(ar, &px), linear, [true; 4]);
+            }
+        });
+        Some(CodeTable { n, texels })
+    }
+
+    /// The filtered texel for a fragment colour (R, and G for a 2D texture, as coordinates).
+    #[inline]
+    pub fn lookup(&self, ar: &Ar, px: &[Ar::S; 4]) -> [Ar::S; 4] {
+        let i = if self.texels.len() > self.n {
+            ar.code(px[0]) + self.n * ar.code(px[1])
+        } else {
+            ar.code(px[0])
+        };
+        self.texels[i]
+    }
+}
+
 /// Which parts of the fragment a texture of this base format provides: (colour, alpha).
 fn provides(f: BaseFormat) -> (bool, bool) {
     match f {
@@ -205,27 +265,40 @@ pub fn combine_wanted<Ar: Arith>(
     tex: [Ar::S; 4],
     wanted: [bool; 4],
 ) -> [Ar::S; 4] {
+    let mut out = [frag];
+    combine_span(ar, env, format, &mut out, &[tex], wanted);
+    out[0]
+}
+
+/// The texture environment over a span: `frag[i]` combined with `tex[i]` in place, for the
+/// components in `wanted` (the one definition; the environment and format are matched once
+/// per component and span).
+#[inline]
+pub fn combine_span<Ar: Arith>(
+    ar: &Ar,
+    env: TexEnv,
+    format: BaseFormat,
+    frag: &mut [[Ar::S; 4]],
+    tex: &[[Ar::S; 4]],
+    wanted: [bool; 4],
+) {
     let (color, alpha) = provides(format);
-    let mut out = frag;
     for c in 0..4 {
         let has = if c < 3 { color } else { alpha };
         if !has || !wanted[c] {
             continue;
         }
-        out[c] = match env {
-            TexEnv::Replace => tex[c],
-            TexEnv::Modulate => ar.mul(frag[c], tex[c]),
+        let pairs = frag.iter_mut().zip(tex);
+        match env {
+            TexEnv::Replace => pairs.for_each(|(f, t)| f[c] = t[c]),
+            TexEnv::Modulate => pairs.for_each(|(f, t)| f[c] = ar.mul(f[c], t[c])),
             // EXT_texture_env_add: colours add; alpha multiplies, except for INTENSITY, which adds.
-            TexEnv::Add => {
-                if c < 3 || format == BaseFormat::Intensity {
-                    ar.add_sat(frag[c], tex[c])
-                } else {
-                    ar.mul(frag[c], tex[c])
-                }
+            TexEnv::Add if c < 3 || format == BaseFormat::Intensity => {
+                pairs.for_each(|(f, t)| f[c] = ar.add_sat(f[c], t[c]))
             }
-        };
+            TexEnv::Add => pairs.for_each(|(f, t)| f[c] = ar.mul(f[c], t[c])),
+        }
     }
-    out
 }
 
 #[cfg(test)]
