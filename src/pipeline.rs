@@ -148,12 +148,11 @@ pub struct PointLut<'t, Ar: Arith> {
     matrix: Option<(&'t ColorMatrix<Ar>, CodeMap<Ar>)>,
 }
 
-/// A per-component table and the components it changes (identity and unneeded components are
-/// left out of the loop).
+/// A per-component table of the components it changes (identity and unneeded components are
+/// left out of the loop), one plane per component.
 #[derive(Debug)]
 struct CodeMap<Ar: Arith> {
-    table: Vec<[Ar::S; 4]>,
-    comps: Vec<usize>,
+    planes: Vec<(usize, Vec<Ar::S>)>,
 }
 
 impl<Ar: Arith> CodeMap<Ar> {
@@ -186,15 +185,32 @@ impl<Ar: Arith> CodeMap<Ar> {
                     .enumerate()
                     .all(|(k, e)| e[c] == ar.from_code(k))
         };
-        let comps = (0..4).filter(|&c| needed[c] && !identity(c)).collect();
-        CodeMap { table, comps }
+        let planes = (0..4)
+            .filter(|&c| needed[c] && !identity(c))
+            .map(|c| (c, table.iter().map(|e| e[c]).collect()))
+            .collect();
+        CodeMap { planes }
     }
 
     #[inline]
     fn apply_span(&self, ar: &Ar, span: &mut [[Ar::S; 4]]) {
-        for px in span {
-            for &c in &self.comps {
-                px[c] = self.table[ar.code(px[c])][c];
+        for (c, plane) in &self.planes {
+            let c = *c;
+            for px in span.iter_mut() {
+                px[c] = plane[ar.code(px[c])];
+            }
+        }
+    }
+
+    /// `out[i][c] = table(src[i][c])` for the components in the table; `out` already holds
+    /// `src`'s values for the rest. Reading the codes from `src` rather than from `out` keeps
+    /// each lookup from waiting on the copy just stored there.
+    #[inline]
+    fn apply_from(&self, ar: &Ar, src: &[[Ar::S; 4]], out: &mut [[Ar::S; 4]]) {
+        for (c, plane) in &self.planes {
+            let c = *c;
+            for (o, s) in out.iter_mut().zip(src) {
+                o[c] = plane[ar.code(s[c])];
             }
         }
     }
@@ -256,6 +272,18 @@ impl<'t, Ar: Arith> PointLut<'t, Ar> {
     #[inline]
     pub fn apply_span(&self, ar: &Ar, span: &mut [[Ar::S; 4]]) {
         self.pre.apply_span(ar, span);
+        self.finish_span(ar, span);
+    }
+
+    /// [`PointLut::apply_span`] from `src` into `out`, which holds a copy of `src`.
+    #[inline]
+    pub fn apply_from(&self, ar: &Ar, src: &[[Ar::S; 4]], out: &mut [[Ar::S; 4]]) {
+        self.pre.apply_from(ar, src, out);
+        self.finish_span(ar, out);
+    }
+
+    #[inline]
+    fn finish_span(&self, ar: &Ar, span: &mut [[Ar::S; 4]]) {
         if let Some((m, post)) = &self.matrix {
             span.iter_mut().for_each(|px| m.apply(ar, px));
             post.apply_span(ar, span);

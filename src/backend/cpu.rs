@@ -269,11 +269,7 @@ impl<Ar: Arith> Fragment<Ar> {
             let mut texels = [[Ar::S::default(); 4]; SPAN];
             let texels = &mut texels[..px.len()];
             match tex_codes {
-                Some(table) => {
-                    for (t, p) in texels.iter_mut().zip(px.iter()) {
-                        *t = table.lookup(ar, p);
-                    }
-                }
+                Some(table) => table.lookup_span(ar, px, texels, wanted),
                 None => {
                     for (t, p) in texels.iter_mut().zip(px.iter()) {
                         *t = pt.sample(ar, p, wanted);
@@ -452,7 +448,7 @@ pub fn draw_point_with<Ar: Arith>(
             let px = &mut buf[..s.len()];
             px.copy_from_slice(s);
             if let Some(lut) = &lut {
-                lut.apply_span(ar, px);
+                lut.apply_from(ar, s, px);
             } else {
                 if to_transfer {
                     for p in px.iter_mut() {

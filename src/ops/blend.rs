@@ -74,6 +74,22 @@ impl<Ar: Arith> Blend<Ar> {
         }
     }
 
+    /// The value of factor `f` for component `c` when it does not depend on the pixel: the
+    /// value [`Blend::factor`] gives for every source and destination.
+    fn constant_factor(&self, ar: &Ar, f: BlendFactor, c: usize) -> Option<Ar::S> {
+        let k = &self.constant;
+        Some(match f {
+            BlendFactor::Zero => self.zero,
+            BlendFactor::One => self.one,
+            BlendFactor::ConstantColor => k[c],
+            BlendFactor::OneMinusConstantColor => ar.one_minus(k[c]),
+            BlendFactor::ConstantAlpha => k[3],
+            BlendFactor::OneMinusConstantAlpha => ar.one_minus(k[3]),
+            BlendFactor::SrcAlphaSaturate if c == 3 => self.one,
+            _ => return None,
+        })
+    }
+
     /// The blended colour; MIN and MAX ignore the factors (EXT_blend_minmax).
     #[inline]
     pub fn apply(&self, ar: &Ar, s: &[Ar::S; 4], d: &[Ar::S; 4]) -> [Ar::S; 4] {
@@ -133,6 +149,21 @@ impl<Ar: Arith> Blend<Ar> {
                 eq => {
                     let subtract = eq != BlendEq::Add;
                     let reverse = eq == BlendEq::ReverseSubtract;
+                    if let (Some(fs), Some(fd)) = (
+                        self.constant_factor(ar, fs_kind, c),
+                        self.constant_factor(ar, fd_kind, c),
+                    ) {
+                        // Both factors fixed for the draw (ONE, ZERO, the constant colour):
+                        // the same formula without choosing a factor per pixel.
+                        pairs.for_each(|(s, d)| {
+                            d[c] = if reverse {
+                                ar.blend_sum(d[c], fd, s[c], fs, true)
+                            } else {
+                                ar.blend_sum(s[c], fs, d[c], fd, subtract)
+                            };
+                        });
+                        continue;
+                    }
                     pairs.for_each(|(s, d)| {
                         let fs = self.factor(ar, fs_kind, c, s, d);
                         let fd = self.factor(ar, fd_kind, c, s, d);

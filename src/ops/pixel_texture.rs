@@ -187,7 +187,10 @@ pub const CODE_TABLE_MAX: usize = 1 << 16;
 #[derive(Debug)]
 pub struct CodeTable<Ar: Arith> {
     n: usize,
-    texels: Vec<[Ar::S; 4]>,
+    two_d: bool,
+    /// One plane per component (a draw reads only the components it wants, so only those
+    /// planes take cache space).
+    planes: [Vec<Ar::S>; 4],
 }
 
 impl<Ar: Arith> CodeTable<Ar> {
@@ -219,18 +222,57 @@ impl<Ar: Arith> CodeTable<Ar> {
                 *out = tex.filter(ar, &axes.address(ar, &px), linear, [true; 4]);
             }
         });
-        Some(CodeTable { n, texels })
+        let planes = [0, 1, 2, 3].map(|c| texels.iter().map(|t| t[c]).collect());
+        Some(CodeTable {
+            n,
+            two_d: tex.dims == 2,
+            planes,
+        })
     }
 
-    /// The filtered texel for a fragment colour (R, and G for a 2D texture, as coordinates).
+    /// The table index of a fragment colour (R, and G for a 2D texture, as coordinates).
     #[inline]
-    pub fn lookup(&self, ar: &Ar, px: &[Ar::S; 4]) -> [Ar::S; 4] {
-        let i = if self.texels.len() > self.n {
+    fn index(&self, ar: &Ar, px: &[Ar::S; 4]) -> usize {
+        if self.two_d {
             ar.code(px[0]) + self.n * ar.code(px[1])
         } else {
             ar.code(px[0])
-        };
-        self.texels[i]
+        }
+    }
+
+    /// The filtered texel for a fragment colour.
+    #[inline]
+    pub fn lookup(&self, ar: &Ar, px: &[Ar::S; 4]) -> [Ar::S; 4] {
+        let i = self.index(ar, px);
+        [0, 1, 2, 3].map(|c| self.planes[c][i])
+    }
+
+    /// The filtered texels of a span of fragment colours, for the components in `wanted`
+    /// (the others are left as they are).
+    #[inline]
+    pub fn lookup_span(
+        &self,
+        ar: &Ar,
+        px: &[[Ar::S; 4]],
+        out: &mut [[Ar::S; 4]],
+        wanted: [bool; 4],
+    ) {
+        let mut index = [0usize; 64];
+        for chunk in 0..px.len().div_ceil(64) {
+            let lo = chunk * 64;
+            let hi = (lo + 64).min(px.len());
+            let index = &mut index[..hi - lo];
+            for (i, p) in index.iter_mut().zip(&px[lo..hi]) {
+                *i = self.index(ar, p);
+            }
+            for (c, plane) in self.planes.iter().enumerate() {
+                if wanted[c] {
+                    for (o, &i) in out[lo..hi].iter_mut().zip(index.iter()) {
+                        o[c] = plane[i];
+                    }
+                }
+            }
+        }
     }
 }
 
