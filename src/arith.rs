@@ -1128,7 +1128,13 @@ mod tests {
                     "{name}"
                 );
                 let (s, fs, d, fd) = (next(mf), next(mf), next(mf), next(mf));
-                for sub in [false, true] {
+                // Random factors, and ONE/ONE, which takes the division-free path.
+                for (sub, fs, fd) in [
+                    (false, fs, fd),
+                    (true, fs, fd),
+                    (false, mf, mf),
+                    (true, mf, mf),
+                ] {
                     let x = if sub {
                         s * fs - d * fd
                     } else {

@@ -204,6 +204,55 @@ mod tests {
         }
     }
 
+    /// The span form (factors chosen once per span, components updated in place) against the
+    /// per-pixel definition written out here: every factor pair and equation, every mask,
+    /// both components of the in-place order (alpha factors read the old destination alpha).
+    #[test]
+    fn span_equals_the_per_pixel_definition() {
+        let ar = Fixed::new(&Profile::gl8());
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 33) % 256) as i32
+        };
+        let src: Vec<[i32; 4]> = (0..40).map(|_| [0; 4].map(|_| next())).collect();
+        let dst: Vec<[i32; 4]> = (0..40).map(|_| [0; 4].map(|_| next())).collect();
+        for &eq in &BlendEq::ALL {
+            for &sf in &BlendFactor::ALL {
+                for &df in &BlendFactor::ALL[..14] {
+                    let b = Blend::prepare(&ar, &st(sf, df, eq));
+                    for m in 0..16u8 {
+                        let mask = [0, 1, 2, 3].map(|c| m >> c & 1 == 1);
+                        let mut got = dst.clone();
+                        b.apply_span(&ar, &src, &mut got, mask);
+                        for ((s, d), g) in src.iter().zip(&dst).zip(&got) {
+                            let mut want = *d;
+                            for c in 0..4 {
+                                if !mask[c] {
+                                    continue;
+                                }
+                                let fs = b.factor(&ar, sf, c, s, d);
+                                let fd = b.factor(&ar, df, c, s, d);
+                                want[c] = match eq {
+                                    BlendEq::Min => s[c].min(d[c]),
+                                    BlendEq::Max => s[c].max(d[c]),
+                                    BlendEq::Add => ar.blend_sum(s[c], fs, d[c], fd, false),
+                                    BlendEq::Subtract => ar.blend_sum(s[c], fs, d[c], fd, true),
+                                    BlendEq::ReverseSubtract => {
+                                        ar.blend_sum(d[c], fd, s[c], fs, true)
+                                    }
+                                };
+                            }
+                            assert_eq!(*g, want, "{sf:?} {df:?} {eq:?} mask {mask:?}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn every_factor_ideal() {
         use BlendFactor::*;
