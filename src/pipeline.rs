@@ -268,14 +268,8 @@ impl<'t, Ar: Arith> PointLut<'t, Ar> {
         Some(n)
     }
 
-    /// The transfer of a span of source samples (slot `from`) to transfer samples.
-    #[inline]
-    pub fn apply_span(&self, ar: &Ar, span: &mut [[Ar::S; 4]]) {
-        self.pre.apply_span(ar, span);
-        self.finish_span(ar, span);
-    }
-
-    /// [`PointLut::apply_span`] from `src` into `out`, which holds a copy of `src`.
+    /// The transfer of a span of source samples `src` (slot `from`) to transfer samples in
+    /// `out`, which holds a copy of `src`.
     #[inline]
     pub fn apply_from(&self, ar: &Ar, src: &[[Ar::S; 4]], out: &mut [[Ar::S; 4]]) {
         self.pre.apply_from(ar, src, out);

@@ -423,7 +423,7 @@ pub fn draw_point_with<Ar: Arith>(
     let has_transfer = to_transfer || !stages.is_empty() || t.final_clamp;
     let lut = match tables {
         Tables::Never => None,
-        _ if !has_transfer || copy => None,
+        _ if !has_transfer => None,
         Tables::Always => PointLut::build(ar, t, from, frag.needed()),
         Tables::WhenTheyPay => PointLut::cost(ar, t, from)
             .filter(|&n| n <= pixels)
@@ -446,14 +446,16 @@ pub fn draw_point_with<Ar: Arith>(
         let mut buf = [[Ar::S::default(); 4]; SPAN];
         for (s, d) in line.chunks(SPAN).zip(out.chunks_mut(SPAN)) {
             let px = &mut buf[..s.len()];
-            px.copy_from_slice(s);
             if let Some(lut) = &lut {
+                px.copy_from_slice(s);
                 lut.apply_from(ar, s, px);
             } else {
                 if to_transfer {
-                    for p in px.iter_mut() {
-                        *p = p.map(|c| ar.convert(c, from, Slot::Transfer));
+                    for (p, s) in px.iter_mut().zip(s) {
+                        *p = s.map(|c| ar.convert(c, from, Slot::Transfer));
                     }
+                } else {
+                    px.copy_from_slice(s);
                 }
                 for stage in &stages {
                     stage.apply_span(ar, px);
@@ -726,7 +728,9 @@ mod tests {
                     for s in 0..codes {
                         let px = [s as i32, t as i32, 0, 0];
                         let want = tex.sample(&ar, &px, filter, wrap);
-                        assert_eq!(table.lookup(&ar, &px), want, "{name} {dims}D ({s}, {t})");
+                        let mut got = [[0; 4]];
+                        table.lookup_span(&ar, &[px], &mut got, [true; 4]);
+                        assert_eq!(got[0], want, "{name} {dims}D ({s}, {t})");
                     }
                 }
             }
@@ -773,7 +777,7 @@ mod tests {
                             s.apply(&ar, &mut want);
                         }
                         let mut got = [px];
-                        lut.apply_span(&ar, &mut got);
+                        lut.apply_from(&ar, &[px], &mut got);
                         assert_eq!(
                             got[0], want,
                             "{name} matrix={with_matrix} {from:?} code {k}"

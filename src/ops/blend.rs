@@ -47,10 +47,7 @@ impl<Ar: Arith> Blend<Ar> {
 
     #[inline]
     fn factor(&self, ar: &Ar, f: BlendFactor, c: usize, s: &[Ar::S; 4], d: &[Ar::S; 4]) -> Ar::S {
-        let k = &self.constant;
         match f {
-            BlendFactor::Zero => self.zero,
-            BlendFactor::One => self.one,
             BlendFactor::SrcColor => s[c],
             BlendFactor::OneMinusSrcColor => ar.one_minus(s[c]),
             BlendFactor::DstColor => d[c],
@@ -59,23 +56,16 @@ impl<Ar: Arith> Blend<Ar> {
             BlendFactor::OneMinusSrcAlpha => ar.one_minus(s[3]),
             BlendFactor::DstAlpha => d[3],
             BlendFactor::OneMinusDstAlpha => ar.one_minus(d[3]),
-            BlendFactor::ConstantColor => k[c],
-            BlendFactor::OneMinusConstantColor => ar.one_minus(k[c]),
-            BlendFactor::ConstantAlpha => k[3],
-            BlendFactor::OneMinusConstantAlpha => ar.one_minus(k[3]),
             // (f, f, f, 1) with f = min(As, 1 − Ad).
-            BlendFactor::SrcAlphaSaturate => {
-                if c < 3 {
-                    ar.min(s[3], ar.one_minus(d[3]))
-                } else {
-                    self.one
-                }
-            }
+            BlendFactor::SrcAlphaSaturate if c < 3 => ar.min(s[3], ar.one_minus(d[3])),
+            _ => self
+                .constant_factor(ar, f, c)
+                .expect("every other factor is fixed for the draw"),
         }
     }
 
-    /// The value of factor `f` for component `c` when it does not depend on the pixel: the
-    /// value [`Blend::factor`] gives for every source and destination.
+    /// The value of factor `f` for component `c` when it does not depend on the pixel (ZERO,
+    /// ONE, the constant colour, alpha's SRC_ALPHA_SATURATE); `None` for the others.
     fn constant_factor(&self, ar: &Ar, f: BlendFactor, c: usize) -> Option<Ar::S> {
         let k = &self.constant;
         Some(match f {
@@ -149,30 +139,28 @@ impl<Ar: Arith> Blend<Ar> {
                 eq => {
                     let subtract = eq != BlendEq::Add;
                     let reverse = eq == BlendEq::ReverseSubtract;
-                    if let (Some(fs), Some(fd)) = (
+                    let sum = |s: Ar::S, fs, d: Ar::S, fd| {
+                        if reverse {
+                            ar.blend_sum(d, fd, s, fs, true)
+                        } else {
+                            ar.blend_sum(s, fs, d, fd, subtract)
+                        }
+                    };
+                    match (
                         self.constant_factor(ar, fs_kind, c),
                         self.constant_factor(ar, fd_kind, c),
                     ) {
                         // Both factors fixed for the draw (ONE, ZERO, the constant colour):
                         // the same formula without choosing a factor per pixel.
-                        pairs.for_each(|(s, d)| {
-                            d[c] = if reverse {
-                                ar.blend_sum(d[c], fd, s[c], fs, true)
-                            } else {
-                                ar.blend_sum(s[c], fs, d[c], fd, subtract)
-                            };
-                        });
-                        continue;
+                        (Some(fs), Some(fd)) => {
+                            pairs.for_each(|(s, d)| d[c] = sum(s[c], fs, d[c], fd))
+                        }
+                        _ => pairs.for_each(|(s, d)| {
+                            let fs = self.factor(ar, fs_kind, c, s, d);
+                            let fd = self.factor(ar, fd_kind, c, s, d);
+                            d[c] = sum(s[c], fs, d[c], fd);
+                        }),
                     }
-                    pairs.for_each(|(s, d)| {
-                        let fs = self.factor(ar, fs_kind, c, s, d);
-                        let fd = self.factor(ar, fd_kind, c, s, d);
-                        d[c] = if reverse {
-                            ar.blend_sum(d[c], fd, s[c], fs, true)
-                        } else {
-                            ar.blend_sum(s[c], fs, d[c], fd, subtract)
-                        };
-                    });
                 }
             }
         }

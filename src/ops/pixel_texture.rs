@@ -240,13 +240,6 @@ impl<Ar: Arith> CodeTable<Ar> {
         }
     }
 
-    /// The filtered texel for a fragment colour.
-    #[inline]
-    pub fn lookup(&self, ar: &Ar, px: &[Ar::S; 4]) -> [Ar::S; 4] {
-        let i = self.index(ar, px);
-        [0, 1, 2, 3].map(|c| self.planes[c][i])
-    }
-
     /// The filtered texels of a span of fragment colours, for the components in `wanted`
     /// (the others are left as they are).
     #[inline]
