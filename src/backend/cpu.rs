@@ -255,19 +255,21 @@ impl<Ar: Arith> Fragment<Ar> {
     /// false when that conversion is the identity), blending and the colour mask into the
     /// framebuffer span `d`. One stage at a time over the span, so each stage's choice of
     /// formula is made once per span, not once per pixel.
+    /// `scratch` holds the texels (at least `px.len()` of them; its contents do not matter).
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     pub fn shade_span(
         &self,
         ar: &Ar,
         px: &mut [[Ar::S; 4]],
+        scratch: &mut [[Ar::S; 4]],
         wanted: [bool; 4],
         tex_codes: Option<&CodeTable<Ar>>,
         to_fb: bool,
         d: &mut [[Ar::S; 4]],
     ) {
         if let Some(pt) = &self.pixel_texture {
-            let mut texels = [[Ar::S::default(); 4]; SPAN];
-            let texels = &mut texels[..px.len()];
+            let texels = &mut scratch[..px.len()];
             match tex_codes {
                 Some(table) => table.lookup_span(ar, px, texels, wanted),
                 None => {
@@ -309,26 +311,6 @@ impl<Ar: Arith> Fragment<Ar> {
 /// The fewest pixels worth a parallel task: below this, handing rows to rayon's threads (and
 /// waking them) costs more than the rows themselves.
 const MIN_TASK: usize = 4096;
-
-/// Runs `f(r, row)` on every row of `rows` (rows of `width` samples): in parallel tasks of
-/// whole rows, at least [`MIN_TASK`] pixels each, or on this thread when the rows are fewer
-/// pixels than that. Rows are independent, so the split changes no output.
-fn for_each_row<T: Send>(rows: &mut [T], width: usize, f: impl Fn(usize, &mut [T]) + Sync) {
-    let per_task = MIN_TASK.div_ceil(width.max(1)).max(1);
-    if rows.len() <= MIN_TASK {
-        rows.chunks_mut(width.max(1))
-            .enumerate()
-            .for_each(|(r, row)| f(r, row));
-        return;
-    }
-    rows.par_chunks_mut(per_task * width)
-        .enumerate()
-        .for_each(|(k, block)| {
-            for (j, row) in block.chunks_mut(width).enumerate() {
-                f(k * per_task + j, row);
-            }
-        });
-}
 
 /// Pixels per span of the span-at-a-time loops: small enough to stay in L1 (64 × 16 bytes).
 const SPAN: usize = 64;
@@ -398,77 +380,224 @@ pub fn draw_point_with<Ar: Arith>(
     fb: &mut Image<Ar::S>,
     tables: Tables,
 ) {
-    debug_assert!(t.is_point_only());
+    draw_points_with(
+        ar,
+        &[PointDraw {
+            t,
+            frag,
+            src,
+            x0,
+            y0,
+        }],
+        fb,
+        tables,
+    );
+}
+
+/// One point draw of a batch: the arguments of [`draw_point`].
+pub struct PointDraw<'a, Ar: Arith> {
+    pub t: &'a Transfer<Ar>,
+    pub frag: &'a Fragment<Ar>,
+    pub src: &'a Image<Ar::S>,
+    pub x0: i64,
+    pub y0: i64,
+}
+
+/// A sequence of point draws into one framebuffer, none of which reads it: the same pixels as
+/// [`draw_point`] for each draw in turn. Each framebuffer pixel is written by the draws in
+/// their order (a draw's pixel depends only on its own source pixel and on the framebuffer
+/// pixel it writes), so the draws may run band by band instead of one whole draw after
+/// another: a band of framebuffer rows gets every draw while it is in cache, and one parallel
+/// split serves the whole sequence instead of one per draw (the hand-written gather of
+/// `crate::handwritten` has the same loop order).
+pub fn draw_points<Ar: Arith>(ar: &Ar, draws: &[PointDraw<Ar>], fb: &mut Image<Ar::S>) {
+    draw_points_with(ar, draws, fb, Tables::WhenTheyPay);
+}
+
+/// [`draw_points`] with the choice of tables made explicit.
+pub fn draw_points_with<Ar: Arith>(
+    ar: &Ar,
+    draws: &[PointDraw<Ar>],
+    fb: &mut Image<Ar::S>,
+    tables: Tables,
+) {
+    draw_points_in_bands(ar, draws, fb, tables, MIN_TASK);
+}
+
+/// [`draw_points_with`] in bands of at least `min_band` pixels (tests split tiny images into
+/// many bands, run in parallel).
+fn draw_points_in_bands<Ar: Arith>(
+    ar: &Ar,
+    draws: &[PointDraw<Ar>],
+    fb: &mut Image<Ar::S>,
+    tables: Tables,
+    min_band: usize,
+) {
     debug_assert_eq!(fb.slot, Slot::Fb);
-    let Some((xa, xb, ya, yb)) = clip(
-        x0,
-        y0,
-        src.width as i64,
-        src.height as i64,
-        fb.width as i64,
-        fb.height as i64,
+    let (fw, fh) = (fb.width as i64, fb.height as i64);
+    let prepared: Vec<PreparedDraw<Ar>> = draws
+        .iter()
+        .filter_map(|d| PreparedDraw::new(ar, d, fw, fh, tables))
+        .collect();
+    let (Some(ya), Some(yb)) = (
+        prepared.iter().map(|p| p.ya).min(),
+        prepared.iter().map(|p| p.yb).max(),
     ) else {
         return;
     };
-    let pixels = ((xb - xa) * (yb - ya)) as usize;
     let fwu = fb.width as usize;
-    let wanted = frag.wanted();
-    let from = src.slot;
-    let to_transfer = !ar.convert_is_identity(from, Slot::Transfer);
-    let to_fb = !ar.convert_is_identity(Slot::Transfer, Slot::Fb);
-    let stages: Vec<&PointStage<Ar>> = t.before_conv.iter().chain(&t.after_conv).collect();
-    // Nothing changes a sample on the way: the draw is a copy of rows.
-    let copy =
-        !to_transfer && !to_fb && stages.is_empty() && !t.final_clamp && frag.is_plain_store();
-    let has_transfer = to_transfer || !stages.is_empty() || t.final_clamp;
-    let lut = match tables {
-        Tables::Never => None,
-        _ if !has_transfer => None,
-        Tables::Always => PointLut::build(ar, t, from, frag.needed()),
-        Tables::WhenTheyPay => PointLut::cost(ar, t, from)
-            .filter(|&n| n <= pixels)
-            .and_then(|_| PointLut::build(ar, t, from, frag.needed())),
-    };
-    let tex_codes = match (tables, &frag.pixel_texture) {
-        (Tables::Never, _) | (_, None) => None,
-        (tables, Some(pt)) => pt.code_table(ar, pixels, tables == Tables::Always),
-    };
+    let pixels: usize = prepared.iter().map(|p| p.pixels()).sum();
     let rows = &mut fb.data[ya as usize * fwu..yb as usize * fwu];
-    for_each_row(rows, fwu, |r, row| {
-        let sy = (ya + r as i64 - y0) as u32;
-        let sx0 = (xa - x0) as usize;
-        let line = &src.row(sy)[sx0..sx0 + (xb - xa) as usize];
-        let out = &mut row[xa as usize..xb as usize];
-        if copy {
+    // Bands of whole rows, at least `min_band` framebuffer pixels each: a parallel task, and a
+    // stretch over which each draw's tables stay loaded. Bands are independent, so the split
+    // changes no output.
+    let band = min_band.div_ceil(fwu.max(1)).max(1) * fwu;
+    let run_band = |(k, block): (usize, &mut [[Ar::S; 4]])| {
+        let y_first = ya + (k * band / fwu) as i64;
+        let mut scratch = Scratch::new();
+        for p in &prepared {
+            for (j, row) in block.chunks_mut(fwu).enumerate() {
+                p.row(ar, y_first + j as i64, row, &mut scratch);
+            }
+        }
+    };
+    if pixels <= min_band || rows.len() <= band {
+        rows.chunks_mut(band).enumerate().for_each(run_band);
+    } else {
+        rows.par_chunks_mut(band).enumerate().for_each(run_band);
+    }
+}
+
+/// The span buffers of a draw's rows, made once per task rather than once per row or span
+/// (zeroing them was a measurable share of a small draw).
+struct Scratch<S> {
+    px: [[S; 4]; SPAN],
+    texels: [[S; 4]; SPAN],
+}
+
+impl<S: Copy + Default> Scratch<S> {
+    fn new() -> Self {
+        Scratch {
+            px: [[S::default(); 4]; SPAN],
+            texels: [[S::default(); 4]; SPAN],
+        }
+    }
+}
+
+/// A point draw ready to run on framebuffer rows: clipped, with its tables chosen and built.
+struct PreparedDraw<'a, Ar: Arith> {
+    src: &'a Image<Ar::S>,
+    frag: &'a Fragment<Ar>,
+    t: &'a Transfer<Ar>,
+    x0: i64,
+    y0: i64,
+    /// The framebuffer rectangle `[xa, xb) × [ya, yb)` the draw covers.
+    xa: i64,
+    xb: i64,
+    ya: i64,
+    yb: i64,
+    wanted: [bool; 4],
+    from: Slot,
+    to_transfer: bool,
+    to_fb: bool,
+    stages: Vec<&'a PointStage<Ar>>,
+    /// Nothing changes a sample on the way: the draw is a copy of rows.
+    copy: bool,
+    lut: Option<PointLut<'a, Ar>>,
+    tex_codes: Option<&'a CodeTable<Ar>>,
+}
+
+impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
+    fn new(ar: &Ar, d: &PointDraw<'a, Ar>, fw: i64, fh: i64, tables: Tables) -> Option<Self> {
+        let (t, frag, src) = (d.t, d.frag, d.src);
+        debug_assert!(t.is_point_only());
+        let (xa, xb, ya, yb) = clip(d.x0, d.y0, src.width as i64, src.height as i64, fw, fh)?;
+        let pixels = ((xb - xa) * (yb - ya)) as usize;
+        let from = src.slot;
+        let to_transfer = !ar.convert_is_identity(from, Slot::Transfer);
+        let to_fb = !ar.convert_is_identity(Slot::Transfer, Slot::Fb);
+        let stages: Vec<&PointStage<Ar>> = t.before_conv.iter().chain(&t.after_conv).collect();
+        let copy =
+            !to_transfer && !to_fb && stages.is_empty() && !t.final_clamp && frag.is_plain_store();
+        let has_transfer = to_transfer || !stages.is_empty() || t.final_clamp;
+        let lut = match tables {
+            Tables::Never => None,
+            _ if !has_transfer => None,
+            Tables::Always => PointLut::build(ar, t, from, frag.needed()),
+            Tables::WhenTheyPay => PointLut::cost(ar, t, from)
+                .filter(|&n| n <= pixels)
+                .and_then(|_| PointLut::build(ar, t, from, frag.needed())),
+        };
+        let tex_codes = match (tables, &frag.pixel_texture) {
+            (Tables::Never, _) | (_, None) => None,
+            (tables, Some(pt)) => pt.code_table(ar, pixels, tables == Tables::Always),
+        };
+        Some(PreparedDraw {
+            src,
+            frag,
+            t,
+            x0: d.x0,
+            y0: d.y0,
+            xa,
+            xb,
+            ya,
+            yb,
+            wanted: frag.wanted(),
+            from,
+            to_transfer,
+            to_fb,
+            stages,
+            copy,
+            lut,
+            tex_codes,
+        })
+    }
+
+    fn pixels(&self) -> usize {
+        ((self.xb - self.xa) * (self.yb - self.ya)) as usize
+    }
+
+    /// The draw's fragments on framebuffer row `y` (the whole row, `row`); nothing when the
+    /// draw does not cover that row.
+    fn row(&self, ar: &Ar, y: i64, row: &mut [[Ar::S; 4]], scratch: &mut Scratch<Ar::S>) {
+        if y < self.ya || y >= self.yb {
+            return;
+        }
+        let sy = (y - self.y0) as u32;
+        let sx0 = (self.xa - self.x0) as usize;
+        let line = &self.src.row(sy)[sx0..sx0 + (self.xb - self.xa) as usize];
+        let out = &mut row[self.xa as usize..self.xb as usize];
+        if self.copy {
             out.copy_from_slice(line);
             return;
         }
-        let mut buf = [[Ar::S::default(); 4]; SPAN];
+        let Scratch { px: buf, texels } = scratch;
         for (s, d) in line.chunks(SPAN).zip(out.chunks_mut(SPAN)) {
             let px = &mut buf[..s.len()];
-            if let Some(lut) = &lut {
+            if let Some(lut) = &self.lut {
                 px.copy_from_slice(s);
                 lut.apply_from(ar, s, px);
             } else {
-                if to_transfer {
+                if self.to_transfer {
                     for (p, s) in px.iter_mut().zip(s) {
-                        *p = s.map(|c| ar.convert(c, from, Slot::Transfer));
+                        *p = s.map(|c| ar.convert(c, self.from, Slot::Transfer));
                     }
                 } else {
                     px.copy_from_slice(s);
                 }
-                for stage in &stages {
+                for stage in &self.stages {
                     stage.apply_span(ar, px);
                 }
-                if t.final_clamp {
+                if self.t.final_clamp {
                     for p in px.iter_mut() {
                         *p = p.map(|c| ar.clamp_unit(c));
                     }
                 }
             }
-            frag.shade_span(ar, px, wanted, tex_codes, to_fb, d);
+            self.frag
+                .shade_span(ar, px, texels, self.wanted, self.tex_codes, self.to_fb, d);
         }
-    });
+    }
 }
 
 #[cfg(test)]
@@ -548,8 +677,99 @@ mod tests {
         c.seed[k % c.seed.len()]
     }
 
+    /// The framebuffer a case draws into (6×6, from the case's values).
+    fn case_fb<Ar: Arith>(ar: &Ar, c: &Case) -> Image<Ar::S> {
+        let mut fb = Image::filled(6, 6, Slot::Fb, [Ar::S::default(); 4]);
+        for (i, px) in fb.data.iter_mut().enumerate() {
+            *px = [0, 1, 2, 3].map(|k| ar.store(value(c, 7 * i + k + 3), Slot::Fb));
+        }
+        fb
+    }
+
     /// Fused point draw == transfer of the clipped source + rasterize, bit for bit.
     fn check<Ar: Arith>(ar: &Ar, c: &Case) {
+        let Some((src, t, frag)) = case_draw(ar, c) else {
+            return; // a coefficient outside this profile's range: nothing to compare
+        };
+        let fb = case_fb(ar, c);
+        let mut fused = fb.clone();
+        draw_point(ar, &t, &frag, &src, c.pos.0, c.pos.1, &mut fused);
+        let mut plain = fb.clone();
+        let r = run_transfer(ar, &t, src.to_slot(ar, Slot::Transfer));
+        rasterize(ar, &frag, &r.image, c.pos.0, c.pos.1, &mut plain);
+        assert_eq!(fused, plain, "{c:?}");
+        // The per-code tables (transfer and pixel texture), forced on and off.
+        for tables in [Tables::Always, Tables::Never] {
+            let mut out = fb.clone();
+            draw_point_with(ar, &t, &frag, &src, c.pos.0, c.pos.1, &mut out, tables);
+            assert_eq!(out, plain, "{tables:?} {c:?}");
+        }
+        // And both against the fragment operations written without any shortcut: every
+        // component sampled, combined and blended, then masked.
+        let mut naive = fb.clone();
+        for y in 0..r.image.height as i64 {
+            for x in 0..r.image.width as i64 {
+                let (fx, fy) = (x + c.pos.0, y + c.pos.1);
+                if fx < 0 || fy < 0 || fx >= naive.width as i64 || fy >= naive.height as i64 {
+                    continue;
+                }
+                let mut px = r.image.at(x as u32, y as u32);
+                if let Some(pt) = &frag.pixel_texture {
+                    let t = pt.texture.sample(ar, &px, pt.filter, pt.wrap);
+                    px = crate::ops::pixel_texture::combine(ar, pt.env, pt.texture.format, px, t);
+                }
+                let s = px.map(|v| ar.convert(v, Slot::Transfer, Slot::Fb));
+                let d = &mut naive.data[(fy * 6 + fx) as usize];
+                let out = match &frag.blend {
+                    Some(b) => b.apply(ar, &s, d),
+                    None => s,
+                };
+                masked_store(d, out, frag.mask);
+            }
+        }
+        assert_eq!(fused, naive, "{c:?}");
+    }
+
+    /// A batch of draws (each its own source, transfer, fragment state and position) into one
+    /// framebuffer == the same draws one after another, bit for bit, with every table choice.
+    fn check_batch<Ar: Arith>(ar: &Ar, cases: &[Case]) {
+        let draws: Vec<_> = cases.iter().filter_map(|c| case_draw(ar, c)).collect();
+        let fb = case_fb(ar, &cases[0]);
+        let mut one_by_one = fb.clone();
+        for ((src, t, frag), c) in draws.iter().zip(cases) {
+            draw_point(ar, t, frag, src, c.pos.0, c.pos.1, &mut one_by_one);
+        }
+        let batch: Vec<PointDraw<Ar>> = draws
+            .iter()
+            .zip(cases)
+            .map(|((src, t, frag), c)| PointDraw {
+                t,
+                frag,
+                src,
+                x0: c.pos.0,
+                y0: c.pos.1,
+            })
+            .collect();
+        for tables in [Tables::WhenTheyPay, Tables::Always, Tables::Never] {
+            let mut out = fb.clone();
+            draw_points_with(ar, &batch, &mut out, tables);
+            assert_eq!(out, one_by_one, "{tables:?} {cases:?}");
+        }
+        // In bands of one and of two rows, run in parallel.
+        for band in [6, 12] {
+            let mut out = fb.clone();
+            draw_points_in_bands(ar, &batch, &mut out, Tables::WhenTheyPay, band);
+            assert_eq!(out, one_by_one, "bands of {band} pixels {cases:?}");
+        }
+    }
+
+    /// A case's draw: its source image, compiled transfer and fragment state (`None` when a
+    /// coefficient is outside the profile's range).
+    #[allow(clippy::type_complexity)]
+    fn case_draw<Ar: Arith>(
+        ar: &Ar,
+        c: &Case,
+    ) -> Option<(Image<Ar::S>, Transfer<Ar>, Fragment<Ar>)> {
         let (w, h) = (7u32, 5u32);
         let slot = if c.src_in_fb {
             Slot::Fb
@@ -559,10 +779,6 @@ mod tests {
         let mut src = Image::filled(w, h, slot, [Ar::S::default(); 4]);
         for (i, px) in src.data.iter_mut().enumerate() {
             *px = [0, 1, 2, 3].map(|k| ar.store(value(c, 4 * i + k), slot));
-        }
-        let mut fb = Image::filled(6, 6, Slot::Fb, [Ar::S::default(); 4]);
-        for (i, px) in fb.data.iter_mut().enumerate() {
-            *px = [0, 1, 2, 3].map(|k| ar.store(value(c, 7 * i + k + 3), Slot::Fb));
         }
         let mut st = TransferState::<Ar>::default();
         st.scale_bias = ScaleBiasState {
@@ -585,9 +801,7 @@ mod tests {
             st.tables[1] = Some(Arc::new(t));
             st.table_enabled[1] = true;
         }
-        let Ok(t) = Transfer::compile(ar, &st, Purpose::Draw) else {
-            return; // a coefficient outside this profile's range: nothing to compare
-        };
+        let t = Transfer::compile(ar, &st, Purpose::Draw).ok()?;
         let pixel_texture = c.texture.map(|(dims, env, linear, repeat)| {
             let size = [
                 3u32,
@@ -632,46 +846,26 @@ mod tests {
             blend,
             mask: c.mask,
         };
-        let mut fused = fb.clone();
-        draw_point(ar, &t, &frag, &src, c.pos.0, c.pos.1, &mut fused);
-        let mut plain = fb.clone();
-        let r = run_transfer(ar, &t, src.to_slot(ar, Slot::Transfer));
-        rasterize(ar, &frag, &r.image, c.pos.0, c.pos.1, &mut plain);
-        assert_eq!(fused, plain, "{c:?}");
-        // The per-code tables (transfer and pixel texture), forced on and off.
-        for tables in [Tables::Always, Tables::Never] {
-            let mut out = fb.clone();
-            draw_point_with(ar, &t, &frag, &src, c.pos.0, c.pos.1, &mut out, tables);
-            assert_eq!(out, plain, "{tables:?} {c:?}");
-        }
-        // And both against the fragment operations written without any shortcut: every
-        // component sampled, combined and blended, then masked.
-        let mut naive = fb.clone();
-        for y in 0..r.image.height as i64 {
-            for x in 0..r.image.width as i64 {
-                let (fx, fy) = (x + c.pos.0, y + c.pos.1);
-                if fx < 0 || fy < 0 || fx >= naive.width as i64 || fy >= naive.height as i64 {
-                    continue;
-                }
-                let mut px = r.image.at(x as u32, y as u32);
-                if let Some(pt) = &frag.pixel_texture {
-                    let t = pt.texture.sample(ar, &px, pt.filter, pt.wrap);
-                    px = crate::ops::pixel_texture::combine(ar, pt.env, pt.texture.format, px, t);
-                }
-                let s = px.map(|v| ar.convert(v, Slot::Transfer, Slot::Fb));
-                let d = &mut naive.data[(fy * 6 + fx) as usize];
-                let out = match &frag.blend {
-                    Some(b) => b.apply(ar, &s, d),
-                    None => s,
-                };
-                masked_store(d, out, frag.mask);
-            }
-        }
-        assert_eq!(fused, naive, "{c:?}");
+        Some((src, t, frag))
     }
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
+        #[test]
+        fn a_batch_of_draws_is_the_draws_in_turn(
+            cases in prop::collection::vec(case(), 1..5),
+            p in 0..PROFILES.len(),
+        ) {
+            let profile = Profile::parse(PROFILES[p]).unwrap();
+            if profile.is_fixed() {
+                check_batch(&Fixed::new(&profile), &cases);
+            } else if profile.wants_f64() {
+                check_batch(&Float::<f64>::new(&profile), &cases);
+            } else {
+                check_batch(&Float::<f32>::new(&profile), &cases);
+            }
+        }
+
         #[test]
         fn fused_point_draw_is_transfer_then_rasterize(c in case(), p in 0..PROFILES.len()) {
             let profile = Profile::parse(PROFILES[p]).unwrap();

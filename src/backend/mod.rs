@@ -13,7 +13,7 @@ use crate::image::Image;
 use crate::ops::accum::AccumBuffer;
 use crate::pipeline::Transfer;
 use crate::vm::instr::AccumOp;
-use cpu::{Fragment, TransferResult};
+use cpu::{Fragment, PointDraw, TransferResult};
 
 /// Runs compiled pipelines on pixels.
 pub trait Executor<Ar: Arith>: Send {
@@ -53,6 +53,24 @@ pub trait Executor<Ar: Arith>: Send {
         _fb: &mut Image<Ar::S>,
     ) -> Result<(), String> {
         Err(format!("the {} executor does not fuse draws", self.name()))
+    }
+    /// True when the interpreter may hold back consecutive point draws into one framebuffer
+    /// and hand them over together ([`Executor::draw_points`]).
+    fn batches_point_draws(&self) -> bool {
+        false
+    }
+    /// Point draws into `fb`, none of which reads it, in order: the same pixels as one
+    /// [`Executor::draw_point`] after another (what the default does).
+    fn draw_points(
+        &mut self,
+        ar: &Ar,
+        draws: &[PointDraw<Ar>],
+        fb: &mut Image<Ar::S>,
+    ) -> Result<(), String> {
+        for d in draws {
+            self.draw_point(ar, d.t, d.frag, d.src, d.x0, d.y0, fb)?;
+        }
+        Ok(())
     }
     /// One glAccum operation.
     fn accum(
@@ -108,6 +126,18 @@ impl<Ar: Arith> Executor<Ar> for Cpu {
         fb: &mut Image<Ar::S>,
     ) -> Result<(), String> {
         cpu::draw_point(ar, t, f, src, x0, y0, fb);
+        Ok(())
+    }
+    fn batches_point_draws(&self) -> bool {
+        true
+    }
+    fn draw_points(
+        &mut self,
+        ar: &Ar,
+        draws: &[PointDraw<Ar>],
+        fb: &mut Image<Ar::S>,
+    ) -> Result<(), String> {
+        cpu::draw_points(ar, draws, fb);
         Ok(())
     }
     fn accum(

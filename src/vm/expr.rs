@@ -230,6 +230,20 @@ impl Expr {
         }
     }
 
+    /// True if the expression reads a pixel of an image (`Query::Pixel`, glReadPixels).
+    pub fn reads_pixels(&self) -> bool {
+        match self {
+            Expr::Lit(_) | Expr::Var(_) => false,
+            Expr::Query(Query::Pixel { .. }) => true,
+            Expr::Query(Query::Histogram { bin, .. }) => bin.reads_pixels(),
+            Expr::Query(_) => false,
+            Expr::Neg(a) => a.reads_pixels(),
+            Expr::Bin(_, a, b) => a.reads_pixels() || b.reads_pixels(),
+            Expr::Call(_, args) => args.iter().any(Expr::reads_pixels),
+            Expr::Select(c, a, b) => c.reads_pixels() || a.reads_pixels() || b.reads_pixels(),
+        }
+    }
+
     /// The registers the expression reads, each once, in order of first use (`--explain` shows
     /// their values next to a `when` condition).
     pub fn registers(&self) -> Vec<&str> {

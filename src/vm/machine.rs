@@ -3,7 +3,7 @@
 use super::expr::{Coord, CoordEnv, Env, Expr, Query};
 use super::instr::*;
 use crate::arith::{Arith, Slot};
-use crate::backend::cpu::{Fragment, PixelTexture};
+use crate::backend::cpu::{Fragment, PixelTexture, PointDraw};
 use crate::backend::{Cpu, Executor};
 use crate::image::{HostImage, Image};
 use crate::ops::accum::AccumBuffer;
@@ -68,6 +68,10 @@ pub struct Stats {
     /// `when` blocks whose condition was false, and the instructions they skipped.
     pub skipped_blocks: u64,
     pub skipped_instructions: u64,
+    /// Point draws that ran together with at least one other ([`PendingDraws`]), and the
+    /// batches they ran in.
+    pub batched_draws: u64,
+    pub batches: u64,
 }
 
 /// Wall time of one instruction.
@@ -154,7 +158,37 @@ pub struct Machine<Ar: Arith> {
     pub before_step: Option<Box<dyn FnMut(usize, Option<&str>, &mut Ar) + Send>>,
     /// What runs the pixels: the CPU reference unless a GPU executor is installed.
     pub executor: Box<dyn Executor<Ar>>,
+    /// When true (the default), consecutive point draws into one framebuffer are handed to
+    /// the executor together ([`PendingDraws`]); false runs each at its instruction. Either
+    /// gives the same images (tests/draw_batching.rs).
+    pub batch_draws: bool,
+    /// Point draws recorded but not run yet ([`Machine::flush_draws`]).
+    pending: Option<PendingDraws<Ar>>,
 }
+
+/// Consecutive point draws into one framebuffer that none of them reads, held back so that the
+/// executor can run them together ([`Executor::draw_points`]). Only instructions that neither
+/// read nor write image contents ([`leaves_images_alone`]) run while draws are pending; any
+/// other instruction, and the end of a run, runs them first. Each draw carries the state it was
+/// issued with, so holding it back changes no pixel.
+struct PendingDraws<Ar: Arith> {
+    target: String,
+    draws: Vec<PendingDraw<Ar>>,
+    /// The instruction index of the latest draw: its timing is charged with the batch's time.
+    last: usize,
+}
+
+struct PendingDraw<Ar: Arith> {
+    t: Transfer<Ar>,
+    frag: Fragment<Ar>,
+    src: String,
+    x0: i64,
+    y0: i64,
+}
+
+/// The most draws held back at once (each holds its compiled state; the CPU executor builds
+/// their tables together).
+const MAX_PENDING: usize = 1024;
 
 fn name_of(what: &str, name: &str) -> String {
     format!("{what} `{name}`")
@@ -190,6 +224,8 @@ impl<Ar: Arith> Machine<Ar> {
             on_step: None,
             before_step: None,
             executor: Box::new(Cpu),
+            batch_draws: true,
+            pending: None,
         }
     }
 
@@ -222,10 +258,36 @@ impl<Ar: Arith> Machine<Ar> {
 
     /// Runs every instruction in order.
     pub fn run(&mut self, program: &Program) -> Result<(), RunError> {
+        let ran = self.run_instrs(program);
+        // Draws still held back run now, also after an error: the images then hold what every
+        // instruction before the failing one did.
+        let flushed = self.flush_draws();
+        ran?;
+        flushed.map_err(|message| {
+            let li = program
+                .instrs
+                .last()
+                .expect("a pending draw has an instruction");
+            RunError {
+                span: li.span.clone(),
+                stage: li.stage.clone(),
+                message,
+            }
+        })
+    }
+
+    fn run_instrs(&mut self, program: &Program) -> Result<(), RunError> {
         let mut skip_until = 0usize;
         for (index, li) in program.instrs.iter().enumerate() {
             if index < skip_until {
                 continue;
+            }
+            if self.pending.is_some() && !leaves_images_alone(&li.instr) {
+                self.flush_draws().map_err(|message| RunError {
+                    span: li.span.clone(),
+                    stage: li.stage.clone(),
+                    message,
+                })?;
             }
             if let Instr::SkipUnless { cond, count } = &li.instr {
                 let v = self.eval(cond).map_err(|message| RunError {
@@ -858,7 +920,12 @@ impl<Ar: Arith> Machine<Ar> {
                     .get_mut(name)
                     .ok_or_else(|| format!("no image named `{name}`"))?;
                 if img.slot != Slot::Fb {
-                    *img = img.to_slot(&self.ar, Slot::Fb);
+                    if self.ar.convert_is_identity(img.slot, Slot::Fb) {
+                        // Equal formats: the same samples, now read as framebuffer ones.
+                        img.slot = Slot::Fb;
+                    } else {
+                        *img = img.to_slot(&self.ar, Slot::Fb);
+                    }
                 }
                 self.target = Some(name.clone());
             }
@@ -871,6 +938,7 @@ impl<Ar: Arith> Machine<Ar> {
                 if self.draw_fused(index, image, &target)? {
                     return Ok(());
                 }
+                self.flush_draws()?;
                 let src = self.image(image)?;
                 let (fw, fh) = {
                     let fb = self.image(&target)?;
@@ -1197,13 +1265,15 @@ impl<Ar: Arith> Machine<Ar> {
                     ]);
                 }
                 let mut img = Image::filled(w, h, Slot::Transfer, [st(0.0); 4]);
-                for (k, px) in img.data.iter_mut().enumerate() {
+                // Six sines per pixel: worth the threads; each pixel's formula is unchanged.
+                let par = img.data.par_iter_mut().enumerate().with_min_len(4096);
+                par.for_each(|(k, px)| {
                     let (ix, iy) = ((k % w as usize) as f64, (k / w as usize) as f64);
                     let (x, y) = ((ix + 0.5) * l / w as f64, (iy + 0.5) * l / h as f64);
                     let hgt = wave_height(&ws, l, x, y, t);
                     let v = st(off + sc * hgt);
                     *px = [v, v, v, st(1.0)];
-                }
+                });
                 img
             }
             ImageSource::Load(_) => unreachable!(),
@@ -1316,17 +1386,97 @@ impl<Ar: Arith> Machine<Ar> {
             (fb.width as i64, fb.height as i64)
         };
         let Some((xa, xb, ya, yb)) = crate::backend::cpu::clip(rx, ry, sw, sh, fw, fh) else {
-            return Ok(false);
+            // Nothing reaches the framebuffer and no stage counts pixels: nothing to run.
+            self.note(index, || {
+                format!("draw {image}: entirely outside the framebuffer; culled")
+            });
+            return Ok(true);
         };
         self.note_transfer(index, &t, Purpose::Draw);
         self.stats.pixels_transferred += ((xb - xa) * (yb - ya)) as u64;
         let frag = self.fragment_state(index)?;
+        if self.holds_draws() {
+            if self.pending.as_ref().is_some_and(|p| p.target != target) {
+                self.flush_draws()?;
+            }
+            let p = self.pending.get_or_insert_with(|| PendingDraws {
+                target: target.to_string(),
+                draws: Vec::new(),
+                last: index,
+            });
+            p.draws.push(PendingDraw {
+                t,
+                frag,
+                src: image.to_string(),
+                x0: rx,
+                y0: ry,
+            });
+            p.last = index;
+            if p.draws.len() >= MAX_PENDING {
+                self.flush_draws()?;
+            }
+            return Ok(true);
+        }
         let [Some(src), Some(fb)] = self.images.get_disjoint_mut([image, target]) else {
             return Err(format!("no image named `{image}` or `{target}`"));
         };
         self.executor
             .draw_point(&self.ar, &t, &frag, src, rx, ry, fb)?;
         Ok(true)
+    }
+
+    /// True when point draws may be held back: batching is on, the executor takes draws
+    /// together, and no hook looks at the machine (or swaps its arithmetic) between
+    /// instructions.
+    fn holds_draws(&self) -> bool {
+        self.batch_draws
+            && self.executor.batches_point_draws()
+            && self.on_step.is_none()
+            && self.before_step.is_none()
+    }
+
+    /// Runs the draws held back, in order, and charges their time to the latest one's timing.
+    fn flush_draws(&mut self) -> Result<(), String> {
+        let Some(batch) = self.pending.take() else {
+            return Ok(());
+        };
+        if batch.draws.len() > 1 {
+            self.stats.batched_draws += batch.draws.len() as u64;
+            self.stats.batches += 1;
+        }
+        let start = Instant::now();
+        let mut fb = self
+            .images
+            .remove(&batch.target)
+            .ok_or_else(|| format!("no image named `{}`", batch.target))?;
+        let draws: Result<Vec<PointDraw<Ar>>, String> = batch
+            .draws
+            .iter()
+            .map(|d| {
+                Ok(PointDraw {
+                    t: &d.t,
+                    frag: &d.frag,
+                    src: self
+                        .images
+                        .get(&d.src)
+                        .ok_or_else(|| format!("no image named `{}`", d.src))?,
+                    x0: d.x0,
+                    y0: d.y0,
+                })
+            })
+            .collect();
+        let ran = draws.and_then(|draws| self.executor.draw_points(&self.ar, &draws, &mut fb));
+        self.images.insert(batch.target, fb);
+        let seconds = start.elapsed().as_secs_f64();
+        if let Some(t) = self
+            .timings
+            .iter_mut()
+            .rev()
+            .find(|t| t.index == batch.last)
+        {
+            t.seconds += seconds;
+        }
+        ran
     }
 
     /// A host copy of an image (values as stored).
@@ -1414,6 +1564,33 @@ fn instr_has_query(i: &Instr) -> bool {
         }
         Instr::Texture { size, body: b, .. } => size.iter().any(Expr::has_query) || body(b),
         _ => true,
+    }
+}
+
+/// True if `i` neither reads nor writes image contents (it sets state, evaluates registers or
+/// draws, which holds back or runs pending draws itself), so point draws held back before it
+/// may still be pending while it runs. An expression reading a pixel counts as reading images.
+fn leaves_images_alone(i: &Instr) -> bool {
+    fn pure<'a>(mut es: impl Iterator<Item = &'a Expr>) -> bool {
+        !es.any(Expr::reads_pixels)
+    }
+    match i {
+        Instr::Enable(..)
+        | Instr::BindTable { .. }
+        | Instr::BindKernel { .. }
+        | Instr::PixelTexture { .. }
+        | Instr::BlendFunc { .. }
+        | Instr::BlendEquation(_)
+        | Instr::ColorMask(_)
+        | Instr::Draw { .. } => true,
+        Instr::ScaleBias { scale, bias, .. } => pure(scale.iter().chain(bias.iter()).flatten()),
+        Instr::ColorMatrix(m) => pure(m.iter().flatten()),
+        Instr::ConvolutionBorder { color, .. } => pure(color.iter()),
+        Instr::BlendColor(c) => pure(c.iter()),
+        Instr::RasterPos { x, y } => pure([x, y].into_iter()),
+        Instr::Let { value, .. } | Instr::Report { value, .. } => pure(std::iter::once(value)),
+        Instr::SkipUnless { cond, .. } => pure(std::iter::once(cond)),
+        _ => false,
     }
 }
 

@@ -55,6 +55,10 @@ impl AnyMachine {
     pub fn set_write_files(&mut self, on: bool) {
         each!(self, m => m.write_files = on)
     }
+    /// Consecutive point draws into one framebuffer run together (on by default).
+    pub fn set_batch_draws(&mut self, on: bool) {
+        each!(self, m => m.batch_draws = on)
+    }
     pub fn set_explain(&mut self, on: bool) {
         each!(self, m => m.explain = if on { Some(Vec::new()) } else { None })
     }
