@@ -77,6 +77,17 @@ pub trait Arith: Sync + Send + Sized + 'static {
     fn wide_zero(&self) -> Self::W;
     /// w + s·k (s a transfer sample).
     fn mac(&self, w: Self::W, s: Self::S, k: Self::K) -> Self::W;
+    /// `acc[i][c] = mac(acc[i][c], line[i][c], k[c])` for every pixel of a span: one tap of a
+    /// convolution over a row's interior. The same products and sums as [`Arith::mac`]; an
+    /// arithmetic may run them in a faster loop.
+    #[inline]
+    fn mac_span(&self, acc: &mut [[Self::W; 4]], line: &[[Self::S; 4]], k: [Self::K; 4]) {
+        for (a, s) in acc.iter_mut().zip(line) {
+            for c in 0..4 {
+                a[c] = self.mac(a[c], s[c], k[c]);
+            }
+        }
+    }
     /// w + b, with b a coefficient taken as a transfer value (a bias).
     fn add_bias(&self, w: Self::W, b: Self::K) -> Self::W;
     /// Rounds a sum of products with coefficients of `kind` back to a transfer sample: the
@@ -84,6 +95,28 @@ pub trait Arith: Sync + Send + Sized + 'static {
     fn finish(&self, w: Self::W, kind: CoefKind) -> Self::S;
     /// Second pass of a separable filter: Σ wᵢ·kᵢ over unrounded row sums, rounded once.
     fn finish_separable(&self, rows: &[Self::W], column: &[Self::K]) -> Self::S;
+    /// [`Arith::finish_separable`] for a row of outputs: `out[i][c]` from the row sums
+    /// `rows[m][i][c]` and `column[m][c]`, for the components in `conv` (the rest untouched).
+    /// An arithmetic may sum tap by tap over the row, giving the same samples.
+    fn finish_separable_row(
+        &self,
+        rows: &[&[[Self::W; 4]]],
+        column: &[[Self::K; 4]],
+        out: &mut [[Self::S; 4]],
+        conv: [bool; 4],
+    ) {
+        let mut w = Vec::with_capacity(rows.len());
+        let mut k = Vec::with_capacity(rows.len());
+        for (i, o) in out.iter_mut().enumerate() {
+            for c in (0..4).filter(|&c| conv[c]) {
+                w.clear();
+                k.clear();
+                w.extend(rows.iter().map(|r| r[i][c]));
+                k.extend(column.iter().map(|k| k[c]));
+                o[c] = self.finish_separable(&w, &k);
+            }
+        }
+    }
 
     /// round(clamp(v,0,1)·(width−1)): the GL colour-table / histogram index of a transfer sample.
     fn index(&self, s: Self::S, width: usize) -> usize;
@@ -209,6 +242,24 @@ fn fixed_parts(f: CoefFormat) -> (u32, (i64, i64)) {
         }
         _ => panic!("Fixed arithmetic needs fixed-point coefficients, got {f}"),
     }
+}
+
+/// `acc[i][c] += line[i][c] · k[c]`, products of two `i32`s summed in `i64` ([`Fixed::mac`]).
+#[inline(always)]
+fn mac_span_i32(acc: &mut [[i64; 4]], line: &[[i32; 4]], k: [i32; 4]) {
+    for (a, s) in acc.iter_mut().zip(line) {
+        for c in 0..4 {
+            a[c] += s[c] as i64 * k[c] as i64;
+        }
+    }
+}
+
+/// [`mac_span_i32`] compiled for AVX2 (the crate's baseline is SSE2, which has no signed
+/// 32×32→64 vector multiply).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn mac_span_avx2(acc: &mut [[i64; 4]], line: &[[i32; 4]], k: [i32; 4]) {
+    mac_span_i32(acc, line, k)
 }
 
 /// The constants of a fixed-point profile's arithmetic, for backends that re-implement the integer
@@ -461,6 +512,21 @@ impl Arith for Fixed {
     fn mac(&self, w: i64, s: i32, k: i64) -> i64 {
         w + s as i64 * k
     }
+    /// [`Fixed::mac`] over a span. A coefficient has at most 31 bits (the profile's check), so
+    /// each product is of two `i32`s — what a 32×32→64 vector multiply computes exactly — and
+    /// the loop runs on AVX2 where the CPU has it (the same integers either way).
+    #[inline]
+    fn mac_span(&self, acc: &mut [[i64; 4]], line: &[[i32; 4]], k: [i64; 4]) {
+        debug_assert!(k.iter().all(|&k| i32::try_from(k).is_ok()));
+        let k = k.map(|k| k as i32);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { mac_span_avx2(acc, line, k) };
+            return;
+        }
+        mac_span_i32(acc, line, k);
+    }
     #[inline]
     fn add_bias(&self, w: i64, b: i64) -> i64 {
         w + b * self.tmax()
@@ -479,6 +545,47 @@ impl Arith for Fixed {
             .sum();
         let r = self.rshift128(sum, 2 * self.kernel_frac);
         r.clamp(0, self.tmax() as i128) as i32
+    }
+
+    /// [`Fixed::finish_separable`] tap by tap in 64 bits when the row can prove no sum needs
+    /// more: |Σ wᵢ·kᵢ| ≤ max|w|·Σ|k| < 2⁶² (then the rounding add cannot overflow either, and
+    /// integer sums are exact in any order, so the samples equal the 128-bit formula's).
+    fn finish_separable_row(
+        &self,
+        rows: &[&[[i64; 4]]],
+        column: &[[i64; 4]],
+        out: &mut [[i32; 4]],
+        conv: [bool; 4],
+    ) {
+        let f = 2 * self.kernel_frac;
+        for c in (0..4).filter(|&c| conv[c]) {
+            let ksum: u128 = column.iter().map(|k| k[c].unsigned_abs() as u128).sum();
+            let wmax = rows
+                .iter()
+                .flat_map(|r| r.iter().map(|w| w[c].unsigned_abs()))
+                .max()
+                .unwrap_or(0);
+            if wmax as u128 * ksum >= 1 << 62 {
+                let k: Vec<i64> = column.iter().map(|k| k[c]).collect();
+                for (i, o) in out.iter_mut().enumerate() {
+                    let w: Vec<i64> = rows.iter().map(|r| r[i][c]).collect();
+                    o[c] = self.finish_separable(&w, &k);
+                }
+                continue;
+            }
+            for lo in (0..out.len()).step_by(64) {
+                let hi = (lo + 64).min(out.len());
+                let mut acc = [0i64; 64];
+                for (r, k) in rows.iter().zip(column) {
+                    for (a, w) in acc.iter_mut().zip(&r[lo..hi]) {
+                        *a += w[c] * k[c];
+                    }
+                }
+                for (o, a) in out[lo..hi].iter_mut().zip(&acc) {
+                    o[c] = self.rshift(*a, f).clamp(0, self.tmax()) as i32;
+                }
+            }
+        }
     }
 
     /// i = ⌊(2q(W−1) + M) / 2M⌋ = round(q/M·(W−1)), ties up.
@@ -1099,6 +1206,96 @@ mod tests {
     /// The strength-reduced divisions, the per-code shortcuts and the M_x = M_t filter shortcut
     /// give exactly the documented formulas, written here with plain `rdiv` (random operands,
     /// every fixed profile shape: widths 7–16, both roundings, texel ≠ transfer).
+    /// The span form of the convolution's multiply-add (AVX2 where the CPU has it) gives the
+    /// integers of `mac` one by one, up to the largest coefficients (31 bits) and samples.
+    #[test]
+    fn mac_span_equals_mac() {
+        let ar = Fixed::new(&Profile::parse("gl16,kernel=s14.16").unwrap());
+        let mut seed = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for len in [0usize, 1, 3, 8, 61] {
+            let line: Vec<[i32; 4]> = (0..len)
+                .map(|_| [0; 4].map(|_| (next() % 65536) as i32))
+                .collect();
+            let start: Vec<[i64; 4]> = (0..len)
+                .map(|_| [0; 4].map(|_| (next() >> 20) as i64 - (1 << 43)))
+                .collect();
+            let extremes = [i32::MIN as i64 + 1, i32::MAX as i64, -1, 0];
+            let random = [0; 4].map(|_| (next() as i32) as i64);
+            for k in [extremes, random] {
+                let mut span = start.clone();
+                ar.mac_span(&mut span, &line, k);
+                for i in 0..len {
+                    for c in 0..4 {
+                        assert_eq!(
+                            span[i][c],
+                            ar.mac(start[i][c], line[i][c], k[c]),
+                            "{len} {k:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The row form of a separable filter's second pass equals the 128-bit per-pixel formula,
+    /// on its 64-bit path (sums that fit) and its fallback (row sums near the 64-bit limit).
+    #[test]
+    fn separable_row_equals_the_per_pixel_formula() {
+        for profile in ["gl8", "gl16,kernel=s14.16", "gl12,round=truncate"] {
+            let ar = Fixed::new(&Profile::parse(profile).unwrap());
+            let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+            let mut next = move || {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                seed
+            };
+            // In range: row sums up to M·2^F and column taps summing to at most 2^F, so that
+            // outputs fall inside [0, M] and the rounding shows; then row sums near 2^62,
+            // which take the 128-bit fallback.
+            let (m, f) = (ar.tmax(), ar.kernel_frac);
+            for (huge, taps, len) in [(false, 3usize, 70usize), (false, 15, 9), (true, 2, 5)] {
+                let rows: Vec<Vec<[i64; 4]>> = (0..taps)
+                    .map(|_| {
+                        (0..len)
+                            .map(|_| {
+                                [0; 4].map(|_| match huge {
+                                    false => (next() % ((m << f) as u64 + 1)) as i64,
+                                    true => (next() >> 2) as i64 - (1 << 61),
+                                })
+                            })
+                            .collect()
+                    })
+                    .collect();
+                let column: Vec<[i64; 4]> = (0..taps)
+                    .map(|_| [0; 4].map(|_| (next() % ((1u64 << f) / taps as u64 + 1)) as i64))
+                    .collect();
+                let refs: Vec<&[[i64; 4]]> = rows.iter().map(|r| r.as_slice()).collect();
+                let conv = [true, false, true, true];
+                let mut out = vec![[7i32; 4]; len];
+                ar.finish_separable_row(&refs, &column, &mut out, conv);
+                for i in 0..len {
+                    for c in 0..4 {
+                        let want = if conv[c] {
+                            let w: Vec<i64> = rows.iter().map(|r| r[i][c]).collect();
+                            let k: Vec<i64> = column.iter().map(|k| k[c]).collect();
+                            ar.finish_separable(&w, &k)
+                        } else {
+                            7
+                        };
+                        assert_eq!(out[i][c], want, "{profile} huge {huge}, pixel {i} c {c}");
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn fast_formulas_equal_the_plain_ones() {
         let profiles = [

@@ -203,11 +203,7 @@ impl<Ar: Arith> Filter<Ar> {
                             for n in 0..fw {
                                 let k = taps[(m * fw + n) as usize];
                                 let base = (i_lo + ox + n) as usize;
-                                for (a, s) in acc.iter_mut().zip(&line[base..base + len]) {
-                                    for c in 0..4 {
-                                        a[c] = ar.mac(a[c], s[c], k[c]);
-                                    }
-                                }
+                                ar.mac_span(&mut acc, &line[base..base + len], k);
                             }
                         }
                         let centre = &src.row((j + oy + cy) as u32)[(i_lo + ox + cx) as usize..];
@@ -235,23 +231,33 @@ impl<Ar: Arith> Filter<Ar> {
                     .for_each(|(r, line)| {
                         let y = r as i64 + oy;
                         let (sw, sh, fw) = (src.width as i64, src.height as i64, row.len() as i64);
+                        // Sums whose taps all lie inside the source row need no border rule:
+                        // they are computed a tap at a time over the row slice (`line` starts
+                        // at zero; the same products, added in the same tap order).
+                        let (i_lo, i_hi) = if (0..sh).contains(&y) {
+                            ((-ox).max(0), (sw - fw + 1 - ox).min(ow as i64))
+                        } else {
+                            (0, 0)
+                        };
+                        if i_lo < i_hi {
+                            let srow = src.row(y as u32);
+                            let inside = &mut line[i_lo as usize..i_hi as usize];
+                            for (n, k) in row.iter().enumerate() {
+                                let base = (i_lo + ox) as usize + n;
+                                ar.mac_span(inside, &srow[base..base + inside.len()], *k);
+                            }
+                        }
                         for (i, o) in line.iter_mut().enumerate() {
-                            let x0 = i as i64 + ox;
+                            let i = i as i64;
+                            if i_lo <= i && i < i_hi {
+                                continue;
+                            }
+                            let x0 = i + ox;
                             let mut acc = [ar.wide_zero(); 4];
-                            if (0..sh).contains(&y) && x0 >= 0 && x0 + fw <= sw {
-                                // Inside the source: no border rule (same products, same order).
-                                let srow = &src.row(y as u32)[x0 as usize..(x0 + fw) as usize];
-                                for (s, k) in srow.iter().zip(row) {
-                                    for c in 0..4 {
-                                        acc[c] = ar.mac(acc[c], s[c], k[c]);
-                                    }
-                                }
-                            } else {
-                                for (n, k) in row.iter().enumerate() {
-                                    let s = sampler.at(x0 + n as i64, y);
-                                    for c in 0..4 {
-                                        acc[c] = ar.mac(acc[c], s[c], k[c]);
-                                    }
+                            for (n, k) in row.iter().enumerate() {
+                                let s = sampler.at(x0 + n as i64, y);
+                                for c in 0..4 {
+                                    acc[c] = ar.mac(acc[c], s[c], k[c]);
                                 }
                             }
                             *o = acc;
@@ -263,22 +269,17 @@ impl<Ar: Arith> Filter<Ar> {
                     .par_chunks_mut(ow as usize)
                     .enumerate()
                     .for_each(|(j, line)| {
-                        let mut col_w = vec![ar.wide_zero(); fh];
-                        let mut col_k = vec![column[0][0]; fh];
                         for (i, o) in line.iter_mut().enumerate() {
                             let centre = sampler.at(i as i64 + ox + cx, j as i64 + oy + cy);
-                            for c in 0..4 {
-                                if !conv[c] {
-                                    o[c] = centre[c];
-                                    continue;
-                                }
-                                for m in 0..fh {
-                                    col_w[m] = sums[(j + m) * ow as usize + i][c];
-                                    col_k[m] = column[m][c];
-                                }
-                                o[c] = ar.finish_separable(&col_w, &col_k);
+                            for c in (0..4).filter(|&c| !conv[c]) {
+                                o[c] = centre[c];
                             }
                         }
+                        let w = ow as usize;
+                        let rows: Vec<&[[Ar::W; 4]]> = (0..fh)
+                            .map(|m| &sums[(j + m) * w..(j + m + 1) * w])
+                            .collect();
+                        ar.finish_separable_row(&rows, column, line, conv);
                     });
             }
         }
