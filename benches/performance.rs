@@ -173,20 +173,26 @@ fn caustics(c: &mut Criterion) {
             })
         });
         for profile in ["gl8", "gl12", "f32"] {
-            let p = Profile::parse(profile).unwrap();
-            let opts = CompileOptions {
-                overrides: vec![("size".into(), ParamValue::Num(size as f64))],
-                limits: p.limits,
-                ..Default::default()
-            };
-            let prog = compile_file(&path, &opts).unwrap();
-            let mut m = AnyMachine::new(&p);
-            m.set_write_files(false);
-            m.run(&prog).unwrap(); // frame 1: builds Stage 0
+            // Set up on first use, so that a filter that skips this bench skips its first
+            // frame too (criterion calls the closure only for selected benches).
+            let mut ready: Option<(Program, AnyMachine)> = None;
             group.bench_function(BenchmarkId::new(profile, size), |b| {
+                let (prog, m) = ready.get_or_insert_with(|| {
+                    let p = Profile::parse(profile).unwrap();
+                    let opts = CompileOptions {
+                        overrides: vec![("size".into(), ParamValue::Num(size as f64))],
+                        limits: p.limits,
+                        ..Default::default()
+                    };
+                    let prog = compile_file(&path, &opts).unwrap();
+                    let mut m = AnyMachine::new(&p);
+                    m.set_write_files(false);
+                    m.run(&prog).unwrap(); // frame 1: builds Stage 0
+                    (prog, m)
+                });
                 b.iter(|| {
                     m.begin_frame();
-                    m.run(&prog).unwrap();
+                    m.run(prog).unwrap();
                 })
             });
         }

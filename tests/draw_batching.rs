@@ -14,7 +14,16 @@ fn run(profile: &str, prog: &Program, batch: bool) -> AnyMachine {
     let mut m = AnyMachine::new(&p);
     m.set_write_files(false);
     m.set_batch_draws(batch);
+    let start = std::time::Instant::now();
     m.run(prog).unwrap_or_else(|e| panic!("{profile}: {e}"));
+    let wall = start.elapsed().as_secs_f64();
+    // Batches run between instructions are charged to their last draw; a batch run inside an
+    // instruction to that instruction. Counted twice, the timings could exceed the run.
+    let timed: f64 = m.timings().iter().map(|t| t.seconds).sum();
+    assert!(
+        timed <= wall,
+        "{profile}: timings sum to {timed} s in a {wall} s run"
+    );
     m
 }
 

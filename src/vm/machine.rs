@@ -174,7 +174,8 @@ pub struct Machine<Ar: Arith> {
 struct PendingDraws<Ar: Arith> {
     target: String,
     draws: Vec<PendingDraw<Ar>>,
-    /// The instruction index of the latest draw: its timing is charged with the batch's time.
+    /// The instruction index of the latest draw: when the batch runs between instructions,
+    /// its timing is charged with the batch's time.
     last: usize,
 }
 
@@ -261,7 +262,7 @@ impl<Ar: Arith> Machine<Ar> {
         let ran = self.run_instrs(program);
         // Draws still held back run now, also after an error: the images then hold what every
         // instruction before the failing one did.
-        let flushed = self.flush_draws();
+        let flushed = self.flush_draws_between();
         ran?;
         flushed.map_err(|message| {
             let li = program
@@ -283,7 +284,7 @@ impl<Ar: Arith> Machine<Ar> {
                 continue;
             }
             if self.pending.is_some() && !leaves_images_alone(&li.instr) {
-                self.flush_draws().map_err(|message| RunError {
+                self.flush_draws_between().map_err(|message| RunError {
                     span: li.span.clone(),
                     stage: li.stage.clone(),
                     message,
@@ -1435,7 +1436,23 @@ impl<Ar: Arith> Machine<Ar> {
             && self.before_step.is_none()
     }
 
-    /// Runs the draws held back, in order, and charges their time to the latest one's timing.
+    /// Runs the draws held back, in order, between instructions: their time is charged to the
+    /// latest draw's timing.
+    fn flush_draws_between(&mut self) -> Result<(), String> {
+        let Some(last) = self.pending.as_ref().map(|p| p.last) else {
+            return Ok(());
+        };
+        let start = Instant::now();
+        let ran = self.flush_draws();
+        let seconds = start.elapsed().as_secs_f64();
+        if let Some(t) = self.timings.iter_mut().rev().find(|t| t.index == last) {
+            t.seconds += seconds;
+        }
+        ran
+    }
+
+    /// Runs the draws held back, in order (inside an instruction, whose timing then includes
+    /// them).
     fn flush_draws(&mut self) -> Result<(), String> {
         let Some(batch) = self.pending.take() else {
             return Ok(());
@@ -1444,7 +1461,6 @@ impl<Ar: Arith> Machine<Ar> {
             self.stats.batched_draws += batch.draws.len() as u64;
             self.stats.batches += 1;
         }
-        let start = Instant::now();
         let mut fb = self
             .images
             .remove(&batch.target)
@@ -1467,15 +1483,6 @@ impl<Ar: Arith> Machine<Ar> {
             .collect();
         let ran = draws.and_then(|draws| self.executor.draw_points(&self.ar, &draws, &mut fb));
         self.images.insert(batch.target, fb);
-        let seconds = start.elapsed().as_secs_f64();
-        if let Some(t) = self
-            .timings
-            .iter_mut()
-            .rev()
-            .find(|t| t.index == batch.last)
-        {
-            t.seconds += seconds;
-        }
         ran
     }
 
