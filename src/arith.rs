@@ -105,16 +105,8 @@ pub trait Arith: Sync + Send + Sized + 'static {
         out: &mut [[Self::S; 4]],
         conv: [bool; 4],
     ) {
-        let mut w = Vec::with_capacity(rows.len());
-        let mut k = Vec::with_capacity(rows.len());
-        for (i, o) in out.iter_mut().enumerate() {
-            for c in (0..4).filter(|&c| conv[c]) {
-                w.clear();
-                k.clear();
-                w.extend(rows.iter().map(|r| r[i][c]));
-                k.extend(column.iter().map(|k| k[c]));
-                o[c] = self.finish_separable(&w, &k);
-            }
+        for c in (0..4).filter(|&c| conv[c]) {
+            separable_row_per_pixel(self, rows, column, out, c);
         }
     }
 
@@ -241,6 +233,23 @@ fn fixed_parts(f: CoefFormat) -> (u32, (i64, i64)) {
             (frac_bits, (-lim, lim - 1))
         }
         _ => panic!("Fixed arithmetic needs fixed-point coefficients, got {f}"),
+    }
+}
+
+/// Component `c` of a row of separable outputs, one [`Arith::finish_separable`] per pixel.
+fn separable_row_per_pixel<Ar: Arith>(
+    ar: &Ar,
+    rows: &[&[[Ar::W; 4]]],
+    column: &[[Ar::K; 4]],
+    out: &mut [[Ar::S; 4]],
+    c: usize,
+) {
+    let k: Vec<Ar::K> = column.iter().map(|k| k[c]).collect();
+    let mut w = Vec::with_capacity(rows.len());
+    for (i, o) in out.iter_mut().enumerate() {
+        w.clear();
+        w.extend(rows.iter().map(|r| r[i][c]));
+        o[c] = ar.finish_separable(&w, &k);
     }
 }
 
@@ -566,11 +575,7 @@ impl Arith for Fixed {
                 .max()
                 .unwrap_or(0);
             if wmax as u128 * ksum >= 1 << 62 {
-                let k: Vec<i64> = column.iter().map(|k| k[c]).collect();
-                for (i, o) in out.iter_mut().enumerate() {
-                    let w: Vec<i64> = rows.iter().map(|r| r[i][c]).collect();
-                    o[c] = self.finish_separable(&w, &k);
-                }
+                separable_row_per_pixel(self, rows, column, out, c);
                 continue;
             }
             for lo in (0..out.len()).step_by(64) {
@@ -1203,21 +1208,22 @@ mod tests {
         Fixed::new(&Profile::gl8())
     }
 
-    /// The strength-reduced divisions, the per-code shortcuts and the M_x = M_t filter shortcut
-    /// give exactly the documented formulas, written here with plain `rdiv` (random operands,
-    /// every fixed profile shape: widths 7–16, both roundings, texel ≠ transfer).
+    /// A xorshift64 generator: the same operands on every run and platform.
+    fn xorshift(mut seed: u64) -> impl FnMut() -> u64 {
+        move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        }
+    }
+
     /// The span form of the convolution's multiply-add (AVX2 where the CPU has it) gives the
     /// integers of `mac` one by one, up to the largest coefficients (31 bits) and samples.
     #[test]
     fn mac_span_equals_mac() {
         let ar = Fixed::new(&Profile::parse("gl16,kernel=s14.16").unwrap());
-        let mut seed = 0x2545_F491_4F6C_DD1Du64;
-        let mut next = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            seed
-        };
+        let mut next = xorshift(0x2545_F491_4F6C_DD1D);
         for len in [0usize, 1, 3, 8, 61] {
             let line: Vec<[i32; 4]> = (0..len)
                 .map(|_| [0; 4].map(|_| (next() % 65536) as i32))
@@ -1249,13 +1255,7 @@ mod tests {
     fn separable_row_equals_the_per_pixel_formula() {
         for profile in ["gl8", "gl16,kernel=s14.16", "gl12,round=truncate"] {
             let ar = Fixed::new(&Profile::parse(profile).unwrap());
-            let mut seed = 0x9E37_79B9_7F4A_7C15u64;
-            let mut next = move || {
-                seed ^= seed << 13;
-                seed ^= seed >> 7;
-                seed ^= seed << 17;
-                seed
-            };
+            let mut next = xorshift(0x9E37_79B9_7F4A_7C15);
             // In range: row sums up to M·2^F and column taps summing to at most 2^F, so that
             // outputs fall inside [0, M] and the rounding shows; then row sums near 2^62,
             // which take the 128-bit fallback.
@@ -1296,6 +1296,9 @@ mod tests {
         }
     }
 
+    /// The strength-reduced divisions, the per-code shortcuts and the M_x = M_t filter shortcut
+    /// give exactly the documented formulas, written here with plain `rdiv` (random operands,
+    /// every fixed profile shape: widths 7–16, both roundings, texel ≠ transfer).
     #[test]
     fn fast_formulas_equal_the_plain_ones() {
         let profiles = [

@@ -53,10 +53,22 @@ impl<S: Copy + Default + Send + Sync> Image<S> {
                 .collect(),
         }
     }
-    /// Moves every sample to another slot.
+    /// [`Image::to_slot`] in place: between equal formats only the label changes.
+    pub fn move_to_slot<Ar: Arith<S = S>>(&mut self, ar: &Ar, slot: Slot) {
+        if slot == self.slot || ar.convert_is_identity(self.slot, slot) {
+            self.slot = slot;
+        } else {
+            *self = self.to_slot(ar, slot);
+        }
+    }
+    /// Moves every sample to another slot (a copy).
     pub fn to_slot<Ar: Arith<S = S>>(&self, ar: &Ar, slot: Slot) -> Image<S> {
-        if slot == self.slot {
-            return self.clone();
+        if slot == self.slot || ar.convert_is_identity(self.slot, slot) {
+            // Equal formats: the same samples, read as the other slot's.
+            return Image {
+                slot,
+                ..self.clone()
+            };
         }
         Image {
             width: self.width,

@@ -497,7 +497,6 @@ struct PreparedDraw<'a, Ar: Arith> {
     ya: i64,
     yb: i64,
     wanted: [bool; 4],
-    from: Slot,
     to_transfer: bool,
     to_fb: bool,
     stages: Vec<&'a PointStage<Ar>>,
@@ -543,7 +542,6 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
             ya,
             yb,
             wanted: frag.wanted(),
-            from,
             to_transfer,
             to_fb,
             stages,
@@ -580,7 +578,7 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
             } else {
                 if self.to_transfer {
                     for (p, s) in px.iter_mut().zip(s) {
-                        *p = s.map(|c| ar.convert(c, self.from, Slot::Transfer));
+                        *p = s.map(|c| ar.convert(c, self.src.slot, Slot::Transfer));
                     }
                 } else {
                     px.copy_from_slice(s);
@@ -733,15 +731,18 @@ mod tests {
     /// A batch of draws (each its own source, transfer, fragment state and position) into one
     /// framebuffer == the same draws one after another, bit for bit, with every table choice.
     fn check_batch<Ar: Arith>(ar: &Ar, cases: &[Case]) {
-        let draws: Vec<_> = cases.iter().filter_map(|c| case_draw(ar, c)).collect();
+        // Each case with its draw (cases whose coefficients the profile cannot hold drop out).
+        let draws: Vec<_> = cases
+            .iter()
+            .filter_map(|c| case_draw(ar, c).map(|d| (d, c)))
+            .collect();
         let fb = case_fb(ar, &cases[0]);
         let mut one_by_one = fb.clone();
-        for ((src, t, frag), c) in draws.iter().zip(cases) {
+        for ((src, t, frag), c) in &draws {
             draw_point(ar, t, frag, src, c.pos.0, c.pos.1, &mut one_by_one);
         }
         let batch: Vec<PointDraw<Ar>> = draws
             .iter()
-            .zip(cases)
             .map(|((src, t, frag), c)| PointDraw {
                 t,
                 frag,

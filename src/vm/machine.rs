@@ -920,14 +920,7 @@ impl<Ar: Arith> Machine<Ar> {
                     .images
                     .get_mut(name)
                     .ok_or_else(|| format!("no image named `{name}`"))?;
-                if img.slot != Slot::Fb {
-                    if self.ar.convert_is_identity(img.slot, Slot::Fb) {
-                        // Equal formats: the same samples, now read as framebuffer ones.
-                        img.slot = Slot::Fb;
-                    } else {
-                        *img = img.to_slot(&self.ar, Slot::Fb);
-                    }
-                }
+                img.move_to_slot(&self.ar, Slot::Fb);
                 self.target = Some(name.clone());
             }
             Instr::RasterPos { x, y } => {
@@ -965,9 +958,7 @@ impl<Ar: Arith> Machine<Ar> {
                 {
                     src.to_slot(&self.ar, Slot::Transfer)
                 } else if xa >= xb || ya >= yb {
-                    self.note(index, || {
-                        format!("draw {image}: entirely outside the framebuffer; culled")
-                    });
+                    self.note_culled(index, image);
                     return Ok(());
                 } else {
                     crop(
@@ -1388,9 +1379,7 @@ impl<Ar: Arith> Machine<Ar> {
         };
         let Some((xa, xb, ya, yb)) = crate::backend::cpu::clip(rx, ry, sw, sh, fw, fh) else {
             // Nothing reaches the framebuffer and no stage counts pixels: nothing to run.
-            self.note(index, || {
-                format!("draw {image}: entirely outside the framebuffer; culled")
-            });
+            self.note_culled(index, image);
             return Ok(true);
         };
         self.note_transfer(index, &t, Purpose::Draw);
@@ -1424,6 +1413,13 @@ impl<Ar: Arith> Machine<Ar> {
         self.executor
             .draw_point(&self.ar, &t, &frag, src, rx, ry, fb)?;
         Ok(true)
+    }
+
+    /// The `--explain` note of a draw that clipping removes entirely.
+    fn note_culled(&mut self, index: usize, image: &str) {
+        self.note(index, || {
+            format!("draw {image}: entirely outside the framebuffer; culled")
+        });
     }
 
     /// True when point draws may be held back: batching is on, the executor takes draws
