@@ -148,6 +148,15 @@ pub struct PointLut<'t, Ar: Arith> {
     matrix: Option<(&'t ColorMatrix<Ar>, CodeMap<Ar>)>,
 }
 
+/// One component's transfer in a [`PointLut`] ([`PointLut::component_map`]).
+#[derive(Clone, Copy, Debug)]
+pub enum ComponentMap<'a, S> {
+    /// `plane[code of the source sample]` is the transfer sample.
+    Table(&'a [S]),
+    /// The source sample is the transfer sample.
+    Unchanged,
+}
+
 /// A per-component table of the components it changes (identity and unneeded components are
 /// left out of the loop), one plane per component.
 #[derive(Debug)]
@@ -253,6 +262,20 @@ impl<'t, Ar: Arith> PointLut<'t, Ar> {
                     )),
                 }
             }
+        })
+    }
+
+    /// How component `c` of a source sample becomes a transfer sample when it depends on that
+    /// component alone: through a table indexed by the source code, or unchanged. `None` when
+    /// a colour matrix mixes the components. Only meaningful for the components in the
+    /// `needed` the table was built for.
+    pub fn component_map(&self, c: usize) -> Option<ComponentMap<'_, Ar::S>> {
+        if self.matrix.is_some() {
+            return None;
+        }
+        Some(match self.pre.planes.iter().find(|(k, _)| *k == c) {
+            Some((_, plane)) => ComponentMap::Table(plane),
+            None => ComponentMap::Unchanged,
         })
     }
 

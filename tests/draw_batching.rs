@@ -1,19 +1,30 @@
-//! Batched point draws (issue 9): the CPU executor may run consecutive point draws into one
-//! framebuffer together, band by band. That must change nothing a program can see — every
-//! image, report and register equal to running each draw at its own instruction — and any
-//! instruction that looks at pixels must see the draws before it.
+//! The CPU executor's shortcuts for point draws (issue 9) must change nothing a program can
+//! see — every image and report equal with each shortcut on and off:
+//! * batching: consecutive point draws into one framebuffer run together, band by band, and
+//!   any instruction that looks at pixels must see the draws before it;
+//! * skipping no-op fragments: source tiles whose fragments cannot change the framebuffer
+//!   (`backend::cull`) are not computed.
 
 use fixedpipe::lang::{CompileOptions, ParamValue, compile, compile_file};
 use fixedpipe::precision::Profile;
 use fixedpipe::vm::instr::Program;
+use fixedpipe::vm::machine::Stats;
 use fixedpipe::vm::run::AnyMachine;
 use std::path::Path;
 
-fn run(profile: &str, prog: &Program, batch: bool) -> AnyMachine {
+/// A shortcut to compare a program's run with and without.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Shortcut {
+    Batching,
+    SkippingNoops,
+}
+
+fn run(profile: &str, prog: &Program, off: Option<Shortcut>) -> AnyMachine {
     let p = Profile::parse(profile).unwrap();
     let mut m = AnyMachine::new(&p);
     m.set_write_files(false);
-    m.set_batch_draws(batch);
+    m.set_batch_draws(off != Some(Shortcut::Batching));
+    m.set_skip_noops(off != Some(Shortcut::SkippingNoops));
     let start = std::time::Instant::now();
     m.run(prog).unwrap_or_else(|e| panic!("{profile}: {e}"));
     let wall = start.elapsed().as_secs_f64();
@@ -27,27 +38,33 @@ fn run(profile: &str, prog: &Program, batch: bool) -> AnyMachine {
     m
 }
 
-/// Every image (as stored values), every report: equal with and without batching. Returns
-/// how many draws ran batched, so callers can check that the comparison meant something.
-fn same_batched_or_not(what: &str, profile: &str, prog: &Program) -> u64 {
-    let on = run(profile, prog, true);
-    let off = run(profile, prog, false);
-    assert_eq!(
-        off.stats().batched_draws,
-        0,
-        "{what} {profile}: off means off"
-    );
+/// Every image (as stored values), every report: equal with every shortcut and with one of
+/// them off. Returns the stats with all on, so callers can check that the comparison meant
+/// something (draws were batched, fragments skipped).
+fn same_either_way(what: &str, profile: &str, prog: &Program, shortcut: Shortcut) -> Stats {
+    let on = run(profile, prog, None);
+    let off = run(profile, prog, Some(shortcut));
+    let off_stats = off.stats();
+    let off_count = match shortcut {
+        Shortcut::Batching => off_stats.batched_draws,
+        Shortcut::SkippingNoops => off_stats.skipped_fragments,
+    };
+    assert_eq!(off_count, 0, "{what} {profile}: off means off");
     let names = on.image_names();
     assert_eq!(names, off.image_names(), "{what} {profile}");
     for n in &names {
         let (a, b) = (on.host_image(n).unwrap(), off.host_image(n).unwrap());
         assert!(
             a == b,
-            "{what} {profile}: image `{n}` differs when draws are batched"
+            "{what} {profile}: image `{n}` differs with {shortcut:?} off"
         );
     }
     assert_eq!(on.reports(), off.reports(), "{what} {profile}: reports");
-    on.stats().batched_draws
+    on.stats().clone()
+}
+
+fn same_batched_or_not(what: &str, profile: &str, prog: &Program) -> u64 {
+    same_either_way(what, profile, prog, Shortcut::Batching).batched_draws
 }
 
 fn compile_program(file: &str, profile: &str, overrides: &[(&str, f64)]) -> Program {
@@ -96,6 +113,24 @@ fn caustics_is_the_same_batched_or_not() {
                     "{name} {profile}: only {batched} draws batched"
                 );
             }
+            let stats = same_either_way(name, profile, &prog, Shortcut::SkippingNoops);
+            let (skipped, drawn) = (stats.skipped_fragments, stats.pixels_transferred);
+            if profile == "f32" {
+                // Float samples have no codes to test: every fragment is computed.
+                assert_eq!(skipped, 0, "{name} {profile}");
+            } else if profile == "gl8" && *name != "accum_buffer" {
+                // Each of Stage 6's passes adds a splat weight that is 0 wherever the
+                // displacement does not reach its offset, and some source tiles hold only such
+                // cells. (With the accumulation buffer the passes replace `bottom` instead of
+                // adding to it: nothing to skip.) How many depends on the grid: 23% of the
+                // fragments drawn at this size, 83% at 256² (docs/performance.md). In gl12 the
+                // test reads 4096-entry tables per draw, more than this grid's passes draw,
+                // so it is not built here.
+                assert!(
+                    skipped > 0,
+                    "{name} {profile}: {skipped} of {drawn} skipped"
+                );
+            }
         }
     }
 }
@@ -113,6 +148,7 @@ fn building_blocks_are_the_same_batched_or_not() {
         for profile in ["gl8", "gl10", "f32", "ideal"] {
             let prog = compile_program(file, profile, &[]);
             same_batched_or_not(file, profile, &prog);
+            same_either_way(file, profile, &prog, Shortcut::SkippingNoops);
         }
     }
 }
@@ -171,7 +207,7 @@ fn reads_see_the_draws_before_them() {
         let batched = same_batched_or_not("reads", profile, &prog);
         assert!(batched >= 4, "{profile}: {batched} draws batched");
         // The reads saw the draws: `a` is not the clear colour any more.
-        let on = run(profile, &prog, true);
+        let on = run(profile, &prog, None);
         let a = on.reports().iter().find(|(n, _)| n == "a").unwrap().1;
         assert!((a - 0.1).abs() > 1e-3, "{profile}: a = {a}");
     }

@@ -3,10 +3,13 @@
 //! commutative, so the output is bit-identical on any number of threads.
 
 use crate::arith::{Arith, Slot};
+use crate::backend::cull::{NoopTest, SourceTiles, TILE_H, TILE_W};
 use crate::image::Image;
 use crate::ops::blend::{Blend, masked_store};
 use crate::ops::histogram::{Histogram, Minmax};
-use crate::ops::pixel_texture::{AxisTables, CodeTable, Texture, combine_span, combine_wanted};
+use crate::ops::pixel_texture::{
+    AxisTables, CodeTable, Texture, ZeroCoords, combine_span, combine_wanted,
+};
 use crate::pipeline::{PointLut, PointStage, Transfer};
 use crate::vm::instr::{TexEnv, TexFilter, Wrap};
 use rayon::prelude::*;
@@ -110,6 +113,9 @@ pub struct PixelTexture<Ar: Arith> {
     /// The filtered texel of every code combination, built once it pays (shared by the
     /// clones of this binding, i.e. by every draw until the next `pixel_texture`).
     codes: Arc<CodeTableCache<Ar>>,
+    /// Where the filtered texel is 0 whatever the other coordinates (integer profiles), built
+    /// on first use and shared like `codes`.
+    zeros: Arc<OnceLock<Option<ZeroCoords>>>,
 }
 
 /// A [`CodeTable`] built lazily: once the pixels drawn through the binding reach the table's
@@ -143,7 +149,19 @@ impl<Ar: Arith> PixelTexture<Ar> {
                 seen: AtomicUsize::new(0),
                 table: OnceLock::new(),
             }),
+            zeros: Arc::new(OnceLock::new()),
         }
+    }
+
+    /// The coordinates at which the filtered texel is 0 ([`ZeroCoords`]); `None` in float
+    /// profiles.
+    pub fn zero_coords(&self, ar: &Ar) -> Option<&ZeroCoords> {
+        self.zeros
+            .get_or_init(|| {
+                let axes = self.axes.as_ref()?;
+                Some(ZeroCoords::build(ar, &self.texture, axes))
+            })
+            .as_ref()
     }
 
     /// The code table for a draw of `pixels` fragments, if there is one and it pays (or
@@ -199,6 +217,7 @@ impl<Ar: Arith> Clone for PixelTexture<Ar> {
             wrap: self.wrap,
             axes: self.axes.clone(),
             codes: self.codes.clone(),
+            zeros: self.zeros.clone(),
         }
     }
 }
@@ -343,6 +362,7 @@ pub fn rasterize<Ar: Arith>(
 /// clipping, reading the source where it lies. Every pixel goes through exactly the stages, in
 /// the order and with the roundings, of [`run_transfer`] followed by [`rasterize`] — pixels are
 /// independent, so fusing changes no value — without copying the source or allocating.
+/// Returns the number of fragments skipped because they could not change the framebuffer.
 pub fn draw_point<Ar: Arith>(
     ar: &Ar,
     t: &Transfer<Ar>,
@@ -351,8 +371,8 @@ pub fn draw_point<Ar: Arith>(
     x0: i64,
     y0: i64,
     fb: &mut Image<Ar::S>,
-) {
-    draw_point_with(ar, t, frag, src, x0, y0, fb, Tables::WhenTheyPay);
+) -> usize {
+    draw_point_with(ar, t, frag, src, x0, y0, fb, Shortcuts::default())
 }
 
 /// When [`draw_point`] uses the per-code tables of integer profiles ([`PointLut`] for the
@@ -362,13 +382,33 @@ pub enum Tables {
     /// A transfer table when the draw has at least as many pixels as the table entries; the
     /// texture's once the binding has drawn as many pixels as its table has entries.
     WhenTheyPay,
-    /// Whenever the profile has them (tests).
+    /// Whenever the profile has them, and the no-op test of [`Shortcuts::skip_noops`] whatever
+    /// it costs (tests).
     Always,
     /// Never: the stage formulas for every pixel (tests).
     Never,
 }
 
-/// [`draw_point`] with the choice of tables made explicit.
+/// The shortcuts a point draw may take. Every choice gives the same pixels (tested); they
+/// differ only in time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shortcuts {
+    pub tables: Tables,
+    /// Skip the source tiles whose fragments cannot change the framebuffer
+    /// ([`crate::backend::cull`]).
+    pub skip_noops: bool,
+}
+
+impl Default for Shortcuts {
+    fn default() -> Self {
+        Shortcuts {
+            tables: Tables::WhenTheyPay,
+            skip_noops: true,
+        }
+    }
+}
+
+/// [`draw_point`] with the shortcuts made explicit.
 #[allow(clippy::too_many_arguments)]
 pub fn draw_point_with<Ar: Arith>(
     ar: &Ar,
@@ -378,8 +418,8 @@ pub fn draw_point_with<Ar: Arith>(
     x0: i64,
     y0: i64,
     fb: &mut Image<Ar::S>,
-    tables: Tables,
-) {
+    shortcuts: Shortcuts,
+) -> usize {
     draw_points_with(
         ar,
         &[PointDraw {
@@ -390,8 +430,8 @@ pub fn draw_point_with<Ar: Arith>(
             y0,
         }],
         fb,
-        tables,
-    );
+        shortcuts,
+    )
 }
 
 /// One point draw of a batch: the arguments of [`draw_point`].
@@ -409,19 +449,20 @@ pub struct PointDraw<'a, Ar: Arith> {
 /// pixel it writes), so the draws may run band by band instead of one whole draw after
 /// another: a band of framebuffer rows gets every draw while it is in cache, and one parallel
 /// split serves the whole sequence instead of one per draw (the hand-written gather of
-/// `crate::handwritten` has the same loop order).
-pub fn draw_points<Ar: Arith>(ar: &Ar, draws: &[PointDraw<Ar>], fb: &mut Image<Ar::S>) {
-    draw_points_with(ar, draws, fb, Tables::WhenTheyPay);
+/// `crate::handwritten` has the same loop order). Returns the number of fragments skipped
+/// because they could not change the framebuffer.
+pub fn draw_points<Ar: Arith>(ar: &Ar, draws: &[PointDraw<Ar>], fb: &mut Image<Ar::S>) -> usize {
+    draw_points_with(ar, draws, fb, Shortcuts::default())
 }
 
-/// [`draw_points`] with the choice of tables made explicit.
+/// [`draw_points`] with the shortcuts made explicit.
 pub fn draw_points_with<Ar: Arith>(
     ar: &Ar,
     draws: &[PointDraw<Ar>],
     fb: &mut Image<Ar::S>,
-    tables: Tables,
-) {
-    draw_points_in_bands(ar, draws, fb, tables, MIN_TASK);
+    shortcuts: Shortcuts,
+) -> usize {
+    draw_points_in_bands(ar, draws, fb, shortcuts, MIN_TASK)
 }
 
 /// [`draw_points_with`] in bands of at least `min_band` pixels (tests split tiny images into
@@ -430,21 +471,37 @@ fn draw_points_in_bands<Ar: Arith>(
     ar: &Ar,
     draws: &[PointDraw<Ar>],
     fb: &mut Image<Ar::S>,
-    tables: Tables,
+    shortcuts: Shortcuts,
     min_band: usize,
-) {
+) -> usize {
     debug_assert_eq!(fb.slot, Slot::Fb);
     let (fw, fh) = (fb.width as i64, fb.height as i64);
     let prepared: Vec<PreparedDraw<Ar>> = draws
         .iter()
-        .filter_map(|d| PreparedDraw::new(ar, d, fw, fh, tables))
+        .filter_map(|d| PreparedDraw::new(ar, d, fw, fh, shortcuts))
         .collect();
     let (Some(ya), Some(yb)) = (
         prepared.iter().map(|p| p.ya).min(),
         prepared.iter().map(|p| p.yb).max(),
     ) else {
-        return;
+        return 0;
     };
+    // The tile ranges of each source that a no-op test reads, made once for the batch.
+    let mut sources: Vec<(&Image<Ar::S>, Option<SourceTiles>)> = Vec::new();
+    for p in prepared.iter().filter(|p| p.noop.is_some()) {
+        if !sources.iter().any(|(s, _)| std::ptr::eq(*s, p.src)) {
+            sources.push((p.src, SourceTiles::build(ar, p.src)));
+        }
+    }
+    // Which tiles of each draw may change the framebuffer, decided once per draw.
+    let live: Vec<Option<LiveTiles>> = prepared
+        .par_iter()
+        .map(|p| {
+            let test = p.noop.as_ref()?;
+            let (_, tiles) = sources.iter().find(|(s, _)| std::ptr::eq(*s, p.src))?;
+            Some(p.live_tiles(test, tiles.as_ref()?))
+        })
+        .collect();
     let fwu = fb.width as usize;
     let pixels: usize = prepared.iter().map(|p| p.pixels()).sum();
     let rows = &mut fb.data[ya as usize * fwu..yb as usize * fwu];
@@ -452,19 +509,21 @@ fn draw_points_in_bands<Ar: Arith>(
     // stretch over which each draw's tables stay loaded. Bands are independent, so the split
     // changes no output.
     let band = min_band.div_ceil(fwu.max(1)).max(1) * fwu;
-    let run_band = |(k, block): (usize, &mut [[Ar::S; 4]])| {
+    let run_band = |(k, block): (usize, &mut [[Ar::S; 4]])| -> usize {
         let y_first = ya + (k * band / fwu) as i64;
         let mut scratch = Scratch::new();
-        for p in &prepared {
+        let mut skipped = 0;
+        for (p, live) in prepared.iter().zip(&live) {
             for (j, row) in block.chunks_mut(fwu).enumerate() {
-                p.row(ar, y_first + j as i64, row, &mut scratch);
+                skipped += p.row(ar, y_first + j as i64, row, live.as_ref(), &mut scratch);
             }
         }
+        skipped
     };
     if pixels <= min_band || rows.len() <= band {
-        rows.chunks_mut(band).enumerate().for_each(run_band);
+        rows.chunks_mut(band).enumerate().map(run_band).sum()
     } else {
-        rows.par_chunks_mut(band).enumerate().for_each(run_band);
+        rows.par_chunks_mut(band).enumerate().map(run_band).sum()
     }
 }
 
@@ -482,6 +541,15 @@ impl<S: Copy + Default> Scratch<S> {
             texels: [[S::default(); 4]; SPAN],
         }
     }
+}
+
+/// The source tiles a draw covers that may change the framebuffer (the rest hold only no-op
+/// fragments, [`NoopTest`]): tile rows `first_row..`, tile columns `first_col..first_col+cols`.
+struct LiveTiles {
+    first_row: usize,
+    first_col: usize,
+    cols: usize,
+    live: Vec<bool>,
 }
 
 /// A point draw ready to run on framebuffer rows: clipped, with its tables chosen and built.
@@ -504,10 +572,12 @@ struct PreparedDraw<'a, Ar: Arith> {
     copy: bool,
     lut: Option<PointLut<'a, Ar>>,
     tex_codes: Option<&'a CodeTable<Ar>>,
+    /// Which source tiles cannot change the framebuffer, when that can be told.
+    noop: Option<NoopTest>,
 }
 
 impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
-    fn new(ar: &Ar, d: &PointDraw<'a, Ar>, fw: i64, fh: i64, tables: Tables) -> Option<Self> {
+    fn new(ar: &Ar, d: &PointDraw<'a, Ar>, fw: i64, fh: i64, sc: Shortcuts) -> Option<Self> {
         let (t, frag, src) = (d.t, d.frag, d.src);
         debug_assert!(t.is_point_only());
         let (xa, xb, ya, yb) = clip(d.x0, d.y0, src.width as i64, src.height as i64, fw, fh)?;
@@ -519,7 +589,7 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
         let copy =
             !to_transfer && !to_fb && stages.is_empty() && !t.final_clamp && frag.is_plain_store();
         let has_transfer = to_transfer || !stages.is_empty() || t.final_clamp;
-        let lut = match tables {
+        let lut = match sc.tables {
             Tables::Never => None,
             _ if !has_transfer => None,
             Tables::Always => PointLut::build(ar, t, from, frag.needed()),
@@ -527,10 +597,23 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
                 .filter(|&n| n <= pixels)
                 .and_then(|_| PointLut::build(ar, t, from, frag.needed())),
         };
-        let tex_codes = match (tables, &frag.pixel_texture) {
+        let tex_codes = match (sc.tables, &frag.pixel_texture) {
             (Tables::Never, _) | (_, None) => None,
             (tables, Some(pt)) => pt.code_table(ar, pixels, tables == Tables::Always),
         };
+        // The no-op test reads the transfer per component: from the tables, or from no
+        // transfer at all.
+        let noop = (sc.skip_noops && (lut.is_some() || !has_transfer))
+            .then(|| {
+                let zeros = frag.pixel_texture.as_ref().and_then(|p| p.zero_coords(ar));
+                let budget = if sc.tables == Tables::Always {
+                    usize::MAX
+                } else {
+                    pixels
+                };
+                NoopTest::new(ar, from, lut.as_ref(), frag, zeros, budget)
+            })
+            .flatten();
         Some(PreparedDraw {
             src,
             frag,
@@ -548,6 +631,7 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
             copy,
             lut,
             tex_codes,
+            noop,
         })
     }
 
@@ -555,21 +639,89 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
         ((self.xb - self.xa) * (self.yb - self.ya)) as usize
     }
 
-    /// The draw's fragments on framebuffer row `y` (the whole row, `row`); nothing when the
-    /// draw does not cover that row.
-    fn row(&self, ar: &Ar, y: i64, row: &mut [[Ar::S; 4]], scratch: &mut Scratch<Ar::S>) {
-        if y < self.ya || y >= self.yb {
-            return;
+    /// The source rectangle the draw reads: columns `[sx0, sx1)`, rows `[sy0, sy1)`.
+    fn source_rect(&self) -> (usize, usize, usize, usize) {
+        let (sx0, sy0) = ((self.xa - self.x0) as usize, (self.ya - self.y0) as usize);
+        let (w, h) = ((self.xb - self.xa) as usize, (self.yb - self.ya) as usize);
+        (sx0, sx0 + w, sy0, sy0 + h)
+    }
+
+    fn live_tiles(&self, test: &NoopTest, tiles: &SourceTiles) -> LiveTiles {
+        let (sx0, sx1, sy0, sy1) = self.source_rect();
+        let (first_col, first_row) = (sx0 / TILE_W, sy0 / TILE_H);
+        let cols = (sx1 - 1) / TILE_W + 1 - first_col;
+        let live = (first_row..=(sy1 - 1) / TILE_H)
+            .flat_map(|tr| {
+                (first_col..first_col + cols).map(move |tc| !test.tile_is_noop(tiles, tr, tc))
+            })
+            .collect();
+        LiveTiles {
+            first_row,
+            first_col,
+            cols,
+            live,
         }
-        let sy = (y - self.y0) as u32;
+    }
+
+    /// The draw's fragments on framebuffer row `y` (the whole row, `row`); nothing when the
+    /// draw does not cover that row. With the draw's `live` tiles, the runs of source tiles
+    /// that may change the framebuffer are drawn and the rest skipped; returns the number of
+    /// fragments skipped.
+    fn row(
+        &self,
+        ar: &Ar,
+        y: i64,
+        row: &mut [[Ar::S; 4]],
+        live: Option<&LiveTiles>,
+        scratch: &mut Scratch<Ar::S>,
+    ) -> usize {
+        if y < self.ya || y >= self.yb {
+            return 0;
+        }
+        let sy = (y - self.y0) as usize;
         let sx0 = (self.xa - self.x0) as usize;
-        let line = &self.src.row(sy)[sx0..sx0 + (self.xb - self.xa) as usize];
+        let len = (self.xb - self.xa) as usize;
+        let line = &self.src.row(sy as u32)[sx0..sx0 + len];
         let out = &mut row[self.xa as usize..self.xb as usize];
         if self.copy {
             out.copy_from_slice(line);
-            return;
+            return 0;
         }
-        let Scratch { px: buf, texels } = scratch;
+        let Some(lt) = live else {
+            self.segment(ar, line, out, scratch);
+            return 0;
+        };
+        let row_start = (sy / TILE_H - lt.first_row) * lt.cols;
+        let tiles = &lt.live[row_start..row_start + lt.cols];
+        let tile_of = |x: usize| (sx0 + x) / TILE_W - lt.first_col;
+        // Runs of tiles alike (all live or all no-op), in `line` coordinates: [start, x).
+        let (mut x, mut skipped) = (0, 0);
+        while x < len {
+            let start = x;
+            let is_live = tiles[tile_of(x)];
+            while x < len && tiles[tile_of(x)] == is_live {
+                x = ((tile_of(x) + lt.first_col + 1) * TILE_W - sx0).min(len);
+            }
+            if is_live {
+                self.segment(ar, &line[start..x], &mut out[start..x], scratch);
+            } else {
+                skipped += x - start;
+            }
+        }
+        skipped
+    }
+
+    /// The fragments of source pixels `line` into framebuffer pixels `out`, span by span.
+    fn segment(
+        &self,
+        ar: &Ar,
+        line: &[[Ar::S; 4]],
+        out: &mut [[Ar::S; 4]],
+        scratch: &mut Scratch<Ar::S>,
+    ) {
+        let Scratch {
+            px: buf, texels, ..
+        } = scratch;
         for (s, d) in line.chunks(SPAN).zip(out.chunks_mut(SPAN)) {
             let px = &mut buf[..s.len()];
             if let Some(lut) = &self.lut {
@@ -699,7 +851,11 @@ mod tests {
         // The per-code tables (transfer and pixel texture), forced on and off.
         for tables in [Tables::Always, Tables::Never] {
             let mut out = fb.clone();
-            draw_point_with(ar, &t, &frag, &src, c.pos.0, c.pos.1, &mut out, tables);
+            let sc = Shortcuts {
+                tables,
+                skip_noops: true,
+            };
+            draw_point_with(ar, &t, &frag, &src, c.pos.0, c.pos.1, &mut out, sc);
             assert_eq!(out, plain, "{tables:?} {c:?}");
         }
         // And both against the fragment operations written without any shortcut: every
@@ -753,13 +909,17 @@ mod tests {
             .collect();
         for tables in [Tables::WhenTheyPay, Tables::Always, Tables::Never] {
             let mut out = fb.clone();
-            draw_points_with(ar, &batch, &mut out, tables);
+            let sc = Shortcuts {
+                tables,
+                skip_noops: true,
+            };
+            draw_points_with(ar, &batch, &mut out, sc);
             assert_eq!(out, one_by_one, "{tables:?} {cases:?}");
         }
         // In bands of one and of two rows, run in parallel.
         for band in [6, 12] {
             let mut out = fb.clone();
-            draw_points_in_bands(ar, &batch, &mut out, Tables::WhenTheyPay, band);
+            draw_points_in_bands(ar, &batch, &mut out, Shortcuts::default(), band);
             assert_eq!(out, one_by_one, "bands of {band} pixels {cases:?}");
         }
     }

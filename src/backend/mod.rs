@@ -5,6 +5,7 @@
 //! executor is the reference; the wgpu executor mirrors it shader by shader.
 
 pub mod cpu;
+pub mod cull;
 #[cfg(feature = "gpu")]
 pub mod wgpu;
 
@@ -13,7 +14,7 @@ use crate::image::Image;
 use crate::ops::accum::AccumBuffer;
 use crate::pipeline::Transfer;
 use crate::vm::instr::AccumOp;
-use cpu::{Fragment, PointDraw, TransferResult};
+use cpu::{Fragment, PointDraw, Shortcuts, TransferResult};
 
 /// Runs compiled pipelines on pixels.
 pub trait Executor<Ar: Arith>: Send {
@@ -41,7 +42,8 @@ pub trait Executor<Ar: Arith>: Send {
         false
     }
     /// A draw of `src` at (x0, y0) into `fb` whose transfer `t` has no convolution, histogram
-    /// or minmax: the same pixels as transfer + rasterize, in one pass.
+    /// or minmax: the same pixels as transfer + rasterize, in one pass. Returns the number of
+    /// fragments skipped because they could not change the framebuffer.
     fn draw_point(
         &mut self,
         _ar: &Ar,
@@ -51,7 +53,7 @@ pub trait Executor<Ar: Arith>: Send {
         _x0: i64,
         _y0: i64,
         _fb: &mut Image<Ar::S>,
-    ) -> Result<(), String> {
+    ) -> Result<usize, String> {
         Err(format!("the {} executor does not fuse draws", self.name()))
     }
     /// True when the interpreter may hold back consecutive point draws into one framebuffer
@@ -60,18 +62,23 @@ pub trait Executor<Ar: Arith>: Send {
         false
     }
     /// Point draws into `fb`, none of which reads it, in order: the same pixels as one
-    /// [`Executor::draw_point`] after another (what the default does).
+    /// [`Executor::draw_point`] after another (what the default does). Returns the fragments
+    /// skipped, as [`Executor::draw_point`].
     fn draw_points(
         &mut self,
         ar: &Ar,
         draws: &[PointDraw<Ar>],
         fb: &mut Image<Ar::S>,
-    ) -> Result<(), String> {
+    ) -> Result<usize, String> {
+        let mut skipped = 0;
         for d in draws {
-            self.draw_point(ar, d.t, d.frag, d.src, d.x0, d.y0, fb)?;
+            skipped += self.draw_point(ar, d.t, d.frag, d.src, d.x0, d.y0, fb)?;
         }
-        Ok(())
+        Ok(skipped)
     }
+    /// Whether the executor may skip fragments that cannot change the framebuffer (on by
+    /// default where it can; the pixels are the same either way).
+    fn set_skip_noops(&mut self, _on: bool) {}
     /// One glAccum operation.
     fn accum(
         &mut self,
@@ -84,9 +91,11 @@ pub trait Executor<Ar: Arith>: Send {
     ) -> Result<(), String>;
 }
 
-/// The CPU reference executor (rayon over rows).
+/// The CPU reference executor (rayon over rows), with the shortcuts its point draws take.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct Cpu;
+pub struct Cpu {
+    pub shortcuts: Shortcuts,
+}
 
 impl<Ar: Arith> Executor<Ar> for Cpu {
     fn name(&self) -> &'static str {
@@ -124,9 +133,17 @@ impl<Ar: Arith> Executor<Ar> for Cpu {
         x0: i64,
         y0: i64,
         fb: &mut Image<Ar::S>,
-    ) -> Result<(), String> {
-        cpu::draw_point(ar, t, f, src, x0, y0, fb);
-        Ok(())
+    ) -> Result<usize, String> {
+        Ok(cpu::draw_point_with(
+            ar,
+            t,
+            f,
+            src,
+            x0,
+            y0,
+            fb,
+            self.shortcuts,
+        ))
     }
     fn batches_point_draws(&self) -> bool {
         true
@@ -136,9 +153,11 @@ impl<Ar: Arith> Executor<Ar> for Cpu {
         ar: &Ar,
         draws: &[PointDraw<Ar>],
         fb: &mut Image<Ar::S>,
-    ) -> Result<(), String> {
-        cpu::draw_points(ar, draws, fb);
-        Ok(())
+    ) -> Result<usize, String> {
+        Ok(cpu::draw_points_with(ar, draws, fb, self.shortcuts))
+    }
+    fn set_skip_noops(&mut self, on: bool) {
+        self.shortcuts.skip_noops = on;
     }
     fn accum(
         &mut self,

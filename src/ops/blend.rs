@@ -86,6 +86,16 @@ impl<Ar: Arith> Blend<Ar> {
         self.apply_masked(ar, s, d, [true; 4])
     }
 
+    /// True when a source component of 0 leaves the destination component exactly as it was,
+    /// whatever the destination and the other components: equation ADD (0·f + d·1) or
+    /// REVERSE_SUBTRACT (d·1 − 0·f) with destination factor ONE. Every factor is in [0,1], so
+    /// 0·f = 0, and d·1 rounded and clamped is d in every format (`Arith::blend_sum`).
+    /// SUBTRACT clamps 0 − d to 0, and MIN/MAX compare, so they are not.
+    pub fn keeps_destination_for_zero_source(&self) -> bool {
+        matches!(self.state.equation, BlendEq::Add | BlendEq::ReverseSubtract)
+            && self.state.dst == BlendFactor::One
+    }
+
     /// The source components a blend reads besides each written component's own: source alpha
     /// for the SRC_ALPHA factors (and SRC_ALPHA_SATURATE). Used to skip work on components the
     /// colour mask discards.

@@ -278,6 +278,80 @@ fn provides(f: BaseFormat) -> (bool, bool) {
     }
 }
 
+/// Which zeros the texture environment passes on to component `c` of its result: whether the
+/// result is 0 whenever the fragment's component is 0 (`fragment`), and whenever the filtered
+/// texel's component is 0 (`texel`). MODULATE multiplies (a product with a zero factor is 0
+/// in every format and rounding), REPLACE takes the texel's, ADD of colours (and of
+/// INTENSITY) sums two values, so one zero says nothing; a component the format does not
+/// provide keeps the fragment's. The one place this rule is written: the CPU executor uses it
+/// to skip fragments that cannot change the framebuffer (`backend::cull`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ZeroFrom {
+    pub fragment: bool,
+    pub texel: bool,
+}
+
+pub fn zero_from(env: TexEnv, format: BaseFormat, c: usize) -> ZeroFrom {
+    let (color, alpha) = provides(format);
+    let has = if c < 3 { color } else { alpha };
+    let (fragment, texel) = match env {
+        _ if !has => (true, false),
+        TexEnv::Replace => (false, true),
+        TexEnv::Modulate => (true, true),
+        TexEnv::Add if c < 3 || format == BaseFormat::Intensity => (false, false),
+        TexEnv::Add => (true, true),
+    };
+    ZeroFrom { fragment, texel }
+}
+
+/// For each axis and component, the coordinate codes at which the filtered texel's component
+/// is 0 whatever the other coordinates are: both texels the address selects on that axis lie
+/// in slabs (every texel with that index on the axis) whose component is 0 throughout, and a
+/// weighted sum of zeros is 0 under either filter and rounding. Conservative: a coordinate
+/// that puts zero weight on a non-zero slab counts as not zero. Built for integer profiles,
+/// from the same [`AxisTables`] the lookups use.
+#[derive(Debug)]
+pub struct ZeroCoords {
+    /// `zero[a][c][q]`: coordinate code q on axis a gives component c = 0.
+    zero: Vec<[Vec<bool>; 4]>,
+}
+
+impl ZeroCoords {
+    pub fn build<Ar: Arith>(ar: &Ar, tex: &Texture<Ar>, axes: &AxisTables<Ar>) -> Self {
+        let zero_texel = ar.store(0.0, Slot::Texel);
+        let [w, h, _] = tex.size.map(|s| s as usize);
+        let zero = axes
+            .axes
+            .iter()
+            .enumerate()
+            .map(|(a, table)| {
+                let len = tex.size[a] as usize;
+                // slab_zero[c][i]: every texel with index i on axis a has component c = 0.
+                let mut slab_zero = [0; 4].map(|_| vec![true; len]);
+                for (k, t) in tex.texels.iter().enumerate() {
+                    let i = [k % w, k / w % h, k / (w * h)][a];
+                    for c in 0..4 {
+                        slab_zero[c][i] &= t[c] == zero_texel;
+                    }
+                }
+                [0, 1, 2, 3].map(|c| {
+                    table
+                        .iter()
+                        .map(|&(i0, i1, _)| slab_zero[c][i0 as usize] && slab_zero[c][i1 as usize])
+                        .collect()
+                })
+            })
+            .collect();
+        ZeroCoords { zero }
+    }
+
+    /// True when coordinate code `q` on axis `axis` gives component `c` = 0.
+    #[inline]
+    pub fn is_zero(&self, axis: usize, c: usize, q: usize) -> bool {
+        self.zero[axis][c][q]
+    }
+}
+
 /// The texture environment (all in the transfer slot).
 #[inline]
 pub fn combine<Ar: Arith>(

@@ -72,6 +72,9 @@ pub struct Stats {
     /// batches they ran in.
     pub batched_draws: u64,
     pub batches: u64,
+    /// Fragments of point draws that the executor did not compute because they could not
+    /// change the framebuffer (`backend::cull`).
+    pub skipped_fragments: u64,
 }
 
 /// Wall time of one instruction.
@@ -224,7 +227,7 @@ impl<Ar: Arith> Machine<Ar> {
             write_files: true,
             on_step: None,
             before_step: None,
-            executor: Box::new(Cpu),
+            executor: Box::new(Cpu::default()),
             batch_draws: true,
             pending: None,
         }
@@ -1027,9 +1030,11 @@ impl<Ar: Arith> Machine<Ar> {
                         .images
                         .get_mut(&target)
                         .ok_or_else(|| format!("no image named `{target}`"))?;
-                    return self
+                    let skipped = self
                         .executor
-                        .draw_point(&self.ar, &t, &frag, &region, rx, ry, fb);
+                        .draw_point(&self.ar, &t, &frag, &region, rx, ry, fb)?;
+                    self.stats.skipped_fragments += skipped as u64;
+                    return Ok(());
                 }
                 let region = region.to_slot(&self.ar, Slot::Transfer);
                 if let Some(out) = self.transfer(index, region, Purpose::Copy)? {
@@ -1410,8 +1415,10 @@ impl<Ar: Arith> Machine<Ar> {
         let [Some(src), Some(fb)] = self.images.get_disjoint_mut([image, target]) else {
             return Err(format!("no image named `{image}` or `{target}`"));
         };
-        self.executor
+        let skipped = self
+            .executor
             .draw_point(&self.ar, &t, &frag, src, rx, ry, fb)?;
+        self.stats.skipped_fragments += skipped as u64;
         Ok(true)
     }
 
@@ -1479,7 +1486,8 @@ impl<Ar: Arith> Machine<Ar> {
             .collect();
         let ran = draws.and_then(|draws| self.executor.draw_points(&self.ar, &draws, &mut fb));
         self.images.insert(batch.target, fb);
-        ran
+        self.stats.skipped_fragments += *ran.as_ref().unwrap_or(&0) as u64;
+        ran.map(|_| ())
     }
 
     /// A host copy of an image (values as stored).

@@ -59,6 +59,10 @@ impl AnyMachine {
     pub fn set_batch_draws(&mut self, on: bool) {
         each!(self, m => m.batch_draws = on)
     }
+    /// The executor may skip fragments that cannot change the framebuffer (on by default).
+    pub fn set_skip_noops(&mut self, on: bool) {
+        each!(self, m => m.executor.set_skip_noops(on))
+    }
     pub fn set_explain(&mut self, on: bool) {
         each!(self, m => m.explain = if on { Some(Vec::new()) } else { None })
     }

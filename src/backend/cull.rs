@@ -1,0 +1,566 @@
+//! Skipping fragments that cannot change the framebuffer (issue 9's "culling of skipped
+//! work"), decided for whole tiles of the source before any of their fragments is computed.
+//!
+//! A fragment leaves its framebuffer pixel exactly as it was when every component the colour
+//! mask writes is 0 and the blend keeps the destination for a zero source
+//! ([`Blend::keeps_destination_for_zero_source`]: ADD or REVERSE_SUBTRACT with destination
+//! factor ONE). Skipping such a fragment changes no pixel — point draws have no histogram or
+//! minmax, which would count it. Stage 6 of `caustics.pipe` is the case that matters: each of
+//! its hundreds of passes adds a splat weight that is 0 for every source cell whose
+//! displacement does not reach the pass's offset, about 99% of its fragments.
+//!
+//! Whether a written component is 0 is decided from the source codes alone, per component:
+//! through the per-component transfer tables ([`PointLut::component_map`]) a source code gives
+//! a transfer sample, and a written component is 0 when its own transfer sample is 0 and the
+//! texture environment passes that zero on, or when a texture coordinate lands where the
+//! texel's component is 0 ([`ZeroCoords`]) and the environment passes that on
+//! ([`zero_from`]). A tile of the source ([`SourceTiles`]: the range of codes of each
+//! component over `TILE_W × TILE_H` pixels) is skipped when, for every written component, one
+//! of these reasons holds for every code in its range — a prefix count of the codes that do
+//! not qualify answers that in two loads ([`NoopTest::tile_is_noop`]). The test is sufficient,
+//! not necessary: a fragment it keeps may still be a no-op, and is then computed as usual.
+//! Only integer profiles have codes; float profiles compute every fragment.
+
+use crate::arith::{Arith, Slot};
+use crate::backend::cpu::Fragment;
+use crate::image::Image;
+use crate::ops::blend::Blend;
+use crate::ops::pixel_texture::{ZeroCoords, zero_from};
+use crate::pipeline::{ComponentMap, PointLut};
+use rayon::prelude::*;
+
+/// Source tile width and height (pixels). Small tiles follow the edge of the live region of a
+/// pass closely; runs of live tiles are drawn as one span, so small tiles cost little.
+pub const TILE_W: usize = 8;
+pub const TILE_H: usize = 8;
+
+/// The smallest and largest code of each component over each `TILE_W × TILE_H` tile of an
+/// image (the last row and column of tiles may be smaller).
+#[derive(Debug)]
+pub struct SourceTiles {
+    /// Tiles per row.
+    cols: usize,
+    /// `ranges[tile row · cols + tile column][c] = (lo, hi)`.
+    ranges: Vec<[(u32, u32); 4]>,
+}
+
+impl SourceTiles {
+    /// `None` when the image's samples have no codes (float profiles).
+    pub fn build<Ar: Arith>(ar: &Ar, img: &Image<Ar::S>) -> Option<Self> {
+        ar.slot_codes(img.slot)?;
+        let (w, h) = (img.width as usize, img.height as usize);
+        let cols = w.div_ceil(TILE_W);
+        let mut ranges = vec![[(u32::MAX, 0u32); 4]; cols * h.div_ceil(TILE_H)];
+        ranges
+            .par_chunks_mut(cols.max(1))
+            .enumerate()
+            .for_each(|(tr, tiles)| {
+                for y in tr * TILE_H..((tr + 1) * TILE_H).min(h) {
+                    for (x, px) in img.row(y as u32).iter().enumerate() {
+                        let r = &mut tiles[x / TILE_W];
+                        for c in 0..4 {
+                            let k = ar.code(px[c]) as u32;
+                            r[c] = (r[c].0.min(k), r[c].1.max(k));
+                        }
+                    }
+                }
+            });
+        Some(SourceTiles { cols, ranges })
+    }
+
+    #[inline]
+    fn ranges(&self, tile_row: usize, tile_col: usize) -> &[(u32, u32); 4] {
+        &self.ranges[tile_row * self.cols + tile_col]
+    }
+}
+
+/// One reason a written component is 0: source component `component` has a code whose
+/// transfer makes it so. `not_zero_before[k]` counts the codes below k that do not, so a range
+/// of codes qualifies entirely when the count does not grow across it.
+#[derive(Debug)]
+struct Reason {
+    component: usize,
+    not_zero_before: Vec<u32>,
+}
+
+impl Reason {
+    fn new(component: usize, codes: usize, zero: impl Fn(usize) -> bool) -> Self {
+        let mut not_zero_before = Vec::with_capacity(codes + 1);
+        let mut n = 0u32;
+        not_zero_before.push(0);
+        for k in 0..codes {
+            n += !zero(k) as u32;
+            not_zero_before.push(n);
+        }
+        Reason {
+            component,
+            not_zero_before,
+        }
+    }
+
+    #[inline]
+    fn holds_over(&self, (lo, hi): (u32, u32)) -> bool {
+        self.not_zero_before[hi as usize + 1] == self.not_zero_before[lo as usize]
+    }
+}
+
+/// For a point draw: which source tiles hold only fragments that cannot change the
+/// framebuffer.
+#[derive(Debug)]
+pub struct NoopTest {
+    /// Per written component, its reasons to be 0 (any one suffices).
+    written: Vec<Vec<Reason>>,
+}
+
+impl NoopTest {
+    /// The test for a draw of a `from`-slot source through the transfer tables `lut` (`None`:
+    /// the draw has no transfer at all, so source samples are transfer samples) and `frag`.
+    /// `None` when no fragment of the draw can be shown to be a no-op this way — no blend that
+    /// keeps the destination, a written component with no reason to be 0, a colour matrix,
+    /// float samples — or when the test would cost more than `budget` table entries (the
+    /// draw's pixels: it must not cost more than it can save). `zeros` are the pixel texture's
+    /// zero coordinates (needed only when it has one).
+    pub fn new<Ar: Arith>(
+        ar: &Ar,
+        from: Slot,
+        lut: Option<&PointLut<Ar>>,
+        frag: &Fragment<Ar>,
+        zeros: Option<&ZeroCoords>,
+        budget: usize,
+    ) -> Option<Self> {
+        if !frag
+            .blend
+            .as_ref()
+            .is_some_and(Blend::keeps_destination_for_zero_source)
+        {
+            return None;
+        }
+        let codes = ar.slot_codes(from)?;
+        let zero_t = ar.store(0.0, Slot::Transfer);
+        // The fragment reaches the blend in the framebuffer format: its zero must stay zero.
+        if ar.convert(zero_t, Slot::Transfer, Slot::Fb) != ar.store(0.0, Slot::Fb) {
+            return None;
+        }
+        let written: Vec<usize> = (0..4).filter(|&c| frag.mask[c]).collect();
+        let reasons_each = 1 + frag
+            .pixel_texture
+            .as_ref()
+            .map_or(0, |p| p.texture.dims as usize);
+        if written.is_empty() || written.len() * reasons_each * codes > budget {
+            return None;
+        }
+        // How source component c becomes a transfer sample, and its transfer sample for code k.
+        let map = |c: usize| match lut {
+            None => Some(ComponentMap::Unchanged),
+            Some(l) => l.component_map(c),
+        };
+        let at = |m: ComponentMap<Ar::S>, k: usize| match m {
+            ComponentMap::Table(plane) => plane[k],
+            ComponentMap::Unchanged => ar.from_code(k),
+        };
+        let mut tests = Vec::new();
+        for &c in &written {
+            let (own, texel) = match &frag.pixel_texture {
+                None => (true, None),
+                Some(pt) => {
+                    let z = zero_from(pt.env, pt.texture.format, c);
+                    (z.fragment, z.texel.then_some(pt.texture.dims as usize))
+                }
+            };
+            let mut reasons = Vec::new();
+            if own {
+                let m = map(c)?;
+                reasons.push(Reason::new(c, codes, |k| at(m, k) == zero_t));
+            }
+            if let (Some(dims), Some(zeros)) = (texel, zeros) {
+                for axis in 0..dims {
+                    let m = map(axis)?;
+                    reasons.push(Reason::new(axis, codes, |k| {
+                        zeros.is_zero(axis, c, ar.code(at(m, k)))
+                    }));
+                }
+            }
+            if reasons.is_empty() {
+                return None;
+            }
+            tests.push(reasons);
+        }
+        Some(NoopTest { written: tests })
+    }
+
+    /// True when every fragment of the tile leaves the framebuffer unchanged.
+    #[inline]
+    pub fn tile_is_noop(&self, tiles: &SourceTiles, tile_row: usize, tile_col: usize) -> bool {
+        let r = tiles.ranges(tile_row, tile_col);
+        self.written
+            .iter()
+            .all(|reasons| reasons.iter().any(|z| z.holds_over(r[z.component])))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! Skipping no-op fragments against drawing every fragment: the same framebuffer, bit for
+    //! bit, over draws built to have many zeros (sources with zero tiles, transfers that clamp
+    //! to zero, textures with zero slabs) and over the blends and environments that do and do
+    //! not keep a zero.
+    use super::*;
+    use crate::arith::Fixed;
+    use crate::backend::cpu::{PixelTexture, PointDraw, Shortcuts, Tables, draw_points_with};
+    use crate::ops::BaseFormat;
+    use crate::ops::blend::BlendState;
+    use crate::ops::color_table::ColorTable;
+    use crate::ops::pixel_texture::Texture;
+    use crate::ops::scale_bias::ScaleBiasState;
+    use crate::pipeline::{Purpose, Transfer, TransferState};
+    use crate::precision::Profile;
+    use crate::vm::instr::{BlendEq, BlendFactor, TexEnv, TexFilter, Wrap};
+    use proptest::prelude::*;
+    use std::sync::Arc;
+
+    const FORMATS: [BaseFormat; 6] = [
+        BaseFormat::Rgba,
+        BaseFormat::Rgb,
+        BaseFormat::Alpha,
+        BaseFormat::Luminance,
+        BaseFormat::LuminanceAlpha,
+        BaseFormat::Intensity,
+    ];
+
+    #[derive(Clone, Debug)]
+    struct Case {
+        seed: Vec<f64>,
+        /// Source size and placement (the framebuffer is 26×19: draws clip on every side).
+        size: (u32, u32),
+        pos: (i64, i64),
+        /// Zero regions of the source: component c of pixel (x, y) is 0 when bit c of
+        /// `zero_bits[(5 i + 3 j + i j) % len]` is set, with (i, j) = (x / zx, y / zy).
+        zero_region: (usize, usize),
+        zero_bits: Vec<u8>,
+        scale_bias: Option<([f64; 4], [f64; 4])>,
+        table: Option<usize>,
+        matrix: bool,
+        /// (dims, env, format, linear, repeat); texels of slabs 0 and 1 on axis 0 are 0.
+        texture: Option<(u8, usize, usize, bool, bool)>,
+        /// (src factor, dst factor, equation); dst factor index `None` = ONE.
+        blend: Option<(usize, Option<usize>, usize)>,
+        mask: [bool; 4],
+        fb_slot_source: bool,
+    }
+
+    fn case() -> impl Strategy<Value = Case> {
+        (
+            prop::collection::vec(0.0f64..1.0, 97),
+            ((1u32..24, 1u32..17), (-5i64..12, -5i64..8)),
+            (
+                (
+                    prop::sample::select(vec![3usize, 8, 8, 16]),
+                    prop::sample::select(vec![3usize, 8, 8, 16]),
+                ),
+                prop::collection::vec(prop::sample::select(vec![0u8, 15, 15, 15, 8, 9]), 1..5),
+            ),
+            prop::option::of((
+                prop::array::uniform4(0.0f64..2.0),
+                prop::array::uniform4(-0.6f64..0.1),
+            )),
+            (prop::option::of(2usize..20), prop::bool::weighted(0.1)),
+            prop::option::of((
+                1u8..3,
+                0..3usize,
+                0..FORMATS.len(),
+                any::<bool>(),
+                any::<bool>(),
+            )),
+            prop::option::weighted(
+                0.9,
+                (
+                    0..BlendFactor::ALL.len(),
+                    prop::option::weighted(0.1, 0..BlendFactor::ALL.len() - 1),
+                    prop::sample::select(vec![0usize, 0, 0, 2, 1, 3, 4]),
+                ),
+            ),
+            prop::array::uniform4(prop::bool::weighted(0.4)),
+            any::<bool>(),
+        )
+            .prop_map(
+                |(
+                    seed,
+                    (size, pos),
+                    (zero_region, zero_bits),
+                    sb,
+                    (table, matrix),
+                    tex,
+                    blend,
+                    mask,
+                    fb,
+                )| {
+                    Case {
+                        seed,
+                        size,
+                        pos,
+                        zero_region,
+                        zero_bits,
+                        scale_bias: sb,
+                        table,
+                        matrix,
+                        texture: tex,
+                        blend,
+                        mask,
+                        fb_slot_source: fb,
+                    }
+                },
+            )
+    }
+
+    fn value(c: &Case, k: usize) -> f64 {
+        c.seed[k % c.seed.len()]
+    }
+
+    /// The case's source, transfer and fragment state; `None` when a coefficient does not fit.
+    #[allow(clippy::type_complexity)]
+    fn draw(ar: &Fixed, c: &Case) -> Option<(Image<i32>, Transfer<Fixed>, Fragment<Fixed>)> {
+        let slot = if c.fb_slot_source {
+            Slot::Fb
+        } else {
+            Slot::Transfer
+        };
+        let (w, h) = c.size;
+        let mut src = Image::filled(w, h, slot, [0; 4]);
+        for (i, px) in src.data.iter_mut().enumerate() {
+            let (x, y) = (i % w as usize, i / w as usize);
+            let (zx, zy) = c.zero_region;
+            let (i, j) = (x / zx, y / zy);
+            let bits = c.zero_bits[(5 * i + 3 * j + i * j) % c.zero_bits.len()];
+            *px = [0, 1, 2, 3].map(|k| {
+                let v = if bits >> k & 1 == 1 {
+                    0.0
+                } else {
+                    value(c, 4 * i + k)
+                };
+                ar.store(v, slot)
+            });
+        }
+        let mut st = TransferState::<Fixed>::default();
+        if let Some((scale, bias)) = c.scale_bias {
+            st.scale_bias = ScaleBiasState { scale, bias };
+        }
+        if c.matrix {
+            st.color_matrix = [
+                [0.5, 0.5, 0.0, 0.0],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ];
+        }
+        if let Some(width) = c.table {
+            // Every third entry 0 (the first among them), so that codes map to zero through the
+            // table too.
+            let entries: Vec<Vec<f64>> = (0..width)
+                .map(|k| {
+                    (0..4)
+                        .map(|j| if k % 3 == 0 { 0.0 } else { value(c, 3 * k + j) })
+                        .collect()
+                })
+                .collect();
+            let t = ColorTable::define(ar, BaseFormat::Rgba, &entries, [1.0; 4], [0.0; 4]).unwrap();
+            st.tables[1] = Some(Arc::new(t));
+            st.table_enabled[1] = true;
+        }
+        let t = Transfer::compile(ar, &st, Purpose::Draw).ok()?;
+        let pixel_texture = c.texture.map(|(dims, env, format, linear, repeat)| {
+            let format = FORMATS[format];
+            let size = [4u32, if dims > 1 { 3 } else { 1 }, 1];
+            let entries: Vec<Vec<f64>> = (0..(size[0] * size[1]) as usize)
+                .map(|k| {
+                    (0..format.components())
+                        .map(|j| {
+                            if k % 4 < 2 {
+                                0.0
+                            } else {
+                                value(c, 5 * k + j + 1)
+                            }
+                        })
+                        .collect()
+                })
+                .collect();
+            let tex = Texture::define(ar, dims, size, format, &entries).unwrap();
+            PixelTexture::new(
+                ar,
+                Arc::new(tex),
+                [TexEnv::Replace, TexEnv::Modulate, TexEnv::Add][env],
+                if linear {
+                    TexFilter::Linear
+                } else {
+                    TexFilter::Nearest
+                },
+                if repeat {
+                    Wrap::Repeat
+                } else {
+                    Wrap::ClampToEdge
+                },
+            )
+        });
+        let blend = c.blend.map(|(s, d, eq)| {
+            Blend::prepare(
+                ar,
+                &BlendState {
+                    src: BlendFactor::ALL[s],
+                    dst: d.map_or(BlendFactor::One, |d| BlendFactor::ALL[d]),
+                    equation: BlendEq::ALL[eq],
+                    color: [0.3, 0.6, 0.9, 0.45],
+                },
+            )
+        });
+        Some((
+            src,
+            t,
+            Fragment {
+                pixel_texture,
+                blend,
+                mask: c.mask,
+            },
+        ))
+    }
+
+    /// Draws the cases in turn with and without skipping: equal framebuffers. Returns the
+    /// fragments skipped.
+    fn check(ar: &Fixed, cases: &[Case]) -> usize {
+        let draws: Vec<_> = cases
+            .iter()
+            .filter_map(|c| draw(ar, c).map(|d| (d, c)))
+            .collect();
+        let mut fb = Image::filled(26, 19, Slot::Fb, [0; 4]);
+        for (i, px) in fb.data.iter_mut().enumerate() {
+            *px = [0, 1, 2, 3].map(|k| ar.store(value(&cases[0], 7 * i + k + 3), Slot::Fb));
+        }
+        let batch: Vec<PointDraw<Fixed>> = draws
+            .iter()
+            .map(|((src, t, frag), c)| PointDraw {
+                t,
+                frag,
+                src,
+                x0: c.pos.0,
+                y0: c.pos.1,
+            })
+            .collect();
+        let run = |tables, skip_noops| {
+            let mut out = fb.clone();
+            let skipped = draw_points_with(ar, &batch, &mut out, Shortcuts { tables, skip_noops });
+            (out, skipped)
+        };
+        let (every, none) = run(Tables::Always, false);
+        assert_eq!(none, 0, "skipping off skips nothing");
+        let (skipping, skipped) = run(Tables::Always, true);
+        assert!(
+            skipping == every,
+            "{skipped} fragments skipped changed the image: {cases:?}"
+        );
+        // With no tables there is no per-component transfer to test, except for draws without
+        // any transfer.
+        let (plain, _) = run(Tables::Never, true);
+        assert!(plain == every, "{cases:?}");
+        skipped
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(400))]
+        #[test]
+        fn skipping_noop_fragments_changes_no_pixel(
+            cases in prop::collection::vec(case(), 1..4),
+            p in 0..4usize,
+        ) {
+            let profile = ["gl8", "gl10", "gl8,round=truncate",
+                "transfer=unorm10,table=unorm12,texel=unorm6,fb=unorm8,accum=s16"][p];
+            check(&Fixed::new(&Profile::parse(profile).unwrap()), &cases);
+        }
+    }
+
+    /// The generator above must give cases where skipping happens, or the property says
+    /// nothing: over a fixed sample of its cases, a good share of draws skip fragments.
+    #[test]
+    fn the_property_exercises_skipping() {
+        use proptest::strategy::ValueTree;
+        use proptest::test_runner::TestRunner;
+        let ar = Fixed::new(&Profile::gl8());
+        let mut runner = TestRunner::deterministic();
+        let strategy = case();
+        let skipping = (0..200)
+            .filter(|_| {
+                let c = strategy.new_tree(&mut runner).unwrap().current();
+                check(&ar, std::slice::from_ref(&c)) > 0
+            })
+            .count();
+        assert!(
+            skipping >= 30,
+            "only {skipping} of 200 cases skipped anything"
+        );
+    }
+
+    /// Stage 6's pass in miniature: the packed source's R selects a texel column, half the
+    /// columns are 0, MODULATE into A, ONE/ONE blending through an alpha-only mask. The tiles
+    /// whose R lands on a zero column are skipped, and only those: their count follows from
+    /// the source's construction.
+    #[test]
+    fn a_gather_pass_skips_exactly_the_zero_tiles() {
+        let ar = Fixed::new(&Profile::gl8());
+        // 32×16 source, a checkerboard of tiles: R = 0.1 (texel column 0 of 2: zero) where
+        // tile column + tile row is even, else R = 0.9 (column 1: one); A = 0.5 everywhere.
+        let mut src = Image::filled(32, 16, Slot::Transfer, [0; 4]);
+        for (i, px) in src.data.iter_mut().enumerate() {
+            let (tc, tr) = (i % 32 / TILE_W, i / 32 / TILE_H);
+            let r = if (tc + tr) % 2 == 0 { 0.1 } else { 0.9 };
+            *px = [r, 0.5, 0.0, 0.5].map(|v| ar.store(v, Slot::Transfer));
+        }
+        let tex = Texture::define(
+            &ar,
+            1,
+            [2, 1, 1],
+            BaseFormat::Alpha,
+            &[vec![0.0], vec![1.0]],
+        )
+        .unwrap();
+        let frag = Fragment {
+            pixel_texture: Some(PixelTexture::new(
+                &ar,
+                Arc::new(tex),
+                TexEnv::Modulate,
+                TexFilter::Linear,
+                Wrap::ClampToEdge,
+            )),
+            blend: Some(Blend::prepare(
+                &ar,
+                &BlendState {
+                    src: BlendFactor::One,
+                    dst: BlendFactor::One,
+                    equation: BlendEq::Add,
+                    color: [0.0; 4],
+                },
+            )),
+            mask: [false, false, false, true],
+        };
+        let t = Transfer::none();
+        let draw = PointDraw {
+            t: &t,
+            frag: &frag,
+            src: &src,
+            x0: 0,
+            y0: 0,
+        };
+        let fb = Image::filled(32, 16, Slot::Fb, [0, 0, 0, 7]);
+        let run = |skip_noops| {
+            let mut out = fb.clone();
+            let sc = Shortcuts {
+                tables: Tables::WhenTheyPay,
+                skip_noops,
+            };
+            let n = draw_points_with(&ar, std::slice::from_ref(&draw), &mut out, sc);
+            (out, n)
+        };
+        let ((on, skipped), (off, _)) = (run(true), run(false));
+        assert_eq!(on, off);
+        assert_eq!(skipped, 32 * 16 / 2, "half the tiles");
+        // The live half did change: A = 7 + 0.5·1 rounded; the rest did not.
+        assert_eq!((on.at(8, 0)[3], on.at(0, 8)[3]), (7 + 128, 7 + 128));
+        assert_eq!((on.at(0, 0)[3], on.at(8, 8)[3]), (7, 7));
+    }
+}
