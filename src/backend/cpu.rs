@@ -544,12 +544,14 @@ impl<S: Copy + Default> Scratch<S> {
 }
 
 /// The source tiles a draw covers that may change the framebuffer (the rest hold only no-op
-/// fragments, [`NoopTest`]): tile rows `first_row..`, tile columns `first_col..first_col+cols`.
+/// fragments, [`NoopTest`]), as runs of tile columns per tile row, so that a row with few
+/// live tiles costs few steps.
 struct LiveTiles {
     first_row: usize,
-    first_col: usize,
-    cols: usize,
-    live: Vec<bool>,
+    /// `runs[row_start[r]..row_start[r + 1]]`: the runs `[first, end)` of live tile columns
+    /// in tile row `first_row + r`, left to right.
+    row_start: Vec<usize>,
+    runs: Vec<(usize, usize)>,
 }
 
 /// A point draw ready to run on framebuffer rows: clipped, with its tables chosen and built.
@@ -648,18 +650,29 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
 
     fn live_tiles(&self, test: &NoopTest, tiles: &SourceTiles) -> LiveTiles {
         let (sx0, sx1, sy0, sy1) = self.source_rect();
-        let (first_col, first_row) = (sx0 / TILE_W, sy0 / TILE_H);
-        let cols = (sx1 - 1) / TILE_W + 1 - first_col;
-        let live = (first_row..=(sy1 - 1) / TILE_H)
-            .flat_map(|tr| {
-                (first_col..first_col + cols).map(move |tc| !test.tile_is_noop(tiles, tr, tc))
-            })
-            .collect();
+        let first_row = sy0 / TILE_H;
+        let (mut row_start, mut runs) = (vec![0], Vec::new());
+        for tr in first_row..=(sy1 - 1) / TILE_H {
+            let mut run: Option<usize> = None;
+            for tc in sx0 / TILE_W..=(sx1 - 1) / TILE_W {
+                match (run, test.tile_is_noop(tiles, tr, tc)) {
+                    (None, false) => run = Some(tc),
+                    (Some(first), true) => {
+                        runs.push((first, tc));
+                        run = None;
+                    }
+                    _ => {}
+                }
+            }
+            if let Some(first) = run {
+                runs.push((first, (sx1 - 1) / TILE_W + 1));
+            }
+            row_start.push(runs.len());
+        }
         LiveTiles {
             first_row,
-            first_col,
-            cols,
-            live,
+            row_start,
+            runs,
         }
     }
 
@@ -691,24 +704,18 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
             self.segment(ar, line, out, scratch);
             return 0;
         };
-        let row_start = (sy / TILE_H - lt.first_row) * lt.cols;
-        let tiles = &lt.live[row_start..row_start + lt.cols];
-        let tile_of = |x: usize| (sx0 + x) / TILE_W - lt.first_col;
-        // Runs of tiles alike (all live or all no-op), in `line` coordinates: [start, x).
-        let (mut x, mut skipped) = (0, 0);
-        while x < len {
-            let start = x;
-            let is_live = tiles[tile_of(x)];
-            while x < len && tiles[tile_of(x)] == is_live {
-                x = ((tile_of(x) + lt.first_col + 1) * TILE_W - sx0).min(len);
-            }
-            if is_live {
-                self.segment(ar, &line[start..x], &mut out[start..x], scratch);
-            } else {
-                skipped += x - start;
-            }
+        let r = sy / TILE_H - lt.first_row;
+        let mut drawn = 0;
+        for &(first, end) in &lt.runs[lt.row_start[r]..lt.row_start[r + 1]] {
+            // The run's source columns, in `line` coordinates (clipped to the draw).
+            let (a, b) = (
+                (first * TILE_W).max(sx0) - sx0,
+                (end * TILE_W).min(sx0 + len) - sx0,
+            );
+            self.segment(ar, &line[a..b], &mut out[a..b], scratch);
+            drawn += b - a;
         }
-        skipped
+        len - drawn
     }
 
     /// The fragments of source pixels `line` into framebuffer pixels `out`, span by span.
