@@ -3,7 +3,7 @@
 //! commutative, so the output is bit-identical on any number of threads.
 
 use crate::arith::{Arith, Slot};
-use crate::backend::cull::{NoopTest, SourceTiles, TILE_H, TILE_W};
+use crate::backend::cull::{BLOCK, NoopTest, SourceTiles, TILE_H, TILE_W};
 use crate::image::Image;
 use crate::ops::blend::{Blend, masked_store};
 use crate::ops::histogram::{Histogram, Minmax};
@@ -652,10 +652,22 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
         let (sx0, sx1, sy0, sy1) = self.source_rect();
         let first_row = sy0 / TILE_H;
         let (mut row_start, mut runs) = (vec![0], Vec::new());
+        // Whether each block of the current block row is all no-op (tested once per block
+        // row; only the tiles of the other blocks are tested one by one).
+        let mut block_noop: Vec<bool> = Vec::new();
+        let (tc0, tc1) = (sx0 / TILE_W, (sx1 - 1) / TILE_W);
         for tr in first_row..=(sy1 - 1) / TILE_H {
+            if tr == first_row || tr % BLOCK == 0 {
+                block_noop.clear();
+                block_noop.extend(
+                    (tc0 / BLOCK..=tc1 / BLOCK)
+                        .map(|bc| test.is_noop(tiles.block_of(tr, bc * BLOCK))),
+                );
+            }
             let mut run: Option<usize> = None;
-            for tc in sx0 / TILE_W..=(sx1 - 1) / TILE_W {
-                match (run, test.tile_is_noop(tiles, tr, tc)) {
+            for tc in tc0..=tc1 {
+                let noop = block_noop[tc / BLOCK - tc0 / BLOCK] || test.is_noop(tiles.tile(tr, tc));
+                match (run, noop) {
                     (None, false) => run = Some(tc),
                     (Some(first), true) => {
                         runs.push((first, tc));
@@ -665,7 +677,7 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
                 }
             }
             if let Some(first) = run {
-                runs.push((first, (sx1 - 1) / TILE_W + 1));
+                runs.push((first, tc1 + 1));
             }
             row_start.push(runs.len());
         }

@@ -17,7 +17,7 @@
 //! ([`zero_from`]). A tile of the source ([`SourceTiles`]: the range of codes of each
 //! component over `TILE_W × TILE_H` pixels) is skipped when, for every written component, one
 //! of these reasons holds for every code in its range — a prefix count of the codes that do
-//! not qualify answers that in two loads ([`NoopTest::tile_is_noop`]). The test is sufficient,
+//! not qualify answers that in two loads ([`NoopTest::is_noop`]). The test is sufficient,
 //! not necessary: a fragment it keeps may still be a no-op, and is then computed as usual.
 //! Only integer profiles have codes; float profiles compute every fragment.
 
@@ -34,14 +34,25 @@ use rayon::prelude::*;
 pub const TILE_W: usize = 8;
 pub const TILE_H: usize = 8;
 
+/// Tiles per side of a block: the coarse level of [`SourceTiles`], so that a draw whose live
+/// region is small tests one block instead of its 16 tiles.
+pub const BLOCK: usize = 4;
+
+/// The range `(lo, hi)` of codes of each component over a set of pixels.
+pub type CodeRanges = [(u32, u32); 4];
+
 /// The smallest and largest code of each component over each `TILE_W × TILE_H` tile of an
-/// image (the last row and column of tiles may be smaller).
+/// image (the last row and column of tiles may be smaller), and over each block of
+/// `BLOCK × BLOCK` tiles.
 #[derive(Debug)]
 pub struct SourceTiles {
     /// Tiles per row.
     cols: usize,
-    /// `ranges[tile row · cols + tile column][c] = (lo, hi)`.
-    ranges: Vec<[(u32, u32); 4]>,
+    /// `ranges[tile row · cols + tile column]`.
+    ranges: Vec<CodeRanges>,
+    /// Blocks per row, and `blocks[block row · block_cols + block column]`.
+    block_cols: usize,
+    blocks: Vec<CodeRanges>,
 }
 
 impl SourceTiles {
@@ -65,12 +76,33 @@ impl SourceTiles {
                     }
                 }
             });
-        Some(SourceTiles { cols, ranges })
+        let rows = h.div_ceil(TILE_H);
+        let block_cols = cols.div_ceil(BLOCK);
+        let mut blocks = vec![[(u32::MAX, 0u32); 4]; block_cols * rows.div_ceil(BLOCK)];
+        for (k, r) in ranges.iter().enumerate() {
+            let b = &mut blocks[k / cols / BLOCK * block_cols + k % cols / BLOCK];
+            for c in 0..4 {
+                b[c] = (b[c].0.min(r[c].0), b[c].1.max(r[c].1));
+            }
+        }
+        Some(SourceTiles {
+            cols,
+            ranges,
+            block_cols,
+            blocks,
+        })
     }
 
+    /// The code ranges of a tile.
     #[inline]
-    fn ranges(&self, tile_row: usize, tile_col: usize) -> &[(u32, u32); 4] {
+    pub fn tile(&self, tile_row: usize, tile_col: usize) -> &CodeRanges {
         &self.ranges[tile_row * self.cols + tile_col]
+    }
+
+    /// The code ranges of the block holding a tile.
+    #[inline]
+    pub fn block_of(&self, tile_row: usize, tile_col: usize) -> &CodeRanges {
+        &self.blocks[tile_row / BLOCK * self.block_cols + tile_col / BLOCK]
     }
 }
 
@@ -188,10 +220,10 @@ impl NoopTest {
         Some(NoopTest { written: tests })
     }
 
-    /// True when every fragment of the tile leaves the framebuffer unchanged.
+    /// True when every fragment whose source codes lie in the ranges `r` (a tile's or a
+    /// block's) leaves the framebuffer unchanged.
     #[inline]
-    pub fn tile_is_noop(&self, tiles: &SourceTiles, tile_row: usize, tile_col: usize) -> bool {
-        let r = tiles.ranges(tile_row, tile_col);
+    pub fn is_noop(&self, r: &CodeRanges) -> bool {
         self.written
             .iter()
             .all(|reasons| reasons.iter().any(|z| z.holds_over(r[z.component])))
@@ -230,7 +262,8 @@ mod tests {
     #[derive(Clone, Debug)]
     struct Case {
         seed: Vec<f64>,
-        /// Source size and placement (the framebuffer is 26×19: draws clip on every side).
+        /// Source size and placement (the framebuffer is 70×41: draws clip on every side;
+        /// sources span up to 3×2 blocks of tiles).
         size: (u32, u32),
         pos: (i64, i64),
         /// Zero regions of the source: component c of pixel (x, y) is 0 when bit c of
@@ -251,11 +284,11 @@ mod tests {
     fn case() -> impl Strategy<Value = Case> {
         (
             prop::collection::vec(0.0f64..1.0, 97),
-            ((1u32..24, 1u32..17), (-5i64..12, -5i64..8)),
+            ((1u32..72, 1u32..44), (-9i64..40, -9i64..30)),
             (
                 (
-                    prop::sample::select(vec![3usize, 8, 8, 16]),
-                    prop::sample::select(vec![3usize, 8, 8, 16]),
+                    prop::sample::select(vec![3usize, 8, 16, 32]),
+                    prop::sample::select(vec![3usize, 8, 16, 32]),
                 ),
                 prop::collection::vec(prop::sample::select(vec![0u8, 15, 15, 15, 8, 9]), 1..5),
             ),
@@ -429,7 +462,7 @@ mod tests {
             .iter()
             .filter_map(|c| draw(ar, c).map(|d| (d, c)))
             .collect();
-        let mut fb = Image::filled(26, 19, Slot::Fb, [0; 4]);
+        let mut fb = Image::filled(70, 41, Slot::Fb, [0; 4]);
         for (i, px) in fb.data.iter_mut().enumerate() {
             *px = [0, 1, 2, 3].map(|k| ar.store(value(&cases[0], 7 * i + k + 3), Slot::Fb));
         }
@@ -499,18 +532,10 @@ mod tests {
     /// Stage 6's pass in miniature: the packed source's R selects a texel column, half the
     /// columns are 0, MODULATE into A, ONE/ONE blending through an alpha-only mask. The tiles
     /// whose R lands on a zero column are skipped, and only those: their count follows from
-    /// the source's construction.
+    /// the source's construction (a checkerboard of tiles, then one of blocks).
     #[test]
     fn a_gather_pass_skips_exactly_the_zero_tiles() {
         let ar = Fixed::new(&Profile::gl8());
-        // 32×16 source, a checkerboard of tiles: R = 0.1 (texel column 0 of 2: zero) where
-        // tile column + tile row is even, else R = 0.9 (column 1: one); A = 0.5 everywhere.
-        let mut src = Image::filled(32, 16, Slot::Transfer, [0; 4]);
-        for (i, px) in src.data.iter_mut().enumerate() {
-            let (tc, tr) = (i % 32 / TILE_W, i / 32 / TILE_H);
-            let r = if (tc + tr) % 2 == 0 { 0.1 } else { 0.9 };
-            *px = [r, 0.5, 0.0, 0.5].map(|v| ar.store(v, Slot::Transfer));
-        }
         let tex = Texture::define(
             &ar,
             1,
@@ -539,28 +564,45 @@ mod tests {
             mask: [false, false, false, true],
         };
         let t = Transfer::none();
-        let draw = PointDraw {
-            t: &t,
-            frag: &frag,
-            src: &src,
-            x0: 0,
-            y0: 0,
-        };
-        let fb = Image::filled(32, 16, Slot::Fb, [0, 0, 0, 7]);
-        let run = |skip_noops| {
-            let mut out = fb.clone();
-            let sc = Shortcuts {
-                tables: Tables::WhenTheyPay,
-                skip_noops,
+        let side = 2 * BLOCK * TILE_W; // 2×2 blocks
+        for cell in [1, BLOCK] {
+            // R = 0.1 (texel column 0 of 2: zero) on the even squares of a checkerboard of
+            // `cell` tiles, else R = 0.9 (column 1: one); A = 0.5 everywhere.
+            let even = |x: usize, y: usize| (x / TILE_W / cell + y / TILE_H / cell) % 2 == 0;
+            let mut src = Image::filled(side as u32, side as u32, Slot::Transfer, [0; 4]);
+            for (i, px) in src.data.iter_mut().enumerate() {
+                let r = if even(i % side, i / side) { 0.1 } else { 0.9 };
+                *px = [r, 0.5, 0.0, 0.5].map(|v| ar.store(v, Slot::Transfer));
+            }
+            let draw = PointDraw {
+                t: &t,
+                frag: &frag,
+                src: &src,
+                x0: 0,
+                y0: 0,
             };
-            let n = draw_points_with(&ar, std::slice::from_ref(&draw), &mut out, sc);
-            (out, n)
-        };
-        let ((on, skipped), (off, _)) = (run(true), run(false));
-        assert_eq!(on, off);
-        assert_eq!(skipped, 32 * 16 / 2, "half the tiles");
-        // The live half did change: A = 7 + 0.5·1 rounded; the rest did not.
-        assert_eq!((on.at(8, 0)[3], on.at(0, 8)[3]), (7 + 128, 7 + 128));
-        assert_eq!((on.at(0, 0)[3], on.at(8, 8)[3]), (7, 7));
+            let fb = Image::filled(side as u32, side as u32, Slot::Fb, [0, 0, 0, 7]);
+            let run = |skip_noops| {
+                let mut out = fb.clone();
+                let sc = Shortcuts {
+                    tables: Tables::WhenTheyPay,
+                    skip_noops,
+                };
+                let n = draw_points_with(&ar, std::slice::from_ref(&draw), &mut out, sc);
+                (out, n)
+            };
+            let ((on, skipped), (off, _)) = (run(true), run(false));
+            assert!(on == off, "checkerboard of {cell} tiles");
+            assert_eq!(
+                skipped,
+                side * side / 2,
+                "half the squares, {cell} tiles each"
+            );
+            // The live half did change (A = 7 + 0.5·1 rounded), the rest did not.
+            for (i, px) in on.data.iter().enumerate() {
+                let want = if even(i % side, i / side) { 7 } else { 7 + 128 };
+                assert_eq!(px[3], want, "pixel {i}, checkerboard of {cell} tiles");
+            }
+        }
     }
 }

@@ -1262,12 +1262,13 @@ impl<Ar: Arith> Machine<Ar> {
                     ]);
                 }
                 let mut img = Image::filled(w, h, Slot::Transfer, [st(0.0); 4]);
+                let terms = WaveTerms::new(&ws, l, t);
                 // Six sines per pixel: worth the threads; each pixel's formula is unchanged.
                 let par = img.data.par_iter_mut().enumerate().with_min_len(4096);
                 par.for_each(|(k, px)| {
                     let (ix, iy) = ((k % w as usize) as f64, (k / w as usize) as f64);
                     let (x, y) = ((ix + 0.5) * l / w as f64, (iy + 0.5) * l / h as f64);
-                    let hgt = wave_height(&ws, l, x, y, t);
+                    let hgt = terms.height(x, y);
                     let v = st(off + sc * hgt);
                     *px = [v, v, v, st(1.0)];
                 });
@@ -1498,18 +1499,39 @@ impl<Ar: Arith> Machine<Ar> {
 
 /// h(x,y,t) = Σ A sin(2π(m x + n y)/L − ω t + φ), ω = √(g|k|).
 pub fn wave_height(waves: &[[f64; 4]], extent: f64, x: f64, y: f64, t: f64) -> f64 {
-    const G: f64 = 9.81;
-    waves
-        .iter()
-        .map(|&[a, m, n, phase]| {
-            let (kx, ky) = (
-                2.0 * std::f64::consts::PI * m / extent,
-                2.0 * std::f64::consts::PI * n / extent,
-            );
-            let omega = (G * (kx * kx + ky * ky).sqrt()).sqrt();
-            a * (kx * x + ky * y - omega * t + phase).sin()
-        })
-        .sum()
+    WaveTerms::new(waves, extent, t).height(x, y)
+}
+
+/// The per-wave constants of [`wave_height`] at one time — A, k_x, k_y, ω·t, φ — computed once
+/// per image instead of once per pixel. The same operations on the same values, so the same
+/// heights to the last bit.
+pub struct WaveTerms(Vec<[f64; 5]>);
+
+impl WaveTerms {
+    pub fn new(waves: &[[f64; 4]], extent: f64, t: f64) -> Self {
+        const G: f64 = 9.81;
+        WaveTerms(
+            waves
+                .iter()
+                .map(|&[a, m, n, phase]| {
+                    let (kx, ky) = (
+                        2.0 * std::f64::consts::PI * m / extent,
+                        2.0 * std::f64::consts::PI * n / extent,
+                    );
+                    let omega = (G * (kx * kx + ky * ky).sqrt()).sqrt();
+                    [a, kx, ky, omega * t, phase]
+                })
+                .collect(),
+        )
+    }
+
+    #[inline]
+    pub fn height(&self, x: f64, y: f64) -> f64 {
+        self.0
+            .iter()
+            .map(|&[a, kx, ky, wt, phase]| a * (kx * x + ky * y - wt + phase).sin())
+            .sum()
+    }
 }
 
 fn crop<S: Copy + Default>(img: &Image<S>, x: u32, y: u32, w: u32, h: u32) -> Image<S> {
