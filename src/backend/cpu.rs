@@ -607,13 +607,12 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
         // transfer at all.
         let noop = (sc.skip_noops && (lut.is_some() || !has_transfer))
             .then(|| {
-                let zeros = frag.pixel_texture.as_ref().and_then(|p| p.zero_coords(ar));
                 let budget = if sc.tables == Tables::Always {
                     usize::MAX
                 } else {
                     pixels
                 };
-                NoopTest::new(ar, from, lut.as_ref(), frag, zeros, budget)
+                NoopTest::new(ar, from, lut.as_ref(), frag, budget)
             })
             .flatten();
         Some(PreparedDraw {
@@ -770,7 +769,7 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     //! The fast paths of the CPU executor against the plain formulas they replace: the fused
     //! point draw against transfer + rasterize, the per-code tables against the arithmetic.
     use super::*;
@@ -993,21 +992,7 @@ mod tests {
                 .map(|k| (0..4).map(|j| value(c, 5 * k + j + 1)).collect())
                 .collect();
             let tex = Texture::define(ar, dims, size, BaseFormat::Rgba, &entries).unwrap();
-            PixelTexture::new(
-                ar,
-                Arc::new(tex),
-                [TexEnv::Replace, TexEnv::Modulate, TexEnv::Add][env as usize],
-                if linear {
-                    TexFilter::Linear
-                } else {
-                    TexFilter::Nearest
-                },
-                if repeat {
-                    Wrap::Repeat
-                } else {
-                    Wrap::ClampToEdge
-                },
-            )
+            binding(ar, tex, env as usize, linear, repeat)
         });
         let blend = c.blend.map(|(s, d, eq)| {
             Blend::prepare(
@@ -1027,6 +1012,32 @@ mod tests {
             mask: c.mask,
         };
         Some((src, t, frag))
+    }
+
+    /// A pixel-texture binding of a test case: environment REPLACE, MODULATE or ADD by index,
+    /// LINEAR or NEAREST, REPEAT or CLAMP_TO_EDGE.
+    pub(crate) fn binding<Ar: Arith>(
+        ar: &Ar,
+        tex: Texture<Ar>,
+        env: usize,
+        linear: bool,
+        repeat: bool,
+    ) -> PixelTexture<Ar> {
+        PixelTexture::new(
+            ar,
+            Arc::new(tex),
+            [TexEnv::Replace, TexEnv::Modulate, TexEnv::Add][env],
+            if linear {
+                TexFilter::Linear
+            } else {
+                TexFilter::Nearest
+            },
+            if repeat {
+                Wrap::Repeat
+            } else {
+                Wrap::ClampToEdge
+            },
+        )
     }
 
     proptest! {

@@ -13,7 +13,7 @@
 //! through the per-component transfer tables ([`PointLut::component_map`]) a source code gives
 //! a transfer sample, and a written component is 0 when its own transfer sample is 0 and the
 //! texture environment passes that zero on, or when a texture coordinate lands where the
-//! texel's component is 0 ([`ZeroCoords`]) and the environment passes that on
+//! texel's component is 0 ([`ZeroCoords`](crate::ops::pixel_texture::ZeroCoords)) and the environment passes that on
 //! ([`zero_from`]). A tile of the source ([`SourceTiles`]: the range of codes of each
 //! component over `TILE_W × TILE_H` pixels) is skipped when, for every written component, one
 //! of these reasons holds for every code in its range — a prefix count of the codes that do
@@ -25,7 +25,7 @@ use crate::arith::{Arith, Slot};
 use crate::backend::cpu::Fragment;
 use crate::image::Image;
 use crate::ops::blend::Blend;
-use crate::ops::pixel_texture::{ZeroCoords, zero_from};
+use crate::ops::pixel_texture::zero_from;
 use crate::pipeline::{ComponentMap, PointLut};
 use rayon::prelude::*;
 
@@ -150,14 +150,12 @@ impl NoopTest {
     /// `None` when no fragment of the draw can be shown to be a no-op this way — no blend that
     /// keeps the destination, a written component with no reason to be 0, a colour matrix,
     /// float samples — or when the test would cost more than `budget` table entries (the
-    /// draw's pixels: it must not cost more than it can save). `zeros` are the pixel texture's
-    /// zero coordinates (needed only when it has one).
+    /// draw's pixels: it must not cost more than it can save).
     pub fn new<Ar: Arith>(
         ar: &Ar,
         from: Slot,
         lut: Option<&PointLut<Ar>>,
         frag: &Fragment<Ar>,
-        zeros: Option<&ZeroCoords>,
         budget: usize,
     ) -> Option<Self> {
         if !frag
@@ -192,11 +190,13 @@ impl NoopTest {
         };
         let mut tests = Vec::new();
         for &c in &written {
+            // The texture's zero coordinates, when the environment passes a texel zero on.
             let (own, texel) = match &frag.pixel_texture {
                 None => (true, None),
                 Some(pt) => {
                     let z = zero_from(pt.env, pt.texture.format, c);
-                    (z.fragment, z.texel.then_some(pt.texture.dims as usize))
+                    let zeros = z.texel.then(|| pt.zero_coords(ar)).flatten();
+                    (z.fragment, zeros.map(|zs| (pt.texture.dims as usize, zs)))
                 }
             };
             let mut reasons = Vec::new();
@@ -204,7 +204,7 @@ impl NoopTest {
                 let m = map(c)?;
                 reasons.push(Reason::new(c, codes, |k| at(m, k) == zero_t));
             }
-            if let (Some(dims), Some(zeros)) = (texel, zeros) {
+            if let Some((dims, zeros)) = texel {
                 for axis in 0..dims {
                     let m = map(axis)?;
                     reasons.push(Reason::new(axis, codes, |k| {
@@ -238,6 +238,7 @@ mod tests {
     //! not keep a zero.
     use super::*;
     use crate::arith::Fixed;
+    use crate::backend::cpu::tests::binding;
     use crate::backend::cpu::{PixelTexture, PointDraw, Shortcuts, Tables, draw_points_with};
     use crate::ops::BaseFormat;
     use crate::ops::blend::BlendState;
@@ -417,21 +418,7 @@ mod tests {
                 })
                 .collect();
             let tex = Texture::define(ar, dims, size, format, &entries).unwrap();
-            PixelTexture::new(
-                ar,
-                Arc::new(tex),
-                [TexEnv::Replace, TexEnv::Modulate, TexEnv::Add][env],
-                if linear {
-                    TexFilter::Linear
-                } else {
-                    TexFilter::Nearest
-                },
-                if repeat {
-                    Wrap::Repeat
-                } else {
-                    Wrap::ClampToEdge
-                },
-            )
+            binding(ar, tex, env, linear, repeat)
         });
         let blend = c.blend.map(|(s, d, eq)| {
             Blend::prepare(

@@ -1487,8 +1487,8 @@ impl<Ar: Arith> Machine<Ar> {
             .collect();
         let ran = draws.and_then(|draws| self.executor.draw_points(&self.ar, &draws, &mut fb));
         self.images.insert(batch.target, fb);
-        self.stats.skipped_fragments += *ran.as_ref().unwrap_or(&0) as u64;
-        ran.map(|_| ())
+        self.stats.skipped_fragments += ran? as u64;
+        Ok(())
     }
 
     /// A host copy of an image (values as stored).
@@ -1497,14 +1497,9 @@ impl<Ar: Arith> Machine<Ar> {
     }
 }
 
-/// h(x,y,t) = Σ A sin(2π(m x + n y)/L − ω t + φ), ω = √(g|k|).
-pub fn wave_height(waves: &[[f64; 4]], extent: f64, x: f64, y: f64, t: f64) -> f64 {
-    WaveTerms::new(waves, extent, t).height(x, y)
-}
-
-/// The per-wave constants of [`wave_height`] at one time — A, k_x, k_y, ω·t, φ — computed once
-/// per image instead of once per pixel. The same operations on the same values, so the same
-/// heights to the last bit.
+/// The wave height h(x,y,t) = Σ A sin(2π(m x + n y)/L − ω t + φ), ω = √(g|k|), with each
+/// wave's constants at one time — A, k_x, k_y, ω·t, φ — computed once per image rather than once
+/// per pixel (the same operations on the same values: the same heights to the last bit).
 pub struct WaveTerms(Vec<[f64; 5]>);
 
 impl WaveTerms {
