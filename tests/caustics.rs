@@ -213,6 +213,10 @@ fn frame_two_rebuilds_nothing_stage_0_built() {
             "frame 2 reuses every {kind}"
         );
     }
+    // The pixel-texture bindings too (and with them their per-code texel tables).
+    assert!(stats(0, "bindings_made") > 0);
+    assert_eq!(stats(1, "bindings_made"), 0, "frame 2 made a binding");
+    assert_eq!(stats(1, "bindings_reused"), stats(0, "bindings_made"));
     assert!(out.exists());
     let _ = std::fs::remove_file(&out);
 }

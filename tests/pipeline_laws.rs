@@ -502,3 +502,48 @@ fn table_cache_reuses_constant_tables_and_rebuilds_changed_ones() {
     m.run(&prog(0.7)).unwrap();
     assert_eq!((m.stats().tables_built, m.stats().tables_reused), (1, 1));
 }
+
+#[test]
+fn pixel_texture_bindings_are_shared_across_frames_and_renewed_with_their_texture() {
+    // Binding the same texture the same way in a later frame shares the first binding's
+    // tables; a redefined texture (another value of `v`) gets a binding of its own, and its
+    // texels, not the old ones, reach the framebuffer.
+    let src = "param v = 0.25\n\
+        texture t = texture 1d 4 luminance { v }\n\
+        image src = new 8 1 color 0.4 0 0 1\n\
+        image fb = new 8 1 color 0 0 0 0\n\
+        target fb\n\
+        pixel_texture t replace nearest clamp_to_edge\n\
+        enable pixel_texture\n\
+        draw src\n";
+    let prog = |v: f64| {
+        let opts = fixedpipe::lang::CompileOptions {
+            overrides: vec![("v".into(), fixedpipe::lang::ParamValue::Num(v))],
+            ..Default::default()
+        };
+        fixedpipe::lang::compile(src, std::path::Path::new("bind.pipe"), &opts).unwrap()
+    };
+    let mut m = AnyMachine::new(&Profile::gl8());
+    m.set_write_files(false);
+    let mut frame = |v: f64| {
+        m.begin_frame();
+        m.run(&prog(v)).unwrap();
+        let st = m.stats();
+        let red = m.host_image("fb").unwrap().data[3][0];
+        (st.bindings_made, st.bindings_reused, red)
+    };
+    let near = |a: f64, b: f64| (a - b).abs() <= 0.5 / 255.0;
+    let (made, reused, red) = frame(0.25);
+    assert_eq!((made, reused), (1, 0));
+    assert!(near(red, 0.25), "{red}");
+    let (made, reused, again) = frame(0.25);
+    assert_eq!((made, reused), (0, 1), "frame 2 shares frame 1's binding");
+    assert_eq!(again, red);
+    let (made, reused, red) = frame(0.75);
+    assert_eq!(
+        (made, reused),
+        (1, 0),
+        "a redefined texture is bound afresh"
+    );
+    assert!(near(red, 0.75), "{red}");
+}

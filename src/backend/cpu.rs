@@ -3,7 +3,7 @@
 //! commutative, so the output is bit-identical on any number of threads.
 
 use crate::arith::{Arith, Slot};
-use crate::backend::cull::{BLOCK, NoopTest, SourceTiles, TILE_H, TILE_W};
+use crate::backend::cull::{BLOCK, NoopTest, PixelCodes, SourceTiles, TILE_H, TILE_W};
 use crate::image::Image;
 use crate::ops::blend::{Blend, masked_store};
 use crate::ops::histogram::{Histogram, Minmax};
@@ -382,8 +382,8 @@ pub enum Tables {
     /// A transfer table when the draw has at least as many pixels as the table entries; the
     /// texture's once the binding has drawn as many pixels as its table has entries.
     WhenTheyPay,
-    /// Whenever the profile has them, and the no-op test of [`Shortcuts::skip_noops`] whatever
-    /// it costs (tests).
+    /// Whenever the profile has them, and the no-op test of [`Shortcuts::skip`] whatever it
+    /// costs (tests).
     Always,
     /// Never: the stage formulas for every pixel (tests).
     Never,
@@ -394,18 +394,31 @@ pub enum Tables {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Shortcuts {
     pub tables: Tables,
-    /// Skip the source tiles whose fragments cannot change the framebuffer
+    /// Which fragments that cannot change the framebuffer are skipped
     /// ([`crate::backend::cull`]).
-    pub skip_noops: bool,
+    pub skip: Skip,
 }
 
 impl Default for Shortcuts {
     fn default() -> Self {
         Shortcuts {
             tables: Tables::WhenTheyPay,
-            skip_noops: true,
+            skip: Skip::TilesAndPixels,
         }
     }
+}
+
+/// How far a point draw goes in skipping no-op fragments ([`crate::backend::cull`]). Every
+/// level gives the same pixels; the levels exist so that tests can check each one alone.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Skip {
+    /// Compute every fragment.
+    Off,
+    /// Skip the source tiles that hold only no-op fragments.
+    Tiles,
+    /// And, inside the tiles that are drawn, each no-op fragment: the test is one or two table
+    /// loads per written component, against a fragment's transfer, texture filter and blend.
+    TilesAndPixels,
 }
 
 /// [`draw_point`] with the shortcuts made explicit.
@@ -476,8 +489,10 @@ fn draw_points_in_bands<Ar: Arith>(
 ) -> usize {
     debug_assert_eq!(fb.slot, Slot::Fb);
     let (fw, fh) = (fb.width as i64, fb.height as i64);
+    // Each draw's tables are its own (a gather pass has its own scale and bias): built in
+    // parallel, kept in draw order.
     let prepared: Vec<PreparedDraw<Ar>> = draws
-        .iter()
+        .par_iter()
         .filter_map(|d| PreparedDraw::new(ar, d, fw, fh, shortcuts))
         .collect();
     let (Some(ya), Some(yb)) = (
@@ -546,12 +561,14 @@ impl<S: Copy + Default> Scratch<S> {
 /// The source tiles a draw covers that may change the framebuffer (the rest hold only no-op
 /// fragments, [`NoopTest`]), as runs of tile columns per tile row, so that a row with few
 /// live tiles costs few steps.
-struct LiveTiles {
+struct LiveTiles<'t> {
     first_row: usize,
     /// `runs[row_start[r]..row_start[r + 1]]`: the runs `[first, end)` of live tile columns
     /// in tile row `first_row + r`, left to right.
     row_start: Vec<usize>,
     runs: Vec<(usize, usize)>,
+    /// The source's codes, for the per-pixel test inside live runs.
+    codes: &'t PixelCodes,
 }
 
 /// A point draw ready to run on framebuffer rows: clipped, with its tables chosen and built.
@@ -576,6 +593,8 @@ struct PreparedDraw<'a, Ar: Arith> {
     tex_codes: Option<&'a CodeTable<Ar>>,
     /// Which source tiles cannot change the framebuffer, when that can be told.
     noop: Option<NoopTest>,
+    /// Whether the pixels of live tiles are tested one by one too.
+    test_pixels: bool,
 }
 
 impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
@@ -605,7 +624,7 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
         };
         // The no-op test reads the transfer per component: from the tables, or from no
         // transfer at all.
-        let noop = (sc.skip_noops && (lut.is_some() || !has_transfer))
+        let noop = (sc.skip != Skip::Off && (lut.is_some() || !has_transfer))
             .then(|| {
                 let budget = if sc.tables == Tables::Always {
                     usize::MAX
@@ -633,6 +652,7 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
             lut,
             tex_codes,
             noop,
+            test_pixels: sc.skip == Skip::TilesAndPixels,
         })
     }
 
@@ -647,7 +667,7 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
         (sx0, sx0 + w, sy0, sy0 + h)
     }
 
-    fn live_tiles(&self, test: &NoopTest, tiles: &SourceTiles) -> LiveTiles {
+    fn live_tiles<'t>(&self, test: &NoopTest, tiles: &'t SourceTiles) -> LiveTiles<'t> {
         let (sx0, sx1, sy0, sy1) = self.source_rect();
         let first_row = sy0 / TILE_H;
         let (mut row_start, mut runs) = (vec![0], Vec::new());
@@ -684,12 +704,14 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
             first_row,
             row_start,
             runs,
+            codes: &tiles.codes,
         }
     }
 
     /// The draw's fragments on framebuffer row `y` (the whole row, `row`); nothing when the
     /// draw does not cover that row. With the draw's `live` tiles, the runs of source tiles
-    /// that may change the framebuffer are drawn and the rest skipped; returns the number of
+    /// that may change the framebuffer are drawn and the rest skipped — inside the runs, with
+    /// [`Skip::TilesAndPixels`], only the stretches of pixels that may; returns the number of
     /// fragments skipped.
     fn row(
         &self,
@@ -723,8 +745,22 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
                 (first * TILE_W).max(sx0) - sx0,
                 (end * TILE_W).min(sx0 + len) - sx0,
             );
-            self.segment(ar, &line[a..b], &mut out[a..b], scratch);
-            drawn += b - a;
+            let tested = self
+                .noop
+                .as_ref()
+                .filter(|_| self.test_pixels)
+                .is_some_and(|test| {
+                    let width = self.src.width as usize;
+                    test.live_stretches(lt.codes, width, sy, (sx0 + a, sx0 + b), |i, j| {
+                        let (i, j) = (a + i, a + j);
+                        self.segment(ar, &line[i..j], &mut out[i..j], scratch);
+                        drawn += j - i;
+                    })
+                });
+            if !tested {
+                self.segment(ar, &line[a..b], &mut out[a..b], scratch);
+                drawn += b - a;
+            }
         }
         len - drawn
     }
@@ -871,7 +907,7 @@ pub(crate) mod tests {
             let mut out = fb.clone();
             let sc = Shortcuts {
                 tables,
-                skip_noops: true,
+                skip: Skip::TilesAndPixels,
             };
             draw_point_with(ar, &t, &frag, &src, c.pos.0, c.pos.1, &mut out, sc);
             assert_eq!(out, plain, "{tables:?} {c:?}");
@@ -929,7 +965,7 @@ pub(crate) mod tests {
             let mut out = fb.clone();
             let sc = Shortcuts {
                 tables,
-                skip_noops: true,
+                skip: Skip::TilesAndPixels,
             };
             draw_points_with(ar, &batch, &mut out, sc);
             assert_eq!(out, one_by_one, "{tables:?} {cases:?}");

@@ -19,6 +19,12 @@
 //! of these reasons holds for every code in its range — a prefix count of the codes that do
 //! not qualify answers that in two loads ([`NoopTest::is_noop`]). The test is sufficient,
 //! not necessary: a fragment it keeps may still be a no-op, and is then computed as usual.
+//! Inside the tiles that are kept, the same reasons are tested per pixel
+//! ([`NoopTest::live_stretches`], one byte-table load per component a reason reads, over a
+//! copy of the source's codes in 4 or 8 bytes a pixel), and only the stretches of pixels that
+//! may change the framebuffer are computed: a tile at the edge of a pass's live region is
+//! mostly no-ops (in `caustics.pipe` at 256², the tiles kept hold 3.0 M fragments of which
+//! 0.4 M are computed).
 //! Only integer profiles have codes; float profiles compute every fragment.
 
 use crate::arith::{Arith, Slot};
@@ -53,6 +59,19 @@ pub struct SourceTiles {
     /// Blocks per row, and `blocks[block row · block_cols + block column]`.
     block_cols: usize,
     blocks: Vec<CodeRanges>,
+    /// The image's codes, 4 or 8 bytes a pixel instead of 16, for the per-pixel test
+    /// ([`NoopTest::live_stretches`]): a pass reads a few scattered live tiles of a large
+    /// source, and reading a quarter of the bytes is most of the test's cost.
+    pub codes: PixelCodes,
+}
+
+/// An image's codes, each component in the narrowest integer that holds them.
+#[derive(Debug)]
+pub enum PixelCodes {
+    U8(Vec<[u8; 4]>),
+    U16(Vec<[u16; 4]>),
+    /// More codes than 16 bits: no per-pixel test.
+    None,
 }
 
 impl SourceTiles {
@@ -85,11 +104,22 @@ impl SourceTiles {
                 b[c] = (b[c].0.min(r[c].0), b[c].1.max(r[c].1));
             }
         }
+        let code = |px: &[Ar::S; 4]| px.map(|c| ar.code(c));
+        let codes = match ar.slot_codes(img.slot)? {
+            n if n <= 1 << 8 => {
+                PixelCodes::U8(img.data.iter().map(|p| code(p).map(|k| k as u8)).collect())
+            }
+            n if n <= 1 << 16 => {
+                PixelCodes::U16(img.data.iter().map(|p| code(p).map(|k| k as u16)).collect())
+            }
+            _ => PixelCodes::None,
+        };
         Some(SourceTiles {
             cols,
             ranges,
             block_cols,
             blocks,
+            codes,
         })
     }
 
@@ -134,6 +164,11 @@ impl Reason {
     fn holds_over(&self, (lo, hi): (u32, u32)) -> bool {
         self.not_zero_before[hi as usize + 1] == self.not_zero_before[lo as usize]
     }
+
+    #[inline]
+    fn holds_at(&self, code: u32) -> bool {
+        self.holds_over((code, code))
+    }
 }
 
 /// For a point draw: which source tiles hold only fragments that cannot change the
@@ -142,6 +177,12 @@ impl Reason {
 pub struct NoopTest {
     /// Per written component, its reasons to be 0 (any one suffices).
     written: Vec<Vec<Reason>>,
+    /// The same reasons per pixel, without a branch per reason: for each source component a
+    /// reason reads, `zero_bits[k]` has bit w set when code k gives written component w a
+    /// reason to be 0. A pixel is a no-op when the OR over its components has every bit of
+    /// `all_written`.
+    pixel: Vec<(usize, Vec<u8>)>,
+    all_written: u8,
 }
 
 impl NoopTest {
@@ -217,7 +258,26 @@ impl NoopTest {
             }
             tests.push(reasons);
         }
-        Some(NoopTest { written: tests })
+        let mut pixel: Vec<(usize, Vec<u8>)> = Vec::new();
+        for (w, reasons) in tests.iter().enumerate() {
+            for z in reasons {
+                let k = match pixel.iter().position(|(c, _)| *c == z.component) {
+                    Some(k) => k,
+                    None => {
+                        pixel.push((z.component, vec![0; codes]));
+                        pixel.len() - 1
+                    }
+                };
+                for (code, bits) in pixel[k].1.iter_mut().enumerate() {
+                    *bits |= (z.holds_at(code as u32) as u8) << w;
+                }
+            }
+        }
+        Some(NoopTest {
+            all_written: ((1u32 << tests.len()) - 1) as u8,
+            written: tests,
+            pixel,
+        })
     }
 
     /// True when every fragment whose source codes lie in the ranges `r` (a tile's or a
@@ -227,6 +287,54 @@ impl NoopTest {
         self.written
             .iter()
             .all(|reasons| reasons.iter().any(|z| z.holds_over(r[z.component])))
+    }
+
+    /// True when the fragment of a source pixel with codes `px` leaves the framebuffer
+    /// unchanged: the test of [`NoopTest::is_noop`] over the pixel's own codes.
+    #[inline]
+    fn is_noop_pixel<T: Copy + Into<usize>>(&self, px: &[T; 4]) -> bool {
+        let bits = self
+            .pixel
+            .iter()
+            .fold(0u8, |b, (c, zero_bits)| b | zero_bits[px[*c].into()]);
+        bits == self.all_written
+    }
+
+    /// Calls `draw(a, b)` for each stretch `[a, b)` of pixels of `row` (the codes of source
+    /// pixels `first..first + row.len()` of a row) that may change the framebuffer, left to
+    /// right; `false` when the image has no codes to test (then nothing is called).
+    pub fn live_stretches(
+        &self,
+        codes: &PixelCodes,
+        width: usize,
+        y: usize,
+        (first, end): (usize, usize),
+        draw: impl FnMut(usize, usize),
+    ) -> bool {
+        match codes {
+            PixelCodes::U8(c) => self.stretches(&c[y * width + first..y * width + end], draw),
+            PixelCodes::U16(c) => self.stretches(&c[y * width + first..y * width + end], draw),
+            PixelCodes::None => return false,
+        }
+        true
+    }
+
+    fn stretches<T: Copy + Into<usize>>(&self, row: &[[T; 4]], mut draw: impl FnMut(usize, usize)) {
+        // The live pixels come in stretches (a gather pass's live region is a neighbourhood in
+        // displacement, which varies smoothly).
+        let mut x = 0;
+        while x < row.len() {
+            while x < row.len() && self.is_noop_pixel(&row[x]) {
+                x += 1;
+            }
+            let start = x;
+            while x < row.len() && !self.is_noop_pixel(&row[x]) {
+                x += 1;
+            }
+            if start < x {
+                draw(start, x);
+            }
+        }
     }
 }
 
@@ -239,7 +347,7 @@ mod tests {
     use super::*;
     use crate::arith::Fixed;
     use crate::backend::cpu::tests::binding;
-    use crate::backend::cpu::{PixelTexture, PointDraw, Shortcuts, Tables, draw_points_with};
+    use crate::backend::cpu::{PixelTexture, PointDraw, Shortcuts, Skip, Tables, draw_points_with};
     use crate::ops::BaseFormat;
     use crate::ops::blend::BlendState;
     use crate::ops::color_table::ColorTable;
@@ -463,21 +571,30 @@ mod tests {
                 y0: c.pos.1,
             })
             .collect();
-        let run = |tables, skip_noops| {
+        let run = |tables, skip| {
             let mut out = fb.clone();
-            let skipped = draw_points_with(ar, &batch, &mut out, Shortcuts { tables, skip_noops });
+            let skipped = draw_points_with(ar, &batch, &mut out, Shortcuts { tables, skip });
             (out, skipped)
         };
-        let (every, none) = run(Tables::Always, false);
+        let (every, none) = run(Tables::Always, Skip::Off);
         assert_eq!(none, 0, "skipping off skips nothing");
-        let (skipping, skipped) = run(Tables::Always, true);
+        let (tiles, in_tiles) = run(Tables::Always, Skip::Tiles);
         assert!(
-            skipping == every,
-            "{skipped} fragments skipped changed the image: {cases:?}"
+            tiles == every,
+            "{in_tiles} fragments skipped in tiles changed the image: {cases:?}"
+        );
+        let (pixels, skipped) = run(Tables::Always, Skip::TilesAndPixels);
+        assert!(
+            pixels == every,
+            "{skipped} fragments skipped in tiles and pixels changed the image: {cases:?}"
+        );
+        assert!(
+            skipped >= in_tiles,
+            "the pixel test adds to the tiles' skips"
         );
         // With no tables there is no per-component transfer to test, except for draws without
         // any transfer.
-        let (plain, _) = run(Tables::Never, true);
+        let (plain, _) = run(Tables::Never, Skip::TilesAndPixels);
         assert!(plain == every, "{cases:?}");
         skipped
     }
@@ -518,10 +635,12 @@ mod tests {
 
     /// Stage 6's pass in miniature: the packed source's R selects a texel column, half the
     /// columns are 0, MODULATE into A, ONE/ONE blending through an alpha-only mask. The tiles
-    /// whose R lands on a zero column are skipped, and only those: their count follows from
-    /// the source's construction (a checkerboard of tiles, then one of blocks).
+    /// whose R lands on a zero column are skipped by the tile test, and only those; the
+    /// pixel test skips every zero pixel, in tiles that also hold live ones. The counts follow
+    /// from the source's construction: checkerboards of tiles, of blocks, and of squares of 1
+    /// and 3 pixels (which leave no tile all zero).
     #[test]
-    fn a_gather_pass_skips_exactly_the_zero_tiles() {
+    fn a_gather_pass_skips_exactly_the_zero_tiles_and_pixels() {
         let ar = Fixed::new(&Profile::gl8());
         let tex = Texture::define(
             &ar,
@@ -552,10 +671,10 @@ mod tests {
         };
         let t = Transfer::none();
         let side = 2 * BLOCK * TILE_W; // 2×2 blocks
-        for cell in [1, BLOCK] {
+        for square in [TILE_W, BLOCK * TILE_W, 1, 3] {
             // R = 0.1 (texel column 0 of 2: zero) on the even squares of a checkerboard of
-            // `cell` tiles, else R = 0.9 (column 1: one); A = 0.5 everywhere.
-            let even = |x: usize, y: usize| (x / TILE_W / cell + y / TILE_H / cell) % 2 == 0;
+            // `square` pixels, else R = 0.9 (column 1: one); A = 0.5 everywhere.
+            let even = |x: usize, y: usize| (x / square + y / square).is_multiple_of(2);
             let mut src = Image::filled(side as u32, side as u32, Slot::Transfer, [0; 4]);
             for (i, px) in src.data.iter_mut().enumerate() {
                 let r = if even(i % side, i / side) { 0.1 } else { 0.9 };
@@ -569,26 +688,33 @@ mod tests {
                 y0: 0,
             };
             let fb = Image::filled(side as u32, side as u32, Slot::Fb, [0, 0, 0, 7]);
-            let run = |skip_noops| {
+            let run = |skip| {
                 let mut out = fb.clone();
                 let sc = Shortcuts {
                     tables: Tables::WhenTheyPay,
-                    skip_noops,
+                    skip,
                 };
                 let n = draw_points_with(&ar, std::slice::from_ref(&draw), &mut out, sc);
                 (out, n)
             };
-            let ((on, skipped), (off, _)) = (run(true), run(false));
-            assert!(on == off, "checkerboard of {cell} tiles");
-            assert_eq!(
-                skipped,
-                side * side / 2,
-                "half the squares, {cell} tiles each"
-            );
-            // The live half did change (A = 7 + 0.5·1 rounded), the rest did not.
-            for (i, px) in on.data.iter().enumerate() {
-                let want = if even(i % side, i / side) { 7 } else { 7 + 128 };
-                assert_eq!(px[3], want, "pixel {i}, checkerboard of {cell} tiles");
+            let (off, _) = run(Skip::Off);
+            let zero_pixels = (0..side * side)
+                .filter(|&i| even(i % side, i / side))
+                .count();
+            // Squares of whole tiles: the zero ones are whole tiles; smaller squares: none is.
+            let zero_tiles = if square % TILE_W == 0 { zero_pixels } else { 0 };
+            for (skip, want) in [
+                (Skip::Tiles, zero_tiles),
+                (Skip::TilesAndPixels, zero_pixels),
+            ] {
+                let (on, skipped) = run(skip);
+                assert!(on == off, "{skip:?}, squares of {square}");
+                assert_eq!(skipped, want, "{skip:?}, squares of {square}");
+                // The live half did change (A = 7 + 0.5·1 rounded), the rest did not.
+                for (i, px) in on.data.iter().enumerate() {
+                    let want = if even(i % side, i / side) { 7 } else { 7 + 128 };
+                    assert_eq!(px[3], want, "pixel {i}, {skip:?}, squares of {square}");
+                }
             }
         }
     }

@@ -157,7 +157,11 @@ impl<Ar: Arith> Executor<Ar> for Cpu {
         Ok(cpu::draw_points_with(ar, draws, fb, self.shortcuts))
     }
     fn set_skip_noops(&mut self, on: bool) {
-        self.shortcuts.skip_noops = on;
+        self.shortcuts.skip = if on {
+            cpu::Skip::TilesAndPixels
+        } else {
+            cpu::Skip::Off
+        };
     }
     fn accum(
         &mut self,

@@ -65,6 +65,9 @@ pub struct Stats {
     pub kernels_reused: u64,
     pub textures_built: u64,
     pub textures_reused: u64,
+    /// `pixel_texture` bindings made, and those that shared an earlier binding's tables.
+    pub bindings_made: u64,
+    pub bindings_reused: u64,
     /// `when` blocks whose condition was false, and the instructions they skipped.
     pub skipped_blocks: u64,
     pub skipped_instructions: u64,
@@ -167,6 +170,11 @@ pub struct Machine<Ar: Arith> {
     pub batch_draws: bool,
     /// Point draws recorded but not run yet ([`Machine::flush_draws`]).
     pending: Option<PendingDraws<Ar>>,
+    /// The pixel-texture bindings made so far, so that binding the same texture the same way
+    /// again (the next frame of an animation) shares the tables the first binding built
+    /// (its per-code texel table is 65,536 filtered texels in `gl8` for a 2D texture). Only
+    /// bindings of textures still defined are kept.
+    bindings: Vec<PixelTexture<Ar>>,
 }
 
 /// Consecutive point draws into one framebuffer that none of them reads, held back so that the
@@ -230,6 +238,7 @@ impl<Ar: Arith> Machine<Ar> {
             executor: Box::new(Cpu::default()),
             batch_draws: true,
             pending: None,
+            bindings: Vec::new(),
         }
     }
 
@@ -904,7 +913,30 @@ impl<Ar: Arith> Machine<Ar> {
                     .ok_or_else(|| format!("no texture named `{texture}`"))?
                     .value
                     .clone();
-                self.pixel_texture = Some(PixelTexture::new(&self.ar, t, *env, *filter, *wrap));
+                // A study's hook may change the arithmetic between instructions, and with it
+                // the tables a binding builds: then every binding is made afresh.
+                let cache = self.before_step.is_none();
+                let same = |b: &&PixelTexture<Ar>| {
+                    Arc::ptr_eq(&b.texture, &t)
+                        && (b.env, b.filter, b.wrap) == (*env, *filter, *wrap)
+                };
+                let binding = match self.bindings.iter().find(same).filter(|_| cache) {
+                    Some(b) => {
+                        self.stats.bindings_reused += 1;
+                        b.clone()
+                    }
+                    None => {
+                        self.stats.bindings_made += 1;
+                        let b = PixelTexture::new(&self.ar, t, *env, *filter, *wrap);
+                        if cache {
+                            // The cache's own reference is the last one of a redefined texture.
+                            self.bindings.retain(|b| Arc::strong_count(&b.texture) > 1);
+                            self.bindings.push(b.clone());
+                        }
+                        b
+                    }
+                };
+                self.pixel_texture = Some(binding);
             }
             Instr::BlendFunc { src, dst } => {
                 if *dst == BlendFactor::SrcAlphaSaturate {
