@@ -96,15 +96,29 @@ impl Baseline {
     /// displacement. Returns the measured residual range (x min, x max, y min, y max) in cells.
     pub fn prepare(&mut self, t: f32) -> [f32; 4] {
         let n = self.n;
+        // A sin(α + β) = A (sin α cos β + cos α sin β): sines per column and per row, as the
+        // VM's wave image does (n + n per wave instead of n²).
+        let at = |i: usize| (i as f32 + 0.5) * self.cell;
+        let tables: Vec<(f32, Vec<(f32, f32)>, Vec<(f32, f32)>)> = self
+            .waves
+            .iter()
+            .map(|&[a, kx, ky, w, p]| {
+                let cols = (0..n).map(|ix| (kx * at(ix)).sin_cos()).collect();
+                let rows = (0..n)
+                    .map(|iy| (ky * at(iy) - w * t + p).sin_cos())
+                    .collect();
+                (a, cols, rows)
+            })
+            .collect();
         let mut h = vec![0f32; n * n];
         h.par_chunks_mut(n).enumerate().for_each(|(iy, row)| {
-            let y = (iy as f32 + 0.5) * self.cell;
             for (ix, v) in row.iter_mut().enumerate() {
-                let x = (ix as f32 + 0.5) * self.cell;
-                *v = self
-                    .waves
+                *v = tables
                     .iter()
-                    .map(|&[a, kx, ky, w, p]| a * (kx * x + ky * y - w * t + p).sin())
+                    .map(|(a, cols, rows)| {
+                        let ((sa, ca), (sb, cb)) = (cols[ix], rows[iy]);
+                        a * (sa * cb + ca * sb)
+                    })
                     .sum();
             }
         });

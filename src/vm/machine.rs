@@ -1294,15 +1294,15 @@ impl<Ar: Arith> Machine<Ar> {
                     ]);
                 }
                 let mut img = Image::filled(w, h, Slot::Transfer, [st(0.0); 4]);
-                let terms = WaveTerms::new(&ws, l, t);
-                // Six sines per pixel: worth the threads; each pixel's formula is unchanged.
-                let par = img.data.par_iter_mut().enumerate().with_min_len(4096);
-                par.for_each(|(k, px)| {
-                    let (ix, iy) = ((k % w as usize) as f64, (k / w as usize) as f64);
-                    let (x, y) = ((ix + 0.5) * l / w as f64, (iy + 0.5) * l / h as f64);
-                    let hgt = terms.height(x, y);
-                    let v = st(off + sc * hgt);
-                    *px = [v, v, v, st(1.0)];
+                let grid = WaveTerms::new(&ws, l, t).grid(w as usize, h as usize, l);
+                // Rows in parallel (a 512² image is 1.5 M products); each pixel's value depends
+                // only on its own indices.
+                let rows = img.data.par_chunks_mut(w as usize).with_min_len(16);
+                rows.enumerate().for_each(|(iy, row)| {
+                    for (ix, px) in row.iter_mut().enumerate() {
+                        let v = st(off + sc * grid.height(ix, iy));
+                        *px = [v, v, v, st(1.0)];
+                    }
                 });
                 img
             }
@@ -1531,7 +1531,7 @@ impl<Ar: Arith> Machine<Ar> {
 
 /// The wave height h(x,y,t) = Σ A sin(2π(m x + n y)/L − ω t + φ), ω = √(g|k|), with each
 /// wave's constants at one time — A, k_x, k_y, ω·t, φ — computed once per image rather than once
-/// per pixel (the same operations on the same values: the same heights to the last bit).
+/// per pixel.
 pub struct WaveTerms(Vec<[f64; 5]>);
 
 impl WaveTerms {
@@ -1552,11 +1552,47 @@ impl WaveTerms {
         )
     }
 
-    #[inline]
-    pub fn height(&self, x: f64, y: f64) -> f64 {
-        self.0
+    /// The heights at the pixel centres of a `w × h` image of an `extent`-wide square domain,
+    /// ready to read per pixel ([`WaveGrid::height`]).
+    pub fn grid(&self, w: usize, h: usize, extent: f64) -> WaveGrid {
+        let sin_cos = |n: usize, angle: &dyn Fn(f64) -> f64| -> Vec<(f64, f64)> {
+            (0..n).map(|i| angle(i as f64).sin_cos()).collect()
+        };
+        let waves = self
+            .0
             .iter()
-            .map(|&[a, kx, ky, wt, phase]| a * (kx * x + ky * y - wt + phase).sin())
+            .map(|&[a, kx, ky, wt, phase]| {
+                let x = |ix: f64| kx * ((ix + 0.5) * extent / w as f64);
+                let y = |iy: f64| ky * ((iy + 0.5) * extent / h as f64) - wt + phase;
+                (a, sin_cos(w, &x), sin_cos(h, &y))
+            })
+            .collect();
+        WaveGrid { waves }
+    }
+}
+
+/// The wave height at each pixel centre by the angle-addition formula,
+/// A sin(α + β) = A (sin α cos β + cos α sin β), with α = k_x x of the pixel's column and
+/// β = k_y y − ω t + φ of its row: each wave's sines and cosines are evaluated once per column
+/// and once per row (w + h of them) instead of once per pixel (w·h). It differs from a direct
+/// sin(α + β) by rounding only — both round their angles to a few units in the last place, so
+/// they agree to ~1e-15 of A at the default pool's angles — far below any fixed-point profile's
+/// quantum (the caustics images are the same bytes either way in gl8, gl12 and f32; `ideal`
+/// sees the difference in its last bits).
+pub struct WaveGrid {
+    /// Per wave: A, then (sin, cos) of α per column and of β per row.
+    waves: Vec<(f64, Vec<(f64, f64)>, Vec<(f64, f64)>)>,
+}
+
+impl WaveGrid {
+    #[inline]
+    pub fn height(&self, ix: usize, iy: usize) -> f64 {
+        self.waves
+            .iter()
+            .map(|(a, cols, rows)| {
+                let ((sa, ca), (sb, cb)) = (cols[ix], rows[iy]);
+                a * (sa * cb + ca * sb)
+            })
             .sum()
     }
 }
@@ -1793,6 +1829,50 @@ impl<Ar: Arith> Env for MachineEnv<'_, Ar> {
                     ));
                 }
                 Ok(m.ar.value(img.at(x as u32, y as u32)[comp(*component)?], img.slot))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The angle-addition grid against the direct sum of sines at every pixel centre: equal
+        /// up to the rounding of the arguments (a sign or index slip would be off by the
+        /// amplitude itself).
+        #[test]
+        fn wave_grid_is_the_direct_sum_of_sines(
+            waves in prop::collection::vec(
+                (-0.01f64..0.01, -12i32..13, -12i32..13, 0.0f64..6.3), 1..7),
+            (w, h) in (1usize..40, 1usize..40),
+            extent in 0.2f64..3.0,
+            t in 0.0f64..100.0,
+        ) {
+            let ws: Vec<[f64; 4]> =
+                waves.iter().map(|&(a, m, n, p)| [a, m as f64, n as f64, p]).collect();
+            let terms = WaveTerms::new(&ws, extent, t);
+            let grid = terms.grid(w, h, extent);
+            // Both evaluations round their arguments (up to |k_x| L + |k_y| L + ω t + φ) to a
+            // few units in the last place; that, times A, bounds their difference.
+            let bound: f64 = terms.0.iter()
+                .map(|&[a, kx, ky, wt, phase]| {
+                    8.0 * f64::EPSILON * a.abs()
+                        * (1.0 + (kx.abs() + ky.abs()) * extent + wt.abs() + phase.abs())
+                })
+                .sum();
+            for iy in 0..h {
+                for ix in 0..w {
+                    let (x, y) = ((ix as f64 + 0.5) * extent / w as f64,
+                        (iy as f64 + 0.5) * extent / h as f64);
+                    let direct: f64 = terms.0.iter()
+                        .map(|&[a, kx, ky, wt, phase]| a * (kx * x + ky * y - wt + phase).sin())
+                        .sum();
+                    let d = (grid.height(ix, iy) - direct).abs();
+                    prop_assert!(d <= bound, "({ix}, {iy}): {d:e} > {bound:e}");
+                }
             }
         }
     }
