@@ -20,11 +20,11 @@
 //! not qualify answers that in two loads ([`NoopTest::is_noop`]). The test is sufficient,
 //! not necessary: a fragment it keeps may still be a no-op, and is then computed as usual.
 //! Inside the tiles that are kept, the same reasons are tested per pixel
-//! ([`NoopTest::live_stretches`], one byte-table load per component a reason reads, over a
+//! ([`NoopTest::live_stretches`]: one byte-table load per component, no branch, in `gl8`; over a
 //! copy of the source's codes in 4 or 8 bytes a pixel), and only the stretches of pixels that
 //! may change the framebuffer are computed: a tile at the edge of a pass's live region is
 //! mostly no-ops (in `caustics.pipe` at 256², the tiles kept hold 3.0 M fragments of which
-//! 0.4 M are computed).
+//! 0.25 M are computed).
 //! Only integer profiles have codes; float profiles compute every fragment.
 
 use crate::arith::{Arith, Slot};
@@ -182,6 +182,9 @@ pub struct NoopTest {
     /// reason to be 0. A pixel is a no-op when the OR over its components has every bit of
     /// `all_written`.
     pixel: Vec<(usize, Vec<u8>)>,
+    /// The same tables when there are at most 256 codes, all four components (zeros for a
+    /// component no reason reads): a pixel's test is then four loads and no branch.
+    pixel8: Option<Box<[[u8; 256]; 4]>>,
     all_written: u8,
 }
 
@@ -273,10 +276,18 @@ impl NoopTest {
                 }
             }
         }
+        let pixel8 = (codes <= 256).then(|| {
+            let mut t = Box::new([[0u8; 256]; 4]);
+            for (c, bits) in &pixel {
+                t[*c][..codes].copy_from_slice(bits);
+            }
+            t
+        });
         Some(NoopTest {
             all_written: ((1u32 << tests.len()) - 1) as u8,
             written: tests,
             pixel,
+            pixel8,
         })
     }
 
@@ -312,28 +323,46 @@ impl NoopTest {
         draw: impl FnMut(usize, usize),
     ) -> bool {
         match codes {
-            PixelCodes::U8(c) => self.stretches(&c[y * width + first..y * width + end], draw),
-            PixelCodes::U16(c) => self.stretches(&c[y * width + first..y * width + end], draw),
+            // Codes of one byte come from a slot of at most 256 codes, the test's own.
+            PixelCodes::U8(c) => {
+                let Some(t) = &self.pixel8 else { return false };
+                stretches(&c[y * width + first..y * width + end], draw, |px| {
+                    (t[0][px[0] as usize]
+                        | t[1][px[1] as usize]
+                        | t[2][px[2] as usize]
+                        | t[3][px[3] as usize])
+                        == self.all_written
+                })
+            }
+            PixelCodes::U16(c) => stretches(&c[y * width + first..y * width + end], draw, |px| {
+                self.is_noop_pixel(px)
+            }),
             PixelCodes::None => return false,
         }
         true
     }
+}
 
-    fn stretches<T: Copy + Into<usize>>(&self, row: &[[T; 4]], mut draw: impl FnMut(usize, usize)) {
-        // The live pixels come in stretches (a gather pass's live region is a neighbourhood in
-        // displacement, which varies smoothly).
-        let mut x = 0;
-        while x < row.len() {
-            while x < row.len() && self.is_noop_pixel(&row[x]) {
-                x += 1;
-            }
-            let start = x;
-            while x < row.len() && !self.is_noop_pixel(&row[x]) {
-                x += 1;
-            }
-            if start < x {
-                draw(start, x);
-            }
+/// The stretches of `row` whose pixels are not `noop`, left to right. (The live pixels of a
+/// gather pass come in stretches: its live region is a neighbourhood in displacement, which
+/// varies smoothly.)
+#[inline]
+fn stretches<T>(
+    row: &[[T; 4]],
+    mut draw: impl FnMut(usize, usize),
+    noop: impl Fn(&[T; 4]) -> bool,
+) {
+    let mut x = 0;
+    while x < row.len() {
+        while x < row.len() && noop(&row[x]) {
+            x += 1;
+        }
+        let start = x;
+        while x < row.len() && !noop(&row[x]) {
+            x += 1;
+        }
+        if start < x {
+            draw(start, x);
         }
     }
 }
