@@ -489,11 +489,34 @@ fn draw_points_in_bands<Ar: Arith>(
 ) -> usize {
     debug_assert_eq!(fb.slot, Slot::Fb);
     let (fw, fh) = (fb.width as i64, fb.height as i64);
-    // Each draw's tables are its own (a gather pass has its own scale and bias): built in
-    // parallel, kept in draw order.
+    // Consecutive draws of one state and source format share their tables (a gather pass's
+    // four draws; each pass has its own scale and bias): groups found in order, their tables
+    // built in parallel.
+    let same_state = |a: &PointDraw<Ar>, b: &PointDraw<Ar>| {
+        std::ptr::eq(a.t, b.t) && std::ptr::eq(a.frag, b.frag) && a.src.slot == b.src.slot
+    };
+    let mut groups: Vec<(usize, usize)> = Vec::new(); // (first draw, pixels after clipping)
+    let mut group_of = Vec::with_capacity(draws.len());
+    for (i, d) in draws.iter().enumerate() {
+        let pixels = clip(d.x0, d.y0, d.src.width as i64, d.src.height as i64, fw, fh)
+            .map_or(0, |(xa, xb, ya, yb)| ((xb - xa) * (yb - ya)) as usize);
+        match groups.last_mut() {
+            Some((first, n)) if same_state(&draws[*first], d) => *n += pixels,
+            _ => groups.push((i, pixels)),
+        }
+        group_of.push(groups.len() - 1);
+    }
+    let tables: Vec<DrawTables<Ar>> = groups
+        .par_iter()
+        .map(|&(first, pixels)| {
+            let d = &draws[first];
+            DrawTables::new(ar, d.t, d.frag, d.src.slot, pixels, shortcuts)
+        })
+        .collect();
     let prepared: Vec<PreparedDraw<Ar>> = draws
         .par_iter()
-        .filter_map(|d| PreparedDraw::new(ar, d, fw, fh, shortcuts))
+        .zip(&group_of)
+        .filter_map(|(d, &g)| PreparedDraw::new(ar, d, fw, fh, &tables[g], shortcuts))
         .collect();
     let (Some(ya), Some(yb)) = (
         prepared.iter().map(|p| p.ya).min(),
@@ -571,45 +594,38 @@ struct LiveTiles<'t> {
     codes: &'t PixelCodes,
 }
 
-/// A point draw ready to run on framebuffer rows: clipped, with its tables chosen and built.
-struct PreparedDraw<'a, Ar: Arith> {
-    src: &'a Image<Ar::S>,
-    frag: &'a Fragment<Ar>,
-    t: &'a Transfer<Ar>,
-    x0: i64,
-    y0: i64,
-    /// The framebuffer rectangle `[xa, xb) × [ya, yb)` the draw covers.
-    xa: i64,
-    xb: i64,
-    ya: i64,
-    yb: i64,
-    wanted: [bool; 4],
-    to_transfer: bool,
-    to_fb: bool,
-    stages: Vec<&'a PointStage<Ar>>,
-    /// Nothing changes a sample on the way: the draw is a copy of rows.
-    copy: bool,
+/// The tables of the consecutive draws of a batch that share one transfer, one fragment state
+/// and one source format (the machine hands such draws the same `Transfer` and `Fragment`),
+/// built once for all of them: whether a table pays is judged on their pixels together.
+struct DrawTables<'a, Ar: Arith> {
     lut: Option<PointLut<'a, Ar>>,
     tex_codes: Option<&'a CodeTable<Ar>>,
-    /// Which source tiles cannot change the framebuffer, when that can be told.
+    /// Which source tiles and pixels cannot change the framebuffer, when that can be told.
     noop: Option<NoopTest>,
-    /// Whether the pixels of live tiles are tested one by one too.
-    test_pixels: bool,
 }
 
-impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
-    fn new(ar: &Ar, d: &PointDraw<'a, Ar>, fw: i64, fh: i64, sc: Shortcuts) -> Option<Self> {
-        let (t, frag, src) = (d.t, d.frag, d.src);
-        debug_assert!(t.is_point_only());
-        let (xa, xb, ya, yb) = clip(d.x0, d.y0, src.width as i64, src.height as i64, fw, fh)?;
-        let pixels = ((xb - xa) * (yb - ya)) as usize;
-        let from = src.slot;
-        let to_transfer = !ar.convert_is_identity(from, Slot::Transfer);
-        let to_fb = !ar.convert_is_identity(Slot::Transfer, Slot::Fb);
-        let stages: Vec<&PointStage<Ar>> = t.before_conv.iter().chain(&t.after_conv).collect();
-        let copy =
-            !to_transfer && !to_fb && stages.is_empty() && !t.final_clamp && frag.is_plain_store();
-        let has_transfer = to_transfer || !stages.is_empty() || t.final_clamp;
+impl<'a, Ar: Arith> DrawTables<'a, Ar> {
+    /// The tables for `pixels` fragments (after clipping) of draws of `t` and `frag` from a
+    /// `from`-slot source.
+    fn new(
+        ar: &Ar,
+        t: &'a Transfer<Ar>,
+        frag: &'a Fragment<Ar>,
+        from: Slot,
+        pixels: usize,
+        sc: Shortcuts,
+    ) -> Self {
+        if pixels == 0 {
+            return DrawTables {
+                lut: None,
+                tex_codes: None,
+                noop: None,
+            };
+        }
+        let has_transfer = !ar.convert_is_identity(from, Slot::Transfer)
+            || !t.before_conv.is_empty()
+            || !t.after_conv.is_empty()
+            || t.final_clamp;
         let lut = match sc.tables {
             Tables::Never => None,
             _ if !has_transfer => None,
@@ -634,6 +650,58 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
                 NoopTest::new(ar, from, lut.as_ref(), frag, budget)
             })
             .flatten();
+        DrawTables {
+            lut,
+            tex_codes,
+            noop,
+        }
+    }
+}
+
+/// A point draw ready to run on framebuffer rows: clipped, with its tables chosen and built.
+struct PreparedDraw<'a, 'b, Ar: Arith> {
+    src: &'a Image<Ar::S>,
+    frag: &'a Fragment<Ar>,
+    t: &'a Transfer<Ar>,
+    x0: i64,
+    y0: i64,
+    /// The framebuffer rectangle `[xa, xb) × [ya, yb)` the draw covers.
+    xa: i64,
+    xb: i64,
+    ya: i64,
+    yb: i64,
+    wanted: [bool; 4],
+    to_transfer: bool,
+    to_fb: bool,
+    stages: Vec<&'a PointStage<Ar>>,
+    /// Nothing changes a sample on the way: the draw is a copy of rows.
+    copy: bool,
+    lut: Option<&'b PointLut<'a, Ar>>,
+    tex_codes: Option<&'a CodeTable<Ar>>,
+    /// Which source tiles cannot change the framebuffer, when that can be told.
+    noop: Option<&'b NoopTest>,
+    /// Whether the pixels of live tiles are tested one by one too.
+    test_pixels: bool,
+}
+
+impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
+    fn new(
+        ar: &Ar,
+        d: &PointDraw<'a, Ar>,
+        fw: i64,
+        fh: i64,
+        tables: &'b DrawTables<'a, Ar>,
+        sc: Shortcuts,
+    ) -> Option<Self> {
+        let (t, frag, src) = (d.t, d.frag, d.src);
+        debug_assert!(t.is_point_only());
+        let (xa, xb, ya, yb) = clip(d.x0, d.y0, src.width as i64, src.height as i64, fw, fh)?;
+        let from = src.slot;
+        let to_transfer = !ar.convert_is_identity(from, Slot::Transfer);
+        let to_fb = !ar.convert_is_identity(Slot::Transfer, Slot::Fb);
+        let stages: Vec<&PointStage<Ar>> = t.before_conv.iter().chain(&t.after_conv).collect();
+        let copy =
+            !to_transfer && !to_fb && stages.is_empty() && !t.final_clamp && frag.is_plain_store();
         Some(PreparedDraw {
             src,
             frag,
@@ -649,9 +717,9 @@ impl<'a, Ar: Arith> PreparedDraw<'a, Ar> {
             to_fb,
             stages,
             copy,
-            lut,
-            tex_codes,
-            noop,
+            lut: tables.lut.as_ref(),
+            tex_codes: tables.tex_codes,
+            noop: tables.noop.as_ref(),
             test_pixels: sc.skip == Skip::TilesAndPixels,
         })
     }
@@ -975,6 +1043,44 @@ pub(crate) mod tests {
             let mut out = fb.clone();
             draw_points_in_bands(ar, &batch, &mut out, Shortcuts::default(), band);
             assert_eq!(out, one_by_one, "bands of {band} pixels {cases:?}");
+        }
+        // Each draw three times in a row with one state, clipped differently (as a gather pass
+        // draws), so that the first two share their tables — the third reads its source in
+        // the other format, which needs tables of its own: the same as one draw after another.
+        let other: Vec<Image<Ar::S>> = draws
+            .iter()
+            .map(|((src, _, _), _)| {
+                let to = if src.slot == Slot::Fb {
+                    Slot::Transfer
+                } else {
+                    Slot::Fb
+                };
+                src.to_slot(ar, to)
+            })
+            .collect();
+        let mut one_by_one = fb.clone();
+        let mut repeated = Vec::new();
+        for (((src, t, frag), c), other) in draws.iter().zip(&other) {
+            for (dx, dy, src) in [(0, 0, src), (3, -2, src), (-5, 4, other)] {
+                let (x0, y0) = (c.pos.0 + dx, c.pos.1 + dy);
+                draw_point(ar, t, frag, src, x0, y0, &mut one_by_one);
+                repeated.push(PointDraw {
+                    t,
+                    frag,
+                    src,
+                    x0,
+                    y0,
+                });
+            }
+        }
+        for tables in [Tables::WhenTheyPay, Tables::Always] {
+            let mut out = fb.clone();
+            let sc = Shortcuts {
+                tables,
+                skip: Skip::TilesAndPixels,
+            };
+            draw_points_with(ar, &repeated, &mut out, sc);
+            assert_eq!(out, one_by_one, "repeated draws, {tables:?} {cases:?}");
         }
     }
 

@@ -175,6 +175,11 @@ pub struct Machine<Ar: Arith> {
     /// (its per-code texel table is 65,536 filtered texels in `gl8` for a 2D texture). Only
     /// bindings of textures still defined are kept.
     bindings: Vec<PixelTexture<Ar>>,
+    /// The compiled transfer and fragment state of the latest point draw, kept while only
+    /// draws and raster positions follow (any other instruction may change the state), so
+    /// that consecutive draws share them — and the executor the tables it builds from them
+    /// (Stage 6 of `caustics.pipe` draws each pass four times with one state).
+    draw_state: Option<(Arc<Transfer<Ar>>, Arc<Fragment<Ar>>)>,
 }
 
 /// Consecutive point draws into one framebuffer that none of them reads, held back so that the
@@ -191,8 +196,8 @@ struct PendingDraws<Ar: Arith> {
 }
 
 struct PendingDraw<Ar: Arith> {
-    t: Transfer<Ar>,
-    frag: Fragment<Ar>,
+    t: Arc<Transfer<Ar>>,
+    frag: Arc<Fragment<Ar>>,
     src: String,
     x0: i64,
     y0: i64,
@@ -239,12 +244,14 @@ impl<Ar: Arith> Machine<Ar> {
             batch_draws: true,
             pending: None,
             bindings: Vec::new(),
+            draw_state: None,
         }
     }
 
     /// Clears per-frame results but keeps images, tables, kernels and textures (and their
     /// caches), so that the next frame of an animation rebuilds only what changed.
     pub fn begin_frame(&mut self) {
+        self.draw_state = None;
         self.transfer = TransferState::default();
         self.pixel_texture = None;
         self.pixel_texture_enabled = false;
@@ -512,6 +519,9 @@ impl<Ar: Arith> Machine<Ar> {
 
     fn step(&mut self, index: usize, instr: &Instr) -> Result<(), String> {
         let lim = self.limits();
+        if !matches!(instr, Instr::Draw { .. } | Instr::RasterPos { .. }) {
+            self.draw_state = None;
+        }
         match instr {
             Instr::Image {
                 name,
@@ -1370,6 +1380,12 @@ impl<Ar: Arith> Machine<Ar> {
                 .then(|| Blend::prepare(&self.ar, &self.blend)),
             mask: self.mask,
         };
+        self.note_fragments(index, &frag);
+        Ok(frag)
+    }
+
+    /// The `--explain` record of a draw's fragment operations.
+    fn note_fragments(&mut self, index: usize, frag: &Fragment<Ar>) {
         let (x0, y0) = self.raster;
         self.note_kind(index, ExplainKind::Fragments, || {
             let n = frag.stage_names();
@@ -1382,7 +1398,6 @@ impl<Ar: Arith> Machine<Ar> {
                 }
             )
         });
-        Ok(frag)
     }
 
     fn fragments(&mut self, index: usize, target: &str, img: &Image<Ar::S>) -> Result<(), String> {
@@ -1402,7 +1417,15 @@ impl<Ar: Arith> Machine<Ar> {
         if image == target || !self.executor.fuses_point_draws() {
             return Ok(false);
         }
-        let t = Transfer::compile(&self.ar, &self.transfer, Purpose::Draw)?;
+        // A study's hook may change the arithmetic before any instruction: then nothing
+        // compiled under the old one is kept.
+        if self.before_step.is_some() {
+            self.draw_state = None;
+        }
+        let t = match &self.draw_state {
+            Some((t, _)) => t.clone(),
+            None => Arc::new(Transfer::compile(&self.ar, &self.transfer, Purpose::Draw)?),
+        };
         if !t.is_point_only() {
             return Ok(false);
         }
@@ -1422,7 +1445,17 @@ impl<Ar: Arith> Machine<Ar> {
         };
         self.note_transfer(index, &t, Purpose::Draw);
         self.stats.pixels_transferred += ((xb - xa) * (yb - ya)) as u64;
-        let frag = self.fragment_state(index)?;
+        let frag = match &self.draw_state {
+            Some((_, frag)) => {
+                let frag = frag.clone();
+                self.note_fragments(index, &frag);
+                frag
+            }
+            None => Arc::new(self.fragment_state(index)?),
+        };
+        if self.before_step.is_none() {
+            self.draw_state = Some((t.clone(), frag.clone()));
+        }
         if self.holds_draws() {
             if self.pending.as_ref().is_some_and(|p| p.target != target) {
                 self.flush_draws()?;
