@@ -742,6 +742,7 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
         // Whether each block of the current block row is all no-op (tested once per block
         // row; only the tiles of the other blocks are tested one by one).
         let mut block_noop: Vec<bool> = Vec::new();
+        let mut any_live = false;
         let (tc0, tc1) = (sx0 / TILE_W, (sx1 - 1) / TILE_W);
         for tr in first_row..=(sy1 - 1) / TILE_H {
             if tr == first_row || tr % BLOCK == 0 {
@@ -750,21 +751,35 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
                     (tc0 / BLOCK..=tc1 / BLOCK)
                         .map(|bc| test.is_noop(tiles.block_of(tr, bc * BLOCK))),
                 );
+                any_live = block_noop.contains(&false);
             }
-            let mut run: Option<usize> = None;
-            for tc in tc0..=tc1 {
-                let noop = block_noop[tc / BLOCK - tc0 / BLOCK] || test.is_noop(tiles.tile(tr, tc));
-                match (run, noop) {
-                    (None, false) => run = Some(tc),
-                    (Some(first), true) => {
-                        runs.push((first, tc));
-                        run = None;
+            // A row of dead blocks has no runs; a dead block ends the run before it.
+            if any_live {
+                let mut run: Option<usize> = None;
+                for (k, &dead) in block_noop.iter().enumerate() {
+                    let bc = tc0 / BLOCK + k;
+                    let (first_tc, last_tc) =
+                        ((bc * BLOCK).max(tc0), (bc * BLOCK + BLOCK - 1).min(tc1));
+                    if dead {
+                        if let Some(first) = run.take() {
+                            runs.push((first, first_tc));
+                        }
+                        continue;
                     }
-                    _ => {}
+                    for tc in first_tc..=last_tc {
+                        match (run, test.is_noop(tiles.tile(tr, tc))) {
+                            (None, false) => run = Some(tc),
+                            (Some(first), true) => {
+                                runs.push((first, tc));
+                                run = None;
+                            }
+                            _ => {}
+                        }
+                    }
                 }
-            }
-            if let Some(first) = run {
-                runs.push((first, tc1 + 1));
+                if let Some(first) = run {
+                    runs.push((first, tc1 + 1));
+                }
             }
             row_start.push(runs.len());
         }

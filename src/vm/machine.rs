@@ -203,9 +203,10 @@ struct PendingDraw<Ar: Arith> {
     y0: i64,
 }
 
-/// The most draws held back at once (each holds its compiled state; the CPU executor builds
-/// their tables together).
-const MAX_PENDING: usize = 1024;
+/// The most draws held back at once (draws of one state share it, so each costs little
+/// more than its position; the CPU executor builds their tables together, and summarises each
+/// source's tiles once per batch: Stage 6 of `caustics.pipe` at 512² is one batch of 5,505).
+const MAX_PENDING: usize = 8192;
 
 fn name_of(what: &str, name: &str) -> String {
     format!("{what} `{name}`")
