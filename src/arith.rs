@@ -663,14 +663,30 @@ impl Arith for Fixed {
         // The same formula in 64 bits when it provably fits: Σ t·Πw ≤ 2^16·2^shift, times
         // M_t ≤ 2^16, times 2 for the rounding: 2^(33 + shift) ≤ 2^62.
         if shift <= 29 {
-            let mut sum: i64 = 0;
-            for (k, &tk) in t.iter().enumerate() {
-                let mut p = tk as i64;
-                for (a, &wa) in w.iter().enumerate() {
-                    p *= if k >> a & 1 == 1 { wa } else { one - wa };
+            let sum: i64 = match (t, w) {
+                // Trilinear (a 3D texture: Stage 4 of caustics.pipe) written out: the corner
+                // weights' products shared, the same exact integer sum as the loop below.
+                (&[t0, t1, t2, t3, t4, t5, t6, t7], &[w0, w1, w2]) => {
+                    let (a0, a1, a2) = (one - w0, one - w1, one - w2);
+                    let (y0z0, y1z0, y0z1, y1z1) = (a1 * a2, w1 * a2, a1 * w2, w1 * w2);
+                    let t = |x: i32| x as i64;
+                    (t(t0) * a0 + t(t1) * w0) * y0z0
+                        + (t(t2) * a0 + t(t3) * w0) * y1z0
+                        + (t(t4) * a0 + t(t5) * w0) * y0z1
+                        + (t(t6) * a0 + t(t7) * w0) * y1z1
                 }
-                sum += p;
-            }
+                _ => {
+                    let mut sum: i64 = 0;
+                    for (k, &tk) in t.iter().enumerate() {
+                        let mut p = tk as i64;
+                        for (a, &wa) in w.iter().enumerate() {
+                            p *= if k >> a & 1 == 1 { wa } else { one - wa };
+                        }
+                        sum += p;
+                    }
+                    sum
+                }
+            };
             let mx = self.max[Slot::Texel as usize];
             let q = if mx == self.tmax() {
                 // M_x = M_t: rdiv(sum·M, M·2^shift) = rshift(sum, shift), the fractions being
