@@ -99,7 +99,8 @@ impl Baseline {
         // A sin(α + β) = A (sin α cos β + cos α sin β): sines per column and per row, as the
         // VM's wave image does (n + n per wave instead of n²).
         let at = |i: usize| (i as f32 + 0.5) * self.cell;
-        let tables: Vec<(f32, Vec<(f32, f32)>, Vec<(f32, f32)>)> = self
+        type SinCos = Vec<(f32, f32)>;
+        let tables: Vec<(f32, SinCos, SinCos)> = self
             .waves
             .iter()
             .map(|&[a, kx, ky, w, p]| {

@@ -416,8 +416,9 @@ pub enum Skip {
     Off,
     /// Skip the source tiles that hold only no-op fragments.
     Tiles,
-    /// And, inside the tiles that are drawn, each no-op fragment: the test is one or two table
-    /// loads per written component, against a fragment's transfer, texture filter and blend.
+    /// And, inside the tiles that are drawn, each no-op fragment: the test is one table load
+    /// per source component a reason reads (four loads and no branch in `gl8`), against a
+    /// fragment's transfer, texture filter and blend.
     TilesAndPixels,
 }
 

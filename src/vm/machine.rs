@@ -179,8 +179,11 @@ pub struct Machine<Ar: Arith> {
     /// draws and raster positions follow (any other instruction may change the state), so
     /// that consecutive draws share them — and the executor the tables it builds from them
     /// (Stage 6 of `caustics.pipe` draws each pass four times with one state).
-    draw_state: Option<(Arc<Transfer<Ar>>, Arc<Fragment<Ar>>)>,
+    draw_state: Option<DrawState<Ar>>,
 }
+
+/// A draw's compiled transfer and fragment state, shared by the draws that have it.
+type DrawState<Ar> = (Arc<Transfer<Ar>>, Arc<Fragment<Ar>>);
 
 /// Consecutive point draws into one framebuffer that none of them reads, held back so that the
 /// executor can run them together ([`Executor::draw_points`]). Only instructions that neither
@@ -1614,9 +1617,11 @@ impl WaveTerms {
 /// quantum (the caustics images are the same bytes either way in gl8, gl12 and f32; `ideal`
 /// sees the difference in its last bits).
 pub struct WaveGrid {
-    /// Per wave: A, then (sin, cos) of α per column and of β per row.
-    waves: Vec<(f64, Vec<(f64, f64)>, Vec<(f64, f64)>)>,
+    waves: Vec<GridWave>,
 }
+
+/// One wave of a [`WaveGrid`]: A, then (sin, cos) of α per column and of β per row.
+type GridWave = (f64, Vec<(f64, f64)>, Vec<(f64, f64)>);
 
 impl WaveGrid {
     #[inline]
