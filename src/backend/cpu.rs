@@ -507,17 +507,17 @@ fn draw_points_in_bands<Ar: Arith>(
         }
         group_of.push(groups.len() - 1);
     }
-    let tables: Vec<DrawTables<Ar>> = groups
+    let setups: Vec<DrawSetup<Ar>> = groups
         .par_iter()
         .map(|&(first, pixels)| {
             let d = &draws[first];
-            DrawTables::new(ar, d.t, d.frag, d.src.slot, pixels, shortcuts)
+            DrawSetup::new(ar, d.t, d.frag, d.src.slot, pixels, shortcuts)
         })
         .collect();
     let prepared: Vec<PreparedDraw<Ar>> = draws
-        .par_iter()
+        .iter()
         .zip(&group_of)
-        .filter_map(|(d, &g)| PreparedDraw::new(ar, d, fw, fh, &tables[g], shortcuts))
+        .filter_map(|(d, &g)| PreparedDraw::new(d, fw, fh, &setups[g]))
         .collect();
     let (Some(ya), Some(yb)) = (
         prepared.iter().map(|p| p.ya).min(),
@@ -527,16 +527,17 @@ fn draw_points_in_bands<Ar: Arith>(
     };
     // The tile ranges of each source that a no-op test reads, made once for the batch.
     let mut sources: Vec<(&Image<Ar::S>, Option<SourceTiles>)> = Vec::new();
-    for p in prepared.iter().filter(|p| p.noop.is_some()) {
+    for p in prepared.iter().filter(|p| p.setup.noop.is_some()) {
         if !sources.iter().any(|(s, _)| std::ptr::eq(*s, p.src)) {
-            sources.push((p.src, SourceTiles::build(ar, p.src)));
+            let with_codes = shortcuts.skip == Skip::TilesAndPixels;
+            sources.push((p.src, SourceTiles::build(ar, p.src, with_codes)));
         }
     }
     // Which tiles of each draw may change the framebuffer, decided once per draw.
     let live: Vec<Option<LiveTiles>> = prepared
         .par_iter()
         .map(|p| {
-            let test = p.noop.as_ref()?;
+            let test = p.setup.noop.as_ref()?;
             let (_, tiles) = sources.iter().find(|(s, _)| std::ptr::eq(*s, p.src))?;
             Some(p.live_tiles(test, tiles.as_ref()?))
         })
@@ -595,19 +596,31 @@ struct LiveTiles<'t> {
     codes: &'t PixelCodes,
 }
 
-/// The tables of the consecutive draws of a batch that share one transfer, one fragment state
-/// and one source format (the machine hands such draws the same `Transfer` and `Fragment`),
-/// built once for all of them: whether a table pays is judged on their pixels together.
-struct DrawTables<'a, Ar: Arith> {
+/// What the consecutive draws of a batch that share one transfer, one fragment state and one
+/// source format (the machine hands such draws the same `Transfer` and `Fragment`) have in
+/// common — the stages that run and the tables — made once for all of them: whether a table
+/// pays is judged on their pixels together.
+struct DrawSetup<'a, Ar: Arith> {
+    frag: &'a Fragment<Ar>,
+    t: &'a Transfer<Ar>,
+    from: Slot,
+    wanted: [bool; 4],
+    to_transfer: bool,
+    to_fb: bool,
+    stages: Vec<&'a PointStage<Ar>>,
+    /// Nothing changes a sample on the way: the draws are copies of rows.
+    copy: bool,
     lut: Option<PointLut<'a, Ar>>,
     tex_codes: Option<&'a CodeTable<Ar>>,
     /// Which source tiles and pixels cannot change the framebuffer, when that can be told.
     noop: Option<NoopTest>,
+    /// Whether the pixels of live tiles are tested one by one too.
+    test_pixels: bool,
 }
 
-impl<'a, Ar: Arith> DrawTables<'a, Ar> {
-    /// The tables for `pixels` fragments (after clipping) of draws of `t` and `frag` from a
-    /// `from`-slot source.
+impl<'a, Ar: Arith> DrawSetup<'a, Ar> {
+    /// The setup for `pixels` fragments (after clipping; 0 builds no table) of draws of `t`
+    /// and `frag` from a `from`-slot source.
     fn new(
         ar: &Ar,
         t: &'a Transfer<Ar>,
@@ -616,18 +629,15 @@ impl<'a, Ar: Arith> DrawTables<'a, Ar> {
         pixels: usize,
         sc: Shortcuts,
     ) -> Self {
-        if pixels == 0 {
-            return DrawTables {
-                lut: None,
-                tex_codes: None,
-                noop: None,
-            };
-        }
-        let has_transfer = !ar.convert_is_identity(from, Slot::Transfer)
-            || !t.before_conv.is_empty()
-            || !t.after_conv.is_empty()
-            || t.final_clamp;
+        debug_assert!(t.is_point_only());
+        let to_transfer = !ar.convert_is_identity(from, Slot::Transfer);
+        let to_fb = !ar.convert_is_identity(Slot::Transfer, Slot::Fb);
+        let stages: Vec<&PointStage<Ar>> = t.before_conv.iter().chain(&t.after_conv).collect();
+        let copy =
+            !to_transfer && !to_fb && stages.is_empty() && !t.final_clamp && frag.is_plain_store();
+        let has_transfer = to_transfer || !stages.is_empty() || t.final_clamp;
         let lut = match sc.tables {
+            _ if pixels == 0 => None,
             Tables::Never => None,
             _ if !has_transfer => None,
             Tables::Always => PointLut::build(ar, t, from, frag.needed()),
@@ -636,12 +646,13 @@ impl<'a, Ar: Arith> DrawTables<'a, Ar> {
                 .and_then(|_| PointLut::build(ar, t, from, frag.needed())),
         };
         let tex_codes = match (sc.tables, &frag.pixel_texture) {
+            _ if pixels == 0 => None,
             (Tables::Never, _) | (_, None) => None,
             (tables, Some(pt)) => pt.code_table(ar, pixels, tables == Tables::Always),
         };
         // The no-op test reads the transfer per component: from the tables, or from no
         // transfer at all.
-        let noop = (sc.skip != Skip::Off && (lut.is_some() || !has_transfer))
+        let noop = (pixels > 0 && sc.skip != Skip::Off && (lut.is_some() || !has_transfer))
             .then(|| {
                 let budget = if sc.tables == Tables::Always {
                     usize::MAX
@@ -651,19 +662,26 @@ impl<'a, Ar: Arith> DrawTables<'a, Ar> {
                 NoopTest::new(ar, from, lut.as_ref(), frag, budget)
             })
             .flatten();
-        DrawTables {
+        DrawSetup {
+            frag,
+            t,
+            from,
+            wanted: frag.wanted(),
+            to_transfer,
+            to_fb,
+            stages,
+            copy,
             lut,
             tex_codes,
             noop,
+            test_pixels: sc.skip == Skip::TilesAndPixels,
         }
     }
 }
 
-/// A point draw ready to run on framebuffer rows: clipped, with its tables chosen and built.
+/// A point draw ready to run on framebuffer rows: clipped, with its state's setup.
 struct PreparedDraw<'a, 'b, Ar: Arith> {
     src: &'a Image<Ar::S>,
-    frag: &'a Fragment<Ar>,
-    t: &'a Transfer<Ar>,
     x0: i64,
     y0: i64,
     /// The framebuffer rectangle `[xa, xb) × [ya, yb)` the draw covers.
@@ -671,57 +689,21 @@ struct PreparedDraw<'a, 'b, Ar: Arith> {
     xb: i64,
     ya: i64,
     yb: i64,
-    wanted: [bool; 4],
-    to_transfer: bool,
-    to_fb: bool,
-    stages: Vec<&'a PointStage<Ar>>,
-    /// Nothing changes a sample on the way: the draw is a copy of rows.
-    copy: bool,
-    lut: Option<&'b PointLut<'a, Ar>>,
-    tex_codes: Option<&'a CodeTable<Ar>>,
-    /// Which source tiles cannot change the framebuffer, when that can be told.
-    noop: Option<&'b NoopTest>,
-    /// Whether the pixels of live tiles are tested one by one too.
-    test_pixels: bool,
+    setup: &'b DrawSetup<'a, Ar>,
 }
 
 impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
-    fn new(
-        ar: &Ar,
-        d: &PointDraw<'a, Ar>,
-        fw: i64,
-        fh: i64,
-        tables: &'b DrawTables<'a, Ar>,
-        sc: Shortcuts,
-    ) -> Option<Self> {
-        let (t, frag, src) = (d.t, d.frag, d.src);
-        debug_assert!(t.is_point_only());
-        let (xa, xb, ya, yb) = clip(d.x0, d.y0, src.width as i64, src.height as i64, fw, fh)?;
-        let from = src.slot;
-        let to_transfer = !ar.convert_is_identity(from, Slot::Transfer);
-        let to_fb = !ar.convert_is_identity(Slot::Transfer, Slot::Fb);
-        let stages: Vec<&PointStage<Ar>> = t.before_conv.iter().chain(&t.after_conv).collect();
-        let copy =
-            !to_transfer && !to_fb && stages.is_empty() && !t.final_clamp && frag.is_plain_store();
+    fn new(d: &PointDraw<'a, Ar>, fw: i64, fh: i64, setup: &'b DrawSetup<'a, Ar>) -> Option<Self> {
+        let (xa, xb, ya, yb) = clip(d.x0, d.y0, d.src.width as i64, d.src.height as i64, fw, fh)?;
         Some(PreparedDraw {
-            src,
-            frag,
-            t,
+            src: d.src,
             x0: d.x0,
             y0: d.y0,
             xa,
             xb,
             ya,
             yb,
-            wanted: frag.wanted(),
-            to_transfer,
-            to_fb,
-            stages,
-            copy,
-            lut: tables.lut.as_ref(),
-            tex_codes: tables.tex_codes,
-            noop: tables.noop.as_ref(),
-            test_pixels: sc.skip == Skip::TilesAndPixels,
+            setup,
         })
     }
 
@@ -813,7 +795,8 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
         let len = (self.xb - self.xa) as usize;
         let line = &self.src.row(sy as u32)[sx0..sx0 + len];
         let out = &mut row[self.xa as usize..self.xb as usize];
-        if self.copy {
+        let setup = self.setup;
+        if setup.copy {
             out.copy_from_slice(line);
             return 0;
         }
@@ -829,10 +812,10 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
                 (first * TILE_W).max(sx0) - sx0,
                 (end * TILE_W).min(sx0 + len) - sx0,
             );
-            let tested = self
+            let tested = setup
                 .noop
                 .as_ref()
-                .filter(|_| self.test_pixels)
+                .filter(|_| setup.test_pixels)
                 .is_some_and(|test| {
                     let width = self.src.width as usize;
                     test.live_stretches(lt.codes, width, sy, (sx0 + a, sx0 + b), |i, j| {
@@ -860,30 +843,33 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
         let Scratch {
             px: buf, texels, ..
         } = scratch;
+        let setup = self.setup;
         for (s, d) in line.chunks(SPAN).zip(out.chunks_mut(SPAN)) {
             let px = &mut buf[..s.len()];
-            if let Some(lut) = &self.lut {
+            if let Some(lut) = &setup.lut {
                 px.copy_from_slice(s);
                 lut.apply_from(ar, s, px);
             } else {
-                if self.to_transfer {
+                if setup.to_transfer {
                     for (p, s) in px.iter_mut().zip(s) {
-                        *p = s.map(|c| ar.convert(c, self.src.slot, Slot::Transfer));
+                        *p = s.map(|c| ar.convert(c, setup.from, Slot::Transfer));
                     }
                 } else {
                     px.copy_from_slice(s);
                 }
-                for stage in &self.stages {
+                for stage in &setup.stages {
                     stage.apply_span(ar, px);
                 }
-                if self.t.final_clamp {
+                if setup.t.final_clamp {
                     for p in px.iter_mut() {
                         *p = p.map(|c| ar.clamp_unit(c));
                     }
                 }
             }
-            self.frag
-                .shade_span(ar, px, texels, self.wanted, self.tex_codes, self.to_fb, d);
+            let (wanted, codes, to_fb) = (setup.wanted, setup.tex_codes, setup.to_fb);
+            setup
+                .frag
+                .shade_span(ar, px, texels, wanted, codes, to_fb, d);
         }
     }
 }

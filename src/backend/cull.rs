@@ -70,13 +70,14 @@ pub struct SourceTiles {
 pub enum PixelCodes {
     U8(Vec<[u8; 4]>),
     U16(Vec<[u16; 4]>),
-    /// More codes than 16 bits: no per-pixel test.
+    /// Not made, or more codes than 16 bits: no per-pixel test.
     None,
 }
 
 impl SourceTiles {
-    /// `None` when the image's samples have no codes (float profiles).
-    pub fn build<Ar: Arith>(ar: &Ar, img: &Image<Ar::S>) -> Option<Self> {
+    /// `None` when the image's samples have no codes (float profiles). The copy of the codes
+    /// is made only `with_codes` (for the per-pixel test).
+    pub fn build<Ar: Arith>(ar: &Ar, img: &Image<Ar::S>, with_codes: bool) -> Option<Self> {
         ar.slot_codes(img.slot)?;
         let (w, h) = (img.width as usize, img.height as usize);
         let cols = w.div_ceil(TILE_W);
@@ -106,6 +107,7 @@ impl SourceTiles {
         }
         let code = |px: &[Ar::S; 4]| px.map(|c| ar.code(c));
         let codes = match ar.slot_codes(img.slot)? {
+            _ if !with_codes => PixelCodes::None,
             n if n <= 1 << 8 => {
                 PixelCodes::U8(img.data.iter().map(|p| code(p).map(|k| k as u8)).collect())
             }
@@ -177,15 +179,21 @@ impl Reason {
 pub struct NoopTest {
     /// Per written component, its reasons to be 0 (any one suffices).
     written: Vec<Vec<Reason>>,
-    /// The same reasons per pixel, without a branch per reason: for each source component a
-    /// reason reads, `zero_bits[k]` has bit w set when code k gives written component w a
-    /// reason to be 0. A pixel is a no-op when the OR over its components has every bit of
-    /// `all_written`.
-    pixel: Vec<(usize, Vec<u8>)>,
-    /// The same tables when there are at most 256 codes, all four components (zeros for a
-    /// component no reason reads): a pixel's test is then four loads and no branch.
-    pixel8: Option<Box<[[u8; 256]; 4]>>,
+    /// The same reasons per pixel, without a branch per reason.
+    pixel: PixelFlags,
     all_written: u8,
+}
+
+/// Per source component, per code: bit w is set when the code gives written component w a
+/// reason to be 0. A pixel is a no-op when the OR over its components has every bit of
+/// [`NoopTest`]'s `all_written`.
+#[derive(Debug)]
+enum PixelFlags {
+    /// At most 256 codes: all four components (zeros for one no reason reads), so that a
+    /// pixel's test is four loads and no branch.
+    Bytes(Box<[[u8; 256]; 4]>),
+    /// More codes: only the components a reason reads.
+    Wide(Vec<(usize, Vec<u8>)>),
 }
 
 impl NoopTest {
@@ -261,33 +269,39 @@ impl NoopTest {
             }
             tests.push(reasons);
         }
-        let mut pixel: Vec<(usize, Vec<u8>)> = Vec::new();
-        for (w, reasons) in tests.iter().enumerate() {
-            for z in reasons {
-                let k = match pixel.iter().position(|(c, _)| *c == z.component) {
-                    Some(k) => k,
-                    None => {
-                        pixel.push((z.component, vec![0; codes]));
-                        pixel.len() - 1
-                    }
-                };
-                for (code, bits) in pixel[k].1.iter_mut().enumerate() {
-                    *bits |= (z.holds_at(code as u32) as u8) << w;
+        let mark = |w: usize, z: &Reason, flags: &mut [u8]| {
+            for (code, bits) in flags.iter_mut().enumerate() {
+                *bits |= (z.holds_at(code as u32) as u8) << w;
+            }
+        };
+        let pixel = if codes <= 256 {
+            let mut t = Box::new([[0u8; 256]; 4]);
+            for (w, reasons) in tests.iter().enumerate() {
+                for z in reasons {
+                    mark(w, z, &mut t[z.component][..codes]);
                 }
             }
-        }
-        let pixel8 = (codes <= 256).then(|| {
-            let mut t = Box::new([[0u8; 256]; 4]);
-            for (c, bits) in &pixel {
-                t[*c][..codes].copy_from_slice(bits);
+            PixelFlags::Bytes(t)
+        } else {
+            let mut t: Vec<(usize, Vec<u8>)> = Vec::new();
+            for (w, reasons) in tests.iter().enumerate() {
+                for z in reasons {
+                    let k = match t.iter().position(|(c, _)| *c == z.component) {
+                        Some(k) => k,
+                        None => {
+                            t.push((z.component, vec![0; codes]));
+                            t.len() - 1
+                        }
+                    };
+                    mark(w, z, &mut t[k].1);
+                }
             }
-            t
-        });
+            PixelFlags::Wide(t)
+        };
         Some(NoopTest {
             all_written: ((1u32 << tests.len()) - 1) as u8,
             written: tests,
             pixel,
-            pixel8,
         })
     }
 
@@ -298,17 +312,6 @@ impl NoopTest {
         self.written
             .iter()
             .all(|reasons| reasons.iter().any(|z| z.holds_over(r[z.component])))
-    }
-
-    /// True when the fragment of a source pixel with codes `px` leaves the framebuffer
-    /// unchanged: the test of [`NoopTest::is_noop`] over the pixel's own codes.
-    #[inline]
-    fn is_noop_pixel<T: Copy + Into<usize>>(&self, px: &[T; 4]) -> bool {
-        let bits = self
-            .pixel
-            .iter()
-            .fold(0u8, |b, (c, zero_bits)| b | zero_bits[px[*c].into()]);
-        bits == self.all_written
     }
 
     /// Calls `draw(a, b)` for each stretch `[a, b)` of pixels of `row` (the codes of source
@@ -322,22 +325,22 @@ impl NoopTest {
         (first, end): (usize, usize),
         draw: impl FnMut(usize, usize),
     ) -> bool {
-        match codes {
-            // Codes of one byte come from a slot of at most 256 codes, the test's own.
-            PixelCodes::U8(c) => {
-                let Some(t) = &self.pixel8 else { return false };
-                stretches(&c[y * width + first..y * width + end], draw, |px| {
-                    (t[0][px[0] as usize]
-                        | t[1][px[1] as usize]
-                        | t[2][px[2] as usize]
-                        | t[3][px[3] as usize])
-                        == self.all_written
-                })
-            }
-            PixelCodes::U16(c) => stretches(&c[y * width + first..y * width + end], draw, |px| {
-                self.is_noop_pixel(px)
+        // The test's codes are the source's (one slot): one byte goes with the byte tables.
+        let row = y * width + first..y * width + end;
+        match (codes, &self.pixel) {
+            (PixelCodes::U8(c), PixelFlags::Bytes(t)) => stretches(&c[row], draw, |px| {
+                (t[0][px[0] as usize]
+                    | t[1][px[1] as usize]
+                    | t[2][px[2] as usize]
+                    | t[3][px[3] as usize])
+                    == self.all_written
             }),
-            PixelCodes::None => return false,
+            (PixelCodes::U16(c), PixelFlags::Wide(t)) => stretches(&c[row], draw, |px| {
+                t.iter()
+                    .fold(0u8, |b, (c, flags)| b | flags[px[*c] as usize])
+                    == self.all_written
+            }),
+            _ => return false,
         }
         true
     }
