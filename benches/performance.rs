@@ -141,9 +141,15 @@ fn ops(c: &mut Criterion) {
     group.bench_function("rgba8_512", |b| {
         b.iter(|| dst8.copy_from_slice(black_box(&src8)))
     });
-    let src32 = vec![[7i32; 4]; px];
-    let mut dst32 = vec![[0i32; 4]; px];
+    // The VM's pixels: 4 × u16 in the fixed-point profiles, 4 × f32 in f32.
+    let src16 = vec![[7u16; 4]; px];
+    let mut dst16 = vec![[0u16; 4]; px];
     group.bench_function("vm_lanes_512", |b| {
+        b.iter(|| dst16.copy_from_slice(black_box(&src16)))
+    });
+    let src32 = vec![[7f32; 4]; px];
+    let mut dst32 = vec![[0f32; 4]; px];
+    group.bench_function("vm_lanes_f32_512", |b| {
         b.iter(|| dst32.copy_from_slice(black_box(&src32)))
     });
     group.finish();

@@ -253,22 +253,23 @@ fn separable_row_per_pixel<Ar: Arith>(
     }
 }
 
-/// `acc[i][c] += line[i][c] · k[c]`, products of two `i32`s summed in `i64` ([`Fixed::mac`]).
+/// `acc[i][c] += line[i][c] · k[c]`, products of a `u16` code (widened to `i32`) and an `i32`
+/// coefficient summed in `i64` ([`Fixed::mac`]).
 #[inline(always)]
-fn mac_span_i32(acc: &mut [[i64; 4]], line: &[[i32; 4]], k: [i32; 4]) {
+fn mac_span_u16(acc: &mut [[i64; 4]], line: &[[u16; 4]], k: [i32; 4]) {
     for (a, s) in acc.iter_mut().zip(line) {
         for c in 0..4 {
-            a[c] += s[c] as i64 * k[c] as i64;
+            a[c] += s[c] as i32 as i64 * k[c] as i64;
         }
     }
 }
 
-/// [`mac_span_i32`] compiled for AVX2 (the crate's baseline is SSE2, which has no signed
+/// [`mac_span_u16`] compiled for AVX2 (the crate's baseline is SSE2, which has no signed
 /// 32×32→64 vector multiply).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn mac_span_avx2(acc: &mut [[i64; 4]], line: &[[i32; 4]], k: [i32; 4]) {
-    mac_span_i32(acc, line, k)
+fn mac_span_avx2(acc: &mut [[i64; 4]], line: &[[u16; 4]], k: [i32; 4]) {
+    mac_span_u16(acc, line, k)
 }
 
 /// The constants of a fixed-point profile's arithmetic, for backends that re-implement the integer
@@ -331,7 +332,7 @@ impl Fixed {
     /// line so that the common path inlines).
     #[cold]
     #[inline(never)]
-    fn tex_filter_wide(&self, t: &[i32], w: &[i64]) -> i32 {
+    fn tex_filter_wide(&self, t: &[u16], w: &[i64]) -> u16 {
         let b = self.weight_bits;
         let one = 1i64 << b;
         let shift = b * w.len() as u32;
@@ -351,7 +352,7 @@ impl Fixed {
         } else {
             num.div_euclid(den)
         };
-        q.clamp(0, self.tmax() as i128) as i32
+        q.clamp(0, self.tmax() as i128) as u16
     }
 
     /// rdiv(n, d) for n ≥ 0 and a precomputed d: the same value as [`Fixed::rdiv`] (for n ≥ 0
@@ -394,13 +395,13 @@ impl Fixed {
         self.max[Slot::Transfer as usize]
     }
     #[inline]
-    fn clamp_t(&self, x: i64) -> i32 {
-        x.clamp(0, self.tmax()) as i32
+    fn clamp_t(&self, x: i64) -> u16 {
+        x.clamp(0, self.tmax()) as u16
     }
 }
 
 impl Arith for Fixed {
-    type S = i32;
+    type S = u16;
     type K = i64;
     type W = i64;
     type A = i32;
@@ -446,7 +447,7 @@ impl Arith for Fixed {
         }
     }
 
-    fn store(&self, v: f64, slot: Slot) -> i32 {
+    fn store(&self, v: f64, slot: Slot) -> u16 {
         let m = self.max[slot as usize] as f64;
         let x = v.clamp(0.0, 1.0) * m;
         // Host-side conversion (inputs, table and texture contents): same rule as the integer
@@ -455,30 +456,30 @@ impl Arith for Fixed {
             (x + 0.5).floor()
         } else {
             x.floor()
-        }) as i32
+        }) as u16
     }
-    fn value(&self, s: i32, slot: Slot) -> f64 {
+    fn value(&self, s: u16, slot: Slot) -> f64 {
         s as f64 / self.max[slot as usize] as f64
     }
     /// q' = rdiv(q·M_to, M_from).
-    fn convert(&self, s: i32, from: Slot, to: Slot) -> i32 {
+    fn convert(&self, s: u16, from: Slot, to: Slot) -> u16 {
         let (mf, mt) = (self.max[from as usize], self.max[to as usize]);
         if mf == mt {
             s
         } else {
-            self.rdiv(s as i64 * mt, mf) as i32
+            self.rdiv(s as i64 * mt, mf) as u16
         }
     }
     fn convert_is_identity(&self, from: Slot, to: Slot) -> bool {
         self.max[from as usize] == self.max[to as usize]
     }
-    fn one(&self, slot: Slot) -> i32 {
-        self.max[slot as usize] as i32
+    fn one(&self, slot: Slot) -> u16 {
+        self.max[slot as usize] as u16
     }
     fn transfer_clamps(&self) -> bool {
         true
     }
-    fn clamp_unit(&self, s: i32) -> i32 {
+    fn clamp_unit(&self, s: u16) -> u16 {
         s
     }
 
@@ -518,14 +519,15 @@ impl Arith for Fixed {
     }
     /// Units: 1/(M_t·2^F).
     #[inline]
-    fn mac(&self, w: i64, s: i32, k: i64) -> i64 {
+    fn mac(&self, w: i64, s: u16, k: i64) -> i64 {
         w + s as i64 * k
     }
     /// [`Fixed::mac`] over a span. A coefficient has at most 31 bits (the profile's check), so
-    /// each product is of two `i32`s — what a 32×32→64 vector multiply computes exactly — and
+    /// each product is of a code widened to `i32` and an `i32` — what a 32×32→64 vector
+    /// multiply computes exactly — and
     /// the loop runs on AVX2 where the CPU has it (the same integers either way).
     #[inline]
-    fn mac_span(&self, acc: &mut [[i64; 4]], line: &[[i32; 4]], k: [i64; 4]) {
+    fn mac_span(&self, acc: &mut [[i64; 4]], line: &[[u16; 4]], k: [i64; 4]) {
         debug_assert!(k.iter().all(|&k| i32::try_from(k).is_ok()));
         let k = k.map(|k| k as i32);
         #[cfg(target_arch = "x86_64")]
@@ -534,7 +536,7 @@ impl Arith for Fixed {
             unsafe { mac_span_avx2(acc, line, k) };
             return;
         }
-        mac_span_i32(acc, line, k);
+        mac_span_u16(acc, line, k);
     }
     #[inline]
     fn add_bias(&self, w: i64, b: i64) -> i64 {
@@ -542,18 +544,18 @@ impl Arith for Fixed {
     }
     /// q = clamp(rshift(w, F), 0, M_t).
     #[inline]
-    fn finish(&self, w: i64, kind: CoefKind) -> i32 {
+    fn finish(&self, w: i64, kind: CoefKind) -> u16 {
         self.clamp_t(self.rshift(w, self.frac(kind)))
     }
     /// q = clamp(rshift(Σ wᵢ·kᵢ, 2F), 0, M_t), in 128-bit so that no profile can overflow.
-    fn finish_separable(&self, rows: &[i64], column: &[i64]) -> i32 {
+    fn finish_separable(&self, rows: &[i64], column: &[i64]) -> u16 {
         let sum: i128 = rows
             .iter()
             .zip(column)
             .map(|(&w, &k)| w as i128 * k as i128)
             .sum();
         let r = self.rshift128(sum, 2 * self.kernel_frac);
-        r.clamp(0, self.tmax() as i128) as i32
+        r.clamp(0, self.tmax() as i128) as u16
     }
 
     /// [`Fixed::finish_separable`] tap by tap in 64 bits when the row can prove no sum needs
@@ -563,7 +565,7 @@ impl Arith for Fixed {
         &self,
         rows: &[&[[i64; 4]]],
         column: &[[i64; 4]],
-        out: &mut [[i32; 4]],
+        out: &mut [[u16; 4]],
         conv: [bool; 4],
     ) {
         let f = 2 * self.kernel_frac;
@@ -587,7 +589,7 @@ impl Arith for Fixed {
                     }
                 }
                 for (o, a) in out[lo..hi].iter_mut().zip(&acc) {
-                    o[c] = self.rshift(*a, f).clamp(0, self.tmax()) as i32;
+                    o[c] = self.rshift(*a, f).clamp(0, self.tmax()) as u16;
                 }
             }
         }
@@ -595,7 +597,7 @@ impl Arith for Fixed {
 
     /// i = ⌊(2q(W−1) + M) / 2M⌋ = round(q/M·(W−1)), ties up.
     #[inline]
-    fn index(&self, s: i32, width: usize) -> usize {
+    fn index(&self, s: u16, width: usize) -> usize {
         let m = self.tmax();
         ((2 * s as i64 * (width as i64 - 1) + m) as u64 / self.div_index) as usize
     }
@@ -607,20 +609,20 @@ impl Arith for Fixed {
         Some(self.max[slot as usize] as usize + 1)
     }
     #[inline]
-    fn code(&self, s: i32) -> usize {
+    fn code(&self, s: u16) -> usize {
         s as usize
     }
     #[inline]
-    fn from_code(&self, k: usize) -> i32 {
-        k as i32
+    fn from_code(&self, k: usize) -> u16 {
+        k as u16
     }
 
     /// rdiv(a·b, M_t).
     #[inline]
-    fn mul(&self, a: i32, b: i32) -> i32 {
-        self.rdiv_by(a as i64 * b as i64, self.div_t) as i32
+    fn mul(&self, a: u16, b: u16) -> u16 {
+        self.rdiv_by(a as i64 * b as i64, self.div_t) as u16
     }
-    fn add_sat(&self, a: i32, b: i32) -> i32 {
+    fn add_sat(&self, a: u16, b: u16) -> u16 {
         self.clamp_t(a as i64 + b as i64)
     }
 
@@ -628,7 +630,7 @@ impl Arith for Fixed {
     /// units of 2^−B texels (B weight bits): u = rdiv(c·size·2^B, M_c).
     /// NEAREST: i = ⌊u / 2^B⌋. LINEAR: u' = u − 2^(B−1), i0 = ⌊u' / 2^B⌋, α = u' mod 2^B.
     /// Then CLAMP_TO_EDGE clamps indices to [0, size−1]; REPEAT wraps them modulo size.
-    fn tex_axis(&self, s: i32, size: u32, linear: bool, repeat: bool) -> (u32, u32, i64) {
+    fn tex_axis(&self, s: u16, size: u32, linear: bool, repeat: bool) -> (u32, u32, i64) {
         let b = self.weight_bits;
         let c = self.rdiv_by(s as i64 * self.texcoord_max, self.div_t);
         let u = self.rdiv_by(c * size as i64 * (1i64 << b), self.div_c);
@@ -656,7 +658,7 @@ impl Arith for Fixed {
     /// Σ tₖ·Π(axis weights) in units of 2^(−dims·B) of a texel code, rounded once, then converted
     /// to the transfer slot by rdiv(·, M_texel) after multiplying by M_t.
     #[inline]
-    fn tex_filter(&self, t: &[i32], w: &[i64]) -> i32 {
+    fn tex_filter(&self, t: &[u16], w: &[i64]) -> u16 {
         let b = self.weight_bits;
         let one = 1i64 << b;
         let shift = b * w.len() as u32;
@@ -669,7 +671,7 @@ impl Arith for Fixed {
                 (&[t0, t1, t2, t3, t4, t5, t6, t7], &[w0, w1, w2]) => {
                     let (a0, a1, a2) = (one - w0, one - w1, one - w2);
                     let (y0z0, y1z0, y0z1, y1z1) = (a1 * a2, w1 * a2, a1 * w2, w1 * w2);
-                    let t = |x: i32| x as i64;
+                    let t = |x: u16| x as i64;
                     (t(t0) * a0 + t(t1) * w0) * y0z0
                         + (t(t2) * a0 + t(t3) * w0) * y1z0
                         + (t(t4) * a0 + t(t5) * w0) * y0z1
@@ -695,36 +697,37 @@ impl Arith for Fixed {
             } else {
                 self.rdiv(sum * self.tmax(), mx << shift)
             };
-            return q.clamp(0, self.tmax()) as i32;
+            return q.clamp(0, self.tmax()) as u16;
         }
         self.tex_filter_wide(t, w)
     }
 
-    fn one_minus(&self, f: i32) -> i32 {
-        self.max[Slot::Fb as usize] as i32 - f
+    fn one_minus(&self, f: u16) -> u16 {
+        self.max[Slot::Fb as usize] as u16 - f
     }
-    fn min(&self, a: i32, b: i32) -> i32 {
+    fn min(&self, a: u16, b: u16) -> u16 {
         a.min(b)
     }
-    fn max(&self, a: i32, b: i32) -> i32 {
+    fn max(&self, a: u16, b: u16) -> u16 {
         a.max(b)
     }
     /// clamp(rdiv(s·fs ± d·fd, M_f), 0, M_f).
-    fn blend_sum(&self, s: i32, fs: i32, d: i32, fd: i32, subtract: bool) -> i32 {
+    fn blend_sum(&self, s: u16, fs: u16, d: u16, fd: u16, subtract: bool) -> u16 {
         let m = self.max[Slot::Fb as usize];
         if fs as i64 == m && fd as i64 == m {
             // ONE, ONE: s·M ± d·M is a multiple of M, so the rounded quotient is exactly s ± d
             // under either rounding rule (the same value, without the division).
+            let (s, d) = (s as i64, d as i64);
             let x = if subtract { s - d } else { s + d };
-            return x.clamp(0, m as i32);
+            return x.clamp(0, m) as u16;
         }
         let (a, b) = (s as i64 * fs as i64, d as i64 * fd as i64);
         let x = if subtract { a - b } else { a + b };
-        self.rdiv_by(x.max(0), self.div_f).min(m) as i32
+        self.rdiv_by(x.max(0), self.div_f).min(m) as u16
     }
 
     /// rdiv(K·c·M_a, 2^F·M_f), clamped to ±M_a (in 128 bits: s32 buffers overflow 64).
-    fn accum_scaled(&self, c: i32, v: i64) -> i32 {
+    fn accum_scaled(&self, c: u16, v: i64) -> i32 {
         if self.accum_fits_i64 {
             let m = self.max[Slot::Fb as usize];
             let x = self.rdiv(v * c as i64 * self.accum_max, m << self.matrix_frac);
@@ -754,18 +757,18 @@ impl Arith for Fixed {
             .clamp(-self.accum_max, self.accum_max) as i32
     }
     /// clamp(rdiv(K·a·M_f, 2^F·M_a), 0, M_f).
-    fn accum_return(&self, a: i32, v: i64) -> i32 {
+    fn accum_return(&self, a: i32, v: i64) -> u16 {
         if self.accum_fits_i64 {
             let m = self.max[Slot::Fb as usize];
             let x = self.rdiv(v * a as i64 * m, self.accum_max << self.matrix_frac);
-            return x.clamp(0, m) as i32;
+            return x.clamp(0, m) as u16;
         }
         let m = self.max[Slot::Fb as usize] as i128;
         let x = self.rdiv128(
             v as i128 * a as i128 * m,
             (self.accum_max as i128) << self.matrix_frac,
         );
-        x.clamp(0, m) as i32
+        x.clamp(0, m) as u16
     }
     fn accum_value(&self, a: i32) -> f64 {
         a as f64 / self.accum_max as f64
@@ -1241,8 +1244,8 @@ mod tests {
         let ar = Fixed::new(&Profile::parse("gl16,kernel=s14.16").unwrap());
         let mut next = xorshift(0x2545_F491_4F6C_DD1D);
         for len in [0usize, 1, 3, 8, 61] {
-            let line: Vec<[i32; 4]> = (0..len)
-                .map(|_| [0; 4].map(|_| (next() % 65536) as i32))
+            let line: Vec<[u16; 4]> = (0..len)
+                .map(|_| [0; 4].map(|_| (next() % 65536) as u16))
                 .collect();
             let start: Vec<[i64; 4]> = (0..len)
                 .map(|_| [0; 4].map(|_| (next() >> 20) as i64 - (1 << 43)))
@@ -1294,7 +1297,7 @@ mod tests {
                     .collect();
                 let refs: Vec<&[[i64; 4]]> = rows.iter().map(|r| r.as_slice()).collect();
                 let conv = [true, false, true, true];
-                let mut out = vec![[7i32; 4]; len];
+                let mut out = vec![[7u16; 4]; len];
                 ar.finish_separable_row(&refs, &column, &mut out, conv);
                 for i in 0..len {
                     for c in 0..4 {
@@ -1337,7 +1340,7 @@ mod tests {
             let f = Fixed::new(&Profile::parse(name).unwrap());
             let (mt, mf, mx, mc) = (f.max[0], f.max[3], f.max[2], f.texcoord_max);
             for _ in 0..20_000 {
-                let (a, b) = (next(mt) as i32, next(mt) as i32);
+                let (a, b) = (next(mt) as u16, next(mt) as u16);
                 assert_eq!(
                     f.mul(a, b) as i64,
                     f.rdiv(a as i64 * b as i64, mt),
@@ -1358,7 +1361,7 @@ mod tests {
                     };
                     let want = f.rdiv(x.max(0), mf).min(mf);
                     assert_eq!(
-                        f.blend_sum(s as i32, fs as i32, d as i32, fd as i32, sub) as i64,
+                        f.blend_sum(s as u16, fs as u16, d as u16, fd as u16, sub) as i64,
                         want
                     );
                 }
@@ -1380,10 +1383,10 @@ mod tests {
                     "{name} tex_axis"
                 );
                 let t = [
-                    next(mx) as i32,
-                    next(mx) as i32,
-                    next(mx) as i32,
-                    next(mx) as i32,
+                    next(mx) as u16,
+                    next(mx) as u16,
+                    next(mx) as u16,
+                    next(mx) as u16,
                 ];
                 let wts = [next((1 << bits) - 1), next((1 << bits) - 1)];
                 let one = 1i64 << bits;
@@ -1406,7 +1409,7 @@ mod tests {
                     (mf as i128) << f.matrix_frac,
                 );
                 assert_eq!(
-                    f.accum_scaled(s as i32, v) as i128,
+                    f.accum_scaled(s as u16, v) as i128,
                     want.clamp(-ma as i128, ma as i128)
                 );
                 let want = f.rdiv128(
@@ -1569,8 +1572,8 @@ mod tests {
             };
             for dims in 1..=3usize {
                 for _ in 0..2000 {
-                    let t: Vec<i32> = (0..1 << dims)
-                        .map(|_| next(f.max[Slot::Texel as usize] + 1) as i32)
+                    let t: Vec<u16> = (0..1 << dims)
+                        .map(|_| next(f.max[Slot::Texel as usize] + 1) as u16)
                         .collect();
                     let w: Vec<i64> = (0..dims).map(|_| next(1 << b)).collect();
                     let mut sum: i128 = 0;
@@ -1584,7 +1587,7 @@ mod tests {
                     let num = sum * f.tmax() as i128;
                     let den = (f.max[Slot::Texel as usize] as i128) << (b * dims as u32);
                     let want =
-                        ((2 * num + den).div_euclid(2 * den)).clamp(0, f.tmax() as i128) as i32;
+                        ((2 * num + den).div_euclid(2 * den)).clamp(0, f.tmax() as i128) as u16;
                     assert_eq!(f.tex_filter(&t, &w), want, "{profile} dims {dims}");
                 }
             }

@@ -1255,7 +1255,7 @@ pub(crate) mod tests {
                 let t_codes = if dims > 1 { codes } else { 1 };
                 for t in 0..t_codes {
                     for s in 0..codes {
-                        let px = [s as i32, t as i32, 0, 0];
+                        let px = [s as u16, t as u16, 0, 0];
                         let want = tex.sample(&ar, &px, filter, wrap);
                         let mut got = [[0; 4]];
                         table.lookup_span(&ar, &[px], &mut got, [true; 4]);
@@ -1300,7 +1300,7 @@ pub(crate) mod tests {
                     let codes = ar.slot_codes(from).unwrap();
                     for k in 0..codes {
                         // Every component a different code, so that mixing shows.
-                        let px: [i32; 4] = [0, 1, 2, 3].map(|j| ((k + 37 * j) % codes) as i32);
+                        let px: [u16; 4] = [0, 1, 2, 3].map(|j| ((k + 37 * j) % codes) as u16);
                         let mut want = px.map(|c| ar.convert(c, from, Slot::Transfer));
                         for s in t.before_conv.iter().chain(&t.after_conv) {
                             s.apply(&ar, &mut want);

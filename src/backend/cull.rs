@@ -492,7 +492,7 @@ mod tests {
 
     /// The case's source, transfer and fragment state; `None` when a coefficient does not fit.
     #[allow(clippy::type_complexity)]
-    fn draw(ar: &Fixed, c: &Case) -> Option<(Image<i32>, Transfer<Fixed>, Fragment<Fixed>)> {
+    fn draw(ar: &Fixed, c: &Case) -> Option<(Image<u16>, Transfer<Fixed>, Fragment<Fixed>)> {
         let slot = if c.fb_slot_source {
             Slot::Fb
         } else {

@@ -45,7 +45,7 @@ impl<Ar: Arith> Blend<Ar> {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn factor(&self, ar: &Ar, f: BlendFactor, c: usize, s: &[Ar::S; 4], d: &[Ar::S; 4]) -> Ar::S {
         match f {
             BlendFactor::SrcColor => s[c],
@@ -213,10 +213,10 @@ mod tests {
             seed = seed
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
-            ((seed >> 33) % 256) as i32
+            ((seed >> 33) % 256) as u16
         };
-        let src: Vec<[i32; 4]> = (0..40).map(|_| [0; 4].map(|_| next())).collect();
-        let dst: Vec<[i32; 4]> = (0..40).map(|_| [0; 4].map(|_| next())).collect();
+        let src: Vec<[u16; 4]> = (0..40).map(|_| [0; 4].map(|_| next())).collect();
+        let dst: Vec<[u16; 4]> = (0..40).map(|_| [0; 4].map(|_| next())).collect();
         for &eq in &BlendEq::ALL {
             for &sf in &BlendFactor::ALL {
                 for &df in &BlendFactor::ALL[..14] {

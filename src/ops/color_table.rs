@@ -124,7 +124,7 @@ mod tests {
         for w in [1usize, 2, 16, 256] {
             let t = ColorTable::define(&f, BaseFormat::Luminance, &ramp(w), [1.0; 4], [0.0; 4])
                 .unwrap();
-            for q in 0..=255i32 {
+            for q in 0..=255u16 {
                 let mut px = [q, q, q, 7];
                 t.apply(&f, &mut px);
                 // Hand rule: i = round(q/255·(W−1)); value i/(W−1) stored at 8 bits.
@@ -136,7 +136,7 @@ mod tests {
                 let expect = if w == 1 {
                     0
                 } else {
-                    (i / (w - 1) as f64 * 255.0 + 0.5).floor() as i32
+                    (i / (w - 1) as f64 * 255.0 + 0.5).floor() as u16
                 };
                 assert_eq!(px, [expect, expect, expect, 7], "w={w} q={q}");
             }

@@ -3,7 +3,7 @@
 use super::WgpuExecutor;
 use super::arith::{GpuArith, word};
 use super::device::Job;
-use super::transfer::{pixel_bytes, pixels_from};
+use super::transfer::{pixel_bytes, pixels_from, sample_bytes, samples_from};
 use crate::arith::CoefKind;
 use crate::image::Image;
 use crate::ops::accum::AccumBuffer;
@@ -40,7 +40,7 @@ pub fn run<Ar: GpuArith>(
     let ctx = ex.ctx.clone();
     let mut job = Job::new(&ctx, Ar::KIND, &ar.params_words()?, ar.nearest());
     let acc_buf = job.storage(pixel_bytes(&acc.data), "accumulation buffer")?;
-    let fb_buf = job.storage(pixel_bytes(&fb.data), "framebuffer")?;
+    let fb_buf = job.storage(&sample_bytes::<Ar>(&fb.data), "framebuffer")?;
     let mut words = vec![acc.width, acc.height, code, 0];
     words.extend(mask.map(|m| m as u32));
     words.extend([ar.coef_word(v)?, 0, 0, 0]);
@@ -60,7 +60,7 @@ pub fn run<Ar: GpuArith>(
     );
     let results = job.finish()?;
     if returns {
-        fb.data = pixels_from(&results[read]);
+        fb.data = samples_from::<Ar>(&results[read])?;
     } else {
         acc.data = pixels_from(&results[read]);
     }

@@ -6,10 +6,17 @@ use super::shaders::ArithKind;
 use crate::arith::{Arith, Fixed, FixedParams, Float, Slot};
 use bytemuck::Pod;
 
-/// An arithmetic with a WGSL implementation. Samples (`S`) and accumulation-buffer values (`A`)
-/// are 4-byte plain data (i32 or f32) that go to the GPU as they are.
+/// An arithmetic with a WGSL implementation. The shaders hold every sample in a 32-bit word
+/// (WGSL has no 16-bit integers): integer codes, stored as `u16` on the CPU, are widened on the
+/// way up and checked on the way down ([`GpuArith::sample_word`], [`GpuArith::word_sample`]);
+/// f32 samples and accumulation-buffer values (`A`, i32 or f32) go as they are.
 pub trait GpuArith: Arith<S: Pod, A: Pod> {
     const KIND: ArithKind;
+    /// A sample as the shaders' word: a code zero-extended, an f32 as its bits.
+    fn sample_word(s: Self::S) -> u32;
+    /// The sample a shader's word holds; an error for a word no sample has (a code above
+    /// 2¹⁶ − 1), which only a faulty shader could produce.
+    fn word_sample(w: u32) -> Result<Self::S, String>;
     /// Bytes of one wide sum `W` in a storage buffer (an I64 or an f32).
     const WIDE_BYTES: u64;
     /// The `ArithParams` uniform, as 32-bit words.
@@ -93,6 +100,14 @@ impl GpuArith for Fixed {
     const KIND: ArithKind = ArithKind::Fixed;
     const WIDE_BYTES: u64 = 8;
 
+    fn sample_word(s: u16) -> u32 {
+        s as u32
+    }
+    fn word_sample(w: u32) -> Result<u16, String> {
+        u16::try_from(w)
+            .map_err(|_| format!("the GPU returned the sample word {w:#x}, above any code"))
+    }
+
     /// fixed.wgsl `ArithParams`: max (4), texcoord_max, kernel_frac, matrix_frac, weight_bits,
     /// accum_max, 3 words of padding, then the six divisors (the four slot maxima, texcoord,
     /// accumulation buffer).
@@ -134,11 +149,11 @@ impl GpuArith for Fixed {
     }
     fn minmax_values(&self, min_key: u32, max_key: u32) -> (f64, f64) {
         (
-            self.value(min_key as i32, Slot::Transfer),
-            self.value(max_key as i32, Slot::Transfer),
+            self.value(min_key as u16, Slot::Transfer),
+            self.value(max_key as u16, Slot::Transfer),
         )
     }
-    fn nudge(&self, s: i32, slot: Slot) -> i32 {
+    fn nudge(&self, s: u16, slot: Slot) -> u16 {
         if s > 0 {
             s - 1
         } else {
@@ -162,6 +177,13 @@ fn unkey(key: u32) -> f32 {
 impl GpuArith for Float<f32> {
     const KIND: ArithKind = ArithKind::Float;
     const WIDE_BYTES: u64 = 4;
+
+    fn sample_word(s: f32) -> u32 {
+        s.to_bits()
+    }
+    fn word_sample(w: u32) -> Result<f32, String> {
+        Ok(f32::from_bits(w))
+    }
 
     /// float.wgsl `ArithParams`: slot_clamp, slot_has_grid, slot_grid, slot_inv_grid, has_grid,
     /// grid, inv_grid (texcoord, weight, accum), flags (unused, the opaque zero). Inverses are

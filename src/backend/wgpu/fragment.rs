@@ -2,9 +2,9 @@
 //! source at the raster position (as the CPU does), uploads the covered part of the source and
 //! of the framebuffer, and writes the result back into that rectangle.
 
-use super::arith::{GpuArith, word};
+use super::arith::GpuArith;
 use super::device::Job;
-use super::transfer::{pixel_bytes, pixels_from};
+use super::transfer::{sample_bytes, samples_from};
 use super::{Resources, WgpuExecutor};
 use crate::arith::Slot;
 use crate::backend::cpu::Fragment;
@@ -89,8 +89,8 @@ pub fn run<Ar: GpuArith>(
 
     let ctx = ex.ctx.clone();
     let mut job = Job::new(&ctx, Ar::KIND, &ar.params_words()?, ar.nearest());
-    let src_buf = job.storage(pixel_bytes(&src_rect), "fragments")?;
-    let fb_buf = job.storage(pixel_bytes(&fb_rect), "framebuffer")?;
+    let src_buf = job.storage(&sample_bytes::<Ar>(&src_rect), "fragments")?;
+    let fb_buf = job.storage(&sample_bytes::<Ar>(&fb_rect), "framebuffer")?;
     let mut words = vec![rw as u32, rh as u32, rw as u32, 0, 0, 0, 0, 0];
     words.extend([0, 0, 0, 0]);
     let mut constants = vec![
@@ -142,12 +142,17 @@ pub fn run<Ar: GpuArith>(
                 factor_code(b.state.dst),
             ]);
             constants[2].1 = equation_code(b.state.equation) as f64;
-            words.extend(b.constant.map(word));
+            words.extend(b.constant.map(Ar::sample_word));
         }
         None => words.extend([0; 8]),
     }
     let zero_one = [ar.store(0.0, Slot::Fb), ar.one(Slot::Fb)];
-    words.extend([word(zero_one[0]), word(zero_one[1]), 0, 0]);
+    words.extend([
+        Ar::sample_word(zero_one[0]),
+        Ar::sample_word(zero_one[1]),
+        0,
+        0,
+    ]);
     let params = job.uniform(&words);
     job.dispatch_with(
         "rasterize",
@@ -158,7 +163,7 @@ pub fn run<Ar: GpuArith>(
     )?;
     let read = job.read_back(&fb_buf, (rw * rh * 16) as u64);
     let results = job.finish()?;
-    let out: Vec<[Ar::S; 4]> = pixels_from(&results[read]);
+    let out: Vec<[Ar::S; 4]> = samples_from::<Ar>(&results[read])?;
     for r in 0..rh {
         let f0 = (ya as usize + r) * fb.width as usize + xa as usize;
         fb.data[f0..f0 + rw].copy_from_slice(&out[r * rw..(r + 1) * rw]);
@@ -171,5 +176,5 @@ fn upload_texture<Ar: GpuArith>(
     resources: &mut Resources,
     t: &std::sync::Arc<crate::ops::pixel_texture::Texture<Ar>>,
 ) -> Result<wgpu::Buffer, String> {
-    resources.upload(job, t, || Ok(pixel_bytes(&t.texels).to_vec()))
+    resources.upload(job, t, || Ok(sample_bytes::<Ar>(&t.texels)))
 }

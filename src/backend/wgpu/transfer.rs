@@ -13,12 +13,34 @@ use crate::ops::touched;
 use crate::pipeline::{ConvStage, PointStage, Transfer};
 use crate::vm::instr::BorderMode;
 
-/// The pixels as the shaders' `array<vec4<S>>`.
-pub fn pixel_bytes<S: bytemuck::Pod>(data: &[[S; 4]]) -> &[u8] {
+/// Samples as the shaders' `array<vec4<S>>` (one 32-bit word per component).
+pub fn sample_bytes<Ar: GpuArith>(data: &[[Ar::S; 4]]) -> Vec<u8> {
+    let words: Vec<u32> = data.iter().flatten().map(|&s| Ar::sample_word(s)).collect();
+    bytemuck::cast_slice(&words).to_vec()
+}
+
+/// The samples of a read-back `array<vec4<S>>`.
+pub fn samples_from<Ar: GpuArith>(bytes: &[u8]) -> Result<Vec<[Ar::S; 4]>, String> {
+    let words: Vec<u32> = bytemuck::pod_collect_to_vec(bytes);
+    words
+        .chunks_exact(4)
+        .map(|p| {
+            Ok([
+                Ar::word_sample(p[0])?,
+                Ar::word_sample(p[1])?,
+                Ar::word_sample(p[2])?,
+                Ar::word_sample(p[3])?,
+            ])
+        })
+        .collect()
+}
+
+/// Accumulation-buffer values (4-byte plain data) as the shaders' `array<vec4<A>>`.
+pub fn pixel_bytes<A: bytemuck::Pod>(data: &[[A; 4]]) -> &[u8] {
     bytemuck::cast_slice(data)
 }
 
-pub fn pixels_from<S: bytemuck::Pod>(bytes: &[u8]) -> Vec<[S; 4]> {
+pub fn pixels_from<A: bytemuck::Pod>(bytes: &[u8]) -> Vec<[A; 4]> {
     bytemuck::pod_collect_to_vec(bytes)
 }
 
@@ -47,7 +69,7 @@ pub fn run<Ar: GpuArith>(
     let ctx = ex.ctx.clone();
     let mut job = Job::new(&ctx, Ar::KIND, &ar.params_words()?, ar.nearest());
     let (mut w, mut h) = (img.width, img.height);
-    let mut pixels = job.storage(pixel_bytes(&img.data), "pixels")?;
+    let mut pixels = job.storage(&sample_bytes::<Ar>(&img.data), "pixels")?;
 
     for s in &t.before_conv {
         point_stage(&mut job, &mut ex.resources, ar, s, &pixels, w, h)?;
@@ -92,7 +114,7 @@ pub fn run<Ar: GpuArith>(
         width: w,
         height: h,
         slot: Slot::Transfer,
-        data: pixels_from(&results[pixels_read]),
+        data: samples_from::<Ar>(&results[pixels_read])?,
     };
     let histogram = counts_read.map(|(k, width)| {
         let raw: Vec<u32> = bytemuck::pod_collect_to_vec(&results[k]);
@@ -147,8 +169,7 @@ fn point_stage<Ar: GpuArith>(
                     table.width
                 ));
             }
-            let entries =
-                resources.upload(job, table, || Ok(pixel_bytes(&table.stored).to_vec()))?;
+            let entries = resources.upload(job, table, || Ok(sample_bytes::<Ar>(&table.stored)))?;
             let mut words = vec![w, h, table.width as u32, 0];
             words.extend(mask_words(touched(table.format)));
             let params = job.uniform(&words);
@@ -211,7 +232,7 @@ fn convolution<Ar: GpuArith>(
     let mut words = vec![w, h, ow, oh, f.width, f.height, mode, rows_needed];
     words.extend([ox, oy, cx, cy].map(word));
     words.extend(mask_words(touched(f.format)));
-    words.extend(c.border.map(word));
+    words.extend(c.border.map(Ar::sample_word));
     let params = job.uniform(&words);
     let out = job.zeroed(ow as u64 * oh as u64 * 16, "convolution output")?;
     match &f.taps {
@@ -234,4 +255,30 @@ fn convolution<Ar: GpuArith>(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arith::{Fixed, Float};
+
+    /// Codes travel as zero-extended words and come back as they went; a word above every code
+    /// (what only a faulty shader writes) is an error naming it, never a truncated sample.
+    #[test]
+    fn samples_cross_as_words_and_a_word_above_every_code_is_refused() {
+        let px = [[0u16, 1, 0x8000, u16::MAX], [7, 255, 4095, 65534]];
+        let bytes = sample_bytes::<Fixed>(&px);
+        assert_eq!(bytes.len(), 32);
+        assert_eq!(&bytes[12..16], &65535u32.to_ne_bytes());
+        assert_eq!(samples_from::<Fixed>(&bytes).unwrap(), px);
+        let mut bad = bytes.clone();
+        bad[16..20].copy_from_slice(&0x1_0007u32.to_ne_bytes());
+        let e = samples_from::<Fixed>(&bad).unwrap_err();
+        assert!(e.contains("0x10007"), "{e}");
+        let f = [[0.25f32, -1.5, 1e-30, f32::MAX]];
+        assert_eq!(
+            samples_from::<Float<f32>>(&sample_bytes::<Float<f32>>(&f)).unwrap(),
+            f
+        );
+    }
 }
