@@ -107,7 +107,16 @@ fn op_program(setup: &str, op: &str, limits: fixedpipe::precision::Limits) -> (P
         .instrs
         .into_iter()
         .partition(|li| li.stage.as_deref() == Some("op"));
-    (Program { instrs: setup }, Program { instrs: measured })
+    (
+        Program {
+            instrs: setup,
+            inputs: Vec::new(),
+        },
+        Program {
+            instrs: measured,
+            inputs: Vec::new(),
+        },
+    )
 }
 
 fn ops(c: &mut Criterion) {
@@ -166,17 +175,34 @@ fn caustics(c: &mut Criterion) {
         let mut scene = Scene::default_pool();
         scene.grid.size = size as usize;
         let mut base = Baseline::new(&scene);
+        // The hand-written baselines animate too: each frame at the next `t`.
         group.bench_function(BenchmarkId::new("handwritten_gather", size), |b| {
+            let mut t = 0.0;
             b.iter(|| {
-                let r = base.prepare(0.0);
+                t += 1.0 / 24.0;
+                let r = base.prepare(t);
                 black_box(base.gather(r))
             })
         });
         group.bench_function(BenchmarkId::new("handwritten_scatter", size), |b| {
+            let mut t = 0.0;
             b.iter(|| {
-                base.prepare(0.0);
+                t += 1.0 / 24.0;
+                base.prepare(t);
                 black_box(base.scatter())
             })
+        });
+        // The expansion of the program: once per animation (`t` is an input), but once per
+        // frame for a program whose time is a param (params are compile-time values).
+        group.bench_function(BenchmarkId::new("compile", size), |b| {
+            let opts = CompileOptions {
+                overrides: vec![
+                    ("size".into(), ParamValue::Num(size as f64)),
+                    ("t".into(), ParamValue::Num(0.25)),
+                ],
+                ..Default::default()
+            };
+            b.iter(|| black_box(compile_file(&path, &opts).unwrap()))
         });
         for profile in ["gl8", "gl12", "f32"] {
             // Set up on first use, so that a filter that skips this bench skips its first
@@ -196,8 +222,14 @@ fn caustics(c: &mut Criterion) {
                     m.run(&prog).unwrap(); // frame 1: builds Stage 0
                     (prog, m)
                 });
+                // Animation frames: `t` is the program's input, advanced 1/24 s a frame, so
+                // each frame makes new waves (and Stage 0's resources are reused, as in `run
+                // --frames`).
+                let mut t = 0.0;
                 b.iter(|| {
+                    t += 1.0 / 24.0;
                     m.begin_frame();
+                    m.set_input("t", t);
                     m.run(prog).unwrap();
                 })
             });

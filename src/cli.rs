@@ -602,16 +602,42 @@ fn run_cmd(
     let mut machine: Option<AnyMachine> = None;
     let mut frame_reports = Vec::new();
     let mut gif_frames = Vec::new();
+    // A program whose `t` is an `input` is compiled once and each frame sets `t` before it
+    // runs; one whose `t` is a `param` is compiled again for every frame (params are
+    // compile-time values). `saves` keeps the program's own save paths, renamed per frame.
+    let mut compiled: Option<(Program, Profile, Vec<(usize, PathBuf)>)> = None;
     for f in 0..frames {
-        let extra = (frames > 1).then(|| ("t".to_string(), ParamValue::Num(t0 + f as f64 / fps)));
-        let (mut prog, profile) = compile(args, extra, scene.as_ref())?;
+        let t = t0 + f as f64 / fps;
+        let reuse = compiled
+            .as_ref()
+            .is_some_and(|(p, _, _)| p.inputs.iter().any(|i| i.name == "t"));
+        if !reuse {
+            let extra = (frames > 1).then(|| ("t".to_string(), ParamValue::Num(t)));
+            let (prog, profile) = compile(args, extra, scene.as_ref())?;
+            let saves = prog
+                .instrs
+                .iter()
+                .enumerate()
+                .filter_map(|(k, li)| match &li.instr {
+                    Instr::Save { path, .. } => Some((k, path.clone())),
+                    _ => None,
+                })
+                .collect();
+            compiled = Some((prog, profile, saves));
+        }
+        let (prog, profile, saves) = compiled.as_mut().expect("compiled above");
+        for (k, original) in saves.iter() {
+            if let Instr::Save { path, .. } = &mut prog.instrs[*k].instr {
+                path.clone_from(original);
+            }
+        }
         if let Some(o) = out {
             let path = match (&tmpdir, frames > 1) {
                 (Some(d), _) => d.join(format!("frame_{f:04}.png")),
                 (None, true) => numbered(o, f),
                 (None, false) => o.to_path_buf(),
             };
-            redirect_output(&mut prog, &path)?;
+            redirect_output(prog, &path)?;
         } else if frames > 1 {
             for li in prog.instrs.iter_mut() {
                 if let Instr::Save { path, .. } = &mut li.instr {
@@ -620,19 +646,22 @@ fn run_cmd(
             }
         }
         if machine.is_none() {
-            let mut m = new_machine(&profile, backend)?;
+            let mut m = new_machine(profile, backend)?;
             m.set_explain(explain.is_some());
             machine = Some(m);
         }
         let m = machine.as_mut().unwrap();
         m.begin_frame();
-        m.run(&prog).map_err(|e| Failure::runtime(e.to_string()))?;
+        if reuse {
+            m.set_input("t", t);
+        }
+        m.run(prog).map_err(|e| Failure::runtime(e.to_string()))?;
         if tmpdir.is_some() {
             if let Some(s) = m.saved().last() {
                 gif_frames.push(s.path.clone());
             }
         }
-        let summary = explain.map(|_| crate::vm::explain::summarize(&prog, m.explain()));
+        let summary = explain.map(|_| crate::vm::explain::summarize(prog, m.explain()));
         let mut report = frame_json(m);
         if let Some(s) = &summary {
             report["explain_summary"] = serde_json::to_value(s).unwrap();

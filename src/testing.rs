@@ -49,6 +49,7 @@ fn lit(v: f64) -> Expr {
 /// Wraps instructions into a [`Program`] (spans empty, no stage labels).
 pub fn program_of(instrs: Vec<Instr>) -> Program {
     Program {
+        inputs: Vec::new(),
         instrs: instrs
             .into_iter()
             .map(|instr| Located {

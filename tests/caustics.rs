@@ -5,7 +5,7 @@ use fixedpipe::cli::compile_for_scene;
 use fixedpipe::precision::Profile;
 use fixedpipe::reference::{self, Field};
 use fixedpipe::scene::Scene;
-use fixedpipe::vm::run::run_in_memory;
+use fixedpipe::vm::run::{AnyMachine, run_in_memory};
 use std::path::{Path, PathBuf};
 
 fn root() -> PathBuf {
@@ -219,4 +219,39 @@ fn frame_two_rebuilds_nothing_stage_0_built() {
     assert_eq!(stats(1, "bindings_reused"), stats(0, "bindings_made"));
     assert!(out.exists());
     let _ = std::fs::remove_file(&out);
+}
+
+#[test]
+fn one_compiled_program_animates_as_compiling_each_frame_does() {
+    // `t` is an input: a run of the compiled program with `t` set gives the pixels of the
+    // program compiled at that `t` (what `run --frames` relies on to compile once).
+    let s = with(Scene::default_pool(), |s| s.grid.size = 32);
+    let path = root().join("programs/caustics.pipe");
+    for profile in ["gl8", "f32"] {
+        let p = Profile::parse(profile).unwrap();
+        let at = |t: f64| compile_for_scene(&path, &s, p.limits, &[("t", t)]).unwrap();
+        let image = |m: &AnyMachine| m.host_image("caustics").unwrap();
+        let compiled_at = |t: f64| image(&run_in_memory(&p, &at(t)).unwrap());
+        let once = at(0.0);
+        let mut m = AnyMachine::new(&p);
+        m.set_write_files(false);
+        m.run(&once).unwrap();
+        assert_eq!(image(&m), compiled_at(0.0), "{profile}");
+        for t in [0.4, 1.25] {
+            m.begin_frame();
+            m.set_input("t", t);
+            m.run(&once).unwrap();
+            let want = compiled_at(t);
+            assert_ne!(
+                want,
+                compiled_at(0.0),
+                "{profile}: the waves move by t = {t}"
+            );
+            assert_eq!(image(&m), want, "{profile} at t = {t}");
+        }
+        // An input the program does not declare is refused, by name.
+        m.set_input("tide", 1.0);
+        let e = m.run(&once).unwrap_err().to_string();
+        assert!(e.contains("`tide`") && e.contains("its inputs: t"), "{e}");
+    }
 }

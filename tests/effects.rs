@@ -108,6 +108,7 @@ fn extinction_instrs(p: &Program) -> usize {
         .filter(|l| {
             let one = Program {
                 instrs: vec![(*l).clone()],
+                inputs: Vec::new(),
             };
             print_program(&one).contains("exp(")
         })

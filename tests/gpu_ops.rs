@@ -76,6 +76,7 @@ fn some4(v: [f64; 4]) -> [Option<Expr>; 4] {
 }
 fn prog(instrs: Vec<Instr>) -> Program {
     Program {
+        inputs: Vec::new(),
         instrs: instrs
             .into_iter()
             .enumerate()

@@ -15,6 +15,7 @@ fn l4(v: [f64; 4]) -> [Expr; 4] {
 }
 fn prog(instrs: Vec<Instr>) -> Program {
     Program {
+        inputs: Vec::new(),
         instrs: instrs
             .into_iter()
             .map(|instr| Located {

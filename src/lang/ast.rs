@@ -148,6 +148,12 @@ pub enum StmtKind {
         name: Name,
         value: Expr,
     },
+    /// `input name = value`: a run-time number the host sets before each run (its default
+    /// `value`, overridable like a param); read as a register.
+    Input {
+        name: Name,
+        value: Expr,
+    },
     /// `let name = value`: a compile-time constant.
     Let {
         name: Name,

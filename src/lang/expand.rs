@@ -311,6 +311,8 @@ struct Expander<'r> {
     /// Scopes of the blocks being expanded, innermost last; a block call starts a fresh stack.
     locals: Vec<HashMap<String, Binding>>,
     params: Vec<(String, ParamValue)>,
+    /// Declared inputs, with where each was declared (a `set` of one is an error).
+    inputs: Vec<(Input, Pos)>,
     resources: HashMap<String, Resource>,
     registers: HashMap<String, Pos>,
     blocks: HashMap<String, Rc<BlockDef>>,
@@ -459,6 +461,7 @@ impl<'r> Expander<'r> {
             globals: HashMap::new(),
             locals: Vec::new(),
             params: Vec::new(),
+            inputs: Vec::new(),
             resources: HashMap::new(),
             registers: HashMap::new(),
             blocks: HashMap::new(),
@@ -530,7 +533,10 @@ impl<'r> Expander<'r> {
     fn finish(self) -> Result<Outcome, Diagnostics> {
         if self.errors.is_empty() {
             return Ok(Outcome {
-                program: Program { instrs: self.out },
+                program: Program {
+                    instrs: self.out,
+                    inputs: self.inputs.into_iter().map(|(i, _)| i).collect(),
+                },
                 params: self.params,
             });
         }
@@ -884,6 +890,7 @@ impl<'r> Expander<'r> {
         self.step(s.pos)?;
         match &s.kind {
             StmtKind::Param { name, value } => self.param(name, value),
+            StmtKind::Input { name, value } => self.input(name, value),
             StmtKind::Let { name, value } => {
                 let v = self.eval(value, Ctx::default())?;
                 if let Val::Dyn(_) = v {
@@ -896,6 +903,16 @@ impl<'r> Expander<'r> {
                 let v = self.eval(value, Ctx::default())?;
                 let value = self.numeric(&v, value.pos, "a register")?;
                 let reg = self.target_name(name, "a register")?;
+                if let Some((_, at)) = self.inputs.iter().find(|(i, _)| i.name == reg) {
+                    return Err(Error::new(
+                        name.pos,
+                        format!(
+                            "`{reg}` is a run-time input (declared at {}); the host sets it, a program cannot",
+                            self.place(*at)
+                        ),
+                    )
+                    .with_help("keep a derived value in a register of its own: `set other = …`"));
+                }
                 if COORD_HOMES.iter().any(|(c, _)| *c == reg) {
                     return Err(Error::new(
                         name.pos,
@@ -1043,6 +1060,76 @@ impl<'r> Expander<'r> {
         self.bind(name, val, BindKind::Param)?;
         self.params.push((name.text.clone(), pv));
         mismatch.map_or(Ok(()), Err)
+    }
+
+    /// `input name = default`: a register the host sets before each run (`run --frames` sets
+    /// `t`), so that one compiled program serves every frame of an animation. The default
+    /// is a compile-time number; `--set name=…` overrides it like a param's.
+    fn input(&mut self, name: &Name, value: &ast::Expr) -> Res<()> {
+        self.check_new_name(name, "an input")?;
+        let taken = self
+            .lookup(&name.text)
+            .map(|b| (b.kind.noun().to_string(), b.pos))
+            .or_else(|| {
+                self.registers
+                    .get(&name.text)
+                    .map(|p| ("a run-time register".to_string(), *p))
+            })
+            .or_else(|| {
+                self.resources
+                    .get(&name.text)
+                    .map(|r| (r.kind.noun().to_string(), r.pos))
+            });
+        if let Some((noun, at)) = taken {
+            return Err(Error::new(
+                name.pos,
+                format!(
+                    "`{}` is already {noun} (defined at {})",
+                    name.text,
+                    self.place(at)
+                ),
+            )
+            .with_help("choose another name for the input"));
+        }
+        let v = self.eval(value, Ctx::default())?;
+        let Val::Num(default) = v else {
+            return Err(Error::new(
+                value.pos,
+                format!(
+                    "an input is one number known at compile time; this is {}",
+                    v.describe()
+                ),
+            )
+            .with_help(format!("write `input {} = 0` (a number)", name.text)));
+        };
+        let mut start = default;
+        if let Some(ov) = self.overrides.iter_mut().find(|o| o.0 == name.text) {
+            ov.2 = true;
+            match ov.1 {
+                ParamValue::Num(x) => start = x,
+                _ => {
+                    return Err(Error::new(
+                        name.pos,
+                        format!(
+                            "`--set {}` gives a list, but the input is a number",
+                            name.text
+                        ),
+                    )
+                    .with_help("pass a number"));
+                }
+            }
+        }
+        self.registers.insert(name.text.clone(), name.pos);
+        self.params
+            .push((name.text.clone(), ParamValue::Num(default)));
+        self.inputs.push((
+            Input {
+                name: name.text.clone(),
+                default: start,
+            },
+            name.pos,
+        ));
+        Ok(())
     }
 
     fn for_loop(

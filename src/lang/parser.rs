@@ -264,9 +264,9 @@ impl<'t> Parser<'t> {
             Ok(())
         };
         let kind = match word.as_str() {
-            "param" | "let" | "set" | "report" => {
-                if word == "param" {
-                    top_level_only(self, "param")?;
+            "param" | "input" | "let" | "set" | "report" => {
+                if word == "param" || word == "input" {
+                    top_level_only(self, word)?;
                 }
                 let name = self.name("a name")?;
                 let value = if word == "report" && !self.is(Punct::Assign) {
@@ -285,6 +285,7 @@ impl<'t> Parser<'t> {
                 };
                 match word.as_str() {
                     "param" => StmtKind::Param { name, value },
+                    "input" => StmtKind::Input { name, value },
                     "let" => StmtKind::Let { name, value },
                     "set" => StmtKind::Set { name, value },
                     _ => StmtKind::Report { name, value },

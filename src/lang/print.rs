@@ -506,6 +506,14 @@ pub fn print_program(p: &Program) -> String {
         When(usize),
     }
     let mut out = format!("# expanded program: {} instructions\n", p.instrs.len());
+    for i in &p.inputs {
+        let _ = writeln!(
+            out,
+            "input {} = {}",
+            i.name,
+            print_expr(&Expr::Lit(i.default))
+        );
+    }
     let mut open: Vec<Open> = Vec::new();
     let close = |out: &mut String, open: &mut Vec<Open>| {
         open.pop();

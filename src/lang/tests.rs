@@ -71,6 +71,7 @@ fn assert_round_trip(p: &Program) {
     )
     .unwrap_or_else(|d| panic!("{d}\n--- printed:\n{text}"));
     assert_eq!(p.instrs.len(), again.instrs.len(), "{text}");
+    assert_eq!(p.inputs, again.inputs, "{text}");
     for (a, b) in p.instrs.iter().zip(&again.instrs) {
         assert_eq!(
             (&a.instr, &a.stage),
@@ -1492,4 +1493,66 @@ fn whens_and_stages_nest_in_print() {
         "{text}"
     );
     assert_round_trip(&p);
+}
+
+/// `input`: a register the host sets, holding its default (or `--set`'s value) otherwise; it
+/// reads as a register wherever run-time values may go and nowhere else.
+#[test]
+fn an_input_is_a_register_with_a_default() {
+    let src = "input t = 0.25\nimage a = new 4 4\ntarget a\nraster_pos t 0\nset speed = 2 * t";
+    let p = ok(src);
+    assert_eq!(
+        p.inputs,
+        vec![Input {
+            name: "t".into(),
+            default: 0.25
+        }]
+    );
+    let reg = || Expr::Query(Query::Register("t".into()));
+    let is = instrs(src);
+    assert!(
+        is.contains(&Instr::RasterPos {
+            x: reg(),
+            y: lit(0.0)
+        }),
+        "{is:?}"
+    );
+    assert!(is.contains(&Instr::Let {
+        name: "speed".into(),
+        value: Expr::Bin(BinOp::Mul, Box::new(lit(2.0)), Box::new(reg())),
+    }));
+    // `--set` moves the default; a list is refused.
+    let moved = compile_with(src, &[], &[("t", ParamValue::Num(3.5))]).unwrap();
+    assert_eq!(moved.inputs[0].default, 3.5);
+    let e = compile_with(src, &[], &[("t", ParamValue::List(vec![]))]).unwrap_err();
+    assert!(
+        e.0[0].message.contains("gives a list"),
+        "{}",
+        e.0[0].message
+    );
+    // Declared params list it with its own default (what `--scene` binds against).
+    let declared = params_of(src, Path::new("main.pipe"), &CompileOptions::default()).unwrap();
+    assert!(matches!(declared.as_slice(), [(n, ParamValue::Num(v))] if n == "t" && *v == 0.25));
+    assert_round_trip(&moved);
+}
+
+#[test]
+fn an_input_is_not_a_compile_time_value_nor_a_register_to_set() {
+    let cases: [(&str, (u32, u32), &str); 6] = [
+        ("input t = 0\nlet x = t + 1", (2, 9), "compile time"),
+        ("input t = 0\nfor k in 0..t { }", (2, 13), ""),
+        (
+            "input t = 0\nset t = 1",
+            (2, 5),
+            "run-time input (declared at main.pipe:1:7)",
+        ),
+        ("param t = 1\ninput t = 0", (2, 7), "already a param"),
+        ("input t = [1, 2]", (1, 11), "one number"),
+        ("stage \"s\" { input t = 0 }", (1, 13), "top level"),
+    ];
+    for (src, (line, col), says) in cases {
+        let d = first_error(src);
+        assert_eq!((d.line, d.col), (line, col), "{src}: {}", d.message);
+        assert!(d.message.contains(says), "{src}: {}", d.message);
+    }
 }

@@ -28,6 +28,17 @@ pub struct Located {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Program {
     pub instrs: Vec<Located>,
+    /// The run-time inputs (`input name = default`), in declaration order: registers that
+    /// hold their default at the start of a run unless the host set them
+    /// ([`crate::vm::machine::Machine::set_input`]).
+    pub inputs: Vec<Input>,
+}
+
+/// A run-time input of a program.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Input {
+    pub name: String,
+    pub default: f64,
 }
 
 /// Colour components, in GL order.

@@ -148,6 +148,8 @@ pub struct Machine<Ar: Arith> {
     pub histogram: Option<Histogram>,
     pub minmax: Minmax,
     pub registers: HashMap<String, f64>,
+    /// Values the host gave the program's inputs ([`Machine::set_input`]); kept across frames.
+    inputs: HashMap<String, f64>,
     pub reports: Vec<(String, f64)>,
     pub saved: Vec<Saved>,
     pub stats: Stats,
@@ -236,6 +238,7 @@ impl<Ar: Arith> Machine<Ar> {
             histogram: None,
             minmax: Minmax::default(),
             registers: HashMap::new(),
+            inputs: HashMap::new(),
             reports: Vec::new(),
             saved: Vec::new(),
             stats: Stats::default(),
@@ -281,7 +284,41 @@ impl<Ar: Arith> Machine<Ar> {
     }
 
     /// Runs every instruction in order.
+    /// Sets a run-time input (`input name = …`) for the runs that follow: the register holds
+    /// `value` instead of the program's default from the start of each run (an animation sets
+    /// `t` and reruns one compiled program). A name the program does not declare is an error
+    /// when it runs.
+    pub fn set_input(&mut self, name: &str, value: f64) {
+        self.inputs.insert(name.to_string(), value);
+    }
+
     pub fn run(&mut self, program: &Program) -> Result<(), RunError> {
+        if let Some(name) = self
+            .inputs
+            .keys()
+            .find(|n| !program.inputs.iter().any(|i| &i.name == *n))
+        {
+            let declared: Vec<&str> = program.inputs.iter().map(|i| i.name.as_str()).collect();
+            return Err(RunError {
+                span: Span {
+                    file: "(host)".into(),
+                    ..Default::default()
+                },
+                stage: None,
+                message: format!(
+                    "the host sets the input `{name}`, which the program does not declare ({})",
+                    if declared.is_empty() {
+                        "it has no inputs".to_string()
+                    } else {
+                        format!("its inputs: {}", declared.join(", "))
+                    }
+                ),
+            });
+        }
+        for i in &program.inputs {
+            let v = self.inputs.get(&i.name).copied().unwrap_or(i.default);
+            self.registers.insert(i.name.clone(), v);
+        }
         let ran = self.run_instrs(program);
         // Draws still held back run now, also after an error: the images then hold what every
         // instruction before the failing one did.

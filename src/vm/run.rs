@@ -49,6 +49,10 @@ impl AnyMachine {
     pub fn run(&mut self, p: &Program) -> Result<(), RunError> {
         each!(self, m => m.run(p))
     }
+    /// [`Machine::set_input`].
+    pub fn set_input(&mut self, name: &str, value: f64) {
+        each!(self, m => m.set_input(name, value))
+    }
     pub fn begin_frame(&mut self) {
         each!(self, m => m.begin_frame())
     }
