@@ -604,13 +604,19 @@ fn run_cmd(
     let mut gif_frames = Vec::new();
     // A program whose `t` is an `input` is compiled once and each frame sets `t` before it
     // runs; one whose `t` is a `param` is compiled again for every frame (params are
-    // compile-time values). `saves` keeps the program's own save paths, renamed per frame.
-    let mut compiled: Option<(Program, Profile, Vec<(usize, PathBuf)>)> = None;
+    // compile-time values).
+    struct Compiled {
+        prog: Program,
+        profile: Profile,
+        /// The program's own save paths (instruction index, path), renamed per frame.
+        saves: Vec<(usize, PathBuf)>,
+    }
+    let mut compiled: Option<Compiled> = None;
     for f in 0..frames {
         let t = t0 + f as f64 / fps;
         let reuse = compiled
             .as_ref()
-            .is_some_and(|(p, _, _)| p.inputs.iter().any(|i| i.name == "t"));
+            .is_some_and(|c| c.prog.inputs.iter().any(|i| i.name == "t"));
         if !reuse {
             let extra = (frames > 1).then(|| ("t".to_string(), ParamValue::Num(t)));
             let (prog, profile) = compile(args, extra, scene.as_ref())?;
@@ -623,9 +629,17 @@ fn run_cmd(
                     _ => None,
                 })
                 .collect();
-            compiled = Some((prog, profile, saves));
+            compiled = Some(Compiled {
+                prog,
+                profile,
+                saves,
+            });
         }
-        let (prog, profile, saves) = compiled.as_mut().expect("compiled above");
+        let Compiled {
+            prog,
+            profile,
+            saves,
+        } = compiled.as_mut().expect("compiled above");
         for (k, original) in saves.iter() {
             if let Instr::Save { path, .. } = &mut prog.instrs[*k].instr {
                 path.clone_from(original);
