@@ -14,7 +14,7 @@ use super::{lexer, parser, print::print_expr};
 use crate::precision::Limits;
 use crate::vm::expr::{BinOp, Coord, Expr, Func, NoEnv, Query};
 use crate::vm::instr::*;
-use std::collections::HashMap;
+use rustc_hash::FxHashMap;
 use std::path::{Component, Path, PathBuf};
 use std::rc::Rc;
 use std::sync::Arc;
@@ -104,7 +104,7 @@ pub(super) struct Macro {
     end: Pos,
     /// The values and defs the body names, as they were where the def was written; the body
     /// sees nothing else but its parameters (and resources, which are global).
-    captured: HashMap<String, Binding>,
+    captured: FxHashMap<String, Binding>,
     /// The names of the functions the body calls that are not builtins (for recursion errors).
     calls: Vec<String>,
     /// The definition has an error, already reported: a call stands in silently.
@@ -298,7 +298,7 @@ enum Resolved<'a> {
 struct Expander<'r> {
     files: Vec<SourceFile>,
     /// Parsed `use`d files by normalised path.
-    parsed: HashMap<PathBuf, ast::Block>,
+    parsed: FxHashMap<PathBuf, ast::Block>,
     read: Reader<'r>,
     limits: Limits,
     overrides: Vec<(String, ParamValue, bool)>,
@@ -307,15 +307,15 @@ struct Expander<'r> {
     errors: Vec<Error>,
     abort: bool,
 
-    globals: HashMap<String, Binding>,
+    globals: FxHashMap<String, Binding>,
     /// Scopes of the blocks being expanded, innermost last; a block call starts a fresh stack.
-    locals: Vec<HashMap<String, Binding>>,
+    locals: Vec<FxHashMap<String, Binding>>,
     params: Vec<(String, ParamValue)>,
     /// Declared inputs, with where each was declared (a `set` of one is an error).
     inputs: Vec<(Input, Pos)>,
-    resources: HashMap<String, Resource>,
-    registers: HashMap<String, Pos>,
-    blocks: HashMap<String, Rc<BlockDef>>,
+    resources: FxHashMap<String, Resource>,
+    registers: FxHashMap<String, Pos>,
+    blocks: FxHashMap<String, Rc<BlockDef>>,
 
     stage: Option<Arc<str>>,
     include_stack: Vec<PathBuf>,
@@ -447,7 +447,7 @@ impl<'r> Expander<'r> {
     fn new(job: Job, read: Reader<'r>) -> Expander<'r> {
         Expander {
             files: Vec::new(),
-            parsed: HashMap::new(),
+            parsed: FxHashMap::default(),
             read,
             limits: job.limits,
             overrides: job
@@ -458,13 +458,13 @@ impl<'r> Expander<'r> {
             out: Vec::new(),
             errors: Vec::new(),
             abort: false,
-            globals: HashMap::new(),
+            globals: FxHashMap::default(),
             locals: Vec::new(),
             params: Vec::new(),
             inputs: Vec::new(),
-            resources: HashMap::new(),
-            registers: HashMap::new(),
-            blocks: HashMap::new(),
+            resources: FxHashMap::default(),
+            registers: FxHashMap::default(),
+            blocks: FxHashMap::default(),
             stage: None,
             include_stack: Vec::new(),
             calls: Vec::new(),
@@ -836,7 +836,7 @@ impl<'r> Expander<'r> {
 
     fn exec_block(&mut self, stmts: &[Stmt], new_scope: bool) {
         if new_scope {
-            self.locals.push(HashMap::new());
+            self.locals.push(FxHashMap::default());
         }
         for s in stmts {
             if self.abort {
@@ -1152,7 +1152,7 @@ impl<'r> Expander<'r> {
                 result = Err(e);
                 break;
             }
-            self.locals.push(HashMap::new());
+            self.locals.push(FxHashMap::default());
             match self.bind(var, v, BindKind::LoopVar) {
                 Ok(()) => self.exec_block(body, false),
                 Err(e) => {
@@ -1330,7 +1330,7 @@ impl<'r> Expander<'r> {
         let mut scan = DefScan {
             name,
             params,
-            captured: HashMap::new(),
+            captured: FxHashMap::default(),
             calls: Vec::new(),
             problem: None,
         };
@@ -1566,7 +1566,7 @@ impl<'r> Expander<'r> {
             )
             .with_help("a block that calls itself needs an `if` that ends the recursion"));
         }
-        let mut scope = HashMap::new();
+        let mut scope = FxHashMap::default();
         for (p, a) in def.params.iter().zip(args) {
             let val = self.eval(a, Ctx::default().names())?;
             scope.insert(
@@ -3707,7 +3707,7 @@ impl<'r> Expander<'r> {
 struct DefScan<'n> {
     name: &'n Name,
     params: &'n [Name],
-    captured: HashMap<String, Binding>,
+    captured: FxHashMap<String, Binding>,
     calls: Vec<String>,
     problem: Option<Box<Error>>,
 }
