@@ -349,24 +349,49 @@ impl NoopTest {
 /// The stretches of `row` whose pixels are not `noop`, left to right. (The live pixels of a
 /// gather pass come in stretches: its live region is a neighbourhood in displacement, which
 /// varies smoothly.)
+///
+/// The test runs 64 pixels at a time into a bit mask, with no branch per pixel (the tests of a
+/// chunk are independent loads), and the stretches are read off the mask a run at a time.
 #[inline]
 fn stretches<T>(
     row: &[[T; 4]],
     mut draw: impl FnMut(usize, usize),
     noop: impl Fn(&[T; 4]) -> bool,
 ) {
-    let mut x = 0;
-    while x < row.len() {
-        while x < row.len() && noop(&row[x]) {
-            x += 1;
+    // The start of the live stretch still open at the end of the previous chunk.
+    let mut open: Option<usize> = None;
+    for (k, chunk) in row.chunks(64).enumerate() {
+        let base = k * 64;
+        let mut live = 0u64;
+        for (i, px) in chunk.iter().enumerate() {
+            live |= (!noop(px) as u64) << i;
         }
-        let start = x;
-        while x < row.len() && !noop(&row[x]) {
-            x += 1;
+        // Past the chunk's end (a short last chunk) counts as not live, closing a stretch there.
+        let dead = !live;
+        let mut i = 0;
+        while i < chunk.len() {
+            match open {
+                Some(start) => match dead >> i {
+                    0 => break, // live to the end of this chunk: the stretch goes on
+                    d => {
+                        let end = i + d.trailing_zeros() as usize;
+                        draw(start, base + end);
+                        open = None;
+                        i = end;
+                    }
+                },
+                None => match live >> i {
+                    0 => break,
+                    l => {
+                        i += l.trailing_zeros() as usize;
+                        open = Some(base + i);
+                    }
+                },
+            }
         }
-        if start < x {
-            draw(start, x);
-        }
+    }
+    if let Some(start) = open {
+        draw(start, row.len());
     }
 }
 
@@ -641,6 +666,33 @@ mod tests {
             let profile = ["gl8", "gl10", "gl8,round=truncate",
                 "transfer=unorm10,table=unorm12,texel=unorm6,fb=unorm8,accum=s16"][p];
             check(&Fixed::new(&Profile::parse(profile).unwrap()), &cases);
+        }
+
+        /// The stretches read off 64-pixel masks are the maximal runs of live pixels, found
+        /// one pixel at a time: over rows of any length (chunk ends, short last chunks) and
+        /// runs of any length (inside a chunk, across one or several chunk ends, to the end).
+        #[test]
+        fn stretches_are_the_runs_of_live_pixels(
+            runs in prop::collection::vec((any::<bool>(), 1..150usize), 0..12),
+        ) {
+            let live: Vec<bool> = runs.iter().flat_map(|&(l, n)| std::iter::repeat_n(l, n)).collect();
+            let row: Vec<[u8; 4]> = live.iter().map(|&l| [l as u8, 0, 0, 0]).collect();
+            let mut want = Vec::new();
+            let mut x = 0;
+            while x < live.len() {
+                if live[x] {
+                    let start = x;
+                    while x < live.len() && live[x] {
+                        x += 1;
+                    }
+                    want.push((start, x));
+                } else {
+                    x += 1;
+                }
+            }
+            let mut got = Vec::new();
+            stretches(&row, |a, b| got.push((a, b)), |px| px[0] == 0);
+            prop_assert_eq!(got, want);
         }
     }
 
