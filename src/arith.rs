@@ -93,6 +93,29 @@ pub trait Arith: Sync + Send + Sized + 'static {
     /// Rounds a sum of products with coefficients of `kind` back to a transfer sample: the
     /// transfer format's clamp and rounding, the one place a stage's result is stored.
     fn finish(&self, w: Self::W, kind: CoefKind) -> Self::S;
+    /// [`Arith::finish`] over a span: `out[i][c]` is `finish(acc[i][c], kind)` for the
+    /// components in `conv` and `keep[i][c]` for the others (a convolution row's interior,
+    /// where unconvolved components come from the source under the filter centre). The same
+    /// samples; an arithmetic may run it in a faster loop.
+    #[inline]
+    fn finish_span(
+        &self,
+        acc: &[[Self::W; 4]],
+        keep: &[[Self::S; 4]],
+        out: &mut [[Self::S; 4]],
+        conv: [bool; 4],
+        kind: CoefKind,
+    ) {
+        for ((o, a), k) in out.iter_mut().zip(acc).zip(keep) {
+            for c in 0..4 {
+                o[c] = if conv[c] {
+                    self.finish(a[c], kind)
+                } else {
+                    k[c]
+                };
+            }
+        }
+    }
     /// Second pass of a separable filter: Σ wᵢ·kᵢ over unrounded row sums, rounded once.
     fn finish_separable(&self, rows: &[Self::W], column: &[Self::K]) -> Self::S;
     /// [`Arith::finish_separable`] for a row of outputs: `out[i][c]` from the row sums
@@ -270,6 +293,38 @@ fn mac_span_u16(acc: &mut [[i64; 4]], line: &[[u16; 4]], k: [i32; 4]) {
 #[target_feature(enable = "avx2")]
 fn mac_span_avx2(acc: &mut [[i64; 4]], line: &[[u16; 4]], k: [i32; 4]) {
     mac_span_u16(acc, line, k)
+}
+
+/// [`Fixed::finish_span`]'s loop: `(bias, f, m)` are the rounding bias, the fraction bits and
+/// the largest code.
+#[inline(always)]
+fn finish_span_u16(
+    acc: &[[i64; 4]],
+    keep: &[[u16; 4]],
+    out: &mut [[u16; 4]],
+    conv: [bool; 4],
+    (bias, f, m): (i64, u32, u64),
+) {
+    for ((o, a), k) in out.iter_mut().zip(acc).zip(keep) {
+        for c in 0..4 {
+            let q = (((a[c] + bias).max(0) as u64) >> f).min(m) as u16;
+            o[c] = if conv[c] { q } else { k[c] };
+        }
+    }
+}
+
+/// [`finish_span_u16`] compiled for AVX2 (64-bit compares: SSE2 has none, so its loop is
+/// scalar with a branch per sample).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn finish_span_avx2(
+    acc: &[[i64; 4]],
+    keep: &[[u16; 4]],
+    out: &mut [[u16; 4]],
+    conv: [bool; 4],
+    consts: (i64, u32, u64),
+) {
+    finish_span_u16(acc, keep, out, conv, consts)
 }
 
 /// The constants of a fixed-point profile's arithmetic, for backends that re-implement the integer
@@ -546,6 +601,35 @@ impl Arith for Fixed {
     #[inline]
     fn finish(&self, w: i64, kind: CoefKind) -> u16 {
         self.clamp_t(self.rshift(w, self.frac(kind)))
+    }
+    /// [`Fixed::finish`] without a branch or a variable arithmetic shift per sample, so that
+    /// the loop vectorises: with b the rounding bias (2^(F−1) to nearest, 0 truncating),
+    /// clamp(⌊(w + b)/2^F⌋, 0, M_t) = min(⌊max(w + b, 0)/2^F⌋, M_t), since a negative w + b
+    /// gives a negative quotient, clamped to 0 either way, and for w + b ≥ 0 the arithmetic
+    /// shift is the logical one. |w| < 2^62 (the sums' bound), so w + b does not overflow.
+    #[inline]
+    fn finish_span(
+        &self,
+        acc: &[[i64; 4]],
+        keep: &[[u16; 4]],
+        out: &mut [[u16; 4]],
+        conv: [bool; 4],
+        kind: CoefKind,
+    ) {
+        let f = self.frac(kind);
+        let bias = if self.nearest && f > 0 {
+            1i64 << (f - 1)
+        } else {
+            0
+        };
+        let m = self.tmax() as u64;
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { finish_span_avx2(acc, keep, out, conv, (bias, f, m)) };
+            return;
+        }
+        finish_span_u16(acc, keep, out, conv, (bias, f, m));
     }
     /// q = clamp(rshift(Σ wᵢ·kᵢ, 2F), 0, M_t), in 128-bit so that no profile can overflow.
     fn finish_separable(&self, rows: &[i64], column: &[i64]) -> u16 {
@@ -1234,6 +1318,54 @@ mod tests {
             seed ^= seed >> 7;
             seed ^= seed << 17;
             seed
+        }
+    }
+
+    /// The span form of the rounding at the end of a convolution gives `finish`'s samples one
+    /// by one: to nearest and truncating, kernel and matrix fractions, sums that round to
+    /// ties, sums far below 0 and above the largest code, and the kept components.
+    #[test]
+    fn finish_span_equals_finish() {
+        let mut next = xorshift(0x9E37_79B9_7F4A_7C15);
+        for profile in [
+            "gl8",
+            "gl12,round=truncate",
+            "gl16,kernel=s14.16",
+            "gl10,kernel=s8.1,matrix=s4.1",
+        ] {
+            let ar = Fixed::new(&Profile::parse(profile).unwrap());
+            for kind in [CoefKind::Kernel, CoefKind::Matrix] {
+                let f = ar.frac(kind);
+                let unit = (ar.tmax() << f) as u64;
+                let acc: Vec<[i64; 4]> = (0..200)
+                    .map(|i| {
+                        [0; 4].map(|_| match i % 4 {
+                            // Around the codes, ties included (k·2^F ± 2^(F−1)).
+                            0 => {
+                                ((next() % (unit + 3)) as i64 - 1) & !((1i64 << f >> 1) - 1).max(0)
+                            }
+                            1 => (next() % (2 * unit + 2)) as i64 - unit as i64 / 2,
+                            2 => (next() >> 2) as i64 - (1i64 << 61),
+                            _ => (next() % 7) as i64 - 3,
+                        })
+                    })
+                    .collect();
+                let keep: Vec<[u16; 4]> = (0..200).map(|_| [0; 4].map(|_| next() as u16)).collect();
+                for conv in [[true; 4], [true, false, true, false], [false; 4]] {
+                    let mut out = vec![[0u16; 4]; acc.len()];
+                    ar.finish_span(&acc, &keep, &mut out, conv, kind);
+                    for i in 0..acc.len() {
+                        for c in 0..4 {
+                            let want = if conv[c] {
+                                ar.finish(acc[i][c], kind)
+                            } else {
+                                keep[i][c]
+                            };
+                            assert_eq!(out[i][c], want, "{profile} {kind:?} {} c{c}", acc[i][c]);
+                        }
+                    }
+                }
+            }
         }
     }
 

@@ -206,20 +206,15 @@ impl<Ar: Arith> Filter<Ar> {
                                 ar.mac_span(&mut acc, &line[base..base + len], k);
                             }
                         }
-                        let centre = &src.row((j + oy + cy) as u32)[(i_lo + ox + cx) as usize..];
-                        for ((o, a), ctr) in row[i_lo as usize..i_hi as usize]
-                            .iter_mut()
-                            .zip(&acc)
-                            .zip(centre)
-                        {
-                            for c in 0..4 {
-                                o[c] = if conv[c] {
-                                    ar.finish(a[c], CoefKind::Kernel)
-                                } else {
-                                    ctr[c]
-                                };
-                            }
-                        }
+                        let centre = &src.row((j + oy + cy) as u32)
+                            [(i_lo + ox + cx) as usize..(i_hi + ox + cx) as usize];
+                        ar.finish_span(
+                            &acc,
+                            centre,
+                            &mut row[i_lo as usize..i_hi as usize],
+                            conv,
+                            CoefKind::Kernel,
+                        );
                     });
             }
             Taps::Separable { row, column } => {
