@@ -61,6 +61,12 @@ impl<S: Copy + Default + Send + Sync> Image<S> {
             *self = self.to_slot(ar, slot);
         }
     }
+    /// [`Image::move_to_slot`] of an image the caller owns (a crop): no copy between equal
+    /// formats.
+    pub fn into_slot<Ar: Arith<S = S>>(mut self, ar: &Ar, slot: Slot) -> Image<S> {
+        self.move_to_slot(ar, slot);
+        self
+    }
     /// Moves every sample to another slot (a copy).
     pub fn to_slot<Ar: Arith<S = S>>(&self, ar: &Ar, slot: Slot) -> Image<S> {
         if slot == self.slot || ar.convert_is_identity(self.slot, slot) {

@@ -1054,7 +1054,7 @@ impl<Ar: Arith> Machine<Ar> {
                         (xb - xa) as u32,
                         (yb - ya) as u32,
                     )
-                    .to_slot(&self.ar, Slot::Transfer)
+                    .into_slot(&self.ar, Slot::Transfer)
                 };
                 let (ox, oy) = if observed {
                     (0, 0)
@@ -1119,7 +1119,7 @@ impl<Ar: Arith> Machine<Ar> {
                     self.stats.skipped_fragments += skipped as u64;
                     return Ok(());
                 }
-                let region = region.to_slot(&self.ar, Slot::Transfer);
+                let region = region.into_slot(&self.ar, Slot::Transfer);
                 if let Some(out) = self.transfer(index, region, Purpose::Copy)? {
                     self.raster = (saved_raster.0 + (xa - x), saved_raster.1 + (ya - y));
                     let r = self.fragments(index, &target, &out);
@@ -1149,7 +1149,7 @@ impl<Ar: Arith> Machine<Ar> {
                         fb.width, fb.height
                     ));
                 }
-                let region = crop(fb, x as u32, y as u32, w, h).to_slot(&self.ar, Slot::Transfer);
+                let region = crop(fb, x as u32, y as u32, w, h).into_slot(&self.ar, Slot::Transfer);
                 if let Some(img) = self.transfer(index, region, Purpose::Read)? {
                     self.images.insert(into.clone(), img);
                 }
