@@ -118,15 +118,23 @@ pub trait Arith: Sync + Send + Sized + 'static {
     }
     /// Second pass of a separable filter: Σ wᵢ·kᵢ over unrounded row sums, rounded once.
     fn finish_separable(&self, rows: &[Self::W], column: &[Self::K]) -> Self::S;
+    /// A bound on |w| for every component of every row sum of the row filter `row` over
+    /// transfer samples (what [`Arith::finish_separable_row`] may rely on); `u64::MAX` where
+    /// an arithmetic has none to give.
+    fn separable_sum_bound(&self, _row: &[[Self::K; 4]]) -> [u64; 4] {
+        [u64::MAX; 4]
+    }
     /// [`Arith::finish_separable`] for a row of outputs: `out[i][c]` from the row sums
     /// `rows[m][i][c]` and `column[m][c]`, for the components in `conv` (the rest untouched).
-    /// An arithmetic may sum tap by tap over the row, giving the same samples.
+    /// The caller promises |rows[m][i][c]| ≤ `bound[c]` ([`Arith::separable_sum_bound`]). An
+    /// arithmetic may sum tap by tap over the row, giving the same samples.
     fn finish_separable_row(
         &self,
         rows: &[&[[Self::W; 4]]],
         column: &[[Self::K; 4]],
         out: &mut [[Self::S; 4]],
         conv: [bool; 4],
+        _bound: [u64; 4],
     ) {
         for c in (0..4).filter(|&c| conv[c]) {
             separable_row_per_pixel(self, rows, column, out, c);
@@ -293,6 +301,53 @@ fn mac_span_u16(acc: &mut [[i64; 4]], line: &[[u16; 4]], k: [i32; 4]) {
 #[target_feature(enable = "avx2")]
 fn mac_span_avx2(acc: &mut [[i64; 4]], line: &[[u16; 4]], k: [i32; 4]) {
     mac_span_u16(acc, line, k)
+}
+
+/// `acc[i][c] += rows[m][lo + i][c] · ks[m][c]` over the column taps m: the second pass of a
+/// separable filter for 64 outputs. `narrow`: every sum and tap fits `i32`, so the products
+/// are of the low 32 bits (what AVX2's `vpmuldq` multiplies), the same integers.
+fn column_sums(
+    rows: &[&[[i64; 4]]],
+    ks: &[[i64; 4]],
+    lo: usize,
+    acc: &mut [[i64; 4]],
+    narrow: bool,
+) {
+    #[inline(always)]
+    fn sums<const NARROW: bool>(
+        rows: &[&[[i64; 4]]],
+        ks: &[[i64; 4]],
+        lo: usize,
+        acc: &mut [[i64; 4]],
+    ) {
+        for (r, k) in rows.iter().zip(ks) {
+            for (a, w) in acc.iter_mut().zip(&r[lo..]) {
+                for c in 0..4 {
+                    a[c] += if NARROW {
+                        (w[c] as i32 as i64) * (k[c] as i32 as i64)
+                    } else {
+                        w[c] * k[c]
+                    };
+                }
+            }
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn sums_avx2(rows: &[&[[i64; 4]]], ks: &[[i64; 4]], lo: usize, acc: &mut [[i64; 4]]) {
+        sums::<true>(rows, ks, lo, acc)
+    }
+    if narrow {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { sums_avx2(rows, ks, lo, acc) };
+            return;
+        }
+        sums::<true>(rows, ks, lo, acc)
+    } else {
+        sums::<false>(rows, ks, lo, acc)
+    }
 }
 
 /// [`Fixed::finish_span`]'s loop: `(bias, f, m)` are the rounding bias, the fraction bits and
@@ -642,38 +697,67 @@ impl Arith for Fixed {
         r.clamp(0, self.tmax() as i128) as u16
     }
 
-    /// [`Fixed::finish_separable`] tap by tap in 64 bits when the row can prove no sum needs
-    /// more: |Σ wᵢ·kᵢ| ≤ max|w|·Σ|k| < 2⁶² (then the rounding add cannot overflow either, and
-    /// integer sums are exact in any order, so the samples equal the 128-bit formula's).
+    /// A row sum of transfer samples s ∈ [0, M_t] lies in [−M_t·Σk⁻, M_t·Σk⁺] (the negative
+    /// and the positive taps' magnitudes summed): |w| ≤ M_t·max(Σk⁺, Σk⁻) per component.
+    fn separable_sum_bound(&self, row: &[[i64; 4]]) -> [u64; 4] {
+        [0, 1, 2, 3].map(|c| {
+            let side = |pick: fn(i64) -> bool| -> u128 {
+                row.iter()
+                    .filter(|k| pick(k[c]))
+                    .map(|k| k[c].unsigned_abs() as u128)
+                    .sum()
+            };
+            let ksum = side(|k| k > 0).max(side(|k| k < 0));
+            u64::try_from(ksum * self.tmax() as u128).unwrap_or(u64::MAX)
+        })
+    }
+
+    /// [`Fixed::finish_separable`] tap by tap in 64 bits for the components whose bound proves
+    /// no sum needs more: |Σ wᵢ·kᵢ| ≤ bound·Σ|k| < 2⁶² (then the rounding add cannot overflow
+    /// either, and integer sums are exact in any order, so the samples equal the 128-bit
+    /// formula's); the others per pixel in 128 bits. The four components run together, 64
+    /// outputs at a time, and when every such sum and tap also fits 32 bits each product is
+    /// of two `i32`s (a 32×32→64 vector multiply; AVX2 where the CPU has it).
     fn finish_separable_row(
         &self,
         rows: &[&[[i64; 4]]],
         column: &[[i64; 4]],
         out: &mut [[u16; 4]],
         conv: [bool; 4],
+        bound: [u64; 4],
     ) {
         let f = 2 * self.kernel_frac;
-        for c in (0..4).filter(|&c| conv[c]) {
+        let fast = [0, 1, 2, 3].map(|c| {
             let ksum: u128 = column.iter().map(|k| k[c].unsigned_abs() as u128).sum();
-            let wmax = rows
-                .iter()
-                .flat_map(|r| r.iter().map(|w| w[c].unsigned_abs()))
-                .max()
-                .unwrap_or(0);
-            if wmax as u128 * ksum >= 1 << 62 {
-                separable_row_per_pixel(self, rows, column, out, c);
-                continue;
-            }
-            for lo in (0..out.len()).step_by(64) {
-                let hi = (lo + 64).min(out.len());
-                let mut acc = [0i64; 64];
-                for (r, k) in rows.iter().zip(column) {
-                    for (a, w) in acc.iter_mut().zip(&r[lo..hi]) {
-                        *a += w[c] * k[c];
+            conv[c] && (bound[c] as u128) * ksum < 1 << 62
+        });
+        for c in (0..4).filter(|&c| conv[c] && !fast[c]) {
+            separable_row_per_pixel(self, rows, column, out, c);
+        }
+        if !fast.contains(&true) {
+            return;
+        }
+        // The other components' taps are 0, so their lanes sum to 0 whatever their sums hold.
+        let ks: Vec<[i64; 4]> = column
+            .iter()
+            .map(|k| [0, 1, 2, 3].map(|c| if fast[c] { k[c] } else { 0 }))
+            .collect();
+        let narrow = (0..4)
+            .filter(|&c| fast[c])
+            .all(|c| bound[c] < 1 << 31 && ks.iter().all(|k| i32::try_from(k[c]).is_ok()));
+        let bias = if self.nearest { 1i64 << (f - 1) } else { 0 };
+        let m = self.tmax() as u64;
+        for lo in (0..out.len()).step_by(64) {
+            let hi = (lo + 64).min(out.len());
+            let mut acc = [[0i64; 4]; 64];
+            let acc = &mut acc[..hi - lo];
+            column_sums(rows, &ks, lo, acc, narrow);
+            for (o, a) in out[lo..hi].iter_mut().zip(acc.iter()) {
+                for c in 0..4 {
+                    if fast[c] {
+                        // = rshift(a, f).clamp(0, M_t), as in `finish_span`.
+                        o[c] = (((a[c] + bias).max(0) as u64 >> f).min(m)) as u16;
                     }
-                }
-                for (o, a) in out[lo..hi].iter_mut().zip(&acc) {
-                    o[c] = self.rshift(*a, f).clamp(0, self.tmax()) as u16;
                 }
             }
         }
@@ -1430,7 +1514,15 @@ mod tests {
                 let refs: Vec<&[[i64; 4]]> = rows.iter().map(|r| r.as_slice()).collect();
                 let conv = [true, false, true, true];
                 let mut out = vec![[7u16; 4]; len];
-                ar.finish_separable_row(&refs, &column, &mut out, conv);
+                // The sums' own largest magnitude: the tightest bound a caller may promise.
+                let bound = [0, 1, 2, 3].map(|c| {
+                    rows.iter()
+                        .flatten()
+                        .map(|w| w[c].unsigned_abs())
+                        .max()
+                        .unwrap_or(0)
+                });
+                ar.finish_separable_row(&refs, &column, &mut out, conv, bound);
                 for i in 0..len {
                     for c in 0..4 {
                         let want = if conv[c] {
@@ -1441,6 +1533,43 @@ mod tests {
                             7
                         };
                         assert_eq!(out[i][c], want, "{profile} huge {huge}, pixel {i} c {c}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// The bound a separable filter's second pass relies on holds for every row of transfer
+    /// samples and is reached by the worst one (M_t under the positive taps, 0 under the
+    /// negative ones), so it is neither broken nor loose.
+    #[test]
+    fn separable_sum_bound_is_the_largest_row_sum() {
+        let mut next = xorshift(0xD1B5_4A32_D192_ED03);
+        for profile in ["gl8", "gl16,kernel=s14.16"] {
+            let ar = Fixed::new(&Profile::parse(profile).unwrap());
+            let (lo, hi) = ar.kernel_range;
+            for taps in [1usize, 3, 15] {
+                let row: Vec<[i64; 4]> = (0..taps)
+                    .map(|_| [0; 4].map(|_| lo + (next() % (hi - lo + 1) as u64) as i64))
+                    .collect();
+                let bound = ar.separable_sum_bound(&row);
+                let m = ar.tmax();
+                for c in 0..4 {
+                    let sum = |s: &dyn Fn(i64) -> i64| -> u64 {
+                        row.iter()
+                            .map(|k| s(k[c]) * k[c])
+                            .sum::<i64>()
+                            .unsigned_abs()
+                    };
+                    let worst = sum(&|k| if k > 0 { m } else { 0 })
+                        .max(sum(&|k| if k < 0 { m } else { 0 }));
+                    assert_eq!(bound[c], worst, "{profile} taps {taps} c {c}");
+                    for _ in 0..50 {
+                        let s: Vec<i64> = (0..taps)
+                            .map(|_| (next() % (m as u64 + 1)) as i64)
+                            .collect();
+                        let random: i64 = row.iter().zip(&s).map(|(k, s)| s * k[c]).sum();
+                        assert!(random.unsigned_abs() <= bound[c]);
                     }
                 }
             }

@@ -260,6 +260,7 @@ impl<Ar: Arith> Filter<Ar> {
                     });
                 // Pass 2: column sums over the row sums, rounded once.
                 let fh = self.height as usize;
+                let bound = ar.separable_sum_bound(row);
                 out.data
                     .par_chunks_mut(ow as usize)
                     .enumerate()
@@ -274,7 +275,7 @@ impl<Ar: Arith> Filter<Ar> {
                         let rows: Vec<&[[Ar::W; 4]]> = (0..fh)
                             .map(|m| &sums[(j + m) * w..(j + m + 1) * w])
                             .collect();
-                        ar.finish_separable_row(&rows, column, line, conv);
+                        ar.finish_separable_row(&rows, column, line, conv, bound);
                     });
             }
         }
