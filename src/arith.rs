@@ -350,19 +350,38 @@ fn column_sums(
     }
 }
 
-/// [`Fixed::finish_span`]'s loop: `(bias, f, m)` are the rounding bias, the fraction bits and
-/// the largest code.
+/// clamp(rshift(w, F), 0, M) without a branch or an arithmetic shift, so that loops of it
+/// vectorise ([`Fixed::shift_to_code`] gives the constants): with b the rounding bias
+/// (2^(F−1) to nearest, 0 truncating), clamp(⌊(w + b)/2^F⌋, 0, M) = min(⌊max(w + b, 0)/2^F⌋, M),
+/// since a negative w + b gives a negative quotient, clamped to 0 either way, and for w + b ≥ 0
+/// the arithmetic shift is the logical one. |w| < 2^62 (the sums' bound), so w + b does not
+/// overflow.
+#[derive(Clone, Copy)]
+struct ShiftToCode {
+    bias: i64,
+    f: u32,
+    m: u64,
+}
+
+impl ShiftToCode {
+    #[inline(always)]
+    fn apply(self, w: i64) -> u16 {
+        (((w + self.bias).max(0) as u64 >> self.f).min(self.m)) as u16
+    }
+}
+
+/// [`Fixed::finish_span`]'s loop.
 #[inline(always)]
 fn finish_span_u16(
     acc: &[[i64; 4]],
     keep: &[[u16; 4]],
     out: &mut [[u16; 4]],
     conv: [bool; 4],
-    (bias, f, m): (i64, u32, u64),
+    to_code: ShiftToCode,
 ) {
     for ((o, a), k) in out.iter_mut().zip(acc).zip(keep) {
         for c in 0..4 {
-            let q = (((a[c] + bias).max(0) as u64) >> f).min(m) as u16;
+            let q = to_code.apply(a[c]);
             o[c] = if conv[c] { q } else { k[c] };
         }
     }
@@ -377,9 +396,9 @@ fn finish_span_avx2(
     keep: &[[u16; 4]],
     out: &mut [[u16; 4]],
     conv: [bool; 4],
-    consts: (i64, u32, u64),
+    to_code: ShiftToCode,
 ) {
-    finish_span_u16(acc, keep, out, conv, consts)
+    finish_span_u16(acc, keep, out, conv, to_code)
 }
 
 /// The constants of a fixed-point profile's arithmetic, for backends that re-implement the integer
@@ -503,6 +522,18 @@ impl Fixed {
     #[inline]
     fn tmax(&self) -> i64 {
         self.max[Slot::Transfer as usize]
+    }
+    /// The constants of clamp(rshift(·, f), 0, M_t) in the form [`ShiftToCode`] computes.
+    fn shift_to_code(&self, f: u32) -> ShiftToCode {
+        ShiftToCode {
+            bias: if self.nearest && f > 0 {
+                1 << (f - 1)
+            } else {
+                0
+            },
+            f,
+            m: self.tmax() as u64,
+        }
     }
     #[inline]
     fn clamp_t(&self, x: i64) -> u16 {
@@ -657,11 +688,8 @@ impl Arith for Fixed {
     fn finish(&self, w: i64, kind: CoefKind) -> u16 {
         self.clamp_t(self.rshift(w, self.frac(kind)))
     }
-    /// [`Fixed::finish`] without a branch or a variable arithmetic shift per sample, so that
-    /// the loop vectorises: with b the rounding bias (2^(F−1) to nearest, 0 truncating),
-    /// clamp(⌊(w + b)/2^F⌋, 0, M_t) = min(⌊max(w + b, 0)/2^F⌋, M_t), since a negative w + b
-    /// gives a negative quotient, clamped to 0 either way, and for w + b ≥ 0 the arithmetic
-    /// shift is the logical one. |w| < 2^62 (the sums' bound), so w + b does not overflow.
+    /// [`Fixed::finish`] over a span in the branch-free form of [`ShiftToCode`], so that the
+    /// loop vectorises.
     #[inline]
     fn finish_span(
         &self,
@@ -671,20 +699,14 @@ impl Arith for Fixed {
         conv: [bool; 4],
         kind: CoefKind,
     ) {
-        let f = self.frac(kind);
-        let bias = if self.nearest && f > 0 {
-            1i64 << (f - 1)
-        } else {
-            0
-        };
-        let m = self.tmax() as u64;
+        let to_code = self.shift_to_code(self.frac(kind));
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2, checked just above.
-            unsafe { finish_span_avx2(acc, keep, out, conv, (bias, f, m)) };
+            unsafe { finish_span_avx2(acc, keep, out, conv, to_code) };
             return;
         }
-        finish_span_u16(acc, keep, out, conv, (bias, f, m));
+        finish_span_u16(acc, keep, out, conv, to_code);
     }
     /// q = clamp(rshift(Σ wᵢ·kᵢ, 2F), 0, M_t), in 128-bit so that no profile can overflow.
     fn finish_separable(&self, rows: &[i64], column: &[i64]) -> u16 {
@@ -745,8 +767,7 @@ impl Arith for Fixed {
         let narrow = (0..4)
             .filter(|&c| fast[c])
             .all(|c| bound[c] < 1 << 31 && ks.iter().all(|k| i32::try_from(k[c]).is_ok()));
-        let bias = if self.nearest { 1i64 << (f - 1) } else { 0 };
-        let m = self.tmax() as u64;
+        let to_code = self.shift_to_code(f);
         for lo in (0..out.len()).step_by(64) {
             let hi = (lo + 64).min(out.len());
             let mut acc = [[0i64; 4]; 64];
@@ -755,8 +776,7 @@ impl Arith for Fixed {
             for (o, a) in out[lo..hi].iter_mut().zip(acc.iter()) {
                 for c in 0..4 {
                     if fast[c] {
-                        // = rshift(a, f).clamp(0, M_t), as in `finish_span`.
-                        o[c] = (((a[c] + bias).max(0) as u64 >> f).min(m)) as u16;
+                        o[c] = to_code.apply(a[c]);
                     }
                 }
             }

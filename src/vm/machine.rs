@@ -283,7 +283,6 @@ impl<Ar: Arith> Machine<Ar> {
         self.profile.limits
     }
 
-    /// Runs every instruction in order.
     /// Sets a run-time input (`input name = …`) for the runs that follow: the register holds
     /// `value` instead of the program's default from the start of each run (an animation sets
     /// `t` and reruns one compiled program). A name the program does not declare is an error
@@ -292,6 +291,7 @@ impl<Ar: Arith> Machine<Ar> {
         self.inputs.insert(name.to_string(), value);
     }
 
+    /// Runs every instruction in order, with the program's inputs in their registers.
     pub fn run(&mut self, program: &Program) -> Result<(), RunError> {
         if let Some(name) = self
             .inputs

@@ -15,21 +15,23 @@ use crate::vm::instr::BorderMode;
 
 /// Samples as the shaders' `array<vec4<S>>` (one 32-bit word per component).
 pub fn sample_bytes<Ar: GpuArith>(data: &[[Ar::S; 4]]) -> Vec<u8> {
-    let words: Vec<u32> = data.iter().flatten().map(|&s| Ar::sample_word(s)).collect();
-    bytemuck::cast_slice(&words).to_vec()
+    data.iter()
+        .flatten()
+        .flat_map(|&s| Ar::sample_word(s).to_ne_bytes())
+        .collect()
 }
 
 /// The samples of a read-back `array<vec4<S>>`.
 pub fn samples_from<Ar: GpuArith>(bytes: &[u8]) -> Result<Vec<[Ar::S; 4]>, String> {
-    let words: Vec<u32> = bytemuck::pod_collect_to_vec(bytes);
-    words
-        .chunks_exact(4)
+    let word = |b: &[u8]| Ar::word_sample(u32::from_ne_bytes(b.try_into().expect("4 bytes")));
+    bytes
+        .chunks_exact(16)
         .map(|p| {
             Ok([
-                Ar::word_sample(p[0])?,
-                Ar::word_sample(p[1])?,
-                Ar::word_sample(p[2])?,
-                Ar::word_sample(p[3])?,
+                word(&p[0..4])?,
+                word(&p[4..8])?,
+                word(&p[8..12])?,
+                word(&p[12..16])?,
             ])
         })
         .collect()
