@@ -1207,11 +1207,15 @@ impl<Ar: Arith> Machine<Ar> {
                 if *bits != 8 && *bits != 16 {
                     return Err(format!("save bits must be 8 or 16, got {bits}"));
                 }
-                let host = img.to_host(&self.ar);
+                let (width, height) = (img.width, img.height);
                 let is_exr = path
                     .extension()
                     .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+                // The host image feeds only the encoder: a run that writes no files (the
+                // benches, callers that read the image from the machine) skips the conversion,
+                // 3 ms of a 256² frame.
                 if self.write_files {
+                    let host = img.to_host(&self.ar);
                     if is_exr {
                         // EXR holds floats: write physical values, so its encoding is the identity.
                         let mut phys = host.clone();
@@ -1227,8 +1231,8 @@ impl<Ar: Arith> Machine<Ar> {
                 self.saved.push(Saved {
                     image: image.clone(),
                     path: path.clone(),
-                    width: host.width,
-                    height: host.height,
+                    width,
+                    height,
                     bits: if is_exr { 32 } else { *bits },
                     scale,
                     bias,
