@@ -3,7 +3,9 @@
 //! commutative, so the output is bit-identical on any number of threads.
 
 use crate::arith::{Arith, Slot};
-use crate::backend::cull::{BLOCK, NoopTest, PixelCodes, SourceTiles, TILE_H, TILE_W};
+use crate::backend::cull::{
+    BLOCK, CodeIndex, LiveRows, NoopTest, PixelCodes, SourceTiles, TILE_H, TILE_W, index_shift,
+};
 use crate::image::Image;
 use crate::ops::blend::{Blend, masked_store};
 use crate::ops::histogram::{Histogram, Minmax};
@@ -13,6 +15,7 @@ use crate::ops::pixel_texture::{
 use crate::pipeline::{PointLut, PointStage, Transfer};
 use crate::vm::instr::{TexEnv, TexFilter, Wrap};
 use rayon::prelude::*;
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 
@@ -403,7 +406,7 @@ impl Default for Shortcuts {
     fn default() -> Self {
         Shortcuts {
             tables: Tables::WhenTheyPay,
-            skip: Skip::TilesAndPixels,
+            skip: Skip::Indexed,
         }
     }
 }
@@ -420,7 +423,23 @@ pub enum Skip {
     /// per source component a reason reads (four loads and no branch in `gl8`), against a
     /// fragment's transfer, texture filter and blend.
     TilesAndPixels,
+    /// And a draw whose fragments can change the framebuffer only for few codes of its
+    /// source's components ([`INDEXED_SHARE`]) tests only the pixels with those codes, found
+    /// through a [`CodeIndex`] of the source, instead of its tiles.
+    Indexed,
 }
+
+impl Skip {
+    /// Whether the pixels of live tiles are tested one by one.
+    fn tests_pixels(self) -> bool {
+        matches!(self, Skip::TilesAndPixels | Skip::Indexed)
+    }
+}
+
+/// A draw finds its live fragments through a [`CodeIndex`] when the live bins of the index's
+/// two components cover at most this share of the bin pairs (were the source's codes spread
+/// evenly, the share of its pixels tested). A gather pass of `caustics.pipe` has about 1/70.
+const INDEXED_SHARE: f64 = 1.0 / 8.0;
 
 /// [`draw_point`] with the shortcuts made explicit.
 #[allow(clippy::too_many_arguments)]
@@ -476,17 +495,31 @@ pub fn draw_points_with<Ar: Arith>(
     fb: &mut Image<Ar::S>,
     shortcuts: Shortcuts,
 ) -> usize {
-    draw_points_in_bands(ar, draws, fb, shortcuts, MIN_TASK)
+    draw_points_in_bands(ar, draws, fb, shortcuts, Banding::Auto)
 }
 
-/// [`draw_points_with`] in bands of at least `min_band` pixels (tests split tiny images into
-/// many bands, run in parallel).
+/// How [`draw_points_in_bands`] splits the framebuffer rows into bands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(not(test), allow(dead_code))]
+enum Banding {
+    /// Bands of at least [`MIN_TASK`] pixels, and few enough that visiting every draw once
+    /// per band costs little next to the fragments computed ([`BAND_VISIT`]).
+    Auto,
+    /// Bands of this many pixels or more (tests split tiny images into many bands).
+    AtLeast(usize),
+}
+
+/// About what a draw's visit of a band costs, in fragments computed: a batch gets at most
+/// one band per this many of its fragments per draw (and at least one per thread).
+const BAND_VISIT: usize = 256;
+
+/// [`draw_points_with`] in bands chosen by `banding`, run in parallel.
 fn draw_points_in_bands<Ar: Arith>(
     ar: &Ar,
     draws: &[PointDraw<Ar>],
     fb: &mut Image<Ar::S>,
     shortcuts: Shortcuts,
-    min_band: usize,
+    banding: Banding,
 ) -> usize {
     debug_assert_eq!(fb.slot, Slot::Fb);
     let (fw, fh) = (fb.width as i64, fb.height as i64);
@@ -517,7 +550,7 @@ fn draw_points_in_bands<Ar: Arith>(
     let prepared: Vec<PreparedDraw<Ar>> = draws
         .iter()
         .zip(&group_of)
-        .filter_map(|(d, &g)| PreparedDraw::new(d, fw, fh, &setups[g]))
+        .filter_map(|(d, &g)| PreparedDraw::new(d, fw, fh, g, &setups[g]))
         .collect();
     let (Some(ya), Some(yb)) = (
         prepared.iter().map(|p| p.ya).min(),
@@ -525,21 +558,58 @@ fn draw_points_in_bands<Ar: Arith>(
     ) else {
         return 0;
     };
-    // The tile ranges of each source that a no-op test reads, made once for the batch.
-    let mut sources: Vec<(&Image<Ar::S>, Option<SourceTiles>)> = Vec::new();
+    // How the draws with a no-op test find their live fragments: per source, a code index for
+    // the groups whose live codes are few and the tile ranges for the rest, made once for the
+    // batch; the live pixels of each indexed (group, source) once too.
+    let mut sources: Vec<SourceCull<Ar>> = Vec::new();
     for p in prepared.iter().filter(|p| p.setup.noop.is_some()) {
-        if !sources.iter().any(|(s, _)| std::ptr::eq(*s, p.src)) {
-            let with_codes = shortcuts.skip == Skip::TilesAndPixels;
-            sources.push((p.src, SourceTiles::build(ar, p.src, with_codes)));
+        let k = match sources.iter().position(|s| std::ptr::eq(s.src, p.src)) {
+            Some(k) => k,
+            None => {
+                sources.push(SourceCull::new(p.src));
+                sources.len() - 1
+            }
+        };
+        if !sources[k].groups.contains(&p.group) {
+            sources[k].groups.push(p.group);
         }
     }
-    // Which tiles of each draw may change the framebuffer, decided once per draw.
-    let live: Vec<Option<LiveTiles>> = prepared
+    sources
+        .par_iter_mut()
+        .for_each(|s| s.prepare(ar, &setups, shortcuts));
+    // The indexed (source, group) pairs, as (source, entry of its `indexed`).
+    let pairs: Vec<(usize, usize)> = sources
+        .iter()
+        .enumerate()
+        .flat_map(|(k, s)| (0..s.indexed.len()).map(move |j| (k, j)))
+        .collect();
+    let live_rows: Vec<LiveRows<Ar::S>> = pairs
+        .par_iter()
+        .map(|&(k, j)| sources[k].live_rows(ar, &setups, j))
+        .collect();
+    let pair_of: HashMap<(usize, usize), usize> = pairs
+        .iter()
+        .enumerate()
+        .map(|(i, &(k, j))| ((k, sources[k].indexed[j].0), i))
+        .collect();
+    // Which tiles of each draw may change the framebuffer, decided once per draw, or its
+    // live pixels.
+    let live: Vec<DrawCull<Ar::S>> = prepared
         .par_iter()
         .map(|p| {
-            let test = p.setup.noop.as_ref()?;
-            let (_, tiles) = sources.iter().find(|(s, _)| std::ptr::eq(*s, p.src))?;
-            Some(p.live_tiles(test, tiles.as_ref()?))
+            let Some(test) = p.setup.noop.as_ref() else {
+                return DrawCull::Every;
+            };
+            let Some(k) = sources.iter().position(|s| std::ptr::eq(s.src, p.src)) else {
+                return DrawCull::Every;
+            };
+            if let Some(&i) = pair_of.get(&(k, p.group)) {
+                return DrawCull::Pixels(&live_rows[i]);
+            }
+            match &sources[k].tiles {
+                Some(tiles) => DrawCull::Tiles(p.live_tiles(test, tiles)),
+                None => DrawCull::Every,
+            }
         })
         .collect();
     let fwu = fb.width as usize;
@@ -548,14 +618,40 @@ fn draw_points_in_bands<Ar: Arith>(
     // Bands of whole rows, at least `min_band` framebuffer pixels each: a parallel task, and a
     // stretch over which each draw's tables stay loaded. Bands are independent, so the split
     // changes no output.
-    let band = min_band.div_ceil(fwu.max(1)).max(1) * fwu;
+    let min_band = match banding {
+        Banding::Auto => MIN_TASK,
+        Banding::AtLeast(n) => n,
+    };
+    let mut band = min_band.div_ceil(fwu.max(1)).max(1) * fwu;
+    if banding == Banding::Auto {
+        // Each band visits every draw: with many sparse draws (a gather's passes), few
+        // bands, so that the visits cost little next to the fragments computed.
+        let work: usize = prepared
+            .iter()
+            .zip(&live)
+            .map(|(p, l)| match l {
+                DrawCull::Pixels(rows) => rows.len() * p.pixels() / (p.src.data.len()).max(1),
+                _ => p.pixels(),
+            })
+            .sum();
+        let bands = (work / (BAND_VISIT * prepared.len())).max(rayon::current_num_threads());
+        band = band.max((rows.len() / fwu).div_ceil(bands) * fwu);
+    }
     let run_band = |(k, block): (usize, &mut [[Ar::S; 4]])| -> usize {
         let y_first = ya + (k * band / fwu) as i64;
         let mut scratch = Scratch::new();
         let mut skipped = 0;
         for (p, live) in prepared.iter().zip(&live) {
+            if let DrawCull::Pixels(rows) = live {
+                skipped += p.live_pixels(ar, y_first, block, fwu, rows, &mut scratch);
+                continue;
+            }
+            let tiles = match live {
+                DrawCull::Tiles(t) => Some(t),
+                _ => None,
+            };
             for (j, row) in block.chunks_mut(fwu).enumerate() {
-                skipped += p.row(ar, y_first + j as i64, row, live.as_ref(), &mut scratch);
+                skipped += p.row(ar, y_first + j as i64, row, tiles, &mut scratch);
             }
         }
         skipped
@@ -572,6 +668,15 @@ fn draw_points_in_bands<Ar: Arith>(
 struct Scratch<S> {
     px: [[S; 4]; SPAN],
     texels: [[S; 4]; SPAN],
+    /// The scattered fragments of [`PreparedDraw::live_pixels`], gathered into a span: their
+    /// source pixels, framebuffer pixels and where those go back.
+    gathered: Box<Gathered<S>>,
+}
+
+struct Gathered<S> {
+    src: [[S; 4]; SPAN],
+    dst: [[S; 4]; SPAN],
+    at: [usize; SPAN],
 }
 
 impl<S: Copy + Default> Scratch<S> {
@@ -579,7 +684,105 @@ impl<S: Copy + Default> Scratch<S> {
         Scratch {
             px: [[S::default(); 4]; SPAN],
             texels: [[S::default(); 4]; SPAN],
+            gathered: Box::new(Gathered {
+                src: [[S::default(); 4]; SPAN],
+                dst: [[S::default(); 4]; SPAN],
+                at: [0; SPAN],
+            }),
         }
+    }
+}
+
+/// How a draw of a batch finds the fragments that may change the framebuffer.
+enum DrawCull<'t, S> {
+    /// Every fragment is computed (no no-op test).
+    Every,
+    /// The runs of live source tiles (and inside them, with [`Skip::tests_pixels`], the live
+    /// pixels).
+    Tiles(LiveTiles<'t>),
+    /// The live pixels of the source, found through its code index.
+    Pixels(&'t LiveRows<S>),
+}
+
+/// A source of a batch's draws that have a no-op test, and how they cull: the groups (of
+/// draws sharing one setup) that draw it, those of them indexed with their live bins, the
+/// code index and the tile ranges (when some group uses them).
+struct SourceCull<'a, Ar: Arith> {
+    src: &'a Image<Ar::S>,
+    groups: Vec<usize>,
+    indexed: Vec<(usize, [Vec<bool>; 2])>,
+    index: Option<CodeIndex<Ar::S>>,
+    tiles: Option<SourceTiles>,
+}
+
+impl<'a, Ar: Arith> SourceCull<'a, Ar> {
+    fn new(src: &'a Image<Ar::S>) -> Self {
+        SourceCull {
+            src,
+            groups: Vec::new(),
+            indexed: Vec::new(),
+            index: None,
+            tiles: None,
+        }
+    }
+
+    /// Chooses the index's two components — the pair whose live bins, summed over the
+    /// groups, cover the fewest bin pairs — and the groups it serves (those at most
+    /// [`INDEXED_SHARE`], or all with [`Tables::Always`]); builds the index and, for the other
+    /// groups, the tile ranges.
+    fn prepare(&mut self, ar: &Ar, setups: &[DrawSetup<Ar>], sc: Shortcuts) {
+        let tests: Vec<(usize, &NoopTest)> = self
+            .groups
+            .iter()
+            .filter_map(|&g| Some((g, setups[g].noop.as_ref()?)))
+            .collect();
+        let codes = ar.slot_codes(self.src.slot);
+        if let (Skip::Indexed, Some(codes)) = (sc.skip, codes) {
+            let shift = index_shift(codes);
+            // Per group, each component's live bins and the share of bins they are.
+            let bins: Vec<([Vec<bool>; 4], [f64; 4])> = tests
+                .par_iter()
+                .map(|(_, t)| {
+                    let b: [Vec<bool>; 4] = std::array::from_fn(|c| t.live_bins(c, shift));
+                    let part = b
+                        .each_ref()
+                        .map(|v| v.iter().filter(|&&l| l).count() as f64 / v.len() as f64);
+                    (b, part)
+                })
+                .collect();
+            let pairs = [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]];
+            let share = |part: &[f64; 4], [c0, c1]: [usize; 2]| part[c0] * part[c1];
+            let totals = pairs.map(|pair| bins.iter().map(|(_, p)| share(p, pair)).sum::<f64>());
+            let best = pairs[(0..6)
+                .min_by(|&a, &b| totals[a].total_cmp(&totals[b]))
+                .expect("six pairs")];
+            for ((g, _), (mut b, part)) in tests.iter().zip(bins) {
+                if sc.tables == Tables::Always || share(&part, best) <= INDEXED_SHARE {
+                    let [x, y] = best.map(|c| std::mem::take(&mut b[c]));
+                    self.indexed.push((*g, [x, y]));
+                }
+            }
+            if !self.indexed.is_empty() {
+                self.index = CodeIndex::build(ar, self.src, best);
+                if self.index.is_none() {
+                    self.indexed.clear(); // too large an image: tiles
+                }
+            }
+        }
+        if self.indexed.len() < tests.len() {
+            self.tiles = SourceTiles::build(ar, self.src, sc.skip.tests_pixels());
+        }
+    }
+
+    /// The live pixels of the `j`th indexed group (`setups`: every group's setup).
+    fn live_rows(&self, ar: &Ar, setups: &[DrawSetup<Ar>], j: usize) -> LiveRows<Ar::S> {
+        let (g, [first, second]) = &self.indexed[j];
+        let index = self.index.as_ref().expect("indexed groups have an index");
+        let test = setups[*g]
+            .noop
+            .as_ref()
+            .expect("indexed groups have a test");
+        index.live_rows(ar, self.src.height as usize, test, (first, second))
     }
 }
 
@@ -674,7 +877,7 @@ impl<'a, Ar: Arith> DrawSetup<'a, Ar> {
             lut,
             tex_codes,
             noop,
-            test_pixels: sc.skip == Skip::TilesAndPixels,
+            test_pixels: sc.skip.tests_pixels(),
         }
     }
 }
@@ -682,6 +885,8 @@ impl<'a, Ar: Arith> DrawSetup<'a, Ar> {
 /// A point draw ready to run on framebuffer rows: clipped, with its state's setup.
 struct PreparedDraw<'a, 'b, Ar: Arith> {
     src: &'a Image<Ar::S>,
+    /// The group of consecutive draws sharing `setup`.
+    group: usize,
     x0: i64,
     y0: i64,
     /// The framebuffer rectangle `[xa, xb) × [ya, yb)` the draw covers.
@@ -693,10 +898,17 @@ struct PreparedDraw<'a, 'b, Ar: Arith> {
 }
 
 impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
-    fn new(d: &PointDraw<'a, Ar>, fw: i64, fh: i64, setup: &'b DrawSetup<'a, Ar>) -> Option<Self> {
+    fn new(
+        d: &PointDraw<'a, Ar>,
+        fw: i64,
+        fh: i64,
+        group: usize,
+        setup: &'b DrawSetup<'a, Ar>,
+    ) -> Option<Self> {
         let (xa, xb, ya, yb) = clip(d.x0, d.y0, d.src.width as i64, d.src.height as i64, fw, fh)?;
         Some(PreparedDraw {
             src: d.src,
+            group,
             x0: d.x0,
             y0: d.y0,
             xa,
@@ -774,6 +986,65 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
         }
     }
 
+    /// The draw's fragments on the framebuffer rows of `block` (whole rows of `fwu` pixels,
+    /// the first of them row `y_first`) whose source pixels are in `live`; returns the number
+    /// of the draw's fragments on those rows that are skipped. The live pixels of a row come
+    /// in no order and are gathered into spans: the draw's fragments are independent and
+    /// each writes its own framebuffer pixel, so the order changes nothing.
+    fn live_pixels(
+        &self,
+        ar: &Ar,
+        y_first: i64,
+        block: &mut [[Ar::S; 4]],
+        fwu: usize,
+        live: &LiveRows<Ar::S>,
+        scratch: &mut Scratch<Ar::S>,
+    ) -> usize {
+        let y_end = y_first + (block.len() / fwu) as i64;
+        let (ya, yb) = (self.ya.max(y_first), self.yb.min(y_end));
+        if ya >= yb {
+            return 0;
+        }
+        let (sx0, sx1, _, _) = self.source_rect();
+        let Scratch {
+            px,
+            texels,
+            gathered,
+        } = scratch;
+        let g = &mut **gathered;
+        let mut flush = |g: &mut Gathered<Ar::S>, n: usize| {
+            for (d, &k) in g.dst[..n].iter_mut().zip(&g.at[..n]) {
+                *d = block[k];
+            }
+            self.segment_in(ar, &g.src[..n], &mut g.dst[..n], px, texels);
+            for (d, &k) in g.dst[..n].iter().zip(&g.at[..n]) {
+                block[k] = *d;
+            }
+        };
+        let (mut n, mut drawn) = (0, 0);
+        for y in ya..yb {
+            let sy = (y - self.y0) as usize;
+            let row = (y - y_first) as usize * fwu;
+            for p in live.row(sy) {
+                let sx = (p.yx & 0xffff) as usize;
+                if sx < sx0 || sx >= sx1 {
+                    continue;
+                }
+                g.src[n] = p.px;
+                g.at[n] = row + (sx as i64 + self.x0) as usize;
+                n += 1;
+                if n == SPAN {
+                    flush(g, n);
+                    drawn += n;
+                    n = 0;
+                }
+            }
+        }
+        flush(g, n);
+        drawn += n;
+        (yb - ya) as usize * (self.xb - self.xa) as usize - drawn
+    }
+
     /// The draw's fragments on framebuffer row `y` (the whole row, `row`); nothing when the
     /// draw does not cover that row. With the draw's `live` tiles, the runs of source tiles
     /// that may change the framebuffer are drawn and the rest skipped — inside the runs, with
@@ -843,6 +1114,19 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
         let Scratch {
             px: buf, texels, ..
         } = scratch;
+        self.segment_in(ar, line, out, buf, texels);
+    }
+
+    /// [`PreparedDraw::segment`] with the span buffers given.
+    #[inline]
+    fn segment_in(
+        &self,
+        ar: &Ar,
+        line: &[[Ar::S; 4]],
+        out: &mut [[Ar::S; 4]],
+        buf: &mut [[Ar::S; 4]; SPAN],
+        texels: &mut [[Ar::S; 4]; SPAN],
+    ) {
         let setup = self.setup;
         for (s, d) in line.chunks(SPAN).zip(out.chunks_mut(SPAN)) {
             let px = &mut buf[..s.len()];
@@ -1032,18 +1316,20 @@ pub(crate) mod tests {
             })
             .collect();
         for tables in [Tables::WhenTheyPay, Tables::Always, Tables::Never] {
-            let mut out = fb.clone();
-            let sc = Shortcuts {
-                tables,
-                skip: Skip::TilesAndPixels,
-            };
-            draw_points_with(ar, &batch, &mut out, sc);
-            assert_eq!(out, one_by_one, "{tables:?} {cases:?}");
+            for skip in [Skip::TilesAndPixels, Skip::Indexed] {
+                let mut out = fb.clone();
+                draw_points_with(ar, &batch, &mut out, Shortcuts { tables, skip });
+                assert_eq!(out, one_by_one, "{tables:?} {skip:?} {cases:?}");
+            }
         }
-        // In bands of one and of two rows, run in parallel.
+        // In bands of one and of two rows, run in parallel, with the index forced.
         for band in [6, 12] {
             let mut out = fb.clone();
-            draw_points_in_bands(ar, &batch, &mut out, Shortcuts::default(), band);
+            let sc = Shortcuts {
+                tables: Tables::Always,
+                skip: Skip::Indexed,
+            };
+            draw_points_in_bands(ar, &batch, &mut out, sc, Banding::AtLeast(band));
             assert_eq!(out, one_by_one, "bands of {band} pixels {cases:?}");
         }
         // Each draw three times in a row with one state, clipped differently (as a gather pass

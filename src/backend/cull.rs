@@ -25,6 +25,12 @@
 //! may change the framebuffer are computed: a tile at the edge of a pass's live region is
 //! mostly no-ops (in `caustics.pipe` at 256², the tiles kept hold 3.0 M fragments of which
 //! 0.25 M are computed).
+//! A draw whose fragments can change the framebuffer only for few codes of two components
+//! — Stage 6's passes, where R and G must land within a cell or two of the pass's offset —
+//! skips the tiles altogether ([`CodeIndex`]): the source's pixels are sorted once per batch
+//! by the (binned) codes of those two components, and each pass reads only the buckets of its
+//! live codes, testing each of their pixels as above (at 256², 0.26 M pixels tested for the
+//! 0.26 M computed, instead of 3.0 M tested in kept tiles).
 //! Only integer profiles have codes; float profiles compute every fragment.
 
 use crate::arith::{Arith, Slot};
@@ -177,6 +183,8 @@ impl Reason {
 /// framebuffer.
 #[derive(Debug)]
 pub struct NoopTest {
+    /// Codes per source component.
+    codes: usize,
     /// Per written component, its reasons to be 0 (any one suffices).
     written: Vec<Vec<Reason>>,
     /// The same reasons per pixel, without a branch per reason.
@@ -299,6 +307,7 @@ impl NoopTest {
             PixelFlags::Wide(t)
         };
         Some(NoopTest {
+            codes,
             all_written: ((1u32 << tests.len()) - 1) as u8,
             written: tests,
             pixel,
@@ -343,6 +352,263 @@ impl NoopTest {
             _ => return false,
         }
         true
+    }
+}
+
+impl NoopTest {
+    /// True when a fragment whose source codes are `codes` leaves the framebuffer unchanged
+    /// (the per-pixel test of [`NoopTest::live_stretches`], for one pixel).
+    #[inline]
+    pub fn is_noop_at(&self, codes: [usize; 4]) -> bool {
+        let flags = match &self.pixel {
+            PixelFlags::Bytes(t) => {
+                t[0][codes[0]] | t[1][codes[1]] | t[2][codes[2]] | t[3][codes[3]]
+            }
+            PixelFlags::Wide(t) => t.iter().fold(0u8, |b, (c, f)| b | f[codes[*c]]),
+        };
+        flags == self.all_written
+    }
+
+    /// Calls `f` for each of `pixels` that [`NoopTest::is_noop_at`] does not find to be a
+    /// no-op (the choice of table made once for them all).
+    #[inline]
+    pub fn for_each_live<Ar: Arith>(
+        &self,
+        ar: &Ar,
+        pixels: &[IndexedPixel<Ar::S>],
+        mut f: impl FnMut(&IndexedPixel<Ar::S>),
+    ) {
+        match &self.pixel {
+            PixelFlags::Bytes(t) => {
+                // At most 256 codes: a code is its low byte.
+                let at = |c: usize, s: Ar::S| t[c][ar.code(s) as u8 as usize];
+                for p in pixels {
+                    let flags = at(0, p.px[0]) | at(1, p.px[1]) | at(2, p.px[2]) | at(3, p.px[3]);
+                    if flags != self.all_written {
+                        f(p);
+                    }
+                }
+            }
+            PixelFlags::Wide(_) => {
+                for p in pixels {
+                    if !self.is_noop_at(p.px.map(|c| ar.code(c))) {
+                        f(p);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Which bins of component `c`'s codes (bin = code >> `shift`) hold a code that does not
+    /// make the fragment a no-op on its own. A fragment may change the framebuffer only when
+    /// every one of its components' codes lies in such a bin (a no-op by one component's code
+    /// is a no-op whatever the others are).
+    pub fn live_bins(&self, c: usize, shift: u32) -> Vec<bool> {
+        let plane = match &self.pixel {
+            PixelFlags::Bytes(t) => Some(&t[c][..self.codes]),
+            PixelFlags::Wide(t) => t.iter().find(|(tc, _)| *tc == c).map(|(_, f)| &f[..]),
+        };
+        let bins = ((self.codes - 1) >> shift) + 1;
+        match plane {
+            // No reason reads this component: every code is live.
+            None => vec![true; bins],
+            Some(flags) => flags
+                .chunks(1 << shift)
+                .map(|bin| bin.iter().any(|&f| f != self.all_written))
+                .collect(),
+        }
+    }
+}
+
+/// Bins of codes per component of a [`CodeIndex`] at most: 65,536 buckets for two components.
+pub const INDEX_BINS: usize = 64;
+
+/// The pixels of an image grouped by the codes of two of its components: bucket (b₀, b₁)
+/// holds, in increasing order, the pixels whose component `comps[0]` has a code in bin b₀
+/// (code >> [`index_shift`]) and `comps[1]` one in bin b₁, each with its samples. A draw whose
+/// fragments can change the framebuffer only for a few codes of those components — a gather
+/// pass of `caustics.pipe`, whose R and G must land within a cell or two of the pass's
+/// offset — finds its candidates as one contiguous range of buckets per live bin of the
+/// first component, reading them in order and nothing else of the image
+/// ([`CodeIndex::live_rows`]). Built once per source and batch (a counting sort).
+#[derive(Debug)]
+pub struct CodeIndex<S> {
+    comps: [usize; 2],
+    bins: usize,
+    /// The index of each band of rows, built in parallel.
+    parts: Vec<IndexPart<S>>,
+}
+
+/// The [`CodeIndex`] of a band of rows.
+#[derive(Debug)]
+struct IndexPart<S> {
+    /// `pixels[start[b₀ · bins + b₁]..start[b₀ · bins + b₁ + 1]]` is bucket (b₀, b₁).
+    start: Vec<u32>,
+    pixels: Vec<IndexedPixel<S>>,
+}
+
+/// A pixel of a [`CodeIndex`] or of [`LiveRows`]: where it is and its samples.
+#[derive(Clone, Copy, Debug)]
+pub struct IndexedPixel<S> {
+    /// y · 2¹⁶ + x.
+    pub yx: u32,
+    pub px: [S; 4],
+}
+
+/// The shift that maps `codes` codes onto at most [`INDEX_BINS`] bins.
+pub fn index_shift(codes: usize) -> u32 {
+    let mut shift = 0;
+    while (codes - 1) >> shift >= INDEX_BINS {
+        shift += 1;
+    }
+    shift
+}
+
+impl<S: Copy + Default + Send + Sync> CodeIndex<S> {
+    /// The index of `img` by components `comps`; `None` for samples without codes or sides
+    /// above 2¹⁶.
+    pub fn build<Ar: Arith<S = S>>(ar: &Ar, img: &Image<S>, comps: [usize; 2]) -> Option<Self> {
+        let codes = ar.slot_codes(img.slot)?;
+        if img.width > 1 << 16 || img.height > 1 << 16 {
+            return None;
+        }
+        let shift = index_shift(codes);
+        let bins = ((codes - 1) >> shift) + 1;
+        let bucket = |px: &[S; 4]| {
+            (ar.code(px[comps[0]]) >> shift) * bins + (ar.code(px[comps[1]]) >> shift)
+        };
+        let (w, h) = (img.width as usize, img.height as usize);
+        let rows = h.div_ceil(rayon::current_num_threads()).max(1);
+        let parts = (0..h.div_ceil(rows))
+            .into_par_iter()
+            .map(|k| {
+                let (y0, y1) = (k * rows, ((k + 1) * rows).min(h));
+                let data = &img.data[y0 * w..y1 * w];
+                let mut start = vec![0u32; bins * bins + 1];
+                for px in data {
+                    start[bucket(px) + 1] += 1;
+                }
+                for b in 1..start.len() {
+                    start[b] += start[b - 1];
+                }
+                let mut next = start.clone();
+                let empty = IndexedPixel {
+                    yx: 0,
+                    px: [S::default(); 4],
+                };
+                let mut pixels = vec![empty; data.len()];
+                for (i, px) in data.iter().enumerate() {
+                    let (y, x) = (y0 + i / w, i % w);
+                    let b = &mut next[bucket(px)];
+                    pixels[*b as usize] = IndexedPixel {
+                        yx: (y << 16 | x) as u32,
+                        px: *px,
+                    };
+                    *b += 1;
+                }
+                IndexPart { start, pixels }
+            })
+            .collect();
+        Some(CodeIndex { comps, bins, parts })
+    }
+
+    /// The index's two components.
+    pub fn comps(&self) -> [usize; 2] {
+        self.comps
+    }
+
+    /// The pixels of the indexed image, of `height` rows, that `test` does not find to be
+    /// no-ops, by row. Only the buckets of the live bins `first` and `second` of the index's
+    /// components ([`NoopTest::live_bins`] with [`index_shift`]) are visited; each of their
+    /// pixels is tested as [`NoopTest::live_stretches`] tests it.
+    pub fn live_rows<Ar: Arith<S = S>>(
+        &self,
+        ar: &Ar,
+        height: usize,
+        test: &NoopTest,
+        (first, second): (&[bool], &[bool]),
+    ) -> LiveRows<S> {
+        debug_assert_eq!((first.len(), second.len()), (self.bins, self.bins));
+        // Runs [u, v) of live bins of the second component: each is one range of the index
+        // per live bin of the first.
+        let mut runs = Vec::new();
+        let mut b = 0;
+        while b < self.bins {
+            if second[b] {
+                let u = b;
+                while b < self.bins && second[b] {
+                    b += 1;
+                }
+                runs.push((u, b));
+            } else {
+                b += 1;
+            }
+        }
+        let mut ranges: Vec<&[IndexedPixel<S>]> = Vec::new();
+        for part in &self.parts {
+            for b0 in (0..self.bins).filter(|&b0| first[b0]) {
+                for &(u, v) in &runs {
+                    let (i, j) = (
+                        part.start[b0 * self.bins + u],
+                        part.start[b0 * self.bins + v],
+                    );
+                    ranges.push(&part.pixels[i as usize..j as usize]);
+                }
+            }
+        }
+        // The candidates that pass the test, counted by row; then tested again and placed by
+        // row (a counting sort: the test is a few loads from small tables, cheaper than
+        // keeping the candidates that pass in between).
+        let mut row_start = vec![0u32; height + 1];
+        for r in &ranges {
+            test.for_each_live(ar, r, |p| row_start[(p.yx >> 16) as usize + 1] += 1);
+        }
+        for y in 1..row_start.len() {
+            row_start[y] += row_start[y - 1];
+        }
+        let empty = IndexedPixel {
+            yx: 0,
+            px: [S::default(); 4],
+        };
+        let mut pixels = vec![empty; row_start[height] as usize];
+        // Placing row y's pixels moves row_start[y] to the start of row y + 1; shifted back
+        // by one row afterwards, it is the start of each row again.
+        for r in &ranges {
+            test.for_each_live(ar, r, |p| {
+                let n = &mut row_start[(p.yx >> 16) as usize];
+                pixels[*n as usize] = *p;
+                *n += 1;
+            });
+        }
+        row_start.rotate_right(1);
+        row_start[0] = 0;
+        LiveRows { row_start, pixels }
+    }
+}
+
+/// Pixels of an image by row: `pixels[row_start[y]..row_start[y + 1]]` are those of row y,
+/// in no particular order.
+#[derive(Debug)]
+pub struct LiveRows<S> {
+    row_start: Vec<u32>,
+    pixels: Vec<IndexedPixel<S>>,
+}
+
+impl<S: Copy> LiveRows<S> {
+    /// The pixels of row `y`.
+    #[inline]
+    pub fn row(&self, y: usize) -> &[IndexedPixel<S>] {
+        &self.pixels[self.row_start[y] as usize..self.row_start[y + 1] as usize]
+    }
+
+    /// How many pixels there are.
+    pub fn len(&self) -> usize {
+        self.pixels.len()
+    }
+
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.pixels.is_empty()
     }
 }
 
@@ -649,6 +915,19 @@ mod tests {
             skipped >= in_tiles,
             "the pixel test adds to the tiles' skips"
         );
+        // Through the code index (every draw with a test is indexed under `Tables::Always`):
+        // the same pixels tested, so the same fragments skipped.
+        let (indexed, by_index) = run(Tables::Always, Skip::Indexed);
+        assert!(
+            indexed == every,
+            "{by_index} fragments skipped through the index changed the image: {cases:?}"
+        );
+        assert_eq!(
+            by_index, skipped,
+            "index and tiles skip the same fragments: {cases:?}"
+        );
+        let (chosen, _) = run(Tables::WhenTheyPay, Skip::Indexed);
+        assert!(chosen == every, "{cases:?}");
         // With no tables there is no per-component transfer to test, except for draws without
         // any transfer.
         let (plain, _) = run(Tables::Never, Skip::TilesAndPixels);
@@ -693,6 +972,151 @@ mod tests {
             let mut got = Vec::new();
             stretches(&row, |a, b| got.push((a, b)), |px| px[0] == 0);
             prop_assert_eq!(got, want);
+        }
+    }
+
+    #[test]
+    fn the_index_bins_codes_by_their_high_bits() {
+        assert_eq!(INDEX_BINS, 64);
+        for (codes, shift, bins) in [
+            (2, 0, 2),
+            (64, 0, 64),
+            (65, 1, 33),
+            (256, 2, 64),
+            (4096, 6, 64),
+            (65536, 10, 64),
+        ] {
+            assert_eq!(index_shift(codes), shift, "{codes} codes");
+            assert_eq!(((codes - 1) >> shift) + 1, bins, "{codes} codes");
+        }
+    }
+
+    /// A bin is live when any of its codes is, the first and the last included: R written
+    /// alone, through a colour table that is zero except at a few entries.
+    #[test]
+    fn a_bin_is_live_when_any_of_its_codes_is() {
+        let ar = Fixed::new(&Profile::gl8());
+        let live_at = [128, 135, 200, 201, 202, 203, 255];
+        let entries: Vec<Vec<f64>> = (0..256)
+            .map(|k| vec![if live_at.contains(&k) { 0.5 } else { 0.0 }; 4])
+            .collect();
+        let mut st = TransferState::<Fixed>::default();
+        let t = ColorTable::define(&ar, BaseFormat::Rgba, &entries, [1.0; 4], [0.0; 4]).unwrap();
+        st.tables[0] = Some(Arc::new(t));
+        st.table_enabled[0] = true;
+        let t = Transfer::compile(&ar, &st, Purpose::Draw).unwrap();
+        let lut = PointLut::build(&ar, &t, Slot::Transfer, [true; 4]).unwrap();
+        let frag = Fragment {
+            pixel_texture: None,
+            blend: Some(Blend::prepare(
+                &ar,
+                &BlendState {
+                    src: BlendFactor::One,
+                    dst: BlendFactor::One,
+                    equation: BlendEq::Add,
+                    color: [0.0; 4],
+                },
+            )),
+            mask: [true, false, false, false],
+        };
+        let test = NoopTest::new(&ar, Slot::Transfer, Some(&lut), &frag, usize::MAX).unwrap();
+        let live: Vec<bool> = (0..256).map(|k| !test.is_noop_at([k, 0, 0, 0])).collect();
+        let want: Vec<usize> = (0..256).filter(|&k| live[k]).collect();
+        assert_eq!(want, live_at, "the table's entries are its codes' transfer");
+        for shift in [0, 1, 2, 3] {
+            let bins = test.live_bins(0, shift);
+            let expect: Vec<bool> = (0..256 >> shift)
+                .map(|b| (b << shift..(b + 1) << shift).any(|k| live[k]))
+                .collect();
+            assert_eq!(bins, expect, "shift {shift}");
+            // Components no reason reads: every bin live.
+            assert!(test.live_bins(1, shift).iter().all(|&l| l));
+        }
+    }
+
+    /// The live rows of an index are, row by row, exactly the pixels the per-pixel test keeps,
+    /// whatever pair of components is indexed: here R selects a zero texel column, so the
+    /// live pixels are those with R above one half and A ≠ 0.
+    #[test]
+    fn live_rows_are_the_pixels_the_test_keeps() {
+        let ar = Fixed::new(&Profile::gl8());
+        let tex = Texture::define(
+            &ar,
+            1,
+            [2, 1, 1],
+            BaseFormat::Alpha,
+            &[vec![0.0], vec![1.0]],
+        )
+        .unwrap();
+        let frag = Fragment {
+            pixel_texture: Some(PixelTexture::new(
+                &ar,
+                Arc::new(tex),
+                TexEnv::Modulate,
+                TexFilter::Nearest,
+                Wrap::ClampToEdge,
+            )),
+            blend: Some(Blend::prepare(
+                &ar,
+                &BlendState {
+                    src: BlendFactor::One,
+                    dst: BlendFactor::One,
+                    equation: BlendEq::Add,
+                    color: [0.0; 4],
+                },
+            )),
+            mask: [false, false, false, true],
+        };
+        let (w, h) = (23u32, 17u32);
+        let mut src = Image::filled(w, h, Slot::Transfer, [0; 4]);
+        for (i, px) in src.data.iter_mut().enumerate() {
+            // R and A from different hashes of the position: live pixels scattered.
+            let r = ((i * 37 + 11) % 256) as u16;
+            let a = ((i * 101 + 3) % 7) as u16 * 40;
+            *px = [r, (i % 256) as u16, 0, a];
+        }
+        let test = NoopTest::new(&ar, Slot::Transfer, None, &frag, usize::MAX).unwrap();
+        let want: Vec<Vec<u32>> = (0..h)
+            .map(|y| {
+                (0..w)
+                    .filter(|&x| {
+                        let px = src.at(x, y);
+                        let live = !test.is_noop_at(px.map(|c| c as usize));
+                        // Away from the column boundary the answer is plain.
+                        if px[0] <= 100 || px[3] == 0 {
+                            assert!(!live, "{px:?}");
+                        } else if px[0] >= 160 {
+                            assert!(live, "{px:?}");
+                        }
+                        live
+                    })
+                    .collect()
+            })
+            .collect();
+        let n: usize = want.iter().map(Vec::len).sum();
+        assert!(n > 50 && n < (w * h) as usize - 50, "{n} live pixels");
+        for comps in [[0, 1], [0, 3], [3, 0], [1, 2]] {
+            let index = CodeIndex::build(&ar, &src, comps).unwrap();
+            let shift = index_shift(256);
+            let bins = comps.map(|c| test.live_bins(c, shift));
+            let rows = index.live_rows(&ar, h as usize, &test, (&bins[0], &bins[1]));
+            for y in 0..h {
+                let mut got: Vec<u32> = rows
+                    .row(y as usize)
+                    .iter()
+                    .map(|p| {
+                        assert_eq!(p.yx >> 16, y);
+                        assert_eq!(
+                            p.px,
+                            src.at(p.yx & 0xffff, y),
+                            "the samples travel with the pixel"
+                        );
+                        p.yx & 0xffff
+                    })
+                    .collect();
+                got.sort_unstable();
+                assert_eq!(got, want[y as usize], "row {y}, index by {comps:?}");
+            }
         }
     }
 
@@ -790,6 +1214,7 @@ mod tests {
             for (skip, want) in [
                 (Skip::Tiles, zero_tiles),
                 (Skip::TilesAndPixels, zero_pixels),
+                (Skip::Indexed, zero_pixels),
             ] {
                 let (on, skipped) = run(skip);
                 assert!(on == off, "{skip:?}, squares of {square}");

@@ -158,7 +158,7 @@ impl<Ar: Arith> Executor<Ar> for Cpu {
     }
     fn set_skip_noops(&mut self, on: bool) {
         self.shortcuts.skip = if on {
-            cpu::Skip::TilesAndPixels
+            cpu::Skip::Indexed
         } else {
             cpu::Skip::Off
         };
