@@ -88,6 +88,23 @@ pub trait Arith: Sync + Send + Sized + 'static {
             }
         }
     }
+    /// The colour matrix over a span of transfer samples: output component r of each pixel
+    /// is `finish(Σ_c mac(·, px[c], m[r][c]), Matrix)`, each component one sum of four products
+    /// rounded once (GL 1.2.1 §3.6.5). An arithmetic may run it in a faster loop; the samples
+    /// are these.
+    #[inline]
+    fn matrix_span(&self, m: &[[Self::K; 4]; 4], span: &mut [[Self::S; 4]]) {
+        for px in span {
+            let src = *px;
+            for r in 0..4 {
+                let mut w = self.wide_zero();
+                for c in 0..4 {
+                    w = self.mac(w, src[c], m[r][c]);
+                }
+                px[r] = self.finish(w, CoefKind::Matrix);
+            }
+        }
+    }
     /// w + b, with b a coefficient taken as a transfer value (a bias).
     fn add_bias(&self, w: Self::W, b: Self::K) -> Self::W;
     /// Rounds a sum of products with coefficients of `kind` back to a transfer sample: the
@@ -401,6 +418,25 @@ fn finish_span_avx2(
     finish_span_u16(acc, keep, out, conv, to_code)
 }
 
+/// [`Fixed::matrix_span`]'s loop.
+#[inline(always)]
+fn matrix_span_u16(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
+    for px in span {
+        let s = px.map(|c| c as i32 as i64);
+        for (r, row) in m.iter().enumerate() {
+            let w: i64 = (0..4).map(|c| s[c] * row[c] as i64).sum();
+            px[r] = to_code.apply(w);
+        }
+    }
+}
+
+/// [`matrix_span_u16`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn matrix_span_avx2(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
+    matrix_span_u16(m, span, to_code)
+}
+
 /// The constants of a fixed-point profile's arithmetic, for backends that re-implement the integer
 /// formulas (the wgpu backend): read-only, so every formula stays defined in this file alone.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -678,6 +714,22 @@ impl Arith for Fixed {
             return;
         }
         mac_span_u16(acc, line, k);
+    }
+    /// [`Arith::matrix_span`]: products of a code widened to `i32` and a coefficient of at
+    /// most 31 bits (the profile's check), as [`Fixed::mac_span`], each sum rounded by
+    /// [`ShiftToCode`] (the branch-free [`Fixed::finish`]), on AVX2 where the CPU has it.
+    #[inline]
+    fn matrix_span(&self, m: &[[i64; 4]; 4], span: &mut [[u16; 4]]) {
+        debug_assert!(m.iter().flatten().all(|&k| i32::try_from(k).is_ok()));
+        let m = m.map(|row| row.map(|k| k as i32));
+        let to_code = self.shift_to_code(self.frac(CoefKind::Matrix));
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { matrix_span_avx2(&m, span, to_code) };
+            return;
+        }
+        matrix_span_u16(&m, span, to_code);
     }
     #[inline]
     fn add_bias(&self, w: i64, b: i64) -> i64 {
@@ -1422,6 +1474,47 @@ mod tests {
             seed ^= seed >> 7;
             seed ^= seed << 17;
             seed
+        }
+    }
+
+    /// The fixed-point colour matrix over a span gives the samples of the formula — each
+    /// component `finish(Σ mac, Matrix)` — for matrices of every sign and size the profile
+    /// holds (sums below 0, above the largest code, on ties) and every code.
+    #[test]
+    fn matrix_span_equals_mac_and_finish() {
+        let mut next = xorshift(0x2545_F491_4F6C_DD1D);
+        for profile in ["gl8", "gl12,round=truncate", "gl16", "gl10,matrix=s4.1"] {
+            let ar = Fixed::new(&Profile::parse(profile).unwrap());
+            let (lo, hi) = ar.matrix_range;
+            let unit = 1i64 << ar.frac(CoefKind::Matrix);
+            let span: Vec<[u16; 4]> = (0..300)
+                .map(|i| [0; 4].map(|_| (next() % (ar.tmax() as u64 + 1)) as u16 | (i == 0) as u16))
+                .collect();
+            for trial in 0..40 {
+                let m: [[i64; 4]; 4] = [[0; 4]; 4].map(|row| {
+                    row.map(|_| match trial % 3 {
+                        // Anywhere in the range, near ±1, or a small fraction (ties).
+                        0 => lo + (next() % (hi - lo + 1) as u64) as i64,
+                        1 => {
+                            (unit + (next() % 5) as i64 - 2).clamp(lo, hi)
+                                * if next() % 2 == 0 { 1 } else { -1 }
+                        }
+                        _ => ((next() % 9) as i64 - 4).clamp(lo, hi),
+                    })
+                });
+                let mut got = span.clone();
+                ar.matrix_span(&m, &mut got);
+                for (p, g) in span.iter().zip(&got) {
+                    for r in 0..4 {
+                        let w = (0..4).fold(ar.wide_zero(), |w, c| ar.mac(w, p[c], m[r][c]));
+                        assert_eq!(
+                            g[r],
+                            ar.finish(w, CoefKind::Matrix),
+                            "{profile} {m:?} {p:?} row {r}"
+                        );
+                    }
+                }
+            }
         }
     }
 

@@ -120,7 +120,7 @@ impl<Ar: Arith> PointStage<Ar> {
         match self {
             PointStage::ScaleBias(sb, _) => span.iter_mut().for_each(|px| sb.apply(ar, px)),
             PointStage::ColorTable(t, _) => span.iter_mut().for_each(|px| t.apply(ar, px)),
-            PointStage::ColorMatrix(m) => span.iter_mut().for_each(|px| m.apply(ar, px)),
+            PointStage::ColorMatrix(m) => m.apply_span(ar, span),
         }
     }
     pub fn name(&self) -> String {
@@ -302,7 +302,7 @@ impl<'t, Ar: Arith> PointLut<'t, Ar> {
     #[inline]
     fn finish_span(&self, ar: &Ar, span: &mut [[Ar::S; 4]]) {
         if let Some((m, post)) = &self.matrix {
-            span.iter_mut().for_each(|px| m.apply(ar, px));
+            m.apply_span(ar, span);
             post.apply_span(ar, span);
         }
     }

@@ -35,11 +35,10 @@ pub fn run_transfer<Ar: Arith>(
     debug_assert_eq!(img.slot, Slot::Transfer);
     let w = img.width.max(1) as usize;
     if !t.before_conv.is_empty() {
+        // Stage by stage over a row: each pixel still meets the stages in order.
         img.data.par_chunks_mut(w).for_each(|row| {
-            for px in row {
-                for s in &t.before_conv {
-                    s.apply(ar, px);
-                }
+            for s in &t.before_conv {
+                s.apply_span(ar, row);
             }
         });
     }
@@ -55,10 +54,10 @@ pub fn run_transfer<Ar: Arith>(
             .map(|row| {
                 let mut h = t.histogram.map(Histogram::new);
                 let mut m = Minmax::default();
+                for s in &t.after_conv {
+                    s.apply_span(ar, row);
+                }
                 for px in row {
-                    for s in &t.after_conv {
-                        s.apply(ar, px);
-                    }
                     if let Some(h) = &mut h {
                         h.add(ar, px);
                     }
@@ -85,11 +84,11 @@ pub fn run_transfer<Ar: Arith>(
     } else {
         if tail {
             img.data.par_chunks_mut(w).for_each(|row| {
-                for px in row {
-                    for s in &t.after_conv {
-                        s.apply(ar, px);
-                    }
-                    if t.final_clamp {
+                for s in &t.after_conv {
+                    s.apply_span(ar, row);
+                }
+                if t.final_clamp {
+                    for px in row.iter_mut() {
                         px.iter_mut().for_each(|c| *c = ar.clamp_unit(*c));
                     }
                 }

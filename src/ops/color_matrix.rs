@@ -29,16 +29,16 @@ impl<Ar: Arith> ColorMatrix<Ar> {
         Ok(ColorMatrix { m: k })
     }
 
+    /// The matrix on one pixel ([`Arith::matrix_span`] holds the formula).
     #[inline]
     pub fn apply(&self, ar: &Ar, px: &mut [Ar::S; 4]) {
-        let src = *px;
-        for r in 0..4 {
-            let mut w = ar.wide_zero();
-            for c in 0..4 {
-                w = ar.mac(w, src[c], self.m[r][c]);
-            }
-            px[r] = ar.finish(w, CoefKind::Matrix);
-        }
+        ar.matrix_span(&self.m, std::slice::from_mut(px));
+    }
+
+    /// The matrix on a span of pixels.
+    #[inline]
+    pub fn apply_span(&self, ar: &Ar, span: &mut [[Ar::S; 4]]) {
+        ar.matrix_span(&self.m, span);
     }
 }
 
