@@ -1353,12 +1353,15 @@ impl<Ar: Arith> Machine<Ar> {
                 // Rows in parallel (a 512² image is 1.5 M products); each pixel's value depends
                 // only on its own indices.
                 let rows = img.data.par_chunks_mut(w as usize).with_min_len(16);
-                rows.enumerate().for_each(|(iy, row)| {
-                    for (ix, px) in row.iter_mut().enumerate() {
-                        let v = st(off + sc * grid.height(ix, iy));
-                        *px = [v, v, v, st(1.0)];
-                    }
-                });
+                let one = st(1.0);
+                rows.enumerate()
+                    .for_each_init(Vec::new, |heights, (iy, row)| {
+                        grid.row(iy, heights);
+                        for (px, h) in row.iter_mut().zip(heights.iter()) {
+                            let v = st(off + sc * h);
+                            *px = [v, v, v, one];
+                        }
+                    });
                 img
             }
             ImageSource::Load(_) => unreachable!(),
@@ -1675,6 +1678,21 @@ impl WaveGrid {
             })
             .sum()
     }
+
+    /// [`WaveGrid::height`] of every pixel of row `iy`, into `out` (resized to the width): the
+    /// same sums in the same order (wave by wave from −0, as `f64`'s `sum` adds), a wave at a
+    /// time across the row so that the loop vectorises.
+    pub fn row(&self, iy: usize, out: &mut Vec<f64>) {
+        let w = self.waves.first().map_or(0, |(_, cols, _)| cols.len());
+        out.clear();
+        out.resize(w, -0.0);
+        for (a, cols, rows) in &self.waves {
+            let (sb, cb) = rows[iy];
+            for (h, &(sa, ca)) in out.iter_mut().zip(cols) {
+                *h += a * (sa * cb + ca * sb);
+            }
+        }
+    }
 }
 
 fn crop<S: Copy + Default>(img: &Image<S>, x: u32, y: u32, w: u32, h: u32) -> Image<S> {
@@ -1952,6 +1970,13 @@ mod tests {
                         .sum();
                     let d = (grid.height(ix, iy) - direct).abs();
                     prop_assert!(d <= bound, "({ix}, {iy}): {d:e} > {bound:e}");
+                }
+                // A row at a time: the same sums, bit for bit (as the image is made).
+                let mut row = vec![1.0; 3];
+                grid.row(iy, &mut row);
+                prop_assert_eq!(row.len(), w);
+                for (ix, h) in row.iter().enumerate() {
+                    prop_assert_eq!(h.to_bits(), grid.height(ix, iy).to_bits(), "({}, {})", ix, iy);
                 }
             }
         }
