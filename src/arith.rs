@@ -189,6 +189,28 @@ pub trait Arith: Sync + Send + Sized + 'static {
     /// Filters 2^dims texels (texel slot; index bit a set = upper texel on axis a) with the axis
     /// weights, rounding once, to a transfer sample.
     fn tex_filter(&self, t: &[Self::S], w: &[Self::Wt]) -> Self::S;
+    /// [`Arith::tex_filter`] of each wanted component of the texels `corners` (the others come
+    /// back unspecified and must not be used). The same samples; an arithmetic may share the
+    /// corners' weights between the components.
+    #[inline]
+    fn tex_filter_corners(
+        &self,
+        corners: &[[Self::S; 4]],
+        w: &[Self::Wt],
+        wanted: [bool; 4],
+    ) -> [Self::S; 4] {
+        let mut out = corners[0];
+        let mut t = [corners[0][0]; 8];
+        for (c, o) in out.iter_mut().enumerate() {
+            if wanted[c] {
+                for (tk, corner) in t.iter_mut().zip(corners) {
+                    *tk = corner[c];
+                }
+                *o = self.tex_filter(&t[..corners.len()], w);
+            }
+        }
+        out
+    }
 
     /// The blend factor 1 − f in the framebuffer slot.
     fn one_minus(&self, f: Self::S) -> Self::S;
@@ -628,12 +650,9 @@ impl Arith for Fixed {
         let m = self.max[slot as usize] as f64;
         let x = v.clamp(0.0, 1.0) * m;
         // Host-side conversion (inputs, table and texture contents): same rule as the integer
-        // formulas, applied to the exact f64 product.
-        (if self.nearest {
-            (x + 0.5).floor()
-        } else {
-            x.floor()
-        }) as u16
+        // formulas, applied to the exact f64 product. x ≥ 0, so the cast's truncation is the
+        // floor (without a call to libm's floor, which baseline x86-64 has no instruction for).
+        (if self.nearest { x + 0.5 } else { x }) as u16
     }
     fn value(&self, s: u16, slot: Slot) -> f64 {
         s as f64 / self.max[slot as usize] as f64
@@ -940,6 +959,46 @@ impl Arith for Fixed {
             return q.clamp(0, self.tmax()) as u16;
         }
         self.tex_filter_wide(t, w)
+    }
+    /// [`Fixed::tex_filter`]'s 64-bit sum with each corner's weight Π(axis weights) made once
+    /// for every component: Σₖ tₖ·Wₖ is the same exact integer as the per-component forms.
+    #[inline]
+    fn tex_filter_corners(&self, corners: &[[u16; 4]], w: &[i64], wanted: [bool; 4]) -> [u16; 4] {
+        let b = self.weight_bits;
+        let shift = b * w.len() as u32;
+        if shift > 29 || corners.len() != 1 << w.len() || corners.len() > 8 {
+            let mut out = corners[0];
+            for c in (0..4).filter(|&c| wanted[c]) {
+                let t: Vec<u16> = corners.iter().map(|k| k[c]).collect();
+                out[c] = self.tex_filter(&t, w);
+            }
+            return out;
+        }
+        let one = 1i64 << b;
+        let mut weight = [1i64; 8];
+        for (k, wk) in weight.iter_mut().enumerate().take(corners.len()) {
+            for (a, &wa) in w.iter().enumerate() {
+                *wk *= if k >> a & 1 == 1 { wa } else { one - wa };
+            }
+        }
+        let mut sum = [0i64; 4];
+        for (corner, &wk) in corners.iter().zip(&weight) {
+            for c in 0..4 {
+                sum[c] += corner[c] as i64 * wk;
+            }
+        }
+        let mx = self.max[Slot::Texel as usize];
+        let mut out = corners[0];
+        for c in (0..4).filter(|&c| wanted[c]) {
+            // As in `tex_filter`: M_x = M_t rounds by a shift alone.
+            let q = if mx == self.tmax() {
+                self.rshift(sum[c], shift)
+            } else {
+                self.rdiv(sum[c] * self.tmax(), mx << shift)
+            };
+            out[c] = q.clamp(0, self.tmax()) as u16;
+        }
+        out
     }
 
     fn one_minus(&self, f: u16) -> u16 {
@@ -1474,6 +1533,49 @@ mod tests {
             seed ^= seed >> 7;
             seed ^= seed << 17;
             seed
+        }
+    }
+
+    /// Filtering every component of the corners at once gives `tex_filter`'s sample of each:
+    /// 1, 2 and 3 axes, weights from 0 to one, texel formats wider and narrower than the
+    /// transfer's, truncating and to nearest, and the unwanted components left alone.
+    #[test]
+    fn tex_filter_corners_equals_tex_filter_per_component() {
+        let mut next = xorshift(0xD1B5_4A32_D192_ED03);
+        for profile in [
+            "gl8",
+            "gl12,round=truncate",
+            "transfer=unorm10,texel=unorm6,weight=5",
+            "gl16,weight=9",
+        ] {
+            let ar = Fixed::new(&Profile::parse(profile).unwrap());
+            let one = 1i64 << ar.weight_bits;
+            let xmax = ar.max[Slot::Texel as usize] as u64;
+            for trial in 0..300 {
+                let dims = 1 + trial % 3;
+                let corners: Vec<[u16; 4]> = (0..1 << dims)
+                    .map(|_| [0; 4].map(|_| (next() % (xmax + 1)) as u16))
+                    .collect();
+                let w: Vec<i64> = (0..dims)
+                    .map(|_| match next() % 4 {
+                        0 => 0,
+                        1 => one,
+                        _ => (next() % (one as u64 + 1)) as i64,
+                    })
+                    .collect();
+                let wanted = [0; 4].map(|_| next() % 3 != 0);
+                let got = ar.tex_filter_corners(&corners, &w, wanted);
+                for c in 0..4 {
+                    let t: Vec<u16> = corners.iter().map(|k| k[c]).collect();
+                    if wanted[c] {
+                        assert_eq!(
+                            got[c],
+                            ar.tex_filter(&t, &w),
+                            "{profile} {corners:?} {w:?} component {c}"
+                        );
+                    }
+                }
+            }
         }
     }
 

@@ -117,15 +117,13 @@ impl<Ar: Arith> Texture<Ar> {
                 *i = idx(k);
             }
             let w = [axes[0].2, axes[1].2, axes[2].2];
-            let mut t = [Ar::S::default(); 8];
-            for (c, o) in out.iter_mut().enumerate() {
-                if !wanted[c] {
-                    continue;
-                }
-                for (tk, &i) in t.iter_mut().zip(&corner).take(n) {
-                    *tk = self.texels[i][c];
-                }
-                *o = ar.tex_filter(&t[..n], &w[..d]);
+            let mut t = [[Ar::S::default(); 4]; 8];
+            for (tk, &i) in t.iter_mut().zip(&corner).take(n) {
+                *tk = self.texels[i];
+            }
+            let f = ar.tex_filter_corners(&t[..n], &w[..d], wanted);
+            for c in (0..4).filter(|&c| wanted[c]) {
+                out[c] = f[c];
             }
         } else {
             let texel = self.texels[idx(0)];
