@@ -1000,11 +1000,18 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
         scratch: &mut Scratch<Ar::S>,
     ) -> usize {
         let y_end = y_first + (block.len() / fwu) as i64;
-        let (ya, yb) = (self.ya.max(y_first), self.yb.min(y_end));
-        if ya >= yb {
-            return 0;
-        }
+        // The framebuffer rows of the live pixels' source rows, within the band and the draw.
+        let (r0, r1) = live.rows();
+        let (ya, yb) = (
+            self.ya.max(y_first).max(r0 as i64 + self.y0),
+            self.yb.min(y_end).min(r1 as i64 + self.y0),
+        );
         let (sx0, sx1, _, _) = self.source_rect();
+        let band_rows = self.yb.min(y_end) - self.ya.max(y_first);
+        if ya >= yb {
+            // No live pixel on these rows: every fragment of the draw on them is skipped.
+            return band_rows.max(0) as usize * (self.xb - self.xa) as usize;
+        }
         let Scratch {
             px,
             texels,
@@ -1041,7 +1048,9 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
         }
         flush(g, n);
         drawn += n;
-        (yb - ya) as usize * (self.xb - self.xa) as usize - drawn
+        // Skipped: the draw's fragments on the band's rows, less those drawn.
+        let band_rows = self.yb.min(y_end) - self.ya.max(y_first);
+        band_rows as usize * (self.xb - self.xa) as usize - drawn
     }
 
     /// The draw's fragments on framebuffer row `y` (the whole row, `row`); nothing when the

@@ -582,7 +582,15 @@ impl<S: Copy + Default + Send + Sync> CodeIndex<S> {
         }
         row_start.rotate_right(1);
         row_start[0] = 0;
-        LiveRows { row_start, pixels }
+        // The rows that hold any: a pass's live pixels are a blob a few rows high, and each of
+        // its draws visits only these.
+        let first = row_start.partition_point(|&k| k == 0).saturating_sub(1);
+        let end = row_start.partition_point(|&k| (k as usize) < pixels.len());
+        LiveRows {
+            row_start,
+            rows: (first, end.max(first)),
+            pixels,
+        }
     }
 }
 
@@ -591,6 +599,8 @@ impl<S: Copy + Default + Send + Sync> CodeIndex<S> {
 #[derive(Debug)]
 pub struct LiveRows<S> {
     row_start: Vec<u32>,
+    /// The rows `[first, end)` outside which no row holds a pixel.
+    rows: (usize, usize),
     pixels: Vec<IndexedPixel<S>>,
 }
 
@@ -599,6 +609,12 @@ impl<S: Copy> LiveRows<S> {
     #[inline]
     pub fn row(&self, y: usize) -> &[IndexedPixel<S>] {
         &self.pixels[self.row_start[y] as usize..self.row_start[y + 1] as usize]
+    }
+
+    /// Rows `[first, end)`: every pixel is in one of them.
+    #[inline]
+    pub fn rows(&self) -> (usize, usize) {
+        self.rows
     }
 
     /// How many pixels there are.
@@ -1072,7 +1088,13 @@ mod tests {
         for (i, px) in src.data.iter_mut().enumerate() {
             // R and A from different hashes of the position: live pixels scattered.
             let r = ((i * 37 + 11) % 256) as u16;
-            let a = ((i * 101 + 3) % 7) as u16 * 40;
+            // No live pixel in the first three rows and the last two (A = 0 there).
+            let y = i / w as usize;
+            let a = if y < 3 || y + 2 >= h as usize {
+                0
+            } else {
+                ((i * 101 + 3) % 7) as u16 * 40
+            };
             *px = [r, (i % 256) as u16, 0, a];
         }
         let test = NoopTest::new(&ar, Slot::Transfer, None, &frag, usize::MAX).unwrap();
@@ -1100,6 +1122,11 @@ mod tests {
             let shift = index_shift(256);
             let bins = comps.map(|c| test.live_bins(c, shift));
             let rows = index.live_rows(&ar, h as usize, &test, (&bins[0], &bins[1]));
+            // The row range is tight: its first and last rows hold pixels, none lies outside.
+            let (first, end) = rows.rows();
+            let holding: Vec<usize> = (0..h as usize).filter(|&y| !want[y].is_empty()).collect();
+            assert_eq!((first, end), (holding[0], holding[holding.len() - 1] + 1));
+            assert_eq!((first, end), (3, h as usize - 2));
             for y in 0..h {
                 let mut got: Vec<u32> = rows
                     .row(y as usize)
