@@ -29,7 +29,7 @@
 //! — Stage 6's passes, where R and G must land within a cell or two of the pass's offset —
 //! skips the tiles altogether ([`CodeIndex`]): the source's pixels are sorted once per batch
 //! by the (binned) codes of those two components, and each pass reads only the buckets of its
-//! live codes, testing each of their pixels as above (at 256², 0.26 M pixels tested for the
+//! live codes, testing each of their pixels as above (at 256², 0.31 M pixels tested for the
 //! 0.26 M computed, instead of 3.0 M tested in kept tiles).
 //! Only integer profiles have codes; float profiles compute every fragment.
 
