@@ -433,7 +433,6 @@ pub const INDEX_BINS: usize = 64;
 /// ([`CodeIndex::live_rows`]). Built once per source and batch (a counting sort).
 #[derive(Debug)]
 pub struct CodeIndex<S> {
-    comps: [usize; 2],
     bins: usize,
     /// The index of each band of rows, built in parallel.
     parts: Vec<IndexPart<S>>,
@@ -509,12 +508,7 @@ impl<S: Copy + Default + Send + Sync> CodeIndex<S> {
                 IndexPart { start, pixels }
             })
             .collect();
-        Some(CodeIndex { comps, bins, parts })
-    }
-
-    /// The index's two components.
-    pub fn comps(&self) -> [usize; 2] {
-        self.comps
+        Some(CodeIndex { bins, parts })
     }
 
     /// The pixels of the indexed image, of `height` rows, that `test` does not find to be
@@ -1024,15 +1018,7 @@ mod tests {
         let lut = PointLut::build(&ar, &t, Slot::Transfer, [true; 4]).unwrap();
         let frag = Fragment {
             pixel_texture: None,
-            blend: Some(Blend::prepare(
-                &ar,
-                &BlendState {
-                    src: BlendFactor::One,
-                    dst: BlendFactor::One,
-                    equation: BlendEq::Add,
-                    color: [0.0; 4],
-                },
-            )),
+            blend: Some(add_one_one(&ar)),
             mask: [true, false, false, false],
         };
         let test = NoopTest::new(&ar, Slot::Transfer, Some(&lut), &frag, usize::MAX).unwrap();
@@ -1056,33 +1042,7 @@ mod tests {
     #[test]
     fn live_rows_are_the_pixels_the_test_keeps() {
         let ar = Fixed::new(&Profile::gl8());
-        let tex = Texture::define(
-            &ar,
-            1,
-            [2, 1, 1],
-            BaseFormat::Alpha,
-            &[vec![0.0], vec![1.0]],
-        )
-        .unwrap();
-        let frag = Fragment {
-            pixel_texture: Some(PixelTexture::new(
-                &ar,
-                Arc::new(tex),
-                TexEnv::Modulate,
-                TexFilter::Nearest,
-                Wrap::ClampToEdge,
-            )),
-            blend: Some(Blend::prepare(
-                &ar,
-                &BlendState {
-                    src: BlendFactor::One,
-                    dst: BlendFactor::One,
-                    equation: BlendEq::Add,
-                    color: [0.0; 4],
-                },
-            )),
-            mask: [false, false, false, true],
-        };
+        let frag = gather_fragment(&ar, TexFilter::Nearest);
         let (w, h) = (23u32, 17u32);
         let mut src = Image::filled(w, h, Slot::Transfer, [0; 4]);
         for (i, px) in src.data.iter_mut().enumerate() {
@@ -1168,6 +1128,35 @@ mod tests {
         );
     }
 
+    /// ONE/ONE additive blending: a zero source keeps the destination.
+    fn add_one_one(ar: &Fixed) -> Blend<Fixed> {
+        let state = BlendState {
+            src: BlendFactor::One,
+            dst: BlendFactor::One,
+            equation: BlendEq::Add,
+            color: [0.0; 4],
+        };
+        Blend::prepare(ar, &state)
+    }
+
+    /// A gather pass's fragment state in miniature: R selects one of two texel columns of an
+    /// alpha texture (0 then 1), MODULATE into A, ONE/ONE blending through an alpha-only mask.
+    fn gather_fragment(ar: &Fixed, filter: TexFilter) -> Fragment<Fixed> {
+        let tex =
+            Texture::define(ar, 1, [2, 1, 1], BaseFormat::Alpha, &[vec![0.0], vec![1.0]]).unwrap();
+        Fragment {
+            pixel_texture: Some(PixelTexture::new(
+                ar,
+                Arc::new(tex),
+                TexEnv::Modulate,
+                filter,
+                Wrap::ClampToEdge,
+            )),
+            blend: Some(add_one_one(ar)),
+            mask: [false, false, false, true],
+        }
+    }
+
     /// Stage 6's pass in miniature: the packed source's R selects a texel column, half the
     /// columns are 0, MODULATE into A, ONE/ONE blending through an alpha-only mask. The tiles
     /// whose R lands on a zero column are skipped by the tile test, and only those; the
@@ -1177,33 +1166,7 @@ mod tests {
     #[test]
     fn a_gather_pass_skips_exactly_the_zero_tiles_and_pixels() {
         let ar = Fixed::new(&Profile::gl8());
-        let tex = Texture::define(
-            &ar,
-            1,
-            [2, 1, 1],
-            BaseFormat::Alpha,
-            &[vec![0.0], vec![1.0]],
-        )
-        .unwrap();
-        let frag = Fragment {
-            pixel_texture: Some(PixelTexture::new(
-                &ar,
-                Arc::new(tex),
-                TexEnv::Modulate,
-                TexFilter::Linear,
-                Wrap::ClampToEdge,
-            )),
-            blend: Some(Blend::prepare(
-                &ar,
-                &BlendState {
-                    src: BlendFactor::One,
-                    dst: BlendFactor::One,
-                    equation: BlendEq::Add,
-                    color: [0.0; 4],
-                },
-            )),
-            mask: [false, false, false, true],
-        };
+        let frag = gather_fragment(&ar, TexFilter::Linear);
         let t = Transfer::none();
         let side = 2 * BLOCK * TILE_W; // 2×2 blocks
         for square in [TILE_W, BLOCK * TILE_W, 1, 3] {

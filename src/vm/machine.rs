@@ -1648,7 +1648,7 @@ impl WaveTerms {
                 (a, sin_cos(w, &x), sin_cos(h, &y))
             })
             .collect();
-        WaveGrid { waves }
+        WaveGrid { waves, width: w }
     }
 }
 
@@ -1662,6 +1662,8 @@ impl WaveTerms {
 /// sees the difference in its last bits).
 pub struct WaveGrid {
     waves: Vec<GridWave>,
+    /// Pixels per row (with no waves, still the image's width).
+    width: usize,
 }
 
 /// One wave of a [`WaveGrid`]: A, then (sin, cos) of α per column and of β per row.
@@ -1683,9 +1685,8 @@ impl WaveGrid {
     /// same sums in the same order (wave by wave from −0, as `f64`'s `sum` adds), a wave at a
     /// time across the row so that the loop vectorises.
     pub fn row(&self, iy: usize, out: &mut Vec<f64>) {
-        let w = self.waves.first().map_or(0, |(_, cols, _)| cols.len());
         out.clear();
-        out.resize(w, -0.0);
+        out.resize(self.width, -0.0);
         for (a, cols, rows) in &self.waves {
             let (sb, cb) = rows[iy];
             for (h, &(sa, ca)) in out.iter_mut().zip(cols) {
@@ -1944,7 +1945,7 @@ mod tests {
         #[test]
         fn wave_grid_is_the_direct_sum_of_sines(
             waves in prop::collection::vec(
-                (-0.01f64..0.01, -12i32..13, -12i32..13, 0.0f64..6.3), 1..7),
+                (-0.01f64..0.01, -12i32..13, -12i32..13, 0.0f64..6.3), 0..7),
             (w, h) in (1usize..40, 1usize..40),
             extent in 0.2f64..3.0,
             t in 0.0f64..100.0,
