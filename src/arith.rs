@@ -440,6 +440,16 @@ fn finish_span_avx2(
     finish_span_u16(acc, keep, out, conv, to_code)
 }
 
+/// The weight of corner `k` of a linear filter (bit a of k set: the upper texel on axis a):
+/// Π over the axes of wₐ or one − wₐ.
+#[inline(always)]
+fn corner_weight(k: usize, w: &[i64], one: i64) -> i64 {
+    w.iter()
+        .enumerate()
+        .map(|(a, &wa)| if k >> a & 1 == 1 { wa } else { one - wa })
+        .product()
+}
+
 /// [`Fixed::matrix_span`]'s loop.
 #[inline(always)]
 fn matrix_span_u16(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
@@ -515,6 +525,20 @@ impl Fixed {
             x >> f
         }
     }
+    /// A 64-bit texel sum Σ tₖ·Wₖ (units of 2^(−shift) of a texel code) to a transfer code:
+    /// rdiv(sum·M_t, M_x·2^shift), clamped. When M_x = M_t it is rshift(sum, shift), the
+    /// fractions being equal ((2·sum·M + M·2^s) / (2·M·2^s) = (2·sum + 2^s) / 2^(s+1)).
+    #[inline]
+    fn texel_sum_to_code(&self, sum: i64, shift: u32) -> u16 {
+        let mx = self.max[Slot::Texel as usize];
+        let q = if mx == self.tmax() {
+            self.rshift(sum, shift)
+        } else {
+            self.rdiv(sum * self.tmax(), mx << shift)
+        };
+        q.clamp(0, self.tmax()) as u16
+    }
+
     /// [`Arith::tex_filter`] in 128 bits, for weights too wide for the 64-bit form (kept out of
     /// line so that the common path inlines).
     #[cold]
@@ -936,27 +960,13 @@ impl Arith for Fixed {
                         + (t(t4) * a0 + t(t5) * w0) * y0z1
                         + (t(t6) * a0 + t(t7) * w0) * y1z1
                 }
-                _ => {
-                    let mut sum: i64 = 0;
-                    for (k, &tk) in t.iter().enumerate() {
-                        let mut p = tk as i64;
-                        for (a, &wa) in w.iter().enumerate() {
-                            p *= if k >> a & 1 == 1 { wa } else { one - wa };
-                        }
-                        sum += p;
-                    }
-                    sum
-                }
+                _ => t
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &tk)| tk as i64 * corner_weight(k, w, one))
+                    .sum(),
             };
-            let mx = self.max[Slot::Texel as usize];
-            let q = if mx == self.tmax() {
-                // M_x = M_t: rdiv(sum·M, M·2^shift) = rshift(sum, shift), the fractions being
-                // equal ((2·sum·M + M·2^s) / (2·M·2^s) = (2·sum + 2^s) / 2^(s+1)).
-                self.rshift(sum, shift)
-            } else {
-                self.rdiv(sum * self.tmax(), mx << shift)
-            };
-            return q.clamp(0, self.tmax()) as u16;
+            return self.texel_sum_to_code(sum, shift);
         }
         self.tex_filter_wide(t, w)
     }
@@ -966,37 +976,28 @@ impl Arith for Fixed {
     fn tex_filter_corners(&self, corners: &[[u16; 4]], w: &[i64], wanted: [bool; 4]) -> [u16; 4] {
         let b = self.weight_bits;
         let shift = b * w.len() as u32;
-        if shift > 29 || corners.len() != 1 << w.len() || corners.len() > 8 {
-            let mut out = corners[0];
+        debug_assert!(corners.len() == 1 << w.len() && corners.len() <= 8);
+        let mut out = corners[0];
+        if shift > 29 {
+            let mut t = [0u16; 8];
             for c in (0..4).filter(|&c| wanted[c]) {
-                let t: Vec<u16> = corners.iter().map(|k| k[c]).collect();
-                out[c] = self.tex_filter(&t, w);
+                for (tk, k) in t.iter_mut().zip(corners) {
+                    *tk = k[c];
+                }
+                out[c] = self.tex_filter_wide(&t[..corners.len()], w);
             }
             return out;
         }
         let one = 1i64 << b;
-        let mut weight = [1i64; 8];
-        for (k, wk) in weight.iter_mut().enumerate().take(corners.len()) {
-            for (a, &wa) in w.iter().enumerate() {
-                *wk *= if k >> a & 1 == 1 { wa } else { one - wa };
-            }
-        }
         let mut sum = [0i64; 4];
-        for (corner, &wk) in corners.iter().zip(&weight) {
+        for (k, corner) in corners.iter().enumerate() {
+            let wk = corner_weight(k, w, one);
             for c in 0..4 {
                 sum[c] += corner[c] as i64 * wk;
             }
         }
-        let mx = self.max[Slot::Texel as usize];
-        let mut out = corners[0];
         for c in (0..4).filter(|&c| wanted[c]) {
-            // As in `tex_filter`: M_x = M_t rounds by a shift alone.
-            let q = if mx == self.tmax() {
-                self.rshift(sum[c], shift)
-            } else {
-                self.rdiv(sum[c] * self.tmax(), mx << shift)
-            };
-            out[c] = q.clamp(0, self.tmax()) as u16;
+            out[c] = self.texel_sum_to_code(sum[c], shift);
         }
         out
     }

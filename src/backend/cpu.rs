@@ -437,7 +437,8 @@ impl Skip {
 
 /// A draw finds its live fragments through a [`CodeIndex`] when the live bins of the index's
 /// two components cover at most this share of the bin pairs (were the source's codes spread
-/// evenly, the share of its pixels tested). A gather pass of `caustics.pipe` has about 1/70.
+/// evenly, the share of its pixels tested). A gather pass of `caustics.pipe` at 256² tests
+/// about 1.4 % of its source's pixels (0.31 M over 340 passes of 65,536).
 const INDEXED_SHARE: f64 = 1.0 / 8.0;
 
 /// [`draw_point`] with the shortcuts made explicit.

@@ -338,16 +338,10 @@ impl NoopTest {
         let row = y * width + first..y * width + end;
         match (codes, &self.pixel) {
             (PixelCodes::U8(c), PixelFlags::Bytes(t)) => stretches(&c[row], draw, |px| {
-                (t[0][px[0] as usize]
-                    | t[1][px[1] as usize]
-                    | t[2][px[2] as usize]
-                    | t[3][px[3] as usize])
-                    == self.all_written
+                byte_flags(t, px.map(usize::from)) == self.all_written
             }),
             (PixelCodes::U16(c), PixelFlags::Wide(t)) => stretches(&c[row], draw, |px| {
-                t.iter()
-                    .fold(0u8, |b, (c, flags)| b | flags[px[*c] as usize])
-                    == self.all_written
+                wide_flags(t, px.map(usize::from)) == self.all_written
             }),
             _ => return false,
         }
@@ -361,10 +355,8 @@ impl NoopTest {
     #[inline]
     pub fn is_noop_at(&self, codes: [usize; 4]) -> bool {
         let flags = match &self.pixel {
-            PixelFlags::Bytes(t) => {
-                t[0][codes[0]] | t[1][codes[1]] | t[2][codes[2]] | t[3][codes[3]]
-            }
-            PixelFlags::Wide(t) => t.iter().fold(0u8, |b, (c, f)| b | f[codes[*c]]),
+            PixelFlags::Bytes(t) => byte_flags(t, codes),
+            PixelFlags::Wide(t) => wide_flags(t, codes),
         };
         flags == self.all_written
     }
@@ -380,11 +372,10 @@ impl NoopTest {
     ) {
         match &self.pixel {
             PixelFlags::Bytes(t) => {
-                // At most 256 codes: a code is its low byte.
-                let at = |c: usize, s: Ar::S| t[c][ar.code(s) as u8 as usize];
                 for p in pixels {
-                    let flags = at(0, p.px[0]) | at(1, p.px[1]) | at(2, p.px[2]) | at(3, p.px[3]);
-                    if flags != self.all_written {
+                    // At most 256 codes: a code is its low byte (no bounds check).
+                    let codes = p.px.map(|s| ar.code(s) as u8 as usize);
+                    if byte_flags(t, codes) != self.all_written {
                         f(p);
                     }
                 }
@@ -418,6 +409,19 @@ impl NoopTest {
                 .collect(),
         }
     }
+}
+
+/// A pixel's reasons from per-component flag tables of 256 entries: the OR of each component's
+/// flags at its code (four loads, no branch).
+#[inline(always)]
+fn byte_flags(t: &[[u8; 256]; 4], codes: [usize; 4]) -> u8 {
+    t[0][codes[0]] | t[1][codes[1]] | t[2][codes[2]] | t[3][codes[3]]
+}
+
+/// [`byte_flags`] for the wider tables of the components a reason reads.
+#[inline(always)]
+fn wide_flags(t: &[(usize, Vec<u8>)], codes: [usize; 4]) -> u8 {
+    t.iter().fold(0u8, |b, (c, flags)| b | flags[codes[*c]])
 }
 
 /// Bins of codes per component of a [`CodeIndex`] at most: 65,536 buckets for two components.

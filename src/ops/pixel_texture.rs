@@ -109,7 +109,6 @@ impl<Ar: Arith> Texture<Ar> {
             );
             (z * self.size[1] as usize + y) * self.size[0] as usize + x
         };
-        let mut out = [Ar::S::default(); 4];
         if linear {
             let n = 1usize << d;
             let mut corner = [0usize; 8];
@@ -121,19 +120,17 @@ impl<Ar: Arith> Texture<Ar> {
             for (tk, &i) in t.iter_mut().zip(&corner).take(n) {
                 *tk = self.texels[i];
             }
-            let f = ar.tex_filter_corners(&t[..n], &w[..d], wanted);
-            for c in (0..4).filter(|&c| wanted[c]) {
-                out[c] = f[c];
-            }
+            ar.tex_filter_corners(&t[..n], &w[..d], wanted)
         } else {
             let texel = self.texels[idx(0)];
+            let mut out = [Ar::S::default(); 4];
             for c in 0..4 {
                 if wanted[c] {
                     out[c] = ar.tex_filter(&[texel[c]], &[]);
                 }
             }
+            out
         }
-        out
     }
 }
 

@@ -1674,10 +1674,7 @@ impl WaveGrid {
     pub fn height(&self, ix: usize, iy: usize) -> f64 {
         self.waves
             .iter()
-            .map(|(a, cols, rows)| {
-                let ((sa, ca), (sb, cb)) = (cols[ix], rows[iy]);
-                a * (sa * cb + ca * sb)
-            })
+            .map(|(a, cols, rows)| wave_term(*a, cols[ix], rows[iy]))
             .sum()
     }
 
@@ -1688,12 +1685,19 @@ impl WaveGrid {
         out.clear();
         out.resize(self.width, -0.0);
         for (a, cols, rows) in &self.waves {
-            let (sb, cb) = rows[iy];
-            for (h, &(sa, ca)) in out.iter_mut().zip(cols) {
-                *h += a * (sa * cb + ca * sb);
+            let row = rows[iy];
+            for (h, &col) in out.iter_mut().zip(cols) {
+                *h += wave_term(*a, col, row);
             }
         }
     }
+}
+
+/// One wave's height at a pixel: A (sin α cos β + cos α sin β) from its column's (sin α, cos α)
+/// and its row's (sin β, cos β).
+#[inline(always)]
+fn wave_term(a: f64, (sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> f64 {
+    a * (sa * cb + ca * sb)
 }
 
 fn crop<S: Copy + Default>(img: &Image<S>, x: u32, y: u32, w: u32, h: u32) -> Image<S> {
