@@ -4,7 +4,7 @@
 
 use crate::arith::{Arith, Slot};
 use crate::backend::cull::{
-    BLOCK, CodeIndex, LiveRows, NoopTest, PixelCodes, SourceTiles, TILE_H, TILE_W, index_shift,
+    BLOCK, Candidates, CodeIndex, NoopTest, PixelCodes, SourceTiles, TILE_H, TILE_W, index_shift,
 };
 use crate::image::Image;
 use crate::ops::blend::{Blend, masked_store};
@@ -560,7 +560,7 @@ fn draw_points_in_bands<Ar: Arith>(
     };
     // How the draws with a no-op test find their live fragments: per source, a code index for
     // the groups whose live codes are few and the tile ranges for the rest, made once for the
-    // batch; the live pixels of each indexed (group, source) once too.
+    // batch; the candidates of each indexed (group, source) once too.
     let mut sources: Vec<SourceCull<Ar>> = Vec::new();
     for p in prepared.iter().filter(|p| p.setup.noop.is_some()) {
         let k = match sources.iter().position(|s| std::ptr::eq(s.src, p.src)) {
@@ -583,9 +583,9 @@ fn draw_points_in_bands<Ar: Arith>(
         .enumerate()
         .flat_map(|(k, s)| (0..s.indexed.len()).map(move |j| (k, j)))
         .collect();
-    let live_rows: Vec<LiveRows<Ar::S>> = pairs
-        .par_iter()
-        .map(|&(k, j)| sources[k].live_rows(ar, &setups, j))
+    let candidates: Vec<Candidates<Ar::S>> = pairs
+        .iter()
+        .map(|&(k, j)| sources[k].candidates(j))
         .collect();
     let pair_of: HashMap<(usize, usize), usize> = pairs
         .iter()
@@ -604,7 +604,7 @@ fn draw_points_in_bands<Ar: Arith>(
                 return DrawCull::Every;
             };
             if let Some(&i) = pair_of.get(&(k, p.group)) {
-                return DrawCull::Pixels(&live_rows[i]);
+                return DrawCull::Pixels(&candidates[i], test);
             }
             match &sources[k].tiles {
                 Some(tiles) => DrawCull::Tiles(p.live_tiles(test, tiles)),
@@ -630,7 +630,7 @@ fn draw_points_in_bands<Ar: Arith>(
             .iter()
             .zip(&live)
             .map(|(p, l)| match l {
-                DrawCull::Pixels(rows) => rows.len() * p.pixels() / (p.src.data.len()).max(1),
+                DrawCull::Pixels(c, _) => c.len() * p.pixels() / (p.src.data.len()).max(1),
                 _ => p.pixels(),
             })
             .sum();
@@ -642,8 +642,8 @@ fn draw_points_in_bands<Ar: Arith>(
         let mut scratch = Scratch::new();
         let mut skipped = 0;
         for (p, live) in prepared.iter().zip(&live) {
-            if let DrawCull::Pixels(rows) = live {
-                skipped += p.live_pixels(ar, y_first, block, fwu, rows, &mut scratch);
+            if let DrawCull::Pixels(candidates, test) = live {
+                skipped += p.live_pixels(ar, y_first, block, fwu, candidates, test, &mut scratch);
                 continue;
             }
             let tiles = match live {
@@ -700,8 +700,8 @@ enum DrawCull<'t, S> {
     /// The runs of live source tiles (and inside them, with [`Skip::tests_pixels`], the live
     /// pixels).
     Tiles(LiveTiles<'t>),
-    /// The live pixels of the source, found through its code index.
-    Pixels(&'t LiveRows<S>),
+    /// The live pixels of the source: its code index's candidates that pass the test.
+    Pixels(&'t Candidates<'t, S>, &'t NoopTest),
 }
 
 /// A source of a batch's draws that have a no-op test, and how they cull: the groups (of
@@ -774,15 +774,11 @@ impl<'a, Ar: Arith> SourceCull<'a, Ar> {
         }
     }
 
-    /// The live pixels of the `j`th indexed group (`setups`: every group's setup).
-    fn live_rows(&self, ar: &Ar, setups: &[DrawSetup<Ar>], j: usize) -> LiveRows<Ar::S> {
-        let (g, [first, second]) = &self.indexed[j];
+    /// The candidates of the `j`th indexed group.
+    fn candidates(&self, j: usize) -> Candidates<'_, Ar::S> {
+        let (_, [first, second]) = &self.indexed[j];
         let index = self.index.as_ref().expect("indexed groups have an index");
-        let test = setups[*g]
-            .noop
-            .as_ref()
-            .expect("indexed groups have a test");
-        index.live_rows(ar, self.src.height as usize, test, (first, second))
+        index.candidates((first, second))
     }
 }
 
@@ -987,31 +983,35 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
     }
 
     /// The draw's fragments on the framebuffer rows of `block` (whole rows of `fwu` pixels,
-    /// the first of them row `y_first`) whose source pixels are in `live`; returns the number
-    /// of the draw's fragments on those rows that are skipped. The live pixels of a row come
-    /// in no order and are gathered into spans: the draw's fragments are independent and
-    /// each writes its own framebuffer pixel, so the order changes nothing.
+    /// the first of them row `y_first`) whose source pixels are among `candidates` and pass
+    /// `test`; returns the number of the draw's fragments on those rows that are skipped. The
+    /// live pixels come in no order of columns and are gathered into spans: the draw's
+    /// fragments are independent and each writes its own framebuffer pixel, so the order
+    /// changes nothing.
+    #[allow(clippy::too_many_arguments)]
     fn live_pixels(
         &self,
         ar: &Ar,
         y_first: i64,
         block: &mut [[Ar::S; 4]],
         fwu: usize,
-        live: &LiveRows<Ar::S>,
+        candidates: &Candidates<Ar::S>,
+        test: &NoopTest,
         scratch: &mut Scratch<Ar::S>,
     ) -> usize {
         let y_end = y_first + (block.len() / fwu) as i64;
-        // The framebuffer rows of the live pixels' source rows, within the band and the draw.
-        let (r0, r1) = live.rows();
+        // The framebuffer rows of the candidates' source rows, within the band and the draw.
+        let (r0, r1) = candidates.rows();
         let (ya, yb) = (
             self.ya.max(y_first).max(r0 as i64 + self.y0),
             self.yb.min(y_end).min(r1 as i64 + self.y0),
         );
         let (sx0, sx1, _, _) = self.source_rect();
-        let band_rows = self.yb.min(y_end) - self.ya.max(y_first);
+        let band_rows = (self.yb.min(y_end) - self.ya.max(y_first)).max(0) as usize;
+        let band_fragments = band_rows * (self.xb - self.xa) as usize;
         if ya >= yb {
-            // No live pixel on these rows: every fragment of the draw on them is skipped.
-            return band_rows.max(0) as usize * (self.xb - self.xa) as usize;
+            // No candidate on these rows: every fragment of the draw on them is skipped.
+            return band_fragments;
         }
         let Scratch {
             px,
@@ -1029,29 +1029,24 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
             }
         };
         let (mut n, mut drawn) = (0, 0);
-        for y in ya..yb {
-            let sy = (y - self.y0) as usize;
-            let row = (y - y_first) as usize * fwu;
-            for p in live.row(sy) {
-                let sx = (p.yx & 0xffff) as usize;
-                if sx < sx0 || sx >= sx1 {
-                    continue;
-                }
-                g.src[n] = p.px;
-                g.at[n] = row + (sx as i64 + self.x0) as usize;
-                n += 1;
-                if n == SPAN {
-                    flush(g, n);
-                    drawn += n;
-                    n = 0;
-                }
+        let source_rows = ((ya - self.y0) as usize, (yb - self.y0) as usize);
+        // Where source pixel (x, y) lands in `block`: (y + y0 − y_first)·fwu + x + x0.
+        let (dy, dx) = (self.y0 - y_first, self.x0);
+        candidates.for_each_live(ar, test, source_rows, (sx0, sx1), |p| {
+            let (sy, sx) = ((p.yx >> 16) as i64, (p.yx & 0xffff) as i64);
+            g.src[n] = p.px;
+            g.at[n] = ((sy + dy) as usize) * fwu + (sx + dx) as usize;
+            n += 1;
+            if n == SPAN {
+                flush(g, n);
+                drawn += n;
+                n = 0;
             }
-        }
+        });
         flush(g, n);
         drawn += n;
         // Skipped: the draw's fragments on the band's rows, less those drawn.
-        let band_rows = self.yb.min(y_end) - self.ya.max(y_first);
-        band_rows as usize * (self.xb - self.xa) as usize - drawn
+        band_fragments - drawn
     }
 
     /// The draw's fragments on framebuffer row `y` (the whole row, `row`); nothing when the

@@ -361,18 +361,20 @@ impl NoopTest {
         flags == self.all_written
     }
 
-    /// Calls `f` for each of `pixels` that [`NoopTest::is_noop_at`] does not find to be a
-    /// no-op (the choice of table made once for them all).
+    /// Calls `f` for each of `pixels` in columns `[x0, x1)` that [`NoopTest::is_noop_at`]
+    /// does not find to be a no-op (the choice of table made once for them all).
     #[inline]
     pub fn for_each_live<Ar: Arith>(
         &self,
         ar: &Ar,
         pixels: &[IndexedPixel<Ar::S>],
+        (x0, x1): (usize, usize),
         mut f: impl FnMut(&IndexedPixel<Ar::S>),
     ) {
+        let in_columns = |p: &&IndexedPixel<Ar::S>| (x0..x1).contains(&((p.yx & 0xffff) as usize));
         match &self.pixel {
             PixelFlags::Bytes(t) => {
-                for p in pixels {
+                for p in pixels.iter().filter(in_columns) {
                     // At most 256 codes: a code is its low byte (no bounds check).
                     let codes = p.px.map(|s| ar.code(s) as u8 as usize);
                     if byte_flags(t, codes) != self.all_written {
@@ -381,7 +383,7 @@ impl NoopTest {
                 }
             }
             PixelFlags::Wide(_) => {
-                for p in pixels {
+                for p in pixels.iter().filter(in_columns) {
                     if !self.is_noop_at(p.px.map(|c| ar.code(c))) {
                         f(p);
                     }
@@ -434,7 +436,7 @@ pub const INDEX_BINS: usize = 64;
 /// pass of `caustics.pipe`, whose R and G must land within a cell or two of the pass's
 /// offset — finds its candidates as one contiguous range of buckets per live bin of the
 /// first component, reading them in order and nothing else of the image
-/// ([`CodeIndex::live_rows`]). Built once per source and batch (a counting sort).
+/// ([`CodeIndex::candidates`]). Built once per source and batch (a counting sort).
 #[derive(Debug)]
 pub struct CodeIndex<S> {
     bins: usize,
@@ -450,7 +452,7 @@ struct IndexPart<S> {
     pixels: Vec<IndexedPixel<S>>,
 }
 
-/// A pixel of a [`CodeIndex`] or of [`LiveRows`]: where it is and its samples.
+/// A pixel of a [`CodeIndex`]: where it is and its samples.
 #[derive(Clone, Copy, Debug)]
 pub struct IndexedPixel<S> {
     /// y · 2¹⁶ + x.
@@ -515,114 +517,98 @@ impl<S: Copy + Default + Send + Sync> CodeIndex<S> {
         Some(CodeIndex { bins, parts })
     }
 
-    /// The pixels of the indexed image, of `height` rows, that `test` does not find to be
-    /// no-ops, by row. Only the buckets of the live bins `first` and `second` of the index's
-    /// components ([`NoopTest::live_bins`] with [`index_shift`]) are visited; each of their
-    /// pixels is tested as [`NoopTest::live_stretches`] tests it.
-    pub fn live_rows<Ar: Arith<S = S>>(
-        &self,
-        ar: &Ar,
-        height: usize,
-        test: &NoopTest,
-        (first, second): (&[bool], &[bool]),
-    ) -> LiveRows<S> {
+    /// The candidates of a draw whose live bins of the index's components are `first` and
+    /// `second` ([`NoopTest::live_bins`] with [`index_shift`]): the index's buckets of those
+    /// bins in each part. Nothing is copied or tested here; the draw tests the candidates of
+    /// the rows it visits ([`Candidates::for_each_live`]).
+    pub fn candidates(&self, (first, second): (&[bool], &[bool])) -> Candidates<'_, S> {
         debug_assert_eq!((first.len(), second.len()), (self.bins, self.bins));
-        // Runs [u, v) of live bins of the second component: each is one range of the index
-        // per live bin of the first.
-        let mut runs = Vec::new();
-        let mut b = 0;
-        while b < self.bins {
-            if second[b] {
-                let u = b;
-                while b < self.bins && second[b] {
-                    b += 1;
-                }
-                runs.push((u, b));
-            } else {
-                b += 1;
-            }
-        }
         let mut ranges: Vec<&[IndexedPixel<S>]> = Vec::new();
         for part in &self.parts {
             for b0 in (0..self.bins).filter(|&b0| first[b0]) {
-                for &(u, v) in &runs {
-                    let (i, j) = (
-                        part.start[b0 * self.bins + u],
-                        part.start[b0 * self.bins + v],
-                    );
-                    ranges.push(&part.pixels[i as usize..j as usize]);
+                for b1 in (0..self.bins).filter(|&b1| second[b1]) {
+                    let b = b0 * self.bins + b1;
+                    let (i, j) = (part.start[b], part.start[b + 1]);
+                    if i < j {
+                        ranges.push(&part.pixels[i as usize..j as usize]);
+                    }
                 }
             }
         }
-        // The candidates that pass the test, counted by row; then tested again and placed by
-        // row (a counting sort: the test is a few loads from small tables, cheaper than
-        // keeping the candidates that pass in between).
-        let mut row_start = vec![0u32; height + 1];
-        for r in &ranges {
-            test.for_each_live(ar, r, |p| row_start[(p.yx >> 16) as usize + 1] += 1);
-        }
-        for y in 1..row_start.len() {
-            row_start[y] += row_start[y - 1];
-        }
-        let empty = IndexedPixel {
-            yx: 0,
-            px: [S::default(); 4],
-        };
-        let mut pixels = vec![empty; row_start[height] as usize];
-        // Placing row y's pixels moves row_start[y] to the start of row y + 1; shifted back
-        // by one row afterwards, it is the start of each row again.
-        for r in &ranges {
-            test.for_each_live(ar, r, |p| {
-                let n = &mut row_start[(p.yx >> 16) as usize];
-                pixels[*n as usize] = *p;
-                *n += 1;
-            });
-        }
-        row_start.rotate_right(1);
-        row_start[0] = 0;
-        // The rows that hold any: a pass's live pixels are a blob a few rows high, and each of
-        // its draws visits only these.
-        let first = row_start.partition_point(|&k| k == 0).saturating_sub(1);
-        let end = row_start.partition_point(|&k| (k as usize) < pixels.len());
-        LiveRows {
-            row_start,
-            rows: (first, end.max(first)),
-            pixels,
+        let first_row = ranges.iter().map(|r| r[0].yx >> 16).min();
+        let last_row = ranges.iter().map(|r| r[r.len() - 1].yx >> 16).max();
+        Candidates {
+            len: ranges.iter().map(|r| r.len()).sum(),
+            rows: match (first_row, last_row) {
+                (Some(f), Some(l)) => (f as usize, l as usize + 1),
+                _ => (0, 0),
+            },
+            ranges,
         }
     }
 }
 
-/// Pixels of an image by row: `pixels[row_start[y]..row_start[y + 1]]` are those of row y,
-/// in no particular order.
+/// The pixels of a [`CodeIndex`] with which a draw may change the framebuffer: buckets of the
+/// index, each in the order of the image's rows (a bucket is filled by a stable counting sort
+/// of its part's rows in order), so that a band of rows finds its candidates by at most two
+/// binary searches per bucket, and no pixel is moved. (Consecutive buckets are not in row
+/// order together, so each is its own range.)
 #[derive(Debug)]
-pub struct LiveRows<S> {
-    row_start: Vec<u32>,
-    /// The rows `[first, end)` outside which no row holds a pixel.
+pub struct Candidates<'a, S> {
+    ranges: Vec<&'a [IndexedPixel<S>]>,
+    /// The rows `[first, end)` outside which no candidate lies.
     rows: (usize, usize),
-    pixels: Vec<IndexedPixel<S>>,
+    len: usize,
 }
 
-impl<S: Copy> LiveRows<S> {
-    /// The pixels of row `y`.
-    #[inline]
-    pub fn row(&self, y: usize) -> &[IndexedPixel<S>] {
-        &self.pixels[self.row_start[y] as usize..self.row_start[y + 1] as usize]
-    }
-
-    /// Rows `[first, end)`: every pixel is in one of them.
+impl<S: Copy> Candidates<'_, S> {
+    /// Rows `[first, end)`: every candidate is in one of them.
     #[inline]
     pub fn rows(&self) -> (usize, usize) {
         self.rows
     }
 
-    /// How many pixels there are.
+    /// How many candidates there are.
     pub fn len(&self) -> usize {
-        self.pixels.len()
+        self.len
     }
 
     /// True when there are none.
     pub fn is_empty(&self) -> bool {
-        self.pixels.is_empty()
+        self.len == 0
+    }
+
+    /// Calls `f` for each candidate in rows `[y0, y1)` and columns `[x0, x1)` that `test`
+    /// does not find to be a no-op (the test of [`NoopTest::is_noop_at`]): range by range,
+    /// in row order within a range.
+    #[inline]
+    pub fn for_each_live<Ar: Arith<S = S>>(
+        &self,
+        ar: &Ar,
+        test: &NoopTest,
+        (y0, y1): (usize, usize),
+        columns: (usize, usize),
+        mut f: impl FnMut(&IndexedPixel<S>),
+    ) {
+        let (lo, hi) = ((y0 as u32) << 16, (y1 as u32) << 16);
+        for r in &self.ranges {
+            let (head, tail) = (r[0].yx, r[r.len() - 1].yx);
+            if tail < lo || head >= hi {
+                continue;
+            }
+            // Most ranges lie wholly inside the rows asked for: no search for those.
+            let a = if head >= lo {
+                0
+            } else {
+                r.partition_point(|p| p.yx < lo)
+            };
+            let b = if tail < hi {
+                r.len()
+            } else {
+                r.partition_point(|p| p.yx < hi)
+            };
+            test.for_each_live(ar, &r[a..b], columns, &mut f);
+        }
     }
 }
 
@@ -1040,21 +1026,24 @@ mod tests {
         }
     }
 
-    /// The live rows of an index are, row by row, exactly the pixels the per-pixel test keeps,
-    /// whatever pair of components is indexed: here R selects a zero texel column, so the
-    /// live pixels are those with R above one half and A ≠ 0.
+    /// The live candidates of an index in any window of rows and columns are exactly the
+    /// pixels there that the per-pixel test keeps, each once, whatever pair of components is
+    /// indexed: here R selects a zero texel column, so the live pixels are those with R above
+    /// one half and A ≠ 0.
     #[test]
-    fn live_rows_are_the_pixels_the_test_keeps() {
+    fn live_candidates_are_the_pixels_the_test_keeps() {
         let ar = Fixed::new(&Profile::gl8());
         let frag = gather_fragment(&ar, TexFilter::Nearest);
         let (w, h) = (23u32, 17u32);
         let mut src = Image::filled(w, h, Slot::Transfer, [0; 4]);
         for (i, px) in src.data.iter_mut().enumerate() {
             // R and A from different hashes of the position: live pixels scattered.
-            let r = ((i * 37 + 11) % 256) as u16;
-            // No live pixel in the first three rows and the last two (A = 0 there).
+            // No live pixel in the first three rows and the last two (A = 0 there, and R in
+            // bins of codes below 64, all of whose codes are no-ops).
             let y = i / w as usize;
-            let a = if y < 3 || y + 2 >= h as usize {
+            let edge = y < 3 || y + 2 >= h as usize;
+            let r = ((i * 37 + 11) % if edge { 64 } else { 256 }) as u16;
+            let a = if edge {
                 0
             } else {
                 ((i * 101 + 3) % 7) as u16 * 40
@@ -1085,28 +1074,32 @@ mod tests {
             let index = CodeIndex::build(&ar, &src, comps).unwrap();
             let shift = index_shift(256);
             let bins = comps.map(|c| test.live_bins(c, shift));
-            let rows = index.live_rows(&ar, h as usize, &test, (&bins[0], &bins[1]));
-            // The row range is tight: its first and last rows hold pixels, none lies outside.
-            let (first, end) = rows.rows();
+            let cands = index.candidates((&bins[0], &bins[1]));
+            // The row range holds every live pixel; indexed by R, it is tight (rows 0–2 and
+            // the last two have no candidate).
+            let (first, end) = cands.rows();
             let holding: Vec<usize> = (0..h as usize).filter(|&y| !want[y].is_empty()).collect();
-            assert_eq!((first, end), (holding[0], holding[holding.len() - 1] + 1));
-            assert_eq!((first, end), (3, h as usize - 2));
-            for y in 0..h {
-                let mut got: Vec<u32> = rows
-                    .row(y as usize)
-                    .iter()
-                    .map(|p| {
-                        assert_eq!(p.yx >> 16, y);
-                        assert_eq!(
-                            p.px,
-                            src.at(p.yx & 0xffff, y),
-                            "the samples travel with the pixel"
-                        );
-                        p.yx & 0xffff
-                    })
-                    .collect();
-                got.sort_unstable();
-                assert_eq!(got, want[y as usize], "row {y}, index by {comps:?}");
+            assert!(first <= holding[0] && end > holding[holding.len() - 1]);
+            if comps.contains(&0) {
+                assert_eq!((first, end), (3, h as usize - 2));
+            }
+            // Windows of rows and columns that cut buckets at their first, middle and last rows.
+            let (wu, hu) = (w as usize, h as usize);
+            for rows in [(0, hu), (4, 9), (3, 4), (hu - 3, hu), (8, 8)] {
+                for cols in [(0, wu), (5, 17), (0, 1), (wu - 1, wu)] {
+                    let mut got = Vec::new();
+                    cands.for_each_live(&ar, &test, rows, cols, |p| {
+                        let (x, y) = (p.yx & 0xffff, p.yx >> 16);
+                        assert_eq!(p.px, src.at(x, y), "the samples travel with the pixel");
+                        got.push((y, x));
+                    });
+                    got.sort_unstable();
+                    let expect: Vec<(u32, u32)> = (rows.0..rows.1)
+                        .flat_map(|y| want[y].iter().map(move |&x| (y as u32, x)))
+                        .filter(|&(_, x)| (cols.0..cols.1).contains(&(x as usize)))
+                        .collect();
+                    assert_eq!(got, expect, "rows {rows:?}, columns {cols:?}, by {comps:?}");
+                }
             }
         }
     }
