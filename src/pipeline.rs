@@ -15,7 +15,8 @@ use crate::ops::color_table::ColorTable;
 use crate::ops::convolution::Filter;
 use crate::ops::scale_bias::{ScaleBias, ScaleBiasState};
 use crate::vm::instr::BorderMode;
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 
 /// Why pixels pass through the transfer pipeline; it decides which convolution applies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -123,6 +124,28 @@ impl<Ar: Arith> PointStage<Ar> {
             PointStage::ColorMatrix(m) => m.apply_span(ar, span),
         }
     }
+    /// Component `c` of [`PointStage::apply`] on its own: a scale/bias or colour table acts
+    /// on each component alone (a colour matrix mixes them and has no such form).
+    #[inline]
+    fn apply_component(&self, ar: &Ar, c: usize, v: Ar::S) -> Ar::S {
+        match self {
+            PointStage::ScaleBias(sb, _) => sb.apply_component(ar, c, v),
+            PointStage::ColorTable(t, _) => t.apply_component(ar, c, v),
+            PointStage::ColorMatrix(_) => unreachable!("a colour matrix mixes components"),
+        }
+    }
+
+    /// What the stage does to component `c`, as a [`PlaneKey`]'s part.
+    fn key(&self, c: usize) -> StageKey {
+        match self {
+            PointStage::ScaleBias(sb, _) => {
+                let (s, b) = sb.state_of(c);
+                StageKey::ScaleBias(s.to_bits(), b.to_bits())
+            }
+            PointStage::ColorTable(t, _) => StageKey::ColorTable(Arc::as_ptr(t) as usize),
+            PointStage::ColorMatrix(_) => unreachable!("a colour matrix mixes components"),
+        }
+    }
     pub fn name(&self) -> String {
         match self {
             PointStage::ScaleBias(_, n) => n.to_string(),
@@ -161,10 +184,45 @@ pub enum ComponentMap<'a, S> {
 /// left out of the loop), one plane per component.
 #[derive(Debug)]
 struct CodeMap<Ar: Arith> {
-    planes: Vec<(usize, Vec<Ar::S>)>,
+    planes: Vec<(usize, Arc<[Ar::S]>)>,
+}
+
+/// What one component's run of per-component stages does, as a key: equal keys make equal
+/// planes. A scale/bias is its GL state's two values for the component (bit for bit), a colour
+/// table its identity (the same `Arc`: keys are only compared while the tables live).
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+struct PlaneKey {
+    from: Slot,
+    codes: usize,
+    component: usize,
+    clamp: bool,
+    stages: Vec<StageKey>,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+enum StageKey {
+    ScaleBias(u64, u64),
+    ColorTable(usize),
+}
+
+/// The planes of the [`PointLut`]s of one batch of draws, shared by their keys: a gather pass
+/// of `caustics.pipe` has its own scale and bias, but its red plane is its column's and its
+/// green plane its row's, so a batch of 1,400 passes needs about 80 planes, not 2,800. `None`
+/// is a component whose transfer is the identity. Only for the lifetime of the batch's
+/// transfers (a [`StageKey::ColorTable`] is a pointer).
+#[derive(Debug)]
+pub struct PlaneCache<Ar: Arith>(Mutex<HashMap<PlaneKey, Option<Arc<[Ar::S]>>>>);
+
+impl<Ar: Arith> Default for PlaneCache<Ar> {
+    fn default() -> Self {
+        PlaneCache(Mutex::new(HashMap::new()))
+    }
 }
 
 impl<Ar: Arith> CodeMap<Ar> {
+    /// The planes of the `needed` components for `codes` codes of slot `from` through
+    /// `stages` (none of them a colour matrix) and, with `clamp`, the final clamp; with a
+    /// `cache`, planes made before under the same key are shared.
     fn build(
         ar: &Ar,
         codes: usize,
@@ -172,31 +230,51 @@ impl<Ar: Arith> CodeMap<Ar> {
         stages: &[&PointStage<Ar>],
         clamp: bool,
         needed: [bool; 4],
+        cache: Option<&PlaneCache<Ar>>,
     ) -> Self {
-        let table: Vec<[Ar::S; 4]> = (0..codes)
-            .map(|k| {
-                let mut px = [ar.convert(ar.from_code(k), from, Slot::Transfer); 4];
-                for s in stages {
-                    s.apply(ar, &mut px);
-                }
-                if clamp {
-                    px = px.map(|c| ar.clamp_unit(c));
-                }
-                px
-            })
-            .collect();
-        // A component whose every entry is its own code needs no lookup (source and transfer
-        // samples of equal codes are equal values only when the conversion is the identity).
-        let identity = |c: usize| {
-            ar.convert_is_identity(from, Slot::Transfer)
-                && table
-                    .iter()
-                    .enumerate()
-                    .all(|(k, e)| e[c] == ar.from_code(k))
+        let plane = |c: usize| {
+            let table: Vec<Ar::S> = (0..codes)
+                .map(|k| {
+                    let mut v = ar.convert(ar.from_code(k), from, Slot::Transfer);
+                    for s in stages {
+                        v = s.apply_component(ar, c, v);
+                    }
+                    if clamp { ar.clamp_unit(v) } else { v }
+                })
+                .collect();
+            // A component whose every entry is its own code needs no lookup (source and
+            // transfer samples of equal codes are equal values only when the conversion is
+            // the identity).
+            let identity = ar.convert_is_identity(from, Slot::Transfer)
+                && table.iter().enumerate().all(|(k, &e)| e == ar.from_code(k));
+            (!identity).then(|| Arc::from(table))
         };
         let planes = (0..4)
-            .filter(|&c| needed[c] && !identity(c))
-            .map(|c| (c, table.iter().map(|e| e[c]).collect()))
+            .filter(|&c| needed[c])
+            .filter_map(|c| {
+                let made = match cache {
+                    None => plane(c),
+                    Some(PlaneCache(map)) => {
+                        let key = PlaneKey {
+                            from,
+                            codes,
+                            component: c,
+                            clamp,
+                            stages: stages.iter().map(|s| s.key(c)).collect(),
+                        };
+                        let known = map.lock().expect("plane cache").get(&key).cloned();
+                        match known {
+                            Some(p) => p,
+                            None => {
+                                let p = plane(c);
+                                map.lock().expect("plane cache").insert(key, p.clone());
+                                p
+                            }
+                        }
+                    }
+                };
+                Some((c, made?))
+            })
             .collect();
         CodeMap { planes }
     }
@@ -231,6 +309,17 @@ impl<'t, Ar: Arith> PointLut<'t, Ar> {
     /// matrix reads every component, so before one all are computed). `None` in float
     /// profiles.
     pub fn build(ar: &Ar, t: &'t Transfer<Ar>, from: Slot, needed: [bool; 4]) -> Option<Self> {
+        Self::build_with(ar, t, from, needed, None)
+    }
+
+    /// [`PointLut::build`], sharing the planes of a batch's tables through `cache`.
+    pub fn build_with(
+        ar: &Ar,
+        t: &'t Transfer<Ar>,
+        from: Slot,
+        needed: [bool; 4],
+        cache: Option<&PlaneCache<Ar>>,
+    ) -> Option<Self> {
         debug_assert!(t.is_point_only());
         let source_codes = ar.slot_codes(from)?;
         let codes = ar.transfer_codes()?;
@@ -240,7 +329,15 @@ impl<'t, Ar: Arith> PointLut<'t, Ar> {
             .position(|s| matches!(s, PointStage::ColorMatrix(_)));
         Some(match m {
             None => PointLut {
-                pre: CodeMap::build(ar, source_codes, from, &stages, t.final_clamp, needed),
+                pre: CodeMap::build(
+                    ar,
+                    source_codes,
+                    from,
+                    &stages,
+                    t.final_clamp,
+                    needed,
+                    cache,
+                ),
                 matrix: None,
             },
             Some(i) => {
@@ -248,7 +345,15 @@ impl<'t, Ar: Arith> PointLut<'t, Ar> {
                     unreachable!()
                 };
                 PointLut {
-                    pre: CodeMap::build(ar, source_codes, from, &stages[..i], false, [true; 4]),
+                    pre: CodeMap::build(
+                        ar,
+                        source_codes,
+                        from,
+                        &stages[..i],
+                        false,
+                        [true; 4],
+                        cache,
+                    ),
                     matrix: Some((
                         cm,
                         CodeMap::build(
@@ -258,6 +363,7 @@ impl<'t, Ar: Arith> PointLut<'t, Ar> {
                             &stages[i + 1..],
                             t.final_clamp,
                             needed,
+                            cache,
                         ),
                     )),
                 }
@@ -579,5 +685,89 @@ mod tests {
         let (ran, dropped) = names(&f, &st, Purpose::Draw);
         assert!(ran.iter().any(|r| r == "final_clamp"));
         assert!(!dropped.iter().any(|d| d.0 == "final_clamp"));
+    }
+
+    /// A batch's shared planes are the planes it would make alone: transfers that differ in
+    /// one component's scale, bias, table (the same entries in another table count as
+    /// another), clamp or source format get their own plane for it and share the others.
+    #[test]
+    fn shared_planes_equal_fresh_ones() {
+        use crate::ops::BaseFormat;
+        for name in [
+            "gl8",
+            "transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12",
+        ] {
+            let ar = Fixed::new(&Profile::parse(name).unwrap());
+            let entries: Vec<Vec<f64>> = (0..37)
+                .map(|k| vec![(k as f64 * 0.37) % 1.0, (k as f64 * 0.11) % 1.0, 0.5])
+                .collect();
+            let table = |e: &[Vec<f64>]| {
+                Arc::new(ColorTable::define(&ar, BaseFormat::Rgb, e, [1.0; 4], [0.0; 4]).unwrap())
+            };
+            let (t1, t2) = (table(&entries), table(&entries));
+            let state = |r: (f64, f64), g: (f64, f64), tab: Option<&Arc<ColorTable<Fixed>>>| {
+                let mut st = TransferState::<Fixed>::default();
+                st.scale_bias = ScaleBiasState {
+                    scale: [r.0, g.0, 1.0, 1.0],
+                    bias: [r.1, g.1, 0.0, 0.0],
+                };
+                st.tables[0] = tab.cloned();
+                st.table_enabled[0] = tab.is_some();
+                st
+            };
+            let mut states = vec![
+                state((1.3, -0.1), (0.7, 0.2), Some(&t1)),
+                state((1.3, -0.1), (0.6, 0.2), Some(&t1)), // R as the first: shared
+                state((1.3, -0.2), (0.7, 0.2), Some(&t1)), // R's bias differs
+                state((1.2, -0.1), (0.7, 0.2), Some(&t1)), // R's scale differs
+                state((1.3, -0.1), (0.7, 0.2), Some(&t2)), // an equal table, not the same
+                state((1.3, -0.1), (0.7, 0.2), None),
+            ];
+            // With a matrix: the post-matrix planes are of transfer codes, and clamped.
+            let mut m = state((1.3, -0.1), (0.7, 0.2), Some(&t1));
+            m.color_matrix[0] = [0.5, 0.25, 0.0, 0.1];
+            m.tables[2] = Some(t1.clone());
+            m.table_enabled[2] = true;
+            states.push(m);
+            let transfers: Vec<Transfer<Fixed>> = states
+                .iter()
+                .map(|st| Transfer::compile(&ar, st, Purpose::Draw).unwrap())
+                .collect();
+            let cache = PlaneCache::default();
+            let mut red: Vec<*const u16> = Vec::new();
+            for from in [Slot::Fb, Slot::Transfer] {
+                for (i, t) in transfers.iter().enumerate() {
+                    let shared = PointLut::build_with(&ar, t, from, [true; 4], Some(&cache));
+                    let (shared, fresh) = (
+                        shared.unwrap(),
+                        PointLut::build(&ar, t, from, [true; 4]).unwrap(),
+                    );
+                    let codes = ar.slot_codes(from).unwrap();
+                    for k in 0..codes {
+                        let px: [u16; 4] = [0, 1, 2, 3].map(|j| ((k + 37 * j) % codes) as u16);
+                        let (mut a, mut b) = ([px], [px]);
+                        shared.apply_from(&ar, &[px], &mut a);
+                        fresh.apply_from(&ar, &[px], &mut b);
+                        assert_eq!(a, b, "{name} {from:?} transfer {i} code {k}");
+                    }
+                    if let Some(ComponentMap::Table(p)) = shared.component_map(0) {
+                        red.push(p.as_ptr());
+                    }
+                }
+                // Red: the first two transfers share a plane, every other has its own.
+                let n = red.len();
+                assert_eq!(n % 6, 0, "six transfers without a matrix");
+                let r = &red[n - 6..];
+                assert_eq!(r[0], r[1], "{name} {from:?}");
+                for j in 2..6 {
+                    assert!(
+                        r[..j].iter().all(|&p| p != r[j]),
+                        "{name} {from:?} transfer {j}"
+                    );
+                }
+            }
+            // Each source format has its planes.
+            assert!(red[..6].iter().all(|p| !red[6..].contains(p)), "{name}");
+        }
     }
 }

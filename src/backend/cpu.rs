@@ -12,7 +12,7 @@ use crate::ops::histogram::{Histogram, Minmax};
 use crate::ops::pixel_texture::{
     AxisTables, CodeTable, Texture, ZeroCoords, combine_span, combine_wanted,
 };
-use crate::pipeline::{PointLut, PointStage, Transfer};
+use crate::pipeline::{PlaneCache, PointLut, PointStage, Transfer};
 use crate::vm::instr::{TexEnv, TexFilter, Wrap};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -540,11 +540,12 @@ fn draw_points_in_bands<Ar: Arith>(
         }
         group_of.push(groups.len() - 1);
     }
+    let planes = PlaneCache::default();
     let setups: Vec<DrawSetup<Ar>> = groups
         .par_iter()
         .map(|&(first, pixels)| {
             let d = &draws[first];
-            DrawSetup::new(ar, d.t, d.frag, d.src.slot, pixels, shortcuts)
+            DrawSetup::new(ar, d.t, d.frag, d.src.slot, pixels, shortcuts, &planes)
         })
         .collect();
     let prepared: Vec<PreparedDraw<Ar>> = draws
@@ -819,7 +820,7 @@ struct DrawSetup<'a, Ar: Arith> {
 
 impl<'a, Ar: Arith> DrawSetup<'a, Ar> {
     /// The setup for `pixels` fragments (after clipping; 0 builds no table) of draws of `t`
-    /// and `frag` from a `from`-slot source.
+    /// and `frag` from a `from`-slot source; its tables share the batch's `planes`.
     fn new(
         ar: &Ar,
         t: &'a Transfer<Ar>,
@@ -827,6 +828,7 @@ impl<'a, Ar: Arith> DrawSetup<'a, Ar> {
         from: Slot,
         pixels: usize,
         sc: Shortcuts,
+        planes: &PlaneCache<Ar>,
     ) -> Self {
         debug_assert!(t.is_point_only());
         let to_transfer = !ar.convert_is_identity(from, Slot::Transfer);
@@ -839,10 +841,10 @@ impl<'a, Ar: Arith> DrawSetup<'a, Ar> {
             _ if pixels == 0 => None,
             Tables::Never => None,
             _ if !has_transfer => None,
-            Tables::Always => PointLut::build(ar, t, from, frag.needed()),
+            Tables::Always => PointLut::build_with(ar, t, from, frag.needed(), Some(planes)),
             Tables::WhenTheyPay => PointLut::cost(ar, t, from)
                 .filter(|&n| n <= pixels)
-                .and_then(|_| PointLut::build(ar, t, from, frag.needed())),
+                .and_then(|_| PointLut::build_with(ar, t, from, frag.needed(), Some(planes))),
         };
         let tex_codes = match (sc.tables, &frag.pixel_texture) {
             _ if pixels == 0 => None,

@@ -81,6 +81,16 @@ impl<Ar: Arith> ColorTable<Ar> {
         })
     }
 
+    /// Component `c` of [`ColorTable::apply`] alone.
+    #[inline]
+    pub fn apply_component(&self, ar: &Ar, c: usize, v: Ar::S) -> Ar::S {
+        match (self.replaced[c], self.by_code.is_empty()) {
+            (false, _) => v,
+            (true, true) => self.lookup[ar.index(v, self.width)][c],
+            (true, false) => self.by_code[ar.code(v)][c],
+        }
+    }
+
     #[inline]
     pub fn apply(&self, ar: &Ar, px: &mut [Ar::S; 4]) {
         if self.by_code.is_empty() {

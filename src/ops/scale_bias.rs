@@ -37,6 +37,8 @@ pub struct ScaleBias<Ar: Arith> {
     /// Components with scale 1 and bias 0 in an integer profile, where finish(q·2^F) = q
     /// exactly: they are skipped. (In float profiles the stage's rounding/clamp may matter.)
     skip: [bool; 4],
+    /// The state it was prepared from (what a per-component table is keyed by).
+    state: ScaleBiasState,
 }
 
 impl<Ar: Arith> ScaleBias<Ar> {
@@ -49,18 +51,34 @@ impl<Ar: Arith> ScaleBias<Ar> {
             bias[c] = ar.coef(st.bias[c], CoefKind::Matrix)?;
             skip[c] = ar.transfer_codes().is_some() && st.scale[c] == 1.0 && st.bias[c] == 0.0;
         }
-        Ok(ScaleBias { scale, bias, skip })
+        Ok(ScaleBias {
+            scale,
+            bias,
+            skip,
+            state: *st,
+        })
+    }
+
+    /// Component `c` of [`ScaleBias::apply`] alone.
+    #[inline]
+    pub fn apply_component(&self, ar: &Ar, c: usize, v: Ar::S) -> Ar::S {
+        if self.skip[c] {
+            return v;
+        }
+        let w = ar.add_bias(ar.mac(ar.wide_zero(), v, self.scale[c]), self.bias[c]);
+        ar.finish(w, CoefKind::Matrix)
+    }
+
+    /// Component `c`'s (scale, bias) as set in GL.
+    pub fn state_of(&self, c: usize) -> (f64, f64) {
+        (self.state.scale[c], self.state.bias[c])
     }
 
     /// c' = finish(c·s + b): one product, one rounding.
     #[inline]
     pub fn apply(&self, ar: &Ar, px: &mut [Ar::S; 4]) {
         for c in 0..4 {
-            if self.skip[c] {
-                continue;
-            }
-            let w = ar.add_bias(ar.mac(ar.wide_zero(), px[c], self.scale[c]), self.bias[c]);
-            px[c] = ar.finish(w, CoefKind::Matrix);
+            px[c] = self.apply_component(ar, c, px[c]);
         }
     }
 }
