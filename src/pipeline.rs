@@ -211,7 +211,9 @@ enum StageKey {
 /// is a component whose transfer is the identity. Only for the lifetime of the batch's
 /// transfers (a [`StageKey::ColorTable`] is a pointer).
 #[derive(Debug)]
-pub struct PlaneCache<Ar: Arith>(Mutex<HashMap<PlaneKey, Option<Arc<[Ar::S]>>>>);
+pub struct PlaneCache<Ar: Arith>(Mutex<Planes<Ar::S>>);
+
+type Planes<S> = HashMap<PlaneKey, Option<Arc<[S]>>>;
 
 impl<Ar: Arith> Default for PlaneCache<Ar> {
     fn default() -> Self {

@@ -77,8 +77,8 @@ impl<Ar: Arith> ScaleBias<Ar> {
     /// c' = finish(c·s + b): one product, one rounding.
     #[inline]
     pub fn apply(&self, ar: &Ar, px: &mut [Ar::S; 4]) {
-        for c in 0..4 {
-            px[c] = self.apply_component(ar, c, px[c]);
+        for (c, v) in px.iter_mut().enumerate() {
+            *v = self.apply_component(ar, c, *v);
         }
     }
 }
