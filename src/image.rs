@@ -1,6 +1,7 @@
 //! Images: named RGBA buffers, stored at the precision of the slot they live in.
 
 use crate::arith::{Arith, Slot};
+use rayon::prelude::*;
 use std::path::Path;
 
 /// An RGBA image in a VM run. Row 0 is the first row of a PNG (the top): fixedpipe uses
@@ -41,6 +42,24 @@ impl<S: Copy + Default> Image<S> {
 }
 
 impl<S: Copy + Default + Send + Sync> Image<S> {
+    /// [`Image::filled`], in the buffer of `old` when it has `width × height` pixels: an
+    /// animation remakes its images every frame, and writing into pages already mapped costs
+    /// a fill where a fresh allocation of a large image costs a page fault per 4 KiB.
+    pub fn refilled(old: Option<Self>, width: u32, height: u32, slot: Slot, px: [S; 4]) -> Self {
+        match old {
+            Some(mut img) if img.width == width && img.height == height => {
+                img.slot = slot;
+                // Large images on every core: the fill is bound by memory bandwidth, which
+                // one core does not saturate.
+                img.data
+                    .par_chunks_mut(1 << 14)
+                    .for_each(|chunk| chunk.fill(px));
+                img
+            }
+            _ => Image::filled(width, height, slot, px),
+        }
+    }
+
     /// Converts to host values (f64 per component).
     pub fn to_host<Ar: Arith<S = S>>(&self, ar: &Ar) -> HostImage {
         HostImage {
@@ -231,6 +250,26 @@ impl HostImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A refilled image is the filled image, in the old buffer only when the size matches
+    /// (larger than one parallel chunk, so that every chunk is checked).
+    #[test]
+    fn a_refilled_image_is_a_filled_one() {
+        let (w, h) = (300u32, 70u32);
+        let mut old = Image::filled(w, h, Slot::Fb, [1u16, 2, 3, 4]);
+        old.data[w as usize * h as usize - 1] = [9; 4];
+        let buffer = old.data.as_ptr();
+        let img = Image::refilled(Some(old), w, h, Slot::Transfer, [5, 6, 7, 8]);
+        let want = Image::filled(w, h, Slot::Transfer, [5u16, 6, 7, 8]);
+        assert_eq!((img.width, img.height, img.slot), (w, h, Slot::Transfer));
+        assert!(img.data == want.data);
+        assert_eq!(img.data.as_ptr(), buffer, "the same size reuses the buffer");
+        // Another size (the same pixel count, transposed) is a new image of that size.
+        let other = Image::refilled(Some(img), h, w, Slot::Transfer, [0; 4]);
+        assert_eq!((other.width, other.height), (h, w));
+        assert!(other.data.iter().all(|&p| p == [0; 4]));
+        assert_eq!(other.data.len(), (w * h) as usize);
+    }
 
     #[test]
     fn png_round_trip_8_and_16_bit() {

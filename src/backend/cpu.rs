@@ -585,7 +585,7 @@ fn draw_points_in_bands<Ar: Arith>(
         .flat_map(|(k, s)| (0..s.indexed.len()).map(move |j| (k, j)))
         .collect();
     let candidates: Vec<Candidates<Ar::S>> = pairs
-        .iter()
+        .par_iter()
         .map(|&(k, j)| sources[k].candidates(j))
         .collect();
     let pair_of: HashMap<(usize, usize), usize> = pairs

@@ -570,7 +570,14 @@ impl<Ar: Arith> Machine<Ar> {
                 height,
                 source,
             } => {
-                let img = self.make_image(width, height, source, &lim)?;
+                // The image it replaces lends its buffer when the size is the same (and is
+                // kept if the new one cannot be made).
+                let mut old = self.images.remove(name);
+                let made = self.make_image(width, height, source, &lim, &mut old);
+                if let (Err(_), Some(old)) = (&made, old) {
+                    self.images.insert(name.clone(), old);
+                }
+                let img = made?;
                 self.note(index, || {
                     format!("image {name}: {}×{}", img.width, img.height)
                 });
@@ -1258,12 +1265,15 @@ impl<Ar: Arith> Machine<Ar> {
             .is_some_and(|c| &c.instr == instr && !instr_has_query(instr))
     }
 
+    /// The image an `image` instruction defines; `old`, the image of that name it replaces,
+    /// may give up its buffer to it ([`Image::refilled`]).
     fn make_image(
         &self,
         width: &Expr,
         height: &Expr,
         source: &ImageSource,
         lim: &Limits,
+        old: &mut Option<Image<Ar::S>>,
     ) -> Result<Image<Ar::S>, String> {
         if let ImageSource::Load(path) = source {
             let (w, h) = HostImage::dimensions(path).map_err(|e| e.to_string())?;
@@ -1286,10 +1296,10 @@ impl<Ar: Arith> Machine<Ar> {
         Ok(match source {
             ImageSource::Constant(c) => {
                 let c = self.eval4(c)?;
-                Image::filled(w, h, Slot::Transfer, c.map(st))
+                Image::refilled(old.take(), w, h, Slot::Transfer, c.map(st))
             }
             ImageSource::RampX | ImageSource::RampY => {
-                let mut img = Image::filled(w, h, Slot::Transfer, [st(0.0); 4]);
+                let mut img = Image::refilled(old.take(), w, h, Slot::Transfer, [st(0.0); 4]);
                 let x_axis = matches!(source, ImageSource::RampX);
                 let n = if x_axis { w } else { h };
                 for (k, px) in img.data.iter_mut().enumerate() {
@@ -1308,7 +1318,7 @@ impl<Ar: Arith> Machine<Ar> {
                 img
             }
             ImageSource::Noise { seed } => {
-                let mut img = Image::filled(w, h, Slot::Transfer, [st(0.0); 4]);
+                let mut img = Image::refilled(old.take(), w, h, Slot::Transfer, [st(0.0); 4]);
                 let mut s = *seed ^ 0x9E37_79B9_7F4A_7C15;
                 for px in img.data.iter_mut() {
                     for c in px.iter_mut() {
@@ -1348,7 +1358,7 @@ impl<Ar: Arith> Machine<Ar> {
                         self.eval(&wv.phase)?,
                     ]);
                 }
-                let mut img = Image::filled(w, h, Slot::Transfer, [st(0.0); 4]);
+                let mut img = Image::refilled(old.take(), w, h, Slot::Transfer, [st(0.0); 4]);
                 let grid = WaveTerms::new(&ws, l, t).grid(w as usize, h as usize, l);
                 // Rows in parallel (a 512² image is 1.5 M products); each pixel's value depends
                 // only on its own indices.
