@@ -155,12 +155,12 @@ struct Reason {
 
 impl Reason {
     fn new(component: usize, codes: usize, zero: impl Fn(usize) -> bool) -> Self {
-        let mut not_zero_before = Vec::with_capacity(codes + 1);
+        // Filled in place, not pushed: a gather batch builds some 4,000 of these a frame.
+        let mut not_zero_before = vec![0u32; codes + 1];
         let mut n = 0u32;
-        not_zero_before.push(0);
-        for k in 0..codes {
+        for (k, count) in not_zero_before[1..].iter_mut().enumerate() {
             n += !zero(k) as u32;
-            not_zero_before.push(n);
+            *count = n;
         }
         Reason {
             component,
@@ -267,9 +267,8 @@ impl NoopTest {
             if let Some((dims, zeros)) = texel {
                 for axis in 0..dims {
                     let m = map(axis)?;
-                    reasons.push(Reason::new(axis, codes, |k| {
-                        zeros.is_zero(axis, c, ar.code(at(m, k)))
-                    }));
+                    let zero = zeros.zero_codes(axis, c);
+                    reasons.push(Reason::new(axis, codes, |k| zero[ar.code(at(m, k))]));
                 }
             }
             if reasons.is_empty() {

@@ -340,10 +340,10 @@ impl ZeroCoords {
         ZeroCoords { zero }
     }
 
-    /// True when coordinate code `q` on axis `axis` gives component `c` = 0.
+    /// Per coordinate code `q` on axis `axis`: whether it gives component `c` = 0.
     #[inline]
-    pub fn is_zero(&self, axis: usize, c: usize, q: usize) -> bool {
-        self.zero[axis][c][q]
+    pub fn zero_codes(&self, axis: usize, c: usize) -> &[bool] {
+        &self.zero[axis][c]
     }
 }
 
