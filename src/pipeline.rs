@@ -207,7 +207,7 @@ enum StageKey {
 
 /// The planes of the [`PointLut`]s of one batch of draws, shared by their keys: a gather pass
 /// of `caustics.pipe` has its own scale and bias, but its red plane is its column's and its
-/// green plane its row's, so a batch of 1,400 passes needs about 80 planes, not 2,800. `None`
+/// green plane its row's: a 512² frame's 1,400 passes make 76 planes, not 2,800. `None`
 /// is a component whose transfer is the identity. Only for the lifetime of the batch's
 /// transfers (a [`StageKey::ColorTable`] is a pointer).
 #[derive(Debug)]
