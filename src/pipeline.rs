@@ -690,8 +690,10 @@ mod tests {
     }
 
     /// A batch's shared planes are the planes it would make alone: transfers that differ in
-    /// one component's scale, bias, table (the same entries in another table count as
-    /// another), clamp or source format get their own plane for it and share the others.
+    /// one component's scale, bias or table (the same entries in another table count as
+    /// another), or in the source format, get their own plane for it and share the others.
+    /// (The clamp in the key cannot be told apart here: no integer profile has a final
+    /// clamp, its unorm transfer format clamps.)
     #[test]
     fn shared_planes_equal_fresh_ones() {
         use crate::ops::BaseFormat;

@@ -605,7 +605,7 @@ fn draw_points_in_bands<Ar: Arith>(
                 return DrawCull::Every;
             };
             if let Some(&i) = pair_of.get(&(k, p.group)) {
-                return DrawCull::Pixels(&candidates[i], test);
+                return DrawCull::Pixels(&candidates[i]);
             }
             match &sources[k].tiles {
                 Some(tiles) => DrawCull::Tiles(p.live_tiles(test, tiles)),
@@ -631,7 +631,7 @@ fn draw_points_in_bands<Ar: Arith>(
             .iter()
             .zip(&live)
             .map(|(p, l)| match l {
-                DrawCull::Pixels(c, _) => c.len() * p.pixels() / (p.src.data.len()).max(1),
+                DrawCull::Pixels(c) => c.len() * p.pixels() / (p.src.data.len()).max(1),
                 _ => p.pixels(),
             })
             .sum();
@@ -643,8 +643,8 @@ fn draw_points_in_bands<Ar: Arith>(
         let mut scratch = Scratch::new();
         let mut skipped = 0;
         for (p, live) in prepared.iter().zip(&live) {
-            if let DrawCull::Pixels(candidates, test) = live {
-                skipped += p.live_pixels(ar, y_first, block, fwu, candidates, test, &mut scratch);
+            if let DrawCull::Pixels(candidates) = live {
+                skipped += p.live_pixels(ar, y_first, block, fwu, candidates, &mut scratch);
                 continue;
             }
             let tiles = match live {
@@ -701,8 +701,9 @@ enum DrawCull<'t, S> {
     /// The runs of live source tiles (and inside them, with [`Skip::tests_pixels`], the live
     /// pixels).
     Tiles(LiveTiles<'t>),
-    /// The live pixels of the source: its code index's candidates that pass the test.
-    Pixels(&'t Candidates<'t, S>, &'t NoopTest),
+    /// The live pixels of the source: its code index's candidates that pass the draw's
+    /// no-op test.
+    Pixels(&'t Candidates<'t, S>),
 }
 
 /// A source of a batch's draws that have a no-op test, and how they cull: the groups (of
@@ -986,11 +987,10 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
 
     /// The draw's fragments on the framebuffer rows of `block` (whole rows of `fwu` pixels,
     /// the first of them row `y_first`) whose source pixels are among `candidates` and pass
-    /// `test`; returns the number of the draw's fragments on those rows that are skipped. The
-    /// live pixels come in no order of columns and are gathered into spans: the draw's
-    /// fragments are independent and each writes its own framebuffer pixel, so the order
-    /// changes nothing.
-    #[allow(clippy::too_many_arguments)]
+    /// its no-op test; returns the number of the draw's fragments on those rows that are
+    /// skipped. The live pixels come in no order of columns and are gathered into spans: the
+    /// draw's fragments are independent and each writes its own framebuffer pixel, so the
+    /// order changes nothing.
     fn live_pixels(
         &self,
         ar: &Ar,
@@ -998,9 +998,13 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
         block: &mut [[Ar::S; 4]],
         fwu: usize,
         candidates: &Candidates<Ar::S>,
-        test: &NoopTest,
         scratch: &mut Scratch<Ar::S>,
     ) -> usize {
+        let test = self
+            .setup
+            .noop
+            .as_ref()
+            .expect("an indexed draw has a no-op test");
         let y_end = y_first + (block.len() / fwu) as i64;
         // The framebuffer rows of the candidates' source rows, within the band and the draw.
         let (r0, r1) = candidates.rows();

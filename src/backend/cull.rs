@@ -433,9 +433,9 @@ pub const INDEX_BINS: usize = 64;
 /// (code >> [`index_shift`]) and `comps[1]` one in bin b₁, each with its samples. A draw whose
 /// fragments can change the framebuffer only for a few codes of those components — a gather
 /// pass of `caustics.pipe`, whose R and G must land within a cell or two of the pass's
-/// offset — finds its candidates as one contiguous range of buckets per live bin of the
-/// first component, reading them in order and nothing else of the image
-/// ([`CodeIndex::candidates`]). Built once per source and batch (a counting sort).
+/// offset — finds its candidates in the buckets of its live bins, each read in order, and
+/// nothing else of the image ([`CodeIndex::candidates`]). Built once per source and batch (a
+/// counting sort).
 #[derive(Debug)]
 pub struct CodeIndex<S> {
     bins: usize,

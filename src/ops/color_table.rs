@@ -93,18 +93,8 @@ impl<Ar: Arith> ColorTable<Ar> {
 
     #[inline]
     pub fn apply(&self, ar: &Ar, px: &mut [Ar::S; 4]) {
-        if self.by_code.is_empty() {
-            for c in 0..4 {
-                if self.replaced[c] {
-                    px[c] = self.lookup[ar.index(px[c], self.width)][c];
-                }
-            }
-        } else {
-            for c in 0..4 {
-                if self.replaced[c] {
-                    px[c] = self.by_code[ar.code(px[c])][c];
-                }
-            }
+        for (c, v) in px.iter_mut().enumerate() {
+            *v = self.apply_component(ar, c, *v);
         }
     }
 }
