@@ -226,6 +226,22 @@ pub trait Arith: Sync + Send + Sized + 'static {
         subtract: bool,
     ) -> Self::S;
 
+    /// [`Arith::blend_sum`] of runs of samples: `out[i] = blend_sum(s[i], fs[i], d[i], fd[i],
+    /// subtract)` (the same formula; implementations may only make it faster).
+    fn blend_sum_span(
+        &self,
+        s: &[Self::S],
+        fs: &[Self::S],
+        d: &[Self::S],
+        fd: &[Self::S],
+        subtract: bool,
+        out: &mut [Self::S],
+    ) {
+        for ((((o, &s), &fs), &d), &fd) in out.iter_mut().zip(s).zip(fs).zip(d).zip(fd) {
+            *o = self.blend_sum(s, fs, d, fd, subtract);
+        }
+    }
+
     /// The accumulation-buffer value of v·c (c a framebuffer sample, v a matrix coefficient).
     fn accum_scaled(&self, c: Self::S, v: Self::K) -> Self::A;
     /// The accumulation-buffer representation of the constant v (clamped to [−1,1]).
@@ -270,18 +286,42 @@ pub struct Fixed {
 }
 
 /// rdiv(n, d) for n ≥ 0 with the divisor d (or 2d when rounding to nearest) strength-reduced:
-/// `StrengthReducedU64` computes ⌊n/d⌋ exactly by a 128-bit multiply and shift.
+/// `StrengthReducedU64` computes ⌊n/d⌋ exactly by a 128-bit multiply and shift; numerators
+/// below 2³¹ (every blend and texture-modulate product up to 14-bit framebuffers) take one
+/// 64-bit multiply and shift instead.
 #[derive(Clone, Copy, Debug)]
 struct PosDiv {
     d: i64,
     by: StrengthReducedU64,
+    /// ⌈2^shift / D⌉ for the divisor D and shift = 31 + ⌈log₂ D⌉: then ⌊n·m / 2^shift⌋ = ⌊n/D⌋
+    /// for every n < 2³¹ (Granlund and Montgomery 1994, theorem 4.2: m·D − 2^shift < D ≤
+    /// 2^(shift−31)), and m ≤ 2³², so n·m < 2⁶³ never overflows.
+    m: u64,
+    shift: u32,
 }
 
 impl PosDiv {
+    /// The numerators below this take the 64-bit path.
+    const SMALL: u64 = 1 << 31;
+
     fn new(d: i64, nearest: bool) -> Self {
+        let divisor = if nearest { 2 * d } else { d } as u64;
+        let shift = 31 + u64::BITS - (divisor - 1).leading_zeros();
         PosDiv {
             d,
-            by: StrengthReducedU64::new(if nearest { 2 * d } else { d } as u64),
+            by: StrengthReducedU64::new(divisor),
+            m: (1u128 << shift).div_ceil(divisor as u128) as u64,
+            shift,
+        }
+    }
+
+    /// ⌊n/D⌋.
+    #[inline]
+    fn div(&self, n: u64) -> u64 {
+        if n < Self::SMALL {
+            (n * self.m) >> self.shift
+        } else {
+            n / self.by
         }
     }
 }
@@ -572,9 +612,9 @@ impl Fixed {
     fn rdiv_by(&self, n: i64, d: PosDiv) -> i64 {
         debug_assert!(n >= 0);
         if self.nearest {
-            ((2 * n + d.d) as u64 / d.by) as i64
+            d.div((2 * n + d.d) as u64) as i64
         } else {
-            (n as u64 / d.by) as i64
+            d.div(n as u64) as i64
         }
     }
     #[inline]
@@ -1024,6 +1064,52 @@ impl Arith for Fixed {
         let (a, b) = (s as i64 * fs as i64, d as i64 * fd as i64);
         let x = if subtract { a - b } else { a + b };
         self.rdiv_by(x.max(0), self.div_f).min(m) as u16
+    }
+
+    /// While 4·M_f² + 2·M_f < 2³¹ (framebuffers of up to 14 bits), every numerator of the
+    /// rounded quotient fits [`PosDiv`]'s 64-bit path: the run is written as one loop of
+    /// 32-bit products and one 32×32→64 multiply per sample, with the rounding and the
+    /// equation chosen outside it, which the compiler turns into vector code.
+    fn blend_sum_span(
+        &self,
+        s: &[u16],
+        fs: &[u16],
+        d: &[u16],
+        fd: &[u16],
+        subtract: bool,
+        out: &mut [u16],
+    ) {
+        let m = self.max[Slot::Fb as usize];
+        if 4 * m * m + 2 * m >= PosDiv::SMALL as i64 {
+            for ((((o, &s), &fs), &d), &fd) in out.iter_mut().zip(s).zip(fs).zip(d).zip(fd) {
+                *o = self.blend_sum(s, fs, d, fd, subtract);
+            }
+            return;
+        }
+        let div = self.div_f;
+        let (bias, mul, shift, m) = (
+            if self.nearest { div.d as u32 } else { 0 },
+            // m < 2³² for every divisor but 1 (see PosDiv), so the product is a 32×32→64 one.
+            u32::try_from(div.m).expect("a framebuffer divisor above 1"),
+            div.shift,
+            m as u32,
+        );
+        // ⌊num/D⌋ with num = 2x + M (nearest) or x (truncate): the same numerator as
+        // `rdiv_by`, whose divisor D is 2M or M.
+        let twice = if self.nearest { 2 } else { 1 };
+        let run = |sub: bool, out: &mut [u16]| {
+            for ((((o, &s), &fs), &d), &fd) in out.iter_mut().zip(s).zip(fs).zip(d).zip(fd) {
+                let (a, b) = (s as u32 * fs as u32, d as u32 * fd as u32);
+                let x = if sub { a.saturating_sub(b) } else { a + b };
+                let q = ((twice * x + bias) as u64 * mul as u64) >> shift;
+                *o = (q as u32).min(m) as u16;
+            }
+        };
+        if subtract {
+            run(true, out)
+        } else {
+            run(false, out)
+        }
     }
 
     /// rdiv(K·c·M_a, 2^F·M_f), clamped to ±M_a (in 128 bits: s32 buffers overflow 64).
@@ -1525,6 +1611,72 @@ mod tests {
 
     fn gl8() -> Fixed {
         Fixed::new(&Profile::gl8())
+    }
+
+    /// [`PosDiv::div`] is ⌊n/D⌋ for the divisor of every unorm width under both roundings:
+    /// every numerator below 2²⁰, those next to each multiple of D up to 2³², those next to
+    /// the 64-bit path's bound, and random ones of up to 40 bits.
+    #[test]
+    fn strength_reduced_division_is_exact() {
+        let mut rng = xorshift(0x5eed);
+        for bits in 1..=16u32 {
+            for nearest in [false, true] {
+                let m = (1i64 << bits) - 1;
+                let div = PosDiv::new(m, nearest);
+                let d = if nearest { 2 * m } else { m } as u64;
+                let check = |n: u64| assert_eq!(div.div(n), n / d, "{n} / {d}");
+                (0..1 << 20).for_each(check);
+                let mut k = d;
+                while k < 1 << 32 {
+                    (k - 1..=k + 1).for_each(check);
+                    k += d * (1 + k / (d << 12));
+                }
+                (PosDiv::SMALL - 3..PosDiv::SMALL + 3).for_each(check);
+                for _ in 0..100_000 {
+                    check(rng() >> 24);
+                }
+            }
+        }
+    }
+
+    /// [`Arith::blend_sum_span`] (its 32-bit loop up to 14-bit framebuffers) is
+    /// [`Arith::blend_sum`] of each sample, at the widths either side of the loop's bound,
+    /// under both roundings, adding and subtracting, the ends of the range included.
+    #[test]
+    fn blend_sum_span_is_blend_sum() {
+        let mut rng = xorshift(77);
+        for profile in [
+            "gl8",
+            "gl8,round=truncate",
+            "gl12",
+            "fb=unorm14",
+            "fb=unorm14,round=truncate",
+            "fb=unorm15",
+            "gl16",
+        ] {
+            let ar = Fixed::new(&Profile::parse(profile).unwrap());
+            let m = ar.max[Slot::Fb as usize] as u64;
+            let mut pick = || match rng() % 8 {
+                0 => 0,
+                1 => m as u16,
+                2 => (m - 1) as u16,
+                _ => (rng() % (m + 1)) as u16,
+            };
+            let n = 4096;
+            let runs: Vec<Vec<u16>> = (0..4).map(|_| (0..n).map(|_| pick()).collect()).collect();
+            for subtract in [false, true] {
+                let mut out = vec![0; n];
+                ar.blend_sum_span(&runs[0], &runs[1], &runs[2], &runs[3], subtract, &mut out);
+                for i in 0..n {
+                    let (s, fs, d, fd) = (runs[0][i], runs[1][i], runs[2][i], runs[3][i]);
+                    assert_eq!(
+                        out[i],
+                        ar.blend_sum(s, fs, d, fd, subtract),
+                        "{profile}: {s}·{fs} ± {d}·{fd}"
+                    );
+                }
+            }
+        }
     }
 
     /// A xorshift64 generator: the same operands on every run and platform.

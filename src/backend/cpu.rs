@@ -7,7 +7,7 @@ use crate::backend::cull::{
     BLOCK, Candidates, CodeIndex, NoopTest, PixelCodes, SourceTiles, TILE_H, TILE_W, index_shift,
 };
 use crate::image::Image;
-use crate::ops::blend::{Blend, masked_store};
+use crate::ops::blend::{Blend, masked_store_span};
 use crate::ops::histogram::{Histogram, Minmax};
 use crate::ops::pixel_texture::{
     AxisTables, CodeTable, Texture, ZeroCoords, combine_span, combine_wanted,
@@ -308,11 +308,7 @@ impl<Ar: Arith> Fragment<Ar> {
         }
         match &self.blend {
             Some(b) => b.apply_span(ar, px, d, self.mask),
-            None => {
-                for (s, d) in px.iter().zip(d) {
-                    masked_store(d, *s, self.mask);
-                }
-            }
+            None => masked_store_span(d, px, self.mask),
         }
     }
 
@@ -812,6 +808,9 @@ struct DrawSetup<'a, Ar: Arith> {
     /// Nothing changes a sample on the way: the draws are copies of rows.
     copy: bool,
     lut: Option<PointLut<'a, Ar>>,
+    /// The fragment stages store the transfer's result as it is: the tables write straight
+    /// into the framebuffer.
+    lut_stores: bool,
     tex_codes: Option<&'a CodeTable<Ar>>,
     /// Which source tiles and pixels cannot change the framebuffer, when that can be told.
     noop: Option<NoopTest>,
@@ -873,6 +872,7 @@ impl<'a, Ar: Arith> DrawSetup<'a, Ar> {
             to_fb,
             stages,
             copy,
+            lut_stores: lut.is_some() && !to_fb && frag.is_plain_store(),
             lut,
             tex_codes,
             noop,
@@ -1138,10 +1138,19 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
         texels: &mut [[Ar::S; 4]; SPAN],
     ) {
         let setup = self.setup;
+        if let Some(lut) = setup.lut.as_ref().filter(|_| setup.lut_stores) {
+            if !lut.writes_every_component() {
+                out.copy_from_slice(line);
+            }
+            lut.apply_from(ar, line, out);
+            return;
+        }
         for (s, d) in line.chunks(SPAN).zip(out.chunks_mut(SPAN)) {
             let px = &mut buf[..s.len()];
             if let Some(lut) = &setup.lut {
-                px.copy_from_slice(s);
+                if !lut.writes_every_component() {
+                    px.copy_from_slice(s);
+                }
                 lut.apply_from(ar, s, px);
             } else {
                 if setup.to_transfer {
@@ -1176,6 +1185,7 @@ pub(crate) mod tests {
     use crate::arith::{Fixed, Float};
     use crate::ops::BaseFormat;
     use crate::ops::blend::BlendState;
+    use crate::ops::blend::masked_store;
     use crate::ops::color_table::ColorTable;
     use crate::ops::scale_bias::ScaleBiasState;
     use crate::pipeline::{Purpose, TransferState};
@@ -1560,7 +1570,9 @@ pub(crate) mod tests {
                 }
             }
         }
-        // The transfer tables: scale/bias and a table, then a matrix and a post-matrix table.
+        // The transfer tables: scale/bias and a table, then a matrix and a post-matrix table;
+        // without the table, blue's scale/bias is the identity (no plane of its own: the
+        // identity plane stands in for it).
         for name in [
             "gl8",
             "gl12",
@@ -1572,14 +1584,14 @@ pub(crate) mod tests {
                 ColorTable::define(&ar, BaseFormat::Luminance, &entries, [1.0; 4], [0.0; 4])
                     .unwrap(),
             );
-            for with_matrix in [false, true] {
+            for (with_matrix, with_table) in [(false, true), (true, true), (false, false)] {
                 let mut st = TransferState::<Fixed>::default();
                 st.scale_bias = ScaleBiasState {
                     scale: [1.3, 0.7, 1.0, 2.0],
                     bias: [-0.1, 0.2, 0.0, -0.5],
                 };
-                st.tables[0] = Some(table.clone());
-                st.table_enabled[0] = true;
+                st.tables[0] = with_table.then(|| table.clone());
+                st.table_enabled[0] = with_table;
                 if with_matrix {
                     st.color_matrix = [
                         [0.5, 0.25, 0.0, 0.1],
@@ -1605,7 +1617,7 @@ pub(crate) mod tests {
                         lut.apply_from(&ar, &[px], &mut got);
                         assert_eq!(
                             got[0], want,
-                            "{name} matrix={with_matrix} {from:?} code {k}"
+                            "{name} matrix={with_matrix} table={with_table} {from:?} code {k}"
                         );
                     }
                 }

@@ -45,22 +45,43 @@ impl<Ar: Arith> Blend<Ar> {
         }
     }
 
-    #[inline(always)]
-    fn factor(&self, ar: &Ar, f: BlendFactor, c: usize, s: &[Ar::S; 4], d: &[Ar::S; 4]) -> Ar::S {
+    /// Factor `f` of component `c` (GL 1.2.1 table 4.1) for each pixel of a span: `out[i][c]`
+    /// for source `src[i]` and destination `dst[i]`, the formula chosen once.
+    fn factor_span(
+        &self,
+        ar: &Ar,
+        f: BlendFactor,
+        c: usize,
+        src: &[[Ar::S; 4]],
+        dst: &[[Ar::S; 4]],
+        out: &mut [[Ar::S; 4]],
+    ) {
+        let from = |px: &[[Ar::S; 4]], out: &mut [[Ar::S; 4]], k: usize, invert: bool| {
+            for (o, p) in out.iter_mut().zip(px) {
+                o[c] = if invert { ar.one_minus(p[k]) } else { p[k] };
+            }
+        };
         match f {
-            BlendFactor::SrcColor => s[c],
-            BlendFactor::OneMinusSrcColor => ar.one_minus(s[c]),
-            BlendFactor::DstColor => d[c],
-            BlendFactor::OneMinusDstColor => ar.one_minus(d[c]),
-            BlendFactor::SrcAlpha => s[3],
-            BlendFactor::OneMinusSrcAlpha => ar.one_minus(s[3]),
-            BlendFactor::DstAlpha => d[3],
-            BlendFactor::OneMinusDstAlpha => ar.one_minus(d[3]),
+            BlendFactor::SrcColor => from(src, out, c, false),
+            BlendFactor::OneMinusSrcColor => from(src, out, c, true),
+            BlendFactor::DstColor => from(dst, out, c, false),
+            BlendFactor::OneMinusDstColor => from(dst, out, c, true),
+            BlendFactor::SrcAlpha => from(src, out, 3, false),
+            BlendFactor::OneMinusSrcAlpha => from(src, out, 3, true),
+            BlendFactor::DstAlpha => from(dst, out, 3, false),
+            BlendFactor::OneMinusDstAlpha => from(dst, out, 3, true),
             // (f, f, f, 1) with f = min(As, 1 − Ad).
-            BlendFactor::SrcAlphaSaturate if c < 3 => ar.min(s[3], ar.one_minus(d[3])),
-            _ => self
-                .constant_factor(ar, f, c)
-                .expect("every other factor is fixed for the draw"),
+            BlendFactor::SrcAlphaSaturate if c < 3 => {
+                for ((o, s), d) in out.iter_mut().zip(src).zip(dst) {
+                    o[c] = ar.min(s[3], ar.one_minus(d[3]));
+                }
+            }
+            _ => {
+                let k = self
+                    .constant_factor(ar, f, c)
+                    .expect("every other factor is fixed for the draw");
+                out.iter_mut().for_each(|o| o[c] = k);
+            }
         }
     }
 
@@ -132,45 +153,97 @@ impl<Ar: Arith> Blend<Ar> {
 
     /// Blends a span of source samples into the destination span in place, writing only the
     /// components in `mask` (the blend and the colour mask together). The one definition of
-    /// blending: the equation and factors are chosen once per component and span. Components
-    /// run in order R, G, B, A, and only alpha's own result reads destination alpha after it
-    /// is written, so updating in place equals blending every component from the old `d`.
+    /// blending: the factors are written out per component for a chunk of pixels, each
+    /// formula chosen once, then [`Arith::blend_sum_span`] sums the chunk's components as one
+    /// flat run. Every factor reads the destination as it was before the chunk is blended,
+    /// as GL blends each fragment against the old framebuffer pixel.
     #[inline]
     pub fn apply_span(&self, ar: &Ar, src: &[[Ar::S; 4]], dst: &mut [[Ar::S; 4]], mask: [bool; 4]) {
-        let (fs_kind, fd_kind) = (self.state.src, self.state.dst);
-        for c in 0..4 {
-            if !mask[c] {
-                continue;
+        let equation = self.state.equation;
+        if matches!(equation, BlendEq::Min | BlendEq::Max) {
+            let pick = |s, d| {
+                if equation == BlendEq::Min {
+                    ar.min(s, d)
+                } else {
+                    ar.max(s, d)
+                }
+            };
+            for c in (0..4).filter(|&c| mask[c]) {
+                for (s, d) in src.iter().zip(dst.iter_mut()) {
+                    d[c] = pick(s[c], d[c]);
+                }
             }
-            let pairs = src.iter().zip(dst.iter_mut());
-            match self.state.equation {
-                BlendEq::Min => pairs.for_each(|(s, d)| d[c] = ar.min(s[c], d[c])),
-                BlendEq::Max => pairs.for_each(|(s, d)| d[c] = ar.max(s[c], d[c])),
-                eq => {
-                    let subtract = eq != BlendEq::Add;
-                    let reverse = eq == BlendEq::ReverseSubtract;
-                    let sum = |s: Ar::S, fs, d: Ar::S, fd| {
-                        if reverse {
-                            ar.blend_sum(d, fd, s, fs, true)
-                        } else {
-                            ar.blend_sum(s, fs, d, fd, subtract)
-                        }
+            return;
+        }
+        let (subtract, reverse) = (
+            equation != BlendEq::Add,
+            equation == BlendEq::ReverseSubtract,
+        );
+        // Both factors fixed for the draw (ONE, ZERO, the constant colour) in every component
+        // written: the sum per component, without writing the factors out (the short spans of
+        // an indexed draw make that setup cost more than it saves).
+        let mut constant = [(Ar::S::default(), Ar::S::default()); 4];
+        let all_constant = (0..4).filter(|&c| mask[c]).all(|c| {
+            let factors = (
+                self.constant_factor(ar, self.state.src, c),
+                self.constant_factor(ar, self.state.dst, c),
+            );
+            if let (Some(fs), Some(fd)) = factors {
+                constant[c] = (fs, fd);
+            }
+            matches!(factors, (Some(_), Some(_)))
+        });
+        if all_constant {
+            for c in (0..4).filter(|&c| mask[c]) {
+                let (fs, fd) = constant[c];
+                for (s, d) in src.iter().zip(dst.iter_mut()) {
+                    d[c] = if reverse {
+                        ar.blend_sum(d[c], fd, s[c], fs, true)
+                    } else {
+                        ar.blend_sum(s[c], fs, d[c], fd, subtract)
                     };
-                    match (
-                        self.constant_factor(ar, fs_kind, c),
-                        self.constant_factor(ar, fd_kind, c),
-                    ) {
-                        // Both factors fixed for the draw (ONE, ZERO, the constant colour):
-                        // the same formula without choosing a factor per pixel.
-                        (Some(fs), Some(fd)) => {
-                            pairs.for_each(|(s, d)| d[c] = sum(s[c], fs, d[c], fd))
-                        }
-                        _ => pairs.for_each(|(s, d)| {
-                            let fs = self.factor(ar, fs_kind, c, s, d);
-                            let fd = self.factor(ar, fd_kind, c, s, d);
-                            d[c] = sum(s[c], fs, d[c], fd);
-                        }),
-                    }
+                }
+            }
+            return;
+        }
+        const CHUNK: usize = 64;
+        let zero = [Ar::S::default(); 4];
+        let (mut fs, mut fd, mut out) = ([zero; CHUNK], [zero; CHUNK], [zero; CHUNK]);
+        for (s, d) in src.chunks(CHUNK).zip(dst.chunks_mut(CHUNK)) {
+            let n = s.len();
+            let (fs, fd, out) = (&mut fs[..n], &mut fd[..n], &mut out[..n]);
+            for c in (0..4).filter(|&c| mask[c]) {
+                self.factor_span(ar, self.state.src, c, s, d, fs);
+                self.factor_span(ar, self.state.dst, c, s, d, fd);
+            }
+            let (sf, fsf, df, fdf) = (
+                s.as_flattened(),
+                fs.as_flattened(),
+                d.as_flattened(),
+                fd.as_flattened(),
+            );
+            let o = out.as_flattened_mut();
+            if reverse {
+                ar.blend_sum_span(df, fdf, sf, fsf, true, o)
+            } else {
+                ar.blend_sum_span(sf, fsf, df, fdf, subtract, o)
+            }
+            masked_store_span(d, out, mask);
+        }
+    }
+}
+
+/// [`masked_store`] of a span: `dst[i]` gets `new[i]` through the colour mask. The usual
+/// masks (all components, or none) are one copy or nothing.
+#[inline]
+pub fn masked_store_span<S: Copy>(dst: &mut [[S; 4]], new: &[[S; 4]], mask: [bool; 4]) {
+    match mask {
+        [true, true, true, true] => dst.copy_from_slice(new),
+        [false, false, false, false] => {}
+        _ => {
+            for c in (0..4).filter(|&c| mask[c]) {
+                for (d, n) in dst.iter_mut().zip(new) {
+                    d[c] = n[c];
                 }
             }
         }
@@ -202,21 +275,61 @@ mod tests {
         }
     }
 
-    /// The span form (factors chosen once per span, components updated in place) against the
-    /// per-pixel definition written out here: every factor pair and equation, every mask,
-    /// both components of the in-place order (alpha factors read the old destination alpha).
+    /// GL 1.2.1 table 4.1, one pixel at a time: factor `f` of component `c`.
+    fn factor_by_hand(
+        ar: &Fixed,
+        b: &Blend<Fixed>,
+        f: BlendFactor,
+        c: usize,
+        s: &[u16; 4],
+        d: &[u16; 4],
+    ) -> u16 {
+        use BlendFactor::*;
+        let (one, k) = (ar.one(Slot::Fb), b.constant);
+        match f {
+            Zero => 0,
+            One => one,
+            SrcColor => s[c],
+            OneMinusSrcColor => one - s[c],
+            DstColor => d[c],
+            OneMinusDstColor => one - d[c],
+            SrcAlpha => s[3],
+            OneMinusSrcAlpha => one - s[3],
+            DstAlpha => d[3],
+            OneMinusDstAlpha => one - d[3],
+            ConstantColor => k[c],
+            OneMinusConstantColor => one - k[c],
+            ConstantAlpha => k[3],
+            OneMinusConstantAlpha => one - k[3],
+            SrcAlphaSaturate if c < 3 => s[3].min(one - d[3]),
+            SrcAlphaSaturate => one,
+        }
+    }
+
+    /// The span form (factors written out per chunk, components summed as one flat run)
+    /// against the per-pixel definition written out here: every factor pair and equation,
+    /// every mask, alpha factors reading the old destination alpha; 8-bit and 16-bit
+    /// framebuffers (the 32-bit sums and the 64-bit fallback), 70 pixels (a full chunk and
+    /// a partial one).
     #[test]
     fn span_equals_the_per_pixel_definition() {
-        let ar = Fixed::new(&Profile::gl8());
+        for profile in ["gl8", "gl16"] {
+            span_equals_the_per_pixel_definition_in(&Profile::parse(profile).unwrap());
+        }
+    }
+
+    fn span_equals_the_per_pixel_definition_in(p: &Profile) {
+        let ar = Fixed::new(p);
+        let top = ar.one(Slot::Fb) as u64 + 1;
         let mut seed = 12345u64;
         let mut next = || {
             seed = seed
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
-            ((seed >> 33) % 256) as u16
+            ((seed >> 33) % top) as u16
         };
-        let src: Vec<[u16; 4]> = (0..40).map(|_| [0; 4].map(|_| next())).collect();
-        let dst: Vec<[u16; 4]> = (0..40).map(|_| [0; 4].map(|_| next())).collect();
+        let src: Vec<[u16; 4]> = (0..70).map(|_| [0; 4].map(|_| next())).collect();
+        let dst: Vec<[u16; 4]> = (0..70).map(|_| [0; 4].map(|_| next())).collect();
         for &eq in &BlendEq::ALL {
             for &sf in &BlendFactor::ALL {
                 for &df in &BlendFactor::ALL[..14] {
@@ -231,8 +344,8 @@ mod tests {
                                 if !mask[c] {
                                     continue;
                                 }
-                                let fs = b.factor(&ar, sf, c, s, d);
-                                let fd = b.factor(&ar, df, c, s, d);
+                                let fs = factor_by_hand(&ar, &b, sf, c, s, d);
+                                let fd = factor_by_hand(&ar, &b, df, c, s, d);
                                 want[c] = match eq {
                                     BlendEq::Min => s[c].min(d[c]),
                                     BlendEq::Max => s[c].max(d[c]),
