@@ -3,7 +3,7 @@
 //! the colour mask. Values are clamped to [−1, 1] after every operation (GL leaves overflow
 //! undefined; docs/pipeline.md records this choice).
 
-use crate::arith::{Arith, CoefKind};
+use crate::arith::{Arith, CoefKind, Slot};
 use crate::image::Image;
 use crate::vm::instr::AccumOp;
 use rayon::prelude::*;
@@ -38,12 +38,28 @@ pub fn apply<Ar: Arith>(
     match op {
         AccumOp::Load | AccumOp::Accum => {
             let load = op == AccumOp::Load;
+            // v·C has one value per framebuffer code: in integer profiles, when the buffer
+            // has more samples than the framebuffer has codes, each is computed once (the
+            // formula's division) and every sample reads its own.
+            let samples = fb.data.len() * 4;
+            let table: Option<Vec<Ar::A>> = ar
+                .slot_codes(Slot::Fb)
+                .filter(|&codes| codes <= samples)
+                .map(|codes| {
+                    (0..codes)
+                        .map(|k| ar.accum_scaled(ar.from_code(k), v))
+                        .collect()
+                });
+            let scaled = |c: Ar::S| match &table {
+                Some(t) => t[ar.code(c)],
+                None => ar.accum_scaled(c, v),
+            };
             acc.data
                 .par_iter_mut()
                 .zip(fb.data.par_iter())
                 .for_each(|(a, c)| {
                     for k in 0..4 {
-                        let x = ar.accum_scaled(c[k], v);
+                        let x = scaled(c[k]);
                         a[k] = if load { x } else { ar.accum_add(a[k], x) };
                     }
                 });
@@ -116,6 +132,42 @@ mod tests {
         .unwrap();
         // 16382/32767·255 = 127.48 → 127; 64/32767·255 = 0.498 → 0.
         assert_eq!(fb.data[0], [127, 0, 0, 255]);
+    }
+
+    /// LOAD and ACCUM over a framebuffer holding every code (where the per-code table of v·C
+    /// is built) are the formulas sample by sample, at 8, 10 and 12 bits, for values that
+    /// round up, down and clamp.
+    #[test]
+    fn load_and_accum_of_every_code_are_the_formulas() {
+        for name in ["gl8", "gl10", "gl12,round=truncate"] {
+            let f = Fixed::new(&Profile::parse(name).unwrap());
+            let codes = f.slot_codes(Slot::Fb).unwrap();
+            let (w, h) = (64u32, (codes / 64) as u32);
+            let data: Vec<[u16; 4]> = (0..codes)
+                .map(|k| {
+                    [k, codes - 1 - k, (k * 7) % codes, (k * 31 + 5) % codes].map(|c| c as u16)
+                })
+                .collect();
+            let mut fb = Image {
+                width: w,
+                height: h,
+                slot: Slot::Fb,
+                data,
+            };
+            let mut acc = AccumBuffer::new(w, h);
+            for (load, accum) in [(0.5, -1.0), (0.3, 0.77), (-0.9, 3.5)] {
+                let (vl, va) = (
+                    f.coef(load, CoefKind::Matrix).unwrap(),
+                    f.coef(accum, CoefKind::Matrix).unwrap(),
+                );
+                apply(&f, AccumOp::Load, load, &mut acc, &mut fb, [true; 4]).unwrap();
+                apply(&f, AccumOp::Accum, accum, &mut acc, &mut fb, [true; 4]).unwrap();
+                for (a, c) in acc.data.iter().zip(&fb.data) {
+                    let want = c.map(|c| f.accum_add(f.accum_scaled(c, vl), f.accum_scaled(c, va)));
+                    assert_eq!(*a, want, "{name} load {load} accum {accum} of {c:?}");
+                }
+            }
+        }
     }
 
     #[test]
