@@ -502,6 +502,28 @@ fn matrix_span_u16(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCod
     }
 }
 
+/// [`matrix_span_u16`] in 32-bit lanes, for matrices whose every row sum of |products| with
+/// the rounding bias stays below 2³¹ ([`Fixed::matrix_span`] checks): the same sums, twice as
+/// many per vector.
+#[inline(always)]
+fn matrix_span_i32(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
+    let (bias, f, top) = (to_code.bias as i32, to_code.f, to_code.m as i32);
+    for px in span {
+        let s = px.map(|c| c as i32);
+        for (r, row) in m.iter().enumerate() {
+            let w: i32 = (0..4).map(|c| s[c] * row[c]).sum();
+            px[r] = ((w + bias).max(0) >> f).min(top) as u16;
+        }
+    }
+}
+
+/// [`matrix_span_i32`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn matrix_span_i32_avx2(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
+    matrix_span_i32(m, span, to_code)
+}
+
 /// [`matrix_span_u16`] compiled for AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
@@ -806,13 +828,29 @@ impl Arith for Fixed {
         debug_assert!(m.iter().flatten().all(|&k| i32::try_from(k).is_ok()));
         let m = m.map(|row| row.map(|k| k as i32));
         let to_code = self.shift_to_code(self.frac(CoefKind::Matrix));
+        // |Σ c·k| + bias over codes c ≤ M_t: whether every sum fits 32 bits.
+        let small = m
+            .iter()
+            .map(|row| row.iter().map(|&k| k.unsigned_abs() as u64).sum::<u64>())
+            .max()
+            .is_some_and(|k| k * self.tmax() as u64 + to_code.bias as u64 <= i32::MAX as u64);
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2, checked just above.
-            unsafe { matrix_span_avx2(&m, span, to_code) };
+            unsafe {
+                if small {
+                    matrix_span_i32_avx2(&m, span, to_code)
+                } else {
+                    matrix_span_avx2(&m, span, to_code)
+                }
+            };
             return;
         }
-        matrix_span_u16(&m, span, to_code);
+        if small {
+            matrix_span_i32(&m, span, to_code)
+        } else {
+            matrix_span_u16(&m, span, to_code)
+        }
     }
     #[inline]
     fn add_bias(&self, w: i64, b: i64) -> i64 {
@@ -1767,6 +1805,40 @@ mod tests {
                             ar.finish(w, CoefKind::Matrix),
                             "{profile} {m:?} {p:?} row {r}"
                         );
+                    }
+                }
+            }
+        }
+    }
+
+    /// Either side of the bound below which the matrix sums run in 32 bits: a row whose
+    /// |coefficients| sum to the most that fits and one more, over the largest codes (and
+    /// over codes that make the sum negative), gives the formula's samples.
+    #[test]
+    fn matrix_span_either_side_of_the_32_bit_bound() {
+        for profile in ["gl16", "gl16,round=truncate", "gl12,matrix=s8.12"] {
+            let ar = Fixed::new(&Profile::parse(profile).unwrap());
+            let (top, hi) = (ar.tmax(), ar.matrix_range.1);
+            let bias = ar.shift_to_code(ar.frac(CoefKind::Matrix)).bias;
+            let fits = (i32::MAX as i64 - bias) / top;
+            assert!(
+                fits + 1 <= 4 * hi,
+                "{profile}: the bound is out of the range"
+            );
+            for total in [fits, fits + 1] {
+                let k = [0, 1, 2, 3].map(|j| (total / 4 + (j < total % 4) as i64).min(hi));
+                assert_eq!(k.iter().sum::<i64>(), total);
+                for sign in [1, -1] {
+                    let m = [k.map(|k| k * sign), [0, 0, 0, hi], [hi, 0, 0, 0], [0; 4]];
+                    let span = vec![[top as u16; 4], [top as u16, 1, 0, 7]];
+                    let mut got = span.clone();
+                    ar.matrix_span(&m, &mut got);
+                    for (p, g) in span.iter().zip(&got) {
+                        for r in 0..4 {
+                            let w = (0..4).fold(ar.wide_zero(), |w, c| ar.mac(w, p[c], m[r][c]));
+                            let want = ar.finish(w, CoefKind::Matrix);
+                            assert_eq!(g[r], want, "{profile} Σ|k| = {total} {p:?} row {r}");
+                        }
                     }
                 }
             }
