@@ -1821,10 +1821,7 @@ mod tests {
             let (top, hi) = (ar.tmax(), ar.matrix_range.1);
             let bias = ar.shift_to_code(ar.frac(CoefKind::Matrix)).bias;
             let fits = (i32::MAX as i64 - bias) / top;
-            assert!(
-                fits + 1 <= 4 * hi,
-                "{profile}: the bound is out of the range"
-            );
+            assert!(fits < 4 * hi, "{profile}: the bound is out of the range");
             for total in [fits, fits + 1] {
                 let k = [0, 1, 2, 3].map(|j| (total / 4 + (j < total % 4) as i64).min(hi));
                 assert_eq!(k.iter().sum::<i64>(), total);
