@@ -133,6 +133,23 @@ pub trait Arith: Sync + Send + Sized + 'static {
             }
         }
     }
+    /// A full kernel's outputs over the interior of a row, where every tap reads inside the
+    /// source: `out[i][c] = finish(Σ_m Σ_n mac(·, lines[m][i + n][c], taps[m·fw + n][c]),
+    /// Kernel)` for the components in `conv` (taps in that order) and `keep[i][c]` for the
+    /// others. `lines[m]` holds `out.len() + fw − 1` pixels. Returns false, leaving `out`
+    /// alone, where the arithmetic has no faster loop for these taps than the caller's.
+    #[allow(clippy::too_many_arguments)]
+    fn conv_span(
+        &self,
+        _lines: &[&[[Self::S; 4]]],
+        _taps: &[[Self::K; 4]],
+        _fw: usize,
+        _keep: &[[Self::S; 4]],
+        _out: &mut [[Self::S; 4]],
+        _conv: [bool; 4],
+    ) -> bool {
+        false
+    }
     /// Second pass of a separable filter: Σ wᵢ·kᵢ over unrounded row sums, rounded once.
     fn finish_separable(&self, rows: &[Self::W], column: &[Self::K]) -> Self::S;
     /// A bound on |w| for every component of every row sum of the row filter `row` over
@@ -499,6 +516,123 @@ fn matrix_span_u16(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCod
             let w: i64 = (0..4).map(|c| s[c] * row[c] as i64).sum();
             px[r] = to_code.apply(w);
         }
+    }
+}
+
+/// [`Fixed::conv_span`]'s loop: `P` adjacent outputs at a time, their 4·P sums in 32-bit lanes
+/// (`taps` holds each tap's four coefficients repeated P times), every tap of the kernel
+/// added into registers before one rounding, instead of a pass over a row of wide sums per
+/// tap. The caller guarantees that no sum leaves i32.
+#[inline(always)]
+fn conv_span_i32<const P: usize, const L: usize>(
+    lines: &[&[[u16; 4]]],
+    taps: &[[i32; L]],
+    fw: usize,
+    keep: &[[u16; 4]],
+    out: &mut [[u16; 4]],
+    conv: [bool; 4],
+    to_code: ShiftToCode,
+) {
+    debug_assert_eq!(L, 4 * P);
+    let (bias, f, top) = (to_code.bias as i32, to_code.f, to_code.m as i32);
+    let flat: Vec<&[u16]> = lines.iter().map(|l| l.as_flattened()).collect();
+    let mut i = 0;
+    while i < out.len() {
+        let n = P.min(out.len() - i);
+        let mut acc = [0i32; L];
+        if n == P {
+            for (line, row) in flat.iter().zip(taps.chunks_exact(fw)) {
+                for (t, k) in row.iter().enumerate() {
+                    let s = &line[4 * (i + t)..][..L];
+                    for l in 0..L {
+                        acc[l] += s[l] as i32 * k[l];
+                    }
+                }
+            }
+        } else {
+            for (line, row) in flat.iter().zip(taps.chunks_exact(fw)) {
+                for (t, k) in row.iter().enumerate() {
+                    let s = &line[4 * (i + t)..][..4 * n];
+                    for l in 0..4 * n {
+                        acc[l] += s[l] as i32 * k[l];
+                    }
+                }
+            }
+        }
+        for p in 0..n {
+            for c in 0..4 {
+                out[i + p][c] = if conv[c] {
+                    ((acc[4 * p + c] + bias).max(0) >> f).min(top) as u16
+                } else {
+                    keep[i + p][c]
+                };
+            }
+        }
+        i += n;
+    }
+}
+
+/// [`conv_span_i32`] on AVX2, four outputs a step: each tap adds its coefficients (`taps[t]`,
+/// four repeated twice) times pixels i+t … i+t+3 (two vectors of two pixels' 32-bit lanes) to
+/// two vectors of sums, which are rounded as [`ShiftToCode`] does and packed to codes. The
+/// same integers as [`conv_span_i32`]; its loop does the last outputs.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn conv_span_avx2(
+    lines: &[&[[u16; 4]]],
+    taps: &[[i32; 8]],
+    fw: usize,
+    keep: &[[u16; 4]],
+    out: &mut [[u16; 4]],
+    conv: [bool; 4],
+    to_code: ShiftToCode,
+) {
+    use std::arch::x86_64::*;
+    let n = out.len();
+    assert!(keep.len() == n && taps.len() == lines.len() * fw);
+    assert!(lines.iter().all(|l| l.len() == n + fw - 1));
+    let bias = _mm256_set1_epi32(to_code.bias as i32);
+    let top = _mm256_set1_epi32(to_code.m as i32);
+    let shift = _mm_cvtsi32_si128(to_code.f as i32);
+    let zero = _mm256_setzero_si256();
+    // Per 16-bit lane of four packed pixels: all ones where the component is convolved.
+    let lane = |c: usize| if conv[c] { -1i16 } else { 0 };
+    let (r, g, b, a) = (lane(0), lane(1), lane(2), lane(3));
+    let pick = _mm256_setr_epi16(r, g, b, a, r, g, b, a, r, g, b, a, r, g, b, a);
+    let mut i = 0;
+    while i + 4 <= n {
+        let (mut a0, mut a1) = (zero, zero);
+        for (line, row) in lines.iter().zip(taps.chunks_exact(fw)) {
+            let px = line[i..i + fw + 3].as_flattened().as_ptr();
+            for (t, k) in row.iter().enumerate() {
+                // SAFETY: pixels i+t … i+t+3 lie in `line[i..i + fw + 3]` (t < fw): 16
+                // samples from sample 4t of that slice; `k` is 8 i32.
+                unsafe {
+                    let kv = _mm256_loadu_si256(k.as_ptr().cast());
+                    let s0 = _mm256_cvtepu16_epi32(_mm_loadu_si128(px.add(4 * t).cast()));
+                    let s1 = _mm256_cvtepu16_epi32(_mm_loadu_si128(px.add(4 * t + 8).cast()));
+                    a0 = _mm256_add_epi32(a0, _mm256_mullo_epi32(s0, kv));
+                    a1 = _mm256_add_epi32(a1, _mm256_mullo_epi32(s1, kv));
+                }
+            }
+        }
+        let code = |a| {
+            let q = _mm256_srl_epi32(_mm256_max_epi32(_mm256_add_epi32(a, bias), zero), shift);
+            _mm256_min_epi32(q, top)
+        };
+        // packus interleaves the 128-bit halves: [a0 lo, a1 lo, a0 hi, a1 hi] → reorder.
+        let codes = _mm256_permute4x64_epi64(_mm256_packus_epi32(code(a0), code(a1)), 0xD8);
+        let dst = out[i..i + 4].as_flattened_mut().as_mut_ptr();
+        // SAFETY: out[i..i + 4] and keep[i..i + 4] are 16 u16 each.
+        unsafe {
+            let kept = _mm256_loadu_si256(keep[i..i + 4].as_flattened().as_ptr().cast());
+            _mm256_storeu_si256(dst.cast(), _mm256_blendv_epi8(kept, codes, pick));
+        }
+        i += 4;
+    }
+    if i < n {
+        let lines: Vec<&[[u16; 4]]> = lines.iter().map(|l| &l[i..]).collect();
+        conv_span_i32::<2, 8>(&lines, taps, fw, &keep[i..], &mut out[i..], conv, to_code);
     }
 }
 
@@ -913,6 +1047,46 @@ impl Arith for Fixed {
     /// formula's); the others per pixel in 128 bits. The four components run together, 64
     /// outputs at a time, and when every such sum and tap also fits 32 bits each product is
     /// of two `i32`s (a 32×32→64 vector multiply; AVX2 where the CPU has it).
+    /// [`Arith::conv_span`] in 32-bit sums when, for every convolved component, the taps'
+    /// |coefficients| times the largest code, plus the rounding bias, fit i32 (a 15×15 box
+    /// kernel at gl8 sums to about 2²⁰): the same products, summed exactly, rounded once.
+    fn conv_span(
+        &self,
+        lines: &[&[[u16; 4]]],
+        taps: &[[i64; 4]],
+        fw: usize,
+        keep: &[[u16; 4]],
+        out: &mut [[u16; 4]],
+        conv: [bool; 4],
+    ) -> bool {
+        let to_code = self.shift_to_code(self.kernel_frac);
+        let fits = (0..4).filter(|&c| conv[c]).all(|c| {
+            let k: u64 = taps.iter().map(|k| k[c].unsigned_abs()).sum();
+            k.checked_mul(self.tmax() as u64)
+                .is_some_and(|w| w + to_code.bias as u64 <= i32::MAX as u64)
+        });
+        if !fits {
+            return false;
+        }
+        // Unconvolved components' taps are 0: their lanes sum to 0, and `keep` fills them.
+        let k32 = |k: &[i64; 4]| [0, 1, 2, 3].map(|c| if conv[c] { k[c] as i32 } else { 0 });
+        let taps: Vec<[i32; 8]> = taps
+            .iter()
+            .map(|k| {
+                let k = k32(k);
+                std::array::from_fn(|l| k[l % 4])
+            })
+            .collect();
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { conv_span_avx2(lines, &taps, fw, keep, out, conv, to_code) };
+            return true;
+        }
+        conv_span_i32::<2, 8>(lines, &taps, fw, keep, out, conv, to_code);
+        true
+    }
+
     fn finish_separable_row(
         &self,
         rows: &[&[[i64; 4]]],

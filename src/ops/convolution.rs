@@ -186,17 +186,51 @@ impl<Ar: Arith> Filter<Ar> {
                             }
                             o
                         };
+                        // Outputs [i0, i1) whose windows cross the border: their source pixels
+                        // read once each through the border rule into lines, then the
+                        // arithmetic's span loop where it has one (the same products and
+                        // order), else the per-pixel loop.
+                        let sampled = |i0: i64, i1: i64, out: &mut [[Ar::S; 4]]| {
+                            if i0 >= i1 {
+                                return;
+                            }
+                            let lines: Vec<Vec<[Ar::S; 4]>> = (0..fh)
+                                .map(|m| {
+                                    (i0..i1 + fw - 1)
+                                        .map(|x| sampler.at(x + ox, j + oy + m))
+                                        .collect()
+                                })
+                                .collect();
+                            let lines: Vec<&[[Ar::S; 4]]> = lines.iter().map(|l| &l[..]).collect();
+                            let keep: Vec<[Ar::S; 4]> = (i0..i1)
+                                .map(|i| sampler.at(i + ox + cx, j + oy + cy))
+                                .collect();
+                            if !ar.conv_span(&lines, taps, fw as usize, &keep, out, conv) {
+                                for (i, o) in (i0..i1).zip(out) {
+                                    *o = per_pixel(i);
+                                }
+                            }
+                        };
                         let rows_inside = j + oy >= 0 && j + oy + fh <= sh;
                         if !rows_inside || i_lo >= i_hi {
-                            for (i, o) in row.iter_mut().enumerate() {
-                                *o = per_pixel(i as i64);
-                            }
+                            sampled(0, ow as i64, row);
                             return;
                         }
-                        for i in (0..i_lo).chain(i_hi..ow as i64) {
-                            row[i as usize] = per_pixel(i);
-                        }
+                        sampled(0, i_lo, &mut row[..i_lo as usize]);
+                        sampled(i_hi, ow as i64, &mut row[i_hi as usize..]);
                         let len = (i_hi - i_lo) as usize;
+                        let centre = &src.row((j + oy + cy) as u32)
+                            [(i_lo + ox + cx) as usize..(i_hi + ox + cx) as usize];
+                        let base = (i_lo + ox) as usize;
+                        let lines: Vec<&[[Ar::S; 4]]> = (0..fh)
+                            .map(|m| {
+                                &src.row((j + oy + m) as u32)[base..base + len + fw as usize - 1]
+                            })
+                            .collect();
+                        let interior = &mut row[i_lo as usize..i_hi as usize];
+                        if ar.conv_span(&lines, taps, fw as usize, centre, interior, conv) {
+                            return;
+                        }
                         let mut acc = vec![[ar.wide_zero(); 4]; len];
                         for m in 0..fh {
                             let line = src.row((j + oy + m) as u32);
@@ -206,76 +240,80 @@ impl<Ar: Arith> Filter<Ar> {
                                 ar.mac_span(&mut acc, &line[base..base + len], k);
                             }
                         }
-                        let centre = &src.row((j + oy + cy) as u32)
-                            [(i_lo + ox + cx) as usize..(i_hi + ox + cx) as usize];
-                        ar.finish_span(
-                            &acc,
-                            centre,
-                            &mut row[i_lo as usize..i_hi as usize],
-                            conv,
-                            CoefKind::Kernel,
-                        );
+                        ar.finish_span(&acc, centre, interior, conv, CoefKind::Kernel);
                     });
             }
             Taps::Separable { row, column } => {
-                // Pass 1: unrounded row sums for every source row the column filter will read.
-                let rows_needed = (oh + self.height - 1) as usize;
-                let mut sums = vec![[ar.wide_zero(); 4]; rows_needed * ow as usize];
-                sums.par_chunks_mut(ow as usize)
-                    .enumerate()
-                    .for_each(|(r, line)| {
-                        let y = r as i64 + oy;
-                        let (sw, sh, fw) = (src.width as i64, src.height as i64, row.len() as i64);
-                        // Sums whose taps all lie inside the source row need no border rule:
-                        // they are computed a tap at a time over the row slice (`line` starts
-                        // at zero; the same products, added in the same tap order).
-                        let (i_lo, i_hi) = if (0..sh).contains(&y) {
-                            ((-ox).max(0), (sw - fw + 1 - ox).min(ow as i64))
-                        } else {
-                            (0, 0)
-                        };
-                        if i_lo < i_hi {
-                            let srow = src.row(y as u32);
-                            let inside = &mut line[i_lo as usize..i_hi as usize];
-                            for (n, k) in row.iter().enumerate() {
-                                let base = (i_lo + ox) as usize + n;
-                                ar.mac_span(inside, &srow[base..base + inside.len()], *k);
+                let (w, fh) = (ow as usize, self.height as usize);
+                let (sw, sh, fw) = (src.width as i64, src.height as i64, row.len() as i64);
+                // Pass 1 for one row: the unrounded row sums of sum row r (source row r + oy)
+                // into `line`.
+                let row_sums = |r: usize, line: &mut [[Ar::W; 4]]| {
+                    line.fill([ar.wide_zero(); 4]);
+                    let y = r as i64 + oy;
+                    // Sums whose taps all lie inside the source row need no border rule:
+                    // they are computed a tap at a time over the row slice (the same
+                    // products, added in the same tap order).
+                    let (i_lo, i_hi) = if (0..sh).contains(&y) {
+                        ((-ox).max(0), (sw - fw + 1 - ox).min(ow as i64))
+                    } else {
+                        (0, 0)
+                    };
+                    if i_lo < i_hi {
+                        let srow = src.row(y as u32);
+                        let inside = &mut line[i_lo as usize..i_hi as usize];
+                        for (n, k) in row.iter().enumerate() {
+                            let base = (i_lo + ox) as usize + n;
+                            ar.mac_span(inside, &srow[base..base + inside.len()], *k);
+                        }
+                    }
+                    for (i, o) in line.iter_mut().enumerate() {
+                        let i = i as i64;
+                        if i_lo <= i && i < i_hi {
+                            continue;
+                        }
+                        let x0 = i + ox;
+                        let mut acc = [ar.wide_zero(); 4];
+                        for (n, k) in row.iter().enumerate() {
+                            let s = sampler.at(x0 + n as i64, y);
+                            for c in 0..4 {
+                                acc[c] = ar.mac(acc[c], s[c], k[c]);
                             }
                         }
-                        for (i, o) in line.iter_mut().enumerate() {
-                            let i = i as i64;
-                            if i_lo <= i && i < i_hi {
-                                continue;
-                            }
-                            let x0 = i + ox;
-                            let mut acc = [ar.wide_zero(); 4];
-                            for (n, k) in row.iter().enumerate() {
-                                let s = sampler.at(x0 + n as i64, y);
-                                for c in 0..4 {
-                                    acc[c] = ar.mac(acc[c], s[c], k[c]);
+                        *o = acc;
+                    }
+                };
+                // Pass 2, in bands of output rows: each band keeps the last `fh` row sums in
+                // a ring, so the column pass reads them from cache (the whole image of wide
+                // sums is 8.6 MB at 512² with 15 taps) at the cost of recomputing fh − 1 sum
+                // rows per band. Every sum is the same whichever band computes it.
+                let bound = ar.separable_sum_bound(row);
+                let band = (oh as usize / (4 * rayon::current_num_threads()))
+                    .max(2 * fh)
+                    .max(1);
+                out.data
+                    .par_chunks_mut(w * band)
+                    .enumerate()
+                    .for_each(|(b, out_band)| {
+                        let j0 = b * band;
+                        let mut ring = vec![[ar.wide_zero(); 4]; fh * w];
+                        for r in j0..j0 + fh - 1 {
+                            row_sums(r, &mut ring[(r % fh) * w..][..w]);
+                        }
+                        for (jj, line) in out_band.chunks_mut(w).enumerate() {
+                            let j = j0 + jj;
+                            let r = j + fh - 1;
+                            row_sums(r, &mut ring[(r % fh) * w..][..w]);
+                            for (i, o) in line.iter_mut().enumerate() {
+                                let centre = sampler.at(i as i64 + ox + cx, j as i64 + oy + cy);
+                                for c in (0..4).filter(|&c| !conv[c]) {
+                                    o[c] = centre[c];
                                 }
                             }
-                            *o = acc;
+                            let rows: Vec<&[[Ar::W; 4]]> =
+                                (0..fh).map(|m| &ring[((j + m) % fh) * w..][..w]).collect();
+                            ar.finish_separable_row(&rows, column, line, conv, bound);
                         }
-                    });
-                // Pass 2: column sums over the row sums, rounded once.
-                let fh = self.height as usize;
-                let bound = ar.separable_sum_bound(row);
-                out.data
-                    .par_chunks_mut(ow as usize)
-                    .enumerate()
-                    .for_each(|(j, line)| {
-                        for (i, o) in line.iter_mut().enumerate() {
-                            let centre = sampler.at(i as i64 + ox + cx, j as i64 + oy + cy);
-                            for c in (0..4).filter(|&c| !conv[c]) {
-                                o[c] = centre[c];
-                            }
-                        }
-                        let w = ow as usize;
-                        let rows: Vec<&[[Ar::W; 4]]> = (0..fh)
-                            .map(|m| &sums[(j + m) * w..(j + m + 1) * w])
-                            .collect();
-                        ar.finish_separable_row(&rows, column, line, conv, bound);
                     });
             }
         }
@@ -382,34 +420,48 @@ mod tests {
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(200))]
         /// Bit-identical to the per-pixel formula in every border mode, for images smaller and
-        /// larger than the kernel, in the integer and the f64 path.
+        /// larger than the kernel, in the integer path at 8 bits (32-bit sums) and 16 bits
+        /// (wide sums) and the f64 path, with every component convolved, three, or alpha
+        /// alone (the others kept from the source, whose alpha varies).
         #[test]
         fn interior_fast_path_equals_per_pixel_formula(
             (w, h) in (1u32..20, 1u32..14),
             (fw, fh) in (1u32..8, 1u32..8),
             mode in 0u8..3,
+            format in 0usize..3,
             separable in proptest::bool::ANY,
             seed in proptest::collection::vec(-1.0f64..1.0, 16),
         ) {
             let mode = [BorderMode::Reduce, BorderMode::Constant, BorderMode::Replicate][mode as usize];
-            let fixed = Fixed::new(&Profile::gl8());
+            let format = [BaseFormat::Rgba, BaseFormat::Rgb, BaseFormat::Alpha][format];
             let ideal: Float<f64> = Float::new(&Profile::ideal());
-            fn run<Ar: Arith>(ar: &Ar, w: u32, h: u32, fw: u32, fh: u32, mode: BorderMode, separable: bool, seed: &[f64]) {
-                let src = img(ar, w, h, |x, y| (0.37 * x as f64 + 0.61 * y as f64).fract());
-                let tap = |k: usize| vec![seed[k % seed.len()], seed[(k + 3) % seed.len()], 0.5, 0.25];
+            #[allow(clippy::too_many_arguments)]
+            fn run<Ar: Arith>(ar: &Ar, w: u32, h: u32, fw: u32, fh: u32, mode: BorderMode, format: BaseFormat, separable: bool, seed: &[f64]) {
+                let mut src = img(ar, w, h, |x, y| (0.37 * x as f64 + 0.61 * y as f64).fract());
+                for (k, p) in src.data.iter_mut().enumerate() {
+                    p[3] = ar.store((k * 7 % 11) as f64 / 10.0, Slot::Transfer);
+                }
+                let n = [4, 3, 1][[BaseFormat::Rgba, BaseFormat::Rgb, BaseFormat::Alpha].iter().position(|&f| f == format).unwrap()];
+                let tap = |k: usize| {
+                    let mut t = vec![seed[k % seed.len()], seed[(k + 3) % seed.len()], 0.5, 0.25];
+                    t.truncate(n);
+                    t
+                };
                 let f = if separable {
                     let row: Vec<_> = (0..fw as usize).map(tap).collect();
                     let col: Vec<_> = (0..fh as usize).map(|k| tap(k + 5)).collect();
-                    Filter::separable(ar, BaseFormat::Rgba, &row, &col, [1.0; 4], [0.0; 4]).unwrap()
+                    Filter::separable(ar, format, &row, &col, [1.0; 4], [0.0; 4]).unwrap()
                 } else {
                     let taps: Vec<_> = (0..(fw * fh) as usize).map(tap).collect();
-                    Filter::full(ar, BaseFormat::Rgba, fw, fh, &taps, [1.0; 4], [0.0; 4]).unwrap()
+                    Filter::full(ar, format, fw, fh, &taps, [1.0; 4], [0.0; 4]).unwrap()
                 };
                 let border = [0.2, 0.4, 0.6, 0.8].map(|v| ar.store(v, Slot::Transfer));
                 assert_eq!(f.apply(ar, &src, mode, border), naive(ar, &f, &src, mode, border));
             }
-            run(&fixed, w, h, fw, fh, mode, separable, &seed);
-            run(&ideal, w, h, fw, fh, mode, separable, &seed);
+            for profile in [Profile::gl8(), Profile::parse("gl16").unwrap()] {
+                run(&Fixed::new(&profile), w, h, fw, fh, mode, format, separable, &seed);
+            }
+            run(&ideal, w, h, fw, fh, mode, format, separable, &seed);
         }
     }
 
