@@ -216,6 +216,7 @@ fn effects<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
 }
 
 fn main() {
+    fixedpipe::keep_freed_memory();
     let wall = std::env::var("FIXEDPIPE_BENCH_CLOCK").is_ok_and(|v| v == "wall");
     #[cfg(unix)]
     if !wall {

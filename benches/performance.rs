@@ -120,6 +120,7 @@ fn op_program(setup: &str, op: &str, limits: fixedpipe::precision::Limits) -> (P
 }
 
 fn ops(c: &mut Criterion) {
+    fixedpipe::keep_freed_memory();
     let mut group = c.benchmark_group("ops");
     group
         .sample_size(20)
@@ -165,6 +166,7 @@ fn ops(c: &mut Criterion) {
 }
 
 fn caustics(c: &mut Criterion) {
+    fixedpipe::keep_freed_memory();
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("programs/caustics.pipe");
     let mut group = c.benchmark_group("caustics");
     group

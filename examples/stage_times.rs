@@ -19,6 +19,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    fixedpipe::keep_freed_memory();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |k: usize, default: &str| args.get(k).cloned().unwrap_or(default.into());
     let size: f64 = arg(0, "256").parse()?;

@@ -21,3 +21,22 @@ pub mod study;
 #[cfg(feature = "testing")]
 pub mod testing;
 pub mod vm;
+
+/// Keeps freed image buffers in the process instead of handing them back to the kernel.
+///
+/// An instruction of the VM allocates and frees images of megabytes (a convolution's output,
+/// a draw's converted source: 2 MiB each at 512² RGBA). glibc serves blocks above its mmap
+/// threshold with fresh mappings and unmaps them on free, so every such image page-faults in
+/// and is zeroed again: a 3×3 convolution draw at 512² took 1.72 M page faults over a
+/// criterion run and 2.05 ms a draw, 4 k and 0.89 ms with this (docs/performance.md). Raises
+/// the mmap threshold to glibc's maximum (32 MiB) and the trim threshold to 512 MiB, process
+/// wide. Called by the `fixedpipe` binary, the benches and the examples before they start;
+/// a library user may call it too. Does nothing outside glibc.
+pub fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets two allocator parameters, under glibc's own lock.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
+    }
+}

@@ -6,5 +6,6 @@ fn main() {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    fixedpipe::keep_freed_memory();
     std::process::exit(fixedpipe::cli::main());
 }
