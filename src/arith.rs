@@ -150,6 +150,14 @@ pub trait Arith: Sync + Send + Sized + 'static {
     ) -> bool {
         false
     }
+    /// First pass of a separable filter over a row's interior: `out[i][c] += Σ_n mac(·,
+    /// line[i + n][c], taps[n][c])`, the taps in order (`line` holds `out.len() + taps.len()
+    /// − 1` pixels). An arithmetic may run it in a faster loop with the same sums.
+    fn row_sums(&self, line: &[[Self::S; 4]], taps: &[[Self::K; 4]], out: &mut [[Self::W; 4]]) {
+        for (n, k) in taps.iter().enumerate() {
+            self.mac_span(out, &line[n..n + out.len()], *k);
+        }
+    }
     /// Second pass of a separable filter: Σ wᵢ·kᵢ over unrounded row sums, rounded once.
     fn finish_separable(&self, rows: &[Self::W], column: &[Self::K]) -> Self::S;
     /// A bound on |w| for every component of every row sum of the row filter `row` over
@@ -428,10 +436,40 @@ fn column_sums(
             }
         }
     }
+    /// `sums::<true>` four outputs at a time, their sums in registers across the taps, each
+    /// product one `vpmuldq` of the low 32 bits (which hold the narrow sums and taps).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn sums_avx2(rows: &[&[[i64; 4]]], ks: &[[i64; 4]], lo: usize, acc: &mut [[i64; 4]]) {
-        sums::<true>(rows, ks, lo, acc)
+        use std::arch::x86_64::*;
+        let n = acc.len();
+        assert!(ks.len() == rows.len() && rows.iter().all(|r| r.len() >= lo + n));
+        let mut i = 0;
+        while i + 4 <= n {
+            let mut a = [_mm256_setzero_si256(); 4];
+            for (r, k) in rows.iter().zip(ks) {
+                let w = r[lo + i..lo + i + 4].as_ptr();
+                // SAFETY: `k` is 4 i64 and `w` points at 4 pixels of 4 i64 (the slice above).
+                unsafe {
+                    let kv = _mm256_loadu_si256(k.as_ptr().cast());
+                    for (q, a) in a.iter_mut().enumerate() {
+                        let wv = _mm256_loadu_si256(w.add(q).cast());
+                        *a = _mm256_add_epi64(*a, _mm256_mul_epi32(wv, kv));
+                    }
+                }
+            }
+            for (q, a) in a.iter().enumerate() {
+                let dst = acc[i + q].as_mut_ptr();
+                // SAFETY: `dst` is acc[i + q], 4 i64.
+                unsafe {
+                    let old = _mm256_loadu_si256(dst.cast());
+                    _mm256_storeu_si256(dst.cast(), _mm256_add_epi64(old, *a));
+                }
+            }
+            i += 4;
+        }
+        let rows: Vec<&[[i64; 4]]> = rows.iter().map(|r| &r[lo + i..]).collect();
+        sums::<true>(&rows, ks, 0, &mut acc[i..])
     }
     if narrow {
         #[cfg(target_arch = "x86_64")]
@@ -633,6 +671,44 @@ fn conv_span_avx2(
     if i < n {
         let lines: Vec<&[[u16; 4]]> = lines.iter().map(|l| &l[i..]).collect();
         conv_span_i32::<2, 8>(&lines, taps, fw, &keep[i..], &mut out[i..], conv, to_code);
+    }
+}
+
+/// [`Fixed::row_sums`]'s AVX2 loop (the taps' coefficients fit i32: the profile's check).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn row_sums_avx2(line: &[[u16; 4]], taps: &[[i64; 4]], out: &mut [[i64; 4]]) {
+    use std::arch::x86_64::*;
+    let (n, fw) = (out.len(), taps.len());
+    assert!(line.len() == n + fw - 1);
+    let mut i = 0;
+    while i + 4 <= n {
+        let mut a = [_mm256_setzero_si256(); 4];
+        let px = line[i..i + fw + 3].as_flattened().as_ptr();
+        for (t, k) in taps.iter().enumerate() {
+            // SAFETY: `k` is 4 i64; pixels i+t … i+t+3 lie in `line[i..i + fw + 3]` (t < fw),
+            // 4 u16 (8 bytes) each.
+            unsafe {
+                let kv = _mm256_loadu_si256(k.as_ptr().cast());
+                for (q, a) in a.iter_mut().enumerate() {
+                    let s = _mm256_cvtepu16_epi64(_mm_loadl_epi64(px.add(4 * (t + q)).cast()));
+                    *a = _mm256_add_epi64(*a, _mm256_mul_epi32(s, kv));
+                }
+            }
+        }
+        for (q, a) in a.iter().enumerate() {
+            let dst = out[i + q].as_mut_ptr();
+            // SAFETY: `dst` is out[i + q], 4 i64.
+            unsafe {
+                let old = _mm256_loadu_si256(dst.cast());
+                _mm256_storeu_si256(dst.cast(), _mm256_add_epi64(old, *a));
+            }
+        }
+        i += 4;
+    }
+    for (t, k) in taps.iter().enumerate() {
+        let k = k.map(|k| k as i32);
+        mac_span_u16(&mut out[i..], &line[i + t..n + t], k);
     }
 }
 
@@ -1085,6 +1161,23 @@ impl Arith for Fixed {
         }
         conv_span_i32::<2, 8>(lines, &taps, fw, keep, out, conv, to_code);
         true
+    }
+
+    /// [`Arith::row_sums`] on AVX2: four outputs a step, their sums in registers across the
+    /// taps (one `vpmuldq` of a zero-extended code by a tap of at most 31 bits per tap and
+    /// output) instead of a pass over the row of sums per tap. Integer sums are exact, so the
+    /// order of the additions does not matter.
+    fn row_sums(&self, line: &[[u16; 4]], taps: &[[i64; 4]], out: &mut [[i64; 4]]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            debug_assert!(taps.iter().flatten().all(|&k| i32::try_from(k).is_ok()));
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { row_sums_avx2(line, taps, out) };
+            return;
+        }
+        for (n, k) in taps.iter().enumerate() {
+            self.mac_span(out, &line[n..n + out.len()], *k);
+        }
     }
 
     fn finish_separable_row(

@@ -262,10 +262,12 @@ impl<Ar: Arith> Filter<Ar> {
                     if i_lo < i_hi {
                         let srow = src.row(y as u32);
                         let inside = &mut line[i_lo as usize..i_hi as usize];
-                        for (n, k) in row.iter().enumerate() {
-                            let base = (i_lo + ox) as usize + n;
-                            ar.mac_span(inside, &srow[base..base + inside.len()], *k);
-                        }
+                        let base = (i_lo + ox) as usize;
+                        ar.row_sums(
+                            &srow[base..base + inside.len() + row.len() - 1],
+                            row,
+                            inside,
+                        );
                     }
                     for (i, o) in line.iter_mut().enumerate() {
                         let i = i as i64;
@@ -304,10 +306,12 @@ impl<Ar: Arith> Filter<Ar> {
                             let j = j0 + jj;
                             let r = j + fh - 1;
                             row_sums(r, &mut ring[(r % fh) * w..][..w]);
-                            for (i, o) in line.iter_mut().enumerate() {
-                                let centre = sampler.at(i as i64 + ox + cx, j as i64 + oy + cy);
-                                for c in (0..4).filter(|&c| !conv[c]) {
-                                    o[c] = centre[c];
+                            if conv != [true; 4] {
+                                for (i, o) in line.iter_mut().enumerate() {
+                                    let centre = sampler.at(i as i64 + ox + cx, j as i64 + oy + cy);
+                                    for c in (0..4).filter(|&c| !conv[c]) {
+                                        o[c] = centre[c];
+                                    }
                                 }
                             }
                             let rows: Vec<&[[Ar::W; 4]]> =
