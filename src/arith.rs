@@ -458,14 +458,7 @@ fn column_sums(
                     }
                 }
             }
-            for (q, a) in a.iter().enumerate() {
-                let dst = acc[i + q].as_mut_ptr();
-                // SAFETY: `dst` is acc[i + q], 4 i64.
-                unsafe {
-                    let old = _mm256_loadu_si256(dst.cast());
-                    _mm256_storeu_si256(dst.cast(), _mm256_add_epi64(old, *a));
-                }
-            }
+            add_sums_avx2(&mut acc[i..i + 4], &a);
             i += 4;
         }
         let rows: Vec<&[[i64; 4]]> = rows.iter().map(|r| &r[lo + i..]).collect();
@@ -674,6 +667,18 @@ fn conv_span_avx2(
     }
 }
 
+/// `dst[q] += a[q]` for four pixels of 64-bit sums (the AVX2 loops' registers added back).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn add_sums_avx2(dst: &mut [[i64; 4]], a: &[std::arch::x86_64::__m256i; 4]) {
+    use std::arch::x86_64::*;
+    for (d, a) in dst[..4].iter_mut().zip(a) {
+        let p = d.as_mut_ptr();
+        // SAFETY: `p` points at one pixel's 4 i64.
+        unsafe { _mm256_storeu_si256(p.cast(), _mm256_add_epi64(_mm256_loadu_si256(p.cast()), *a)) }
+    }
+}
+
 /// [`Fixed::row_sums`]'s AVX2 loop (the taps' coefficients fit i32: the profile's check).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
@@ -696,14 +701,7 @@ fn row_sums_avx2(line: &[[u16; 4]], taps: &[[i64; 4]], out: &mut [[i64; 4]]) {
                 }
             }
         }
-        for (q, a) in a.iter().enumerate() {
-            let dst = out[i + q].as_mut_ptr();
-            // SAFETY: `dst` is out[i + q], 4 i64.
-            unsafe {
-                let old = _mm256_loadu_si256(dst.cast());
-                _mm256_storeu_si256(dst.cast(), _mm256_add_epi64(old, *a));
-            }
-        }
+        add_sums_avx2(&mut out[i..i + 4], &a);
         i += 4;
     }
     for (t, k) in taps.iter().enumerate() {
