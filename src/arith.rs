@@ -154,9 +154,7 @@ pub trait Arith: Sync + Send + Sized + 'static {
     /// line[i + n][c], taps[n][c])`, the taps in order (`line` holds `out.len() + taps.len()
     /// − 1` pixels). An arithmetic may run it in a faster loop with the same sums.
     fn row_sums(&self, line: &[[Self::S; 4]], taps: &[[Self::K; 4]], out: &mut [[Self::W; 4]]) {
-        for (n, k) in taps.iter().enumerate() {
-            self.mac_span(out, &line[n..n + out.len()], *k);
-        }
+        row_sums_tap_by_tap(self, line, taps, out)
     }
     /// Second pass of a separable filter: Σ wᵢ·kᵢ over unrounded row sums, rounded once.
     fn finish_separable(&self, rows: &[Self::W], column: &[Self::K]) -> Self::S;
@@ -262,9 +260,7 @@ pub trait Arith: Sync + Send + Sized + 'static {
         subtract: bool,
         out: &mut [Self::S],
     ) {
-        for ((((o, &s), &fs), &d), &fd) in out.iter_mut().zip(s).zip(fs).zip(d).zip(fd) {
-            *o = self.blend_sum(s, fs, d, fd, subtract);
-        }
+        blend_sum_each(self, s, fs, d, fd, subtract, out)
     }
 
     /// The accumulation-buffer value of v·c (c a framebuffer sample, v a matrix coefficient).
@@ -368,6 +364,33 @@ fn fixed_parts(f: CoefFormat) -> (u32, (i64, i64)) {
             (frac_bits, (-lim, lim - 1))
         }
         _ => panic!("Fixed arithmetic needs fixed-point coefficients, got {f}"),
+    }
+}
+
+/// [`Arith::row_sums`] as its definition: one [`Arith::mac_span`] per tap, in order.
+fn row_sums_tap_by_tap<Ar: Arith>(
+    ar: &Ar,
+    line: &[[Ar::S; 4]],
+    taps: &[[Ar::K; 4]],
+    out: &mut [[Ar::W; 4]],
+) {
+    for (n, k) in taps.iter().enumerate() {
+        ar.mac_span(out, &line[n..n + out.len()], *k);
+    }
+}
+
+/// [`Arith::blend_sum_span`] as its definition: one [`Arith::blend_sum`] per sample.
+fn blend_sum_each<Ar: Arith>(
+    ar: &Ar,
+    s: &[Ar::S],
+    fs: &[Ar::S],
+    d: &[Ar::S],
+    fd: &[Ar::S],
+    subtract: bool,
+    out: &mut [Ar::S],
+) {
+    for ((((o, &s), &fs), &d), &fd) in out.iter_mut().zip(s).zip(fs).zip(d).zip(fd) {
+        *o = ar.blend_sum(s, fs, d, fd, subtract);
     }
 }
 
@@ -550,56 +573,42 @@ fn matrix_span_u16(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCod
     }
 }
 
-/// [`Fixed::conv_span`]'s loop: `P` adjacent outputs at a time, their 4·P sums in 32-bit lanes
-/// (`taps` holds each tap's four coefficients repeated P times), every tap of the kernel
-/// added into registers before one rounding, instead of a pass over a row of wide sums per
-/// tap. The caller guarantees that no sum leaves i32.
+/// [`Fixed::conv_span`]'s loop: two adjacent outputs at a time, their 8 sums in 32-bit lanes
+/// (`taps` holds each tap's four coefficients repeated twice), every tap of the kernel added
+/// before one rounding, instead of a pass over a row of wide sums per tap. The caller
+/// guarantees that no sum leaves i32.
 #[inline(always)]
-fn conv_span_i32<const P: usize, const L: usize>(
+fn conv_span_i32(
     lines: &[&[[u16; 4]]],
-    taps: &[[i32; L]],
+    taps: &[[i32; 8]],
     fw: usize,
     keep: &[[u16; 4]],
     out: &mut [[u16; 4]],
     conv: [bool; 4],
     to_code: ShiftToCode,
 ) {
-    debug_assert_eq!(L, 4 * P);
     let (bias, f, top) = (to_code.bias as i32, to_code.f, to_code.m as i32);
     let flat: Vec<&[u16]> = lines.iter().map(|l| l.as_flattened()).collect();
-    let mut i = 0;
-    while i < out.len() {
-        let n = P.min(out.len() - i);
-        let mut acc = [0i32; L];
-        if n == P {
-            for (line, row) in flat.iter().zip(taps.chunks_exact(fw)) {
-                for (t, k) in row.iter().enumerate() {
-                    let s = &line[4 * (i + t)..][..L];
-                    for l in 0..L {
-                        acc[l] += s[l] as i32 * k[l];
-                    }
-                }
-            }
-        } else {
-            for (line, row) in flat.iter().zip(taps.chunks_exact(fw)) {
-                for (t, k) in row.iter().enumerate() {
-                    let s = &line[4 * (i + t)..][..4 * n];
-                    for l in 0..4 * n {
-                        acc[l] += s[l] as i32 * k[l];
-                    }
+    for (i, (out, keep)) in out.chunks_mut(2).zip(keep.chunks(2)).enumerate() {
+        let lanes = 4 * out.len();
+        let mut acc = [0i32; 8];
+        for (line, row) in flat.iter().zip(taps.chunks_exact(fw)) {
+            for (t, k) in row.iter().enumerate() {
+                let s = &line[4 * (2 * i + t)..][..lanes];
+                for l in 0..lanes {
+                    acc[l] += s[l] as i32 * k[l];
                 }
             }
         }
-        for p in 0..n {
+        for (p, (o, kept)) in out.iter_mut().zip(keep).enumerate() {
             for c in 0..4 {
-                out[i + p][c] = if conv[c] {
+                o[c] = if conv[c] {
                     ((acc[4 * p + c] + bias).max(0) >> f).min(top) as u16
                 } else {
-                    keep[i + p][c]
+                    kept[c]
                 };
             }
         }
-        i += n;
     }
 }
 
@@ -663,7 +672,7 @@ fn conv_span_avx2(
     }
     if i < n {
         let lines: Vec<&[[u16; 4]]> = lines.iter().map(|l| &l[i..]).collect();
-        conv_span_i32::<2, 8>(&lines, taps, fw, &keep[i..], &mut out[i..], conv, to_code);
+        conv_span_i32(&lines, taps, fw, &keep[i..], &mut out[i..], conv, to_code);
     }
 }
 
@@ -1157,7 +1166,7 @@ impl Arith for Fixed {
             unsafe { conv_span_avx2(lines, &taps, fw, keep, out, conv, to_code) };
             return true;
         }
-        conv_span_i32::<2, 8>(lines, &taps, fw, keep, out, conv, to_code);
+        conv_span_i32(lines, &taps, fw, keep, out, conv, to_code);
         true
     }
 
@@ -1173,9 +1182,7 @@ impl Arith for Fixed {
             unsafe { row_sums_avx2(line, taps, out) };
             return;
         }
-        for (n, k) in taps.iter().enumerate() {
-            self.mac_span(out, &line[n..n + out.len()], *k);
-        }
+        row_sums_tap_by_tap(self, line, taps, out)
     }
 
     fn finish_separable_row(
@@ -1384,10 +1391,7 @@ impl Arith for Fixed {
     ) {
         let m = self.max[Slot::Fb as usize];
         if 4 * m * m + 2 * m >= PosDiv::SMALL as i64 {
-            for ((((o, &s), &fs), &d), &fd) in out.iter_mut().zip(s).zip(fs).zip(d).zip(fd) {
-                *o = self.blend_sum(s, fs, d, fd, subtract);
-            }
-            return;
+            return blend_sum_each(self, s, fs, d, fd, subtract, out);
         }
         let div = self.div_f;
         let (bias, mul, shift, m) = (

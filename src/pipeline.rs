@@ -458,10 +458,14 @@ impl<'t, Ar: Arith> PointLut<'t, Ar> {
         self.finish_span(ar, out);
     }
 
-    /// Whether [`PointLut::apply_from`] writes every component of `out`, so that `out` need
-    /// not hold the source first.
-    pub fn writes_every_component(&self) -> bool {
-        self.pre.every.is_some()
+    /// The transfer of source samples `src` into `out` (whatever `out` held): a copy of `src`
+    /// first only when the tables leave some component as read.
+    #[inline]
+    pub fn transfer(&self, ar: &Ar, src: &[[Ar::S; 4]], out: &mut [[Ar::S; 4]]) {
+        if self.pre.every.is_none() {
+            out.copy_from_slice(src);
+        }
+        self.apply_from(ar, src, out);
     }
 
     #[inline]

@@ -1139,19 +1139,13 @@ impl<'a, 'b, Ar: Arith> PreparedDraw<'a, 'b, Ar> {
     ) {
         let setup = self.setup;
         if let Some(lut) = setup.lut.as_ref().filter(|_| setup.lut_stores) {
-            if !lut.writes_every_component() {
-                out.copy_from_slice(line);
-            }
-            lut.apply_from(ar, line, out);
+            lut.transfer(ar, line, out);
             return;
         }
         for (s, d) in line.chunks(SPAN).zip(out.chunks_mut(SPAN)) {
             let px = &mut buf[..s.len()];
             if let Some(lut) = &setup.lut {
-                if !lut.writes_every_component() {
-                    px.copy_from_slice(s);
-                }
-                lut.apply_from(ar, s, px);
+                lut.transfer(ar, s, px);
             } else {
                 if setup.to_transfer {
                     for (p, s) in px.iter_mut().zip(s) {

@@ -182,20 +182,13 @@ impl<Ar: Arith> Blend<Ar> {
         // Both factors fixed for the draw (ONE, ZERO, the constant colour) in every component
         // written: the sum per component, without writing the factors out (the short spans of
         // an indexed draw make that setup cost more than it saves).
-        let mut constant = [(Ar::S::default(), Ar::S::default()); 4];
-        let all_constant = (0..4).filter(|&c| mask[c]).all(|c| {
-            let factors = (
-                self.constant_factor(ar, self.state.src, c),
-                self.constant_factor(ar, self.state.dst, c),
-            );
-            if let (Some(fs), Some(fd)) = factors {
-                constant[c] = (fs, fd);
-            }
-            matches!(factors, (Some(_), Some(_)))
+        let constant: [Option<(Ar::S, Ar::S)>; 4] = std::array::from_fn(|c| {
+            let fs = self.constant_factor(ar, self.state.src, c)?;
+            Some((fs, self.constant_factor(ar, self.state.dst, c)?))
         });
-        if all_constant {
+        if (0..4).filter(|&c| mask[c]).all(|c| constant[c].is_some()) {
             for c in (0..4).filter(|&c| mask[c]) {
-                let (fs, fd) = constant[c];
+                let (fs, fd) = constant[c].expect("checked just above");
                 for (s, d) in src.iter().zip(dst.iter_mut()) {
                     d[c] = if reverse {
                         ar.blend_sum(d[c], fd, s[c], fs, true)
