@@ -1,5 +1,5 @@
 //! The refraction program (`programs/caustics.pipe`) against the invariants of BRIEF §8 and the
-//! physical reference (issue 4).
+//! physical reference: flat water, energy, the output range, the sampling estimator.
 
 use fixedpipe::cli::compile_for_scene;
 use fixedpipe::precision::Profile;
@@ -19,13 +19,11 @@ fn scene(name: &str) -> Scene {
 /// Runs caustics.pipe on a scene under a profile, with extra param overrides; returns E.
 fn caustics(s: &Scene, profile: &str, extra: &[(&str, f64)]) -> (Field, f64) {
     let p = Profile::parse(profile).unwrap();
-    let e_range = extra
-        .iter()
-        .find(|(n, _)| *n == "e_range")
-        .map_or(4.0, |x| x.1);
     let prog = compile_for_scene(&root().join("programs/caustics.pipe"), s, p.limits, extra)
         .unwrap_or_else(|d| panic!("{d}"));
     let m = run_in_memory(&p, &prog).unwrap_or_else(|e| panic!("{e}"));
+    // The range the run stored E at (the program reports it; the save's encoding is the same).
+    let e_range = m.register("e_out").unwrap();
     let img = m.host_image("caustics").unwrap();
     let n = img.width as usize;
     assert_eq!(img.height as usize, n);
@@ -39,45 +37,258 @@ fn with(mut s: Scene, f: impl FnOnce(&mut Scene)) -> Scene {
 }
 
 #[test]
-fn flat_water_gives_one_everywhere() {
+fn flat_water_gives_exactly_one_in_every_profile() {
+    // The first output range is moved to one whose inverse is a framebuffer code, and the
+    // c·T(c) table's own flat-water entry normalises the power: flat water stores the code of
+    // 1/e_range and reads back exactly 1 in gl8, spec and ideal.
     for elevation in [90.0, 60.0, 25.0] {
         let s = with(scene("flat.toml"), |s| {
             s.grid.size = 48;
             s.light.elevation = elevation;
         });
-        let (ideal, _) = caustics(&s, "ideal", &[]);
-        let worst = ideal
-            .data
-            .iter()
-            .map(|e| (e - 1.0).abs())
-            .fold(0.0, f64::max);
-        assert!(
-            worst < 1e-12,
-            "ideal, elevation {elevation}: max |E − 1| = {worst}"
-        );
-        let (gl8, range) = caustics(&s, "gl8", &[]);
-        let lsb = range / 255.0;
-        let worst = gl8.data.iter().map(|e| (e - 1.0).abs()).fold(0.0, f64::max);
-        assert!(
-            worst <= lsb + 1e-12,
-            "gl8, elevation {elevation}: max |E − 1| = {worst} > 1 LSB ({lsb})"
-        );
+        for profile in ["gl8", "gl10", "gl12", "gl16", "spec", "f32", "ideal"] {
+            let (e, range) = caustics(&s, profile, &[]);
+            let worst = e.data.iter().map(|e| (e - 1.0).abs()).fold(0.0, f64::max);
+            // f32 computes k0·P in single precision: a few ulps of 1 (2 measured at 25°).
+            // gl10/gl12/gl16 round the c·T(c) product and the blend at their own width, which
+            // k0 (computed in f64 from the table's entry) does not see: within one output code.
+            let tol = match profile {
+                "f32" => 4.0 * f32::EPSILON as f64,
+                "gl10" | "gl12" | "gl16" => {
+                    range / ((1u64 << profile[2..].parse::<u32>().unwrap()) - 1) as f64
+                }
+                _ => 1e-12,
+            };
+            println!("{profile}, elevation {elevation}: max |E − 1| = {worst:e}");
+            assert!(
+                worst <= tol,
+                "{profile}, elevation {elevation}: max |E − 1| = {worst} (range {range})"
+            );
+        }
     }
 }
 
 #[test]
 fn energy_is_conserved_in_ideal() {
-    // Fresnel off, κ = 0, a periodic domain: the mean of E is 1. A wide output range keeps the
-    // caustic peaks from saturating the (clamped) framebuffer.
+    // Fresnel off, κ = 0, a periodic domain: the mean of E is 1, with the program's own output
+    // range (no caustic peak may be clipped).
     let s = with(Scene::default_pool(), |s| {
         s.grid.size = 96;
         s.effects.fresnel = false;
         s.effects.extinction = 0.0;
     });
-    let (e, _) = caustics(&s, "ideal", &[("e_range", 256.0)]);
+    let (e, _) = caustics(&s, "ideal", &[]);
     let mean = e.mean();
-    assert!((mean - 1.0).abs() < 0.01, "mean E = {mean}");
+    assert!((mean - 1.0).abs() < 1e-3, "mean E = {mean}");
     assert!(e.max() > 1.5, "the scene has caustics (max {})", e.max());
+}
+
+/// Runs caustics.pipe and returns E with the run's reports.
+fn caustics_reports(
+    s: &Scene,
+    profile: &str,
+    extra: &[(&str, f64)],
+) -> (Field, Vec<(String, f64)>) {
+    let p = Profile::parse(profile).unwrap();
+    let prog = compile_for_scene(&root().join("programs/caustics.pipe"), s, p.limits, extra)
+        .unwrap_or_else(|d| panic!("{d}"));
+    let m = run_in_memory(&p, &prog).unwrap_or_else(|e| panic!("{e}"));
+    let e_range = m.register("e_out").unwrap();
+    let img = m.host_image("caustics").unwrap();
+    let data = img.data.iter().map(|px| px[0] * e_range).collect();
+    (
+        Field {
+            n: img.width as usize,
+            data,
+        },
+        m.reports().to_vec(),
+    )
+}
+
+fn last(reports: &[(String, f64)], name: &str) -> f64 {
+    reports.iter().rev().find(|(n, _)| n == name).unwrap().1
+}
+
+#[test]
+fn a_saturated_first_range_is_gathered_again_without_loss() {
+    // A first range of 2 is far below the default pool's peak (about 7× flat water at 64²):
+    // tier 1 saturates, tier 2 gathers again at a range no pixel can exceed. In float profiles
+    // that loses nothing: the image is the one the default range gives, to f64 rounding. In
+    // gl12 the retry range is capped where flat water keeps 4 codes (1023.75) and still holds
+    // the peak; gl8 cannot widen its range (e_cap = 63.75) and keeps the default's.
+    let s = with(Scene::default_pool(), |s| s.grid.size = 64);
+    let (wide, _) = caustics_reports(&s, "ideal", &[]);
+    let (low, rep) = caustics_reports(&s, "ideal", &[("e_range", 2.0)]);
+    assert!(wide.max() > 4.0, "the pool focuses: peak {}", wide.max());
+    assert!(last(&rep, "e_range") > wide.max(), "{rep:?}");
+    assert_eq!(last(&rep, "saturated"), 0.0);
+    let d = wide.max_abs_diff(&low);
+    assert!(d < 1e-9 * wide.max(), "ideal: retried image differs by {d}");
+    let (g12, rep12) = caustics_reports(&s, "gl12", &[("e_range", 2.0)]);
+    assert_eq!(last(&rep12, "saturated"), 0.0, "{rep12:?}");
+    assert!(
+        (g12.mean() - wide.mean()).abs() < 0.05,
+        "gl12 mean {}",
+        g12.mean()
+    );
+    let (_, rep8) = caustics_reports(&s, "gl8", &[("e_range", 2.0)]);
+    assert!((last(&rep8, "e_range") - 63.75).abs() < 1e-9, "{rep8:?}");
+}
+
+/// The shipped scenes, at most 64² (the reference and the program scale as N² and N⁴).
+fn shipped_scenes() -> Vec<(String, Scene)> {
+    let mut out = Vec::new();
+    for dir in ["programs/scenes", "programs/scenes/hard"] {
+        let mut files: Vec<_> = std::fs::read_dir(root().join(dir))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        files.sort();
+        for f in files {
+            let mut s = Scene::load(&f).unwrap();
+            s.grid.size = s.grid.size.min(64);
+            let name = format!("{dir}/{}", f.file_name().unwrap().to_string_lossy());
+            out.push((name, s));
+        }
+    }
+    out
+}
+
+#[test]
+fn every_shipped_scene_agrees_with_the_reference_and_clips_nothing() {
+    // ideal against f64 photon tracing (8² photons per cell): the same total light (mean E
+    // within 0.5 %), nothing saturated, and Pearson r ≥ R_MIN wherever the reference has
+    // caustics to correlate (its standard deviation above 0.02; flat and calm water have none,
+    // and there the pointwise error is bounded instead).
+    // Measured at these sizes (docs/thesis.md): 0.973 on the 48² storm (slopes up to 1.4),
+    // 0.984 on the 64² storm, 0.987-0.999 elsewhere.
+    const R_MIN: f64 = 0.97;
+    let mut worst_r: f64 = 1.0;
+    for (name, s) in shipped_scenes() {
+        if s.effects.dispersion {
+            continue; // dispersed_channels_match_the_reference (tests/effects.rs)
+        }
+        let (e, rep) = caustics_reports(&s, "ideal", &[]);
+        let r = reference::reference(&s, 8).unwrap();
+        assert_eq!(last(&rep, "saturated"), 0.0, "{name}: saturated");
+        let (me, mr) = (e.mean(), r.mean());
+        assert!(
+            (me / mr - 1.0).abs() < 5e-3,
+            "{name}: mean E {me} vs reference {mr}"
+        );
+        let sd =
+            (r.data.iter().map(|v| (v - mr).powi(2)).sum::<f64>() / r.data.len() as f64).sqrt();
+        if sd > 0.02 {
+            let rho = e.pearson(&r);
+            println!(
+                "{name:<36} N {:>3}: r = {rho:.4}, mean {me:.4} / {mr:.4}, peak {:.2} / {:.2}",
+                s.grid.size,
+                e.max(),
+                r.max()
+            );
+            worst_r = worst_r.min(rho);
+            assert!(
+                rho >= R_MIN,
+                "{name}: Pearson(ideal program, reference) = {rho}"
+            );
+        } else {
+            let d = e.max_abs_diff(&r);
+            println!(
+                "{name:<36} N {:>3}: sd {sd:.2e}, max |E − ref| = {d:.2e}",
+                s.grid.size
+            );
+            assert!(d < 0.05, "{name}: max |E − ref| = {d}");
+        }
+    }
+    println!("worst r = {worst_r:.4}");
+}
+
+#[test]
+fn two_samples_a_cell_remove_the_sampling_grid() {
+    // The paraxial sine diverges light over half its period: one sample per cell with a
+    // one-cell splat leaves gaps there (the dot pattern), two samples a cell fill them. The
+    // error's power at the highest spatial frequencies (the cell-scale octave) must fall to
+    // under a fifth of the single sample's (measured: 15.5 % at 64²), and r against the
+    // reference rise (0.970 → 0.994).
+    let s = with(scene("sine1d.toml"), |s| s.grid.size = 64);
+    let r = reference::reference(&s, 8).unwrap();
+    let n = s.grid.size as usize;
+    let top_octave_power = |e: &Field| {
+        // A 1D DFT of the error along x on every row (the sine varies in x only).
+        let mut p = 0.0;
+        for y in 0..n {
+            let err: Vec<f64> = (0..n).map(|x| e.get(x, y) - r.get(x, y)).collect();
+            for k in n / 4..=n / 2 {
+                let (mut re, mut im) = (0.0, 0.0);
+                for (x, v) in err.iter().enumerate() {
+                    let a = 2.0 * std::f64::consts::PI * (k * x) as f64 / n as f64;
+                    re += v * a.cos();
+                    im -= v * a.sin();
+                }
+                p += re * re + im * im;
+            }
+        }
+        p
+    };
+    let one = {
+        let p = Profile::ideal();
+        let mut src = std::fs::read_to_string(root().join("programs/caustics.pipe")).unwrap();
+        src = src.replace(
+            "param samples = [[-0.25, -0.25], [0.25, 0.25]]",
+            "param samples = [[0, 0]]",
+        );
+        let path =
+            std::env::temp_dir().join(format!("fixedpipe-one-sample-{}.pipe", std::process::id()));
+        std::fs::write(&path, src).unwrap();
+        let prog = compile_for_scene(&path, &s, p.limits, &[]).unwrap_or_else(|d| panic!("{d}"));
+        let _ = std::fs::remove_file(&path);
+        let m = run_in_memory(&p, &prog).unwrap();
+        let e_range = m.register("e_out").unwrap();
+        let img = m.host_image("caustics").unwrap();
+        Field {
+            n,
+            data: img.data.iter().map(|px| px[0] * e_range).collect(),
+        }
+    };
+    let (two, _) = caustics_reports(&s, "ideal", &[]);
+    let (p1, p2) = (top_octave_power(&one), top_octave_power(&two));
+    println!(
+        "sine1d 64²: r one sample {:.4}, two {:.4}; top-octave error power {p1:.3e} → {p2:.3e} ({:.1} %)",
+        one.pearson(&r),
+        two.pearson(&r),
+        100.0 * p2 / p1
+    );
+    assert!(p2 <= 0.2 * p1, "top-octave error power {p2} vs {p1}");
+    assert!(two.pearson(&r) > one.pearson(&r));
+}
+
+#[test]
+fn gl8_keeps_the_light_within_its_rounding() {
+    // gl8 stores each gather pass's contribution P·K in 8 bits of a floor whose range holds
+    // the peak (63.75× flat water: flat water is 4 codes), so contributions below half a code
+    // round away: the measured loss on the default pool at 64² is a few percent, bounded here.
+    // gl12 holds 16 times finer codes and loses far less.
+    let s = with(Scene::default_pool(), |s| s.grid.size = 64);
+    let (ideal, _) = caustics_reports(&s, "ideal", &[]);
+    let (g8, r8) = caustics_reports(&s, "gl8", &[]);
+    let (g12, _) = caustics_reports(&s, "gl12", &[]);
+    let (m0, m8, m12) = (ideal.mean(), g8.mean(), g12.mean());
+    println!(
+        "mean E: ideal {m0:.4}, gl8 {m8:.4}, gl12 {m12:.4}; r gl8 {:.4}, gl12 {:.4}",
+        g8.pearson(&ideal),
+        g12.pearson(&ideal)
+    );
+    assert_eq!(last(&r8, "saturated"), 0.0);
+    assert!((m8 / m0 - 1.0).abs() < 0.12, "gl8 mean {m8} vs ideal {m0}");
+    assert!(
+        (m12 / m0 - 1.0).abs() < (m8 / m0 - 1.0).abs(),
+        "gl12 {m12} not closer than gl8 {m8}"
+    );
+    assert!(
+        (m12 / m0 - 1.0).abs() < 0.01,
+        "gl12 mean {m12} vs ideal {m0}"
+    );
 }
 
 #[test]
@@ -117,14 +328,14 @@ fn matches_the_reference_when_diffusion_spreads_a_cell() {
         s.grid.size = 128;
         s.effects.diffusion = 0.02;
     });
-    let (e, _) = caustics(&s, "ideal", &[("e_range", 256.0)]);
+    let (e, _) = caustics(&s, "ideal", &[]);
     let r = reference::reference(&s, 8).unwrap();
     let rho = e.pearson(&r);
     println!("diffusion 0.02: Pearson(ideal program, reference) = {rho:.4}");
     assert!(rho >= 0.95, "Pearson {rho}");
     // The figure at zero diffusion, reported (sharp caustics magnify any sub-cell difference).
     let s0 = with(s.clone(), |s| s.effects.diffusion = 0.0);
-    let (e0, _) = caustics(&s0, "ideal", &[("e_range", 256.0)]);
+    let (e0, _) = caustics(&s0, "ideal", &[]);
     let r0 = reference::reference(&s0, 8).unwrap();
     println!(
         "diffusion 0: Pearson(ideal program, reference) = {:.4}",
@@ -209,14 +420,19 @@ fn frame_two_rebuilds_nothing_stage_0_built() {
         assert_eq!(stats(1, &built), 0, "frame 2 rebuilt {kind}");
         assert_eq!(
             stats(1, &reused),
-            stats(0, &built),
-            "frame 2 reuses every {kind}"
+            stats(0, &built) + stats(0, &reused),
+            "frame 2 reuses every {kind} as often as frame 1 used it"
         );
     }
-    // The pixel-texture bindings too (and with them their per-code texel tables).
+    // The pixel-texture bindings too (and with them their per-code texel tables): each of the
+    // two surface samples binds the same textures, so frame 1 makes them once and reuses them
+    // for its second sample; frame 2 makes none.
     assert!(stats(0, "bindings_made") > 0);
     assert_eq!(stats(1, "bindings_made"), 0, "frame 2 made a binding");
-    assert_eq!(stats(1, "bindings_reused"), stats(0, "bindings_made"));
+    assert_eq!(
+        stats(1, "bindings_reused"),
+        stats(0, "bindings_made") + stats(0, "bindings_reused")
+    );
     assert!(out.exists());
     let _ = std::fs::remove_file(&out);
 }

@@ -85,11 +85,10 @@ fn compile_program(file: &str, profile: &str, overrides: &[(&str, f64)]) -> Prog
 
 #[test]
 fn caustics_is_the_same_batched_or_not() {
-    // The thesis's program and its study variants (Stage 6 by blending and by the accumulation
-    // buffer, Stages 1-4 fused), with and without the effects.
+    // The thesis's program (two surface samples averaged in the accumulation buffer) and its
+    // study variant (Stages 1-4 fused), with and without the effects.
     let variants: &[(&str, &[(&str, f64)])] = &[
         ("default", &[]),
-        ("accum_buffer", &[("accum_buffer", 1.0)]),
         ("fused", &[("fused", 1.0)]),
         (
             "effects",
@@ -106,7 +105,7 @@ fn caustics_is_the_same_batched_or_not() {
             o.extend_from_slice(set);
             let prog = compile_program("caustics.pipe", profile, &o);
             let batched = same_batched_or_not(name, profile, &prog);
-            if *name != "accum_buffer" {
+            {
                 // Stage 6's passes are consecutive draws into `bottom`.
                 assert!(
                     batched > 100,
@@ -118,11 +117,10 @@ fn caustics_is_the_same_batched_or_not() {
             if profile == "f32" {
                 // Float samples have no codes to test: every fragment is computed.
                 assert_eq!(skipped, 0, "{name} {profile}");
-            } else if profile == "gl8" && *name != "accum_buffer" {
+            } else if profile == "gl8" {
                 // Each of Stage 6's passes adds a splat weight that is 0 wherever the
                 // displacement does not reach its offset, and some source tiles hold only such
-                // cells. (With the accumulation buffer the passes replace `bottom` instead of
-                // adding to it: nothing to skip.) How many depends on the grid: 23% of the
+                // cells. How many depends on the grid: 23% of the
                 // fragments drawn at this size, 83% at 256² (docs/performance.md). In gl12 the
                 // test reads 4096-entry tables per draw, more than this grid's passes draw,
                 // so it is not built here.

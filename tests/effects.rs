@@ -275,8 +275,8 @@ fn dispersed_channels_match_the_reference() {
         s.grid.size = 64;
         s.effects.diffusion = 0.02;
     });
-    let e_range = 256.0;
-    let (img, _) = run(&program(&s, "ideal", &[("e_range", e_range)]), "ideal");
+    let (img, m) = run(&program(&s, "ideal", &[]), "ideal");
+    let e_range = m.register("e_out").unwrap();
     let refs = reference::reference_rgb(&s, 8).unwrap();
     for (c, r) in refs.iter().enumerate() {
         let e = Field {

@@ -21,8 +21,10 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// The caustics program's output encoding: stored = E / E_RANGE (its `e_range` default).
-const E_RANGE: f64 = 4.0;
+/// The caustics program's gl8 output step in E: its first output range, `e_range` = 64, moved to
+/// the nearest range whose inverse is an 8-bit code (255/4 = 63.75), over 255 codes. The images
+/// themselves are decoded with the range each run reports (`e_range`).
+const E_RANGE: f64 = 63.75;
 /// One 8-bit output LSB, in units of E.
 const LSB8: f64 = E_RANGE / 255.0;
 /// Noise allowed on "RMS error does not grow from gl8 to gl12": a quarter of an 8-bit output
@@ -116,7 +118,7 @@ fn irradiance(o: &Outcome) -> Vec<f64> {
     o.images["caustics"]
         .2
         .iter()
-        .map(|px| px[0] * E_RANGE)
+        .map(|px| px[0] * o.reports["e_range"])
         .collect()
 }
 
@@ -281,13 +283,14 @@ fn constant_images_give_exactly_flat_light() {
 }
 
 #[test]
-fn the_focal_depth_stays_finite_and_clips_at_the_output_range() {
-    // In the sharp limit E = 1/(1 − sin kx) → ∞ under the crest; the output saturates at
-    // E_RANGE there (checked finite and in range by hard_scene) and gl8 stays near ideal.
+fn the_focal_depth_stays_finite_and_is_not_clipped() {
+    // In the sharp limit E = 1/(1 − sin kx) → ∞ under the crest; sampled, the peak is finite
+    // (the reference's is 7.1 at 48²), inside the output range (nothing saturates), and gl8
+    // stays near ideal.
     let f = hard_scene("focus.toml", &[]);
     let peak = f.ideal.iter().cloned().fold(0.0, f64::max);
     assert!(
-        peak >= 0.9 * E_RANGE,
+        (4.0..E_RANGE).contains(&peak),
         "the focus concentrates the light: ideal peak E = {peak}"
     );
     check_gl8_bound("focus.toml", &f);

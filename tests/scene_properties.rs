@@ -22,11 +22,19 @@ fn program() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("programs/caustics.pipe")
 }
 
-/// The output encoding: stored = E / e_range.
-const E_RANGE: f64 = 4.0;
+/// The output encoding: stored = E / e, e the range the run reports (`e_range`); at the
+/// program's default first range a gl8 step is 63.75/255 in E.
+const E_RANGE: f64 = 63.75;
 const LSB8: f64 = E_RANGE / 255.0;
 
-fn irradiance(m: &AnyMachine, e_range: f64) -> Vec<f64> {
+fn irradiance(m: &AnyMachine) -> Vec<f64> {
+    let e_range = m
+        .reports()
+        .iter()
+        .rev()
+        .find(|(n, _)| n == "e_range")
+        .unwrap()
+        .1;
     m.host_image("caustics")
         .unwrap()
         .data
@@ -79,8 +87,8 @@ proptest! {
         let gl8 = run_scene(&program(), &s, "gl8", &[]).map_err(TestCaseError::fail)?;
         all_finite_and_bounded(&ideal)?;
         all_finite_and_bounded(&gl8)?;
-        let (a, b) = (irradiance(&gl8, E_RANGE), irradiance(&ideal, E_RANGE));
-        prop_assert!(a.iter().chain(&b).all(|e| (0.0..=E_RANGE).contains(e)));
+        let (a, b) = (irradiance(&gl8), irradiance(&ideal));
+        prop_assert!(a.iter().chain(&b).all(|e| e.is_finite() && *e >= 0.0));
         let mean_e = b.iter().sum::<f64>() / b.len() as f64;
         let mae = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum::<f64>() / a.len() as f64;
         let bound = gl8_mean_error_bound(report(&ideal, "rho_max"), mean_e);
@@ -110,7 +118,7 @@ proptest! {
         let range = 256.0;
         let m = run_scene(&program(), &s, "ideal", &[("e_range", range)]).map_err(TestCaseError::fail)?;
         all_finite_and_bounded(&m)?;
-        let e = irradiance(&m, range);
+        let e = irradiance(&m);
         let mean = e.iter().sum::<f64>() / e.len() as f64;
         println!(
             "N {:>2}, {} waves, slope ≤ {:.3}, d {:.2}, e {:4.1}°, β {:.4}: mean E − 1 = {:+.2e}",

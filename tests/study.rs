@@ -251,38 +251,6 @@ fn caustics_error_falls_from_gl8_to_gl16() {
 }
 
 #[test]
-fn the_accumulation_buffer_lowers_the_gathers_share_of_the_loss() {
-    // Stage 6 rounds twice per pass: the splat factors (table, texture coordinate and weight
-    // bits — the same in both variants) and the pass's result P·fx·fy (h = 1/255, variance
-    // h²/12 a pass). With 8-bit blending P is scaled by s = k0/e_range (≈ 0.3) first so that the
-    // sum fits in [0,1], and the result's rounding lands on the output unscaled. With the
-    // accumulation buffer (s16 at gl8) P keeps the full range and s is applied in the 16-bit sum,
-    // so that rounding reaches the output multiplied by s: its variance falls by 1 − s² ≈ 0.91.
-    // A bilinear splat has 2 × 2 non-zero passes per pixel where the residual is not whole,
-    // at least 2 wherever light lands, and the output has 3 of its 4 channels carrying E; so the
-    // blending variant's Stage 6 mean square exceeds the other's by at least
-    // 0.91 · 2 · (1/12) · 3/4 ≈ 0.11 LSB². We ask 0.1 LSB².
-    // In ideal the two variants compute the same sums in another order: equal to f64 rounding.
-    let base = caustics(&[("size", 48.0)]);
-    let acc = caustics(&[("size", 48.0), ("accum_buffer", 1.0)]);
-    let (ib, ia) = (
-        output(&Profile::ideal(), &base),
-        output(&Profile::ideal(), &acc),
-    );
-    let d = fixedpipe::compare::compare(&ia, &ib, 0.0).unwrap();
-    assert!(d.max_lsb < 1e-9, "ideal differs by {} LSB", d.max_lsb);
-    let stage6 = |prog: &Program| {
-        let a = attribute("gl8", prog, Grouping::Stage);
-        unit(&a, "Stage 6: gather").alone_rms_lsb
-    };
-    let (b6, a6) = (stage6(&base), stage6(&acc));
-    assert!(
-        b6 * b6 - a6 * a6 >= 0.1,
-        "Stage 6 alone: blending {b6}, accum {a6} LSB"
-    );
-}
-
-#[test]
 fn the_study_command_writes_its_tables_and_figures() {
     let dir = std::env::temp_dir().join(format!("fixedpipe-study-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
