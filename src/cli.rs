@@ -137,7 +137,7 @@ pub enum Command {
         #[arg(long = "set", value_name = "NAME=VALUE")]
         set: Vec<String>,
         /// A variant row group: NAME=VALUE[+NAME=VALUE…] on top of the baseline (e.g. ctable=256,
-        /// accum_buffer=1). Repeatable.
+        /// fused=1). Repeatable.
         #[arg(long = "variant", value_name = "NAME=VALUE[+…]")]
         variants: Vec<String>,
         /// Timed frames per row; the median is reported (one untimed frame runs first).
