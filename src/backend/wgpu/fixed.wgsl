@@ -217,13 +217,6 @@ struct TexAxis {
     w: Wt,
 }
 
-fn wrap_index(i: i32, n: i32, repeat: bool) -> u32 {
-    if repeat {
-        return u32(((i % n) + n) % n);
-    }
-    return u32(clamp(i, 0, n - 1));
-}
-
 /// Fixed::tex_axis. c = rdiv(q·M_c, M_t); u = rdiv(c·size·2^B, M_c) in units of 2^−B texels
 /// (texture sides ≤ 2^14: c·size < 2^30, u < 2^46, in 64 bits). NEAREST i = ⌊u / 2^B⌋; LINEAR
 /// u' = u − 2^(B−1), i₀ = ⌊u' / 2^B⌋ (fits i32), α = u' mod 2^B (the low B bits).

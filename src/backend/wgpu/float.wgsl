@@ -209,13 +209,6 @@ struct TexAxis {
     w: Wt,
 }
 
-fn wrap_index(i: i32, n: i32, repeat: bool) -> u32 {
-    if repeat {
-        return u32(((i % n) + n) % n);
-    }
-    return u32(clamp(i, 0, n - 1));
-}
-
 /// Float::tex_axis. c = put(s) in the texcoord format (always clamped), u = c·size in f64 on
 /// the CPU; here u·2^−e = m·size is an integer (< 2^38), so NEAREST ⌊u⌋ and LINEAR ⌊u − ½⌋ are
 /// exact shifts, and α = (u − ½) − i₀ is rounded once to f32. (The CPU's f64 u − ½ is exact for

@@ -350,3 +350,26 @@ fn i128_clamp_i32(a: I128, lo: i32, hi: i32) -> i32 {
     }
     return bitcast<i32>(a.x);
 }
+
+// ---- texel indices -----------------------------------------------------------------------------
+
+/// i mod n rounded toward −∞ (Rust: `i.rem_euclid(n)`), 0 ≤ result < n, for n > 0. Written
+/// with unsigned `%` only: WGSL's signed `%` truncates, but naga translates it to GLSL's `%`,
+/// which is undefined for negative operands (Mesa's llvmpipe computes it as an unsigned
+/// remainder: −1 % 34 gave 17, not −1), so a REPEAT index below 0 would pick the wrong texel.
+fn floor_mod(i: i32, n: u32) -> u32 {
+    if i < 0 {
+        // −i − 1 ≥ 0 even for i32::MIN; (−i − 1) mod n counts back from n − 1.
+        return n - 1u - (bitcast<u32>(-(i + 1)) % n);
+    }
+    return bitcast<u32>(i) % n;
+}
+
+/// The texel index on an axis of n texels: REPEAT wraps, CLAMP_TO_EDGE clamps to [0, n − 1]
+/// (the `wrap` closure of `Fixed::tex_axis` and `Float::tex_axis`).
+fn wrap_index(i: i32, n: i32, repeat: bool) -> u32 {
+    if repeat {
+        return floor_mod(i, u32(n));
+    }
+    return u32(clamp(i, 0, n - 1));
+}
