@@ -86,7 +86,13 @@ fn blend_apply(b: BlendParams, s: vec4<S>, d: vec4<S>) -> vec4<S> {
     return out;
 }
 
-/// `masked_store`: masked components keep the framebuffer value.
+/// `masked_store`: masked components keep the framebuffer value. One scalar select per
+/// component: naga writes a select on a boolean vector as GLSL's `mix(a, b, bvec4)`, which for
+/// integer vectors needs GLSL 4.50 or EXT_shader_integer_mix (absent from OpenGL ES 3.1).
 fn masked_store(dst: vec4<S>, value: vec4<S>, mask: vec4<u32>) -> vec4<S> {
-    return select(dst, value, mask != vec4<u32>(0u));
+    var out = dst;
+    for (var c = 0u; c < 4u; c++) {
+        out[c] = select(dst[c], value[c], mask[c] != 0u);
+    }
+    return out;
 }

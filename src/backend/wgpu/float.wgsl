@@ -65,8 +65,17 @@ fn f_round(x: f32) -> f32 {
     return floor(x);
 }
 
+/// x is NaN, decided on the bits: a GLSL compiler may assume that NaN does not occur and fold
+/// `x != x` (or an ordered comparison's NaN case) away; integer operations it cannot.
+fn is_nan(x: f32) -> bool {
+    return (bitcast<u32>(x) & 0x7fffffffu) > 0x7f800000u;
+}
+
 /// Float::clamp01 (NaN passes through, as in Rust).
 fn clamp01(x: f32) -> f32 {
+    if is_nan(x) {
+        return x;
+    }
     if x < 0.0 {
         return 0.0;
     }
@@ -176,7 +185,8 @@ fn u64_to_f32(n: I64) -> f32 {
 /// Float::index: ⌊clamp(s,0,1)·(W−1) + ½⌋ (the CPU's f64 product and sum are exact or cannot
 /// change the floor, see docs/gpu.md), as ⌊(2·m·(W−1) + 2^−e) / 2^(1−e)⌋ in integers.
 fn ar_index(s: S, width: u32) -> u32 {
-    if !(s > 0.0) {
+    // NaN clamps to NaN, and Rust's `NaN as usize` is 0.
+    if is_nan(s) || s <= 0.0 {
         return 0u;
     }
     if s >= 1.0 {
@@ -218,7 +228,7 @@ fn ar_tex_axis(s: S, size: u32, linear: bool, repeat: bool) -> TexAxis {
     let n = i32(size);
     var i0 = 0i;
     var alpha = 0.0;
-    if c != c {
+    if is_nan(c) {
         // NaN: Rust's `NaN as i64` is 0 and the weight stays NaN.
         i0 = 0;
         alpha = c;
@@ -332,5 +342,5 @@ fn ar_order_key(s: S) -> u32 {
 
 /// f64::min and f64::max ignore NaN, so minmax skips it.
 fn ar_minmax_skips(s: S) -> bool {
-    return s != s;
+    return is_nan(s);
 }
