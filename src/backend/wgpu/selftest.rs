@@ -140,7 +140,12 @@ fn expected(c: &Case, nearest: bool) -> [u32; OUT_WORDS] {
     );
     put(
         9,
-        [c.a as u32 / c.d, (c.a >> 32) as u32 / (d16 as u32), 0, 0],
+        [
+            c.a as u32 / c.d,
+            (c.a >> 32) as u32 / (d16 as u32),
+            (c.a as u32 as i32 as i64).rem_euclid(c.d as i64) as u32,
+            (c.b as u32 as i32 as i64).rem_euclid(d16) as u32,
+        ],
     );
     out
 }
@@ -148,7 +153,7 @@ fn expected(c: &Case, nearest: bool) -> [u32; OUT_WORDS] {
 /// Words of one `Outcome`.
 const OUT_WORDS: usize = 40;
 
-const NAMES: [&str; 8] = [
+const NAMES: [&str; OUT_WORDS / 4] = [
     "i128_mul",
     "i128_div_floor_u32",
     "i128_shr",
@@ -157,6 +162,8 @@ const NAMES: [&str; 8] = [
     "rdiv_wide",
     "i64 mul/shr",
     "lt/clamp/u32_mul_wide",
+    "i64_div_floor_small/u64_mul_u32",
+    "div_u32/floor_mod",
 ];
 
 /// Runs `n` cases (in both roundings); the error names the first wrong operation with its inputs.

@@ -29,7 +29,8 @@ struct Outcome {
     /// With d16 = d mod 2^16 (or 1): i64_div_floor_small(a.xy, d16) (x, y) and
     /// u64_mul_u32(a.xy, b.x) (z, w).
     div64: vec4<u32>,
-    /// div_u32(a.x, d), div_u32(a.y, d16), unused, unused.
+    /// div_u32(a.x, d), div_u32(a.y, d16), floor_mod(a.x, d) and floor_mod(b.x, d16) with a.x
+    /// and b.x taken as i32.
     div32: vec4<u32>,
 }
 
@@ -62,6 +63,7 @@ fn wide_selftest(@builtin(global_invocation_id) id: vec3<u32>) {
     let q64 = i64_div_floor_small(c.a.xy, c.d16);
     let p64 = u64_mul_u32(c.a.xy, c.b.x);
     o.div64 = vec4<u32>(q64.x, q64.y, p64.x, p64.y);
-    o.div32 = vec4<u32>(div_u32(c.a.x, c.d), div_u32(c.a.y, c.d16), 0u, 0u);
+    o.div32 = vec4<u32>(div_u32(c.a.x, c.d), div_u32(c.a.y, c.d16),
+        floor_mod(bitcast<i32>(c.a.x), c.d.x), floor_mod(bitcast<i32>(c.b.x), c.d16.x));
     outcomes[i] = o;
 }
