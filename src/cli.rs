@@ -29,6 +29,18 @@ pub enum Backend {
     Wgpu,
 }
 
+/// The wgpu backend of `run --backend wgpu` and `crosscheck` (docs/gpu.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum GpuBackendArg {
+    /// `WGPU_BACKEND` if set (wgpu's comma list), else wgpu's preferred adapter on any backend.
+    Auto,
+    Vulkan,
+    /// OpenGL (ES) — on Linux, Mesa through EGL.
+    Gl,
+    Metal,
+    Dx12,
+}
+
 /// How much `run --explain` prints.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ExplainLevel {
@@ -72,6 +84,9 @@ pub enum Command {
         out: Option<PathBuf>,
         #[arg(long, value_enum, default_value = "cpu")]
         backend: Backend,
+        /// The wgpu backend for `--backend wgpu` (overrides WGPU_BACKEND unless `auto`).
+        #[arg(long, value_enum, default_value = "auto")]
+        gpu_backend: GpuBackendArg,
         /// Run N frames of an animation (param `t` advances by 1/fps per frame).
         #[arg(long, default_value_t = 1)]
         frames: u32,
@@ -115,6 +130,9 @@ pub enum Command {
     Crosscheck {
         #[command(flatten)]
         args: ProgramArgs,
+        /// The wgpu backend (overrides WGPU_BACKEND unless `auto`).
+        #[arg(long, value_enum, default_value = "auto")]
+        gpu_backend: GpuBackendArg,
         #[arg(long)]
         json: bool,
     },
@@ -257,12 +275,16 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
             args,
             out,
             backend,
+            gpu_backend,
             frames,
             fps,
             explain,
             threads,
             json,
         } => {
+            if backend == Backend::Wgpu {
+                use_gpu_backend(gpu_backend)?;
+            }
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(n.max(1))
@@ -278,7 +300,14 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
             range,
             json,
         } => reference_cmd(scene.as_deref(), &out, photons, range, json),
-        Command::Crosscheck { args, json } => crosscheck_cmd(&args, json),
+        Command::Crosscheck {
+            args,
+            gpu_backend,
+            json,
+        } => {
+            use_gpu_backend(gpu_backend)?;
+            crosscheck_cmd(&args, json)
+        }
         Command::Study {
             program,
             scene,
@@ -520,6 +549,39 @@ fn numbered(path: &Path, frame: u32) -> PathBuf {
     path.with_file_name(format!("{stem}_{frame:04}.{ext}"))
 }
 
+/// Opens the GPU device on `b` when it is first needed.
+#[cfg(feature = "gpu")]
+fn use_gpu_backend(b: GpuBackendArg) -> Result<(), Failure> {
+    use crate::backend::wgpu::GpuBackend;
+    crate::backend::wgpu::choose_backend(match b {
+        GpuBackendArg::Auto => GpuBackend::Auto,
+        GpuBackendArg::Vulkan => GpuBackend::Vulkan,
+        GpuBackendArg::Gl => GpuBackend::Gl,
+        GpuBackendArg::Metal => GpuBackend::Metal,
+        GpuBackendArg::Dx12 => GpuBackend::Dx12,
+    })
+    .map_err(|e| Failure::usage(format!("error: {e}")))
+}
+
+/// Without the `gpu` feature the choice has nothing to choose (a wgpu run fails with its own
+/// message).
+#[cfg(not(feature = "gpu"))]
+fn use_gpu_backend(_: GpuBackendArg) -> Result<(), Failure> {
+    Ok(())
+}
+
+/// The GPU adapter of a wgpu run, for `run --json`; null for the CPU backend.
+fn gpu_json(backend: Backend) -> serde_json::Value {
+    #[cfg(feature = "gpu")]
+    if backend == Backend::Wgpu
+        && let Ok(ex) = crate::backend::wgpu::WgpuExecutor::new()
+    {
+        return serde_json::to_value(ex.adapter_report()).unwrap();
+    }
+    let _ = backend;
+    serde_json::Value::Null
+}
+
 /// A machine for the chosen backend.
 fn new_machine(profile: &Profile, backend: Backend) -> Result<AnyMachine, Failure> {
     match backend {
@@ -709,6 +771,8 @@ fn run_cmd(
             "program": args.program,
             "precision": m.profile().name,
             "arithmetic": m.arithmetic(),
+            "backend": match backend { Backend::Cpu => "cpu", Backend::Wgpu => "wgpu" },
+            "gpu": gpu_json(backend),
             "frames": frame_reports,
             "gif": if gif { json!(out) } else { json!(null) },
         });

@@ -7,7 +7,7 @@
 
 use crate::arith::Slot;
 use crate::backend::wgpu::arith::GpuArith;
-use crate::backend::wgpu::{Fault, WgpuExecutor, f64_unsupported, gpu_machine_with};
+use crate::backend::wgpu::{AdapterReport, Fault, WgpuExecutor, f64_unsupported, gpu_machine_with};
 use crate::compare::compare;
 use crate::image::HostImage;
 use crate::precision::{Format, Profile};
@@ -42,9 +42,12 @@ pub struct CrossReport {
     pub profile: String,
     /// "integer" or "f32".
     pub arithmetic: &'static str,
-    /// The GPU adapter, in words.
+    /// The GPU adapter, in words: "name (type, backend, driver)".
     pub adapter: String,
-    /// True when the adapter is a CPU (lavapipe): its timings are a CPU's.
+    /// The same, field by field: name, backend ("vulkan", "gl", …), device type, driver, and
+    /// what chose the backend.
+    pub gpu: AdapterReport,
+    /// True when the adapter is a CPU (llvmpipe through Vulkan or GL): its timings are a CPU's.
     pub software_adapter: bool,
     pub instructions: usize,
     /// Largest allowed per-component difference, in value units and in 8-bit LSBs.
@@ -192,9 +195,12 @@ impl CrossReport {
             self.cpu_seconds * 1e3,
             self.gpu_seconds * 1e3,
             if self.software_adapter {
-                " (the adapter is a CPU: software Vulkan)"
+                format!(
+                    " (the adapter is a CPU: software rendering through {})",
+                    self.gpu.backend
+                )
             } else {
-                ""
+                String::new()
             }
         );
         s
@@ -261,6 +267,7 @@ pub fn crosscheck_with(
         profile: profile.name.clone(),
         arithmetic: cpu.arithmetic(),
         adapter: adapter_probe.adapter_info(),
+        gpu: adapter_probe.adapter_report(),
         software_adapter: adapter_probe.is_software(),
         instructions: program.instrs.len(),
         tolerance,

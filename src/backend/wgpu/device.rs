@@ -18,7 +18,90 @@ pub enum GpuError {
 
 /// What to tell someone without a usable adapter.
 pub const INSTALL_HINT: &str = "install a Vulkan driver — on Debian/Ubuntu `apt-get install -y mesa-vulkan-drivers libvulkan1` \
-     gives lavapipe, a software Vulkan that runs on the CPU — or choose an adapter with WGPU_BACKEND / WGPU_ADAPTER_NAME";
+     gives lavapipe, a software Vulkan that runs on the CPU — or Mesa's OpenGL through EGL (`libegl-mesa0 libgl1-mesa-dri`, \
+     the GL backend), or choose a backend and adapter with --gpu-backend / WGPU_BACKEND / WGPU_ADAPTER_NAME";
+
+/// The wgpu backend to open the device on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum GpuBackend {
+    /// `WGPU_BACKEND` when it is set (wgpu's comma list: `vulkan`, `gl`, `metal`, `dx12`), else
+    /// every backend, and wgpu's preferred adapter among them.
+    Auto,
+    Vulkan,
+    /// OpenGL 4.3+ / OpenGL ES 3.1+ (on Linux through EGL).
+    Gl,
+    Metal,
+    Dx12,
+}
+
+impl GpuBackend {
+    /// The backends an instance is created with.
+    pub fn backends(self) -> wgpu::Backends {
+        match self {
+            GpuBackend::Auto => wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all()),
+            GpuBackend::Vulkan => wgpu::Backends::VULKAN,
+            GpuBackend::Gl => wgpu::Backends::GL,
+            GpuBackend::Metal => wgpu::Backends::METAL,
+            GpuBackend::Dx12 => wgpu::Backends::DX12,
+        }
+    }
+
+    /// Lower-case name, as in `--gpu-backend` and `WGPU_BACKEND`.
+    pub fn name(self) -> &'static str {
+        match self {
+            GpuBackend::Auto => "auto",
+            GpuBackend::Vulkan => "vulkan",
+            GpuBackend::Gl => "gl",
+            GpuBackend::Metal => "metal",
+            GpuBackend::Dx12 => "dx12",
+        }
+    }
+}
+
+/// The backend [`shared`] opens its device on; [`choose_backend`] sets it.
+static CHOICE: OnceLock<GpuBackend> = OnceLock::new();
+
+/// Chooses the backend of this process's device (the CLI's `--gpu-backend`), before the first
+/// GPU executor is made; it overrides `WGPU_BACKEND` unless it is [`GpuBackend::Auto`]. Choosing
+/// again the same backend is fine; another one is an error, since the device exists once.
+pub fn choose_backend(b: GpuBackend) -> Result<(), String> {
+    let chosen = *CHOICE.get_or_init(|| b);
+    if chosen != b {
+        return Err(format!(
+            "the GPU backend is already {}; cannot switch to {} in the same process",
+            chosen.name(),
+            b.name()
+        ));
+    }
+    Ok(())
+}
+
+/// The wgpu name of an adapter's backend, lower-case (`vulkan`, `gl`, `metal`, `dx12`).
+pub fn backend_name(b: wgpu::Backend) -> &'static str {
+    match b {
+        wgpu::Backend::Vulkan => "vulkan",
+        wgpu::Backend::Gl => "gl",
+        wgpu::Backend::Metal => "metal",
+        wgpu::Backend::Dx12 => "dx12",
+        wgpu::Backend::BrowserWebGpu => "webgpu",
+        wgpu::Backend::Noop => "noop",
+    }
+}
+
+/// The adapter a GPU run used, for reports (`crosscheck --json`, `run --json`).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct AdapterReport {
+    /// The adapter's name (e.g. "llvmpipe (LLVM 15.0.6, 256 bits)").
+    pub name: String,
+    /// The wgpu backend: "vulkan", "gl", "metal" or "dx12".
+    pub backend: &'static str,
+    /// "discrete", "integrated", "virtual", "cpu" or "other".
+    pub device_type: &'static str,
+    /// The driver and its version as the backend reports them (on GL, the GL version string).
+    pub driver: String,
+    /// What asked for this backend: "--gpu-backend", "WGPU_BACKEND" or "auto".
+    pub chosen_by: &'static str,
+}
 
 /// A compute pipeline and the bindings its entry point uses (from naga's reflection).
 pub struct StagePipeline {
@@ -39,6 +122,8 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
+    /// What chose the backend (see [`AdapterReport::chosen_by`]).
+    pub chosen_by: &'static str,
     modules: Mutex<ModuleCache>,
     pipelines: Mutex<PipelineCache>,
 }
@@ -54,10 +139,14 @@ pub fn shared() -> Result<Arc<GpuContext>, GpuError> {
 
 impl GpuContext {
     fn create() -> Result<GpuContext, GpuError> {
-        // WGPU_BACKEND (and the other wgpu variables) choose the backends; default: all.
-        let instance =
-            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        // --gpu-backend (choose_backend), else WGPU_BACKEND, else every backend; the other wgpu
+        // variables (WGPU_DEBUG, WGPU_GL_BACKEND, …) are honoured as wgpu defines them.
+        let choice = *CHOICE.get_or_init(|| GpuBackend::Auto);
+        let backends = choice.backends();
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        desc.backends = backends;
+        let instance = wgpu::Instance::new(desc);
+        let adapters = pollster::block_on(instance.enumerate_adapters(backends));
         let names: Vec<String> = adapters
             .iter()
             .map(|a| {
@@ -87,7 +176,14 @@ impl GpuContext {
                 }),
             )
             .map_err(|e| {
-                GpuError::NoAdapter(format!("no GPU adapter found ({e}); {INSTALL_HINT}"))
+                let searched = match (choice, std::env::var("WGPU_BACKEND")) {
+                    (GpuBackend::Auto, Ok(v)) => format!("WGPU_BACKEND={v}"),
+                    (GpuBackend::Auto, Err(_)) => "any backend".to_string(),
+                    (b, _) => format!("--gpu-backend {}", b.name()),
+                };
+                GpuError::NoAdapter(format!(
+                    "no GPU adapter found ({searched}: {e}); {INSTALL_HINT}"
+                ))
             })?,
         };
         let info = adapter.get_info();
@@ -112,6 +208,13 @@ impl GpuContext {
             trace: wgpu::Trace::Off,
         }))
         .map_err(|e| GpuError::Device(format!("cannot open a device on {}: {e}", info.name)))?;
+        let chosen_by = if choice != GpuBackend::Auto {
+            "--gpu-backend"
+        } else if wgpu::Backends::from_env().is_some() {
+            "WGPU_BACKEND"
+        } else {
+            "auto"
+        };
         // Every call runs inside error scopes; anything that escapes them is reported, not a panic.
         device.on_uncaptured_error(Arc::new(|e| {
             eprintln!("fixedpipe: uncaptured wgpu error: {e}")
@@ -121,6 +224,7 @@ impl GpuContext {
             queue,
             info,
             limits,
+            chosen_by,
             modules: Mutex::new(HashMap::new()),
             pipelines: Mutex::new(HashMap::new()),
         })
@@ -141,6 +245,24 @@ impl GpuContext {
                 format!(", {}", driver.trim())
             }
         )
+    }
+
+    /// The adapter as a report.
+    pub fn report(&self) -> AdapterReport {
+        let i = &self.info;
+        AdapterReport {
+            name: i.name.clone(),
+            backend: backend_name(i.backend),
+            device_type: match i.device_type {
+                wgpu::DeviceType::DiscreteGpu => "discrete",
+                wgpu::DeviceType::IntegratedGpu => "integrated",
+                wgpu::DeviceType::VirtualGpu => "virtual",
+                wgpu::DeviceType::Cpu => "cpu",
+                wgpu::DeviceType::Other => "other",
+            },
+            driver: format!("{} {}", i.driver, i.driver_info).trim().to_string(),
+            chosen_by: self.chosen_by,
+        }
     }
 
     /// The pipeline of an entry point with values for its pipeline constants (WGSL `override`s),

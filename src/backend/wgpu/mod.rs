@@ -38,7 +38,7 @@ use crate::vm::instr::AccumOp;
 use crate::vm::machine::Machine;
 use crate::vm::run::AnyMachine;
 use arith::GpuArith;
-pub use device::{GpuError, INSTALL_HINT};
+pub use device::{AdapterReport, GpuBackend, GpuError, INSTALL_HINT, choose_backend};
 use std::any::Any;
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -102,8 +102,9 @@ pub struct WgpuExecutor {
 
 impl WgpuExecutor {
     /// An executor on the process's shared device: the adapter named by `WGPU_ADAPTER_NAME`
-    /// (a substring, case-insensitive), else wgpu's preferred adapter, over the backends of
-    /// `WGPU_BACKEND` (default: all). No adapter is an error that says what to install.
+    /// (a substring, case-insensitive), else wgpu's preferred adapter, over the backend of
+    /// [`choose_backend`], else those of `WGPU_BACKEND`, else all. No adapter is an error that
+    /// says what to install.
     pub fn new() -> Result<Self, GpuError> {
         Ok(WgpuExecutor {
             ctx: device::shared()?,
@@ -118,13 +119,19 @@ impl WgpuExecutor {
         self.ctx.describe()
     }
 
+    /// The adapter, backend and driver, for `--json` reports.
+    pub fn adapter_report(&self) -> AdapterReport {
+        self.ctx.report()
+    }
+
     /// Checks the device's wide-integer arithmetic (wide.wgsl) against Rust's on `cases`
     /// random and adversarial inputs; the error names the first wrong operation.
     pub fn selftest(&self, cases: usize, seed: u64) -> Result<(), String> {
         selftest::wide_arithmetic(&self.ctx, cases, seed)
     }
 
-    /// True when the adapter is a CPU (lavapipe, WARP, SwiftShader): timings are a CPU's.
+    /// True when the adapter is a CPU (llvmpipe through Vulkan or GL, WARP, SwiftShader):
+    /// timings are a CPU's.
     pub fn is_software(&self) -> bool {
         self.ctx.info.device_type == wgpu::DeviceType::Cpu
     }
