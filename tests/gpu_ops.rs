@@ -7,10 +7,10 @@
 //! * random small programs (proptest): identical bytes in fixed-point profiles;
 //! * the comparator finds one altered value in any channel, and names the instruction.
 //!
-//! Programs are built from `vm::instr` values directly. Tests that need a GPU adapter skip with
-//! one printed line when there is none — unless `FIXEDPIPE_REQUIRE_GPU=1`, where that fails.
+//! Programs are built from `vm::instr` values directly. Tests that need a GPU adapter print
+//! `SKIPPED gpu_ops::<test>: <reason>` when there is none and return — unless
+//! `FIXEDPIPE_REQUIRE_GPU=1`, where that fails (tests/gpu_common/mod.rs).
 
-#![cfg(feature = "gpu")]
 #![cfg(feature = "gpu")]
 
 use fixedpipe::backend::wgpu::{Fault, WgpuExecutor, gpu_machine};
@@ -23,36 +23,13 @@ use fixedpipe::vm::instr::*;
 use fixedpipe::vm::run::{AnyMachine, run_in_memory};
 use proptest::prelude::*;
 use std::io::Write;
-use std::sync::OnceLock;
 
 // ---- the adapter ---------------------------------------------------------------------------
 
-/// True when a GPU adapter exists. Without one, prints one line (once per test binary) and the
-/// caller returns — or panics when FIXEDPIPE_REQUIRE_GPU=1.
+mod gpu_common;
+
 fn have_gpu() -> bool {
-    static PROBE: OnceLock<Result<String, String>> = OnceLock::new();
-    let probe = PROBE.get_or_init(|| {
-        WgpuExecutor::new()
-            .map(|e| e.adapter_info())
-            .map_err(|e| e.to_string())
-    });
-    match probe {
-        Ok(_) => true,
-        Err(e) => {
-            if std::env::var("FIXEDPIPE_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("FIXEDPIPE_REQUIRE_GPU=1 but no GPU adapter: {e}");
-            }
-            static SAID: OnceLock<()> = OnceLock::new();
-            SAID.get_or_init(|| {
-                // Straight to stderr, past the test harness's capture, so the skip is visible.
-                let _ = writeln!(
-                    std::io::stderr(),
-                    "gpu_ops: SKIPPING GPU tests, no adapter: {e}"
-                );
-            });
-            false
-        }
-    }
+    gpu_common::have_gpu("gpu_ops")
 }
 
 macro_rules! require_gpu {
@@ -1032,6 +1009,41 @@ fn f64_profiles_are_refused_with_a_reason() {
     assert!(e.contains("f64") && e.contains("CPU"), "{e}");
     let e = crosscheck(&Profile::ideal(), &prog(vec![])).unwrap_err();
     assert!(e.contains("f64"), "{e}");
+}
+
+/// Names the adapter the other tests here run on, and holds it to `WGPU_BACKEND` when that is set
+/// (CI runs this file once on Vulkan and once on GL).
+#[test]
+fn the_adapter_is_on_the_backend_asked_for() {
+    require_gpu!();
+    let r = WgpuExecutor::new().unwrap().adapter_report();
+    let _ = writeln!(
+        std::io::stderr(),
+        "gpu_ops: adapter {} ({}, {}, driver {}; backend chosen by {})",
+        r.name,
+        r.backend,
+        r.device_type,
+        r.driver,
+        r.chosen_by
+    );
+    if let Ok(want) = std::env::var("WGPU_BACKEND") {
+        let names = |b: &str| -> &'static str {
+            match b.trim() {
+                "vulkan" | "vk" => "vulkan",
+                "opengl" | "gles" | "gl" => "gl",
+                "metal" | "mtl" => "metal",
+                "dx12" | "d3d12" => "dx12",
+                _ => "?",
+            }
+        };
+        assert!(
+            want.to_lowercase()
+                .split(',')
+                .any(|b| names(b) == r.backend),
+            "WGPU_BACKEND={want} but the adapter is on {}",
+            r.backend
+        );
+    }
 }
 
 /// The wide integers of wide.wgsl against Rust's i64/i128, on cases pixel tests rarely reach.

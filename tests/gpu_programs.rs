@@ -1,9 +1,9 @@
 //! Every shipped program cross-checks on the GPU with 0 LSB difference in gl8 (issue 5), and
 //! `caustics.pipe` is timed per frame at 256² and 512² on both backends.
 //!
-//! Skips with one printed line when there is no GPU adapter, unless FIXEDPIPE_REQUIRE_GPU=1.
+//! Without a GPU adapter each test prints `SKIPPED gpu_programs::<test>: <reason>` and returns,
+//! unless FIXEDPIPE_REQUIRE_GPU=1 (tests/gpu_common/mod.rs).
 
-#![cfg(feature = "gpu")]
 #![cfg(feature = "gpu")]
 
 use fixedpipe::backend::wgpu::WgpuExecutor;
@@ -13,20 +13,10 @@ use fixedpipe::precision::Profile;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+mod gpu_common;
+
 fn have_gpu() -> bool {
-    match WgpuExecutor::new() {
-        Ok(_) => true,
-        Err(e) => {
-            if std::env::var("FIXEDPIPE_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("FIXEDPIPE_REQUIRE_GPU=1 but no GPU adapter: {e}");
-            }
-            let _ = writeln!(
-                std::io::stderr(),
-                "gpu_programs: SKIPPING GPU tests, no adapter: {e}"
-            );
-            false
-        }
-    }
+    gpu_common::have_gpu("gpu_programs")
 }
 
 fn programs() -> Vec<PathBuf> {
