@@ -1,4 +1,4 @@
-//! The wgpu backend against the CPU reference (issue 5).
+//! The wgpu backend against the CPU reference.
 //!
 //! * every op, in gl8, gl10, gl12, gl16 and three custom fixed-point profiles: 0 LSB difference
 //!   on random images;

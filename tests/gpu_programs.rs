@@ -1,4 +1,4 @@
-//! Every shipped program cross-checks on the GPU with 0 LSB difference in gl8 (issue 5), and
+//! Every shipped program cross-checks on the GPU with 0 LSB difference in gl8, and
 //! `caustics.pipe` is timed per frame at 256² and 512² on both backends.
 //!
 //! Without a GPU adapter each test prints `SKIPPED gpu_programs::<test>: <reason>` and returns,
