@@ -1,4 +1,4 @@
-//! What each effect costs per frame of `programs/caustics.pipe` (issue 8; docs/effects.md):
+//! What each effect costs per frame of `programs/caustics.pipe` (docs/effects.md):
 //! no effects, each effect alone, all of them, dispersion; a calm against a stormy surface; the
 //! first frame of an animation (Stage 0 built) against later ones (Stage 0 reused).
 //!

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""fixedpipe's ops against real peers on the same images and kernels (issue 9, docs/performance.md).
+"""fixedpipe's ops against real peers on the same images and kernels (docs/performance.md).
 
     python3 benches/peers.py              # runs `cargo bench --bench performance -- ops/`, then the peers
     python3 benches/peers.py --no-cargo   # peers only, against the last criterion results

@@ -1,4 +1,4 @@
-//! Issue 9's measurements (docs/performance.md):
+//! The measurements of docs/performance.md:
 //!
 //! * `ops/<profile>/<op>` — every op at 512² RGBA through the VM (one `draw`, `copy` or `accum`
 //!   instruction of a compiled program; the setup runs once, unmeasured), in `gl8` and `f32`;

@@ -1,7 +1,8 @@
-//! The physical reference (BRIEF §8): bottom irradiance by forward photon tracing in f64.
+//! The physical reference: bottom irradiance by forward photon tracing in f64.
 //!
 //! This module is written to be obviously right rather than fast. It shares nothing with the VM
-//! pipeline; it evaluates the surface analytically (`Scene::height_gradient`) and follows BRIEF §6
+//! pipeline; it evaluates the surface analytically (`Scene::height_gradient`) and follows the
+//! geometric optics of the model (refraction at the surface, a straight path to the floor)
 //! literally:
 //!
 //! 1. For every cell, `p × p` photons start on a regular sub-grid (stratified, deterministic) at
@@ -27,10 +28,10 @@
 //! points per axis averages cos(k·x + φ) to exactly 0 for any wave with (m, n) not a multiple of
 //! M, so the total power is L₀ sin e L² = E_flat L² (up to rounding).
 //!
-//! Not modelled (as in BRIEF §6): one wave shadowing another, light reflected inside the water or
-//! by the bottom, refraction on the way out. A photon whose facet faces away from the sun (c ≤ 0)
-//! or whose refracted ray does not go down is dropped and counted in [`TraceStats::skipped`];
-//! none are for the shipped scenes.
+//! Not modelled (here or in the program): one wave shadowing another, light reflected inside the
+//! water or by the bottom, refraction on the way out. A photon whose facet faces away from the sun
+//! (c ≤ 0) or whose refracted ray does not go down is dropped and counted in
+//! [`TraceStats::skipped`]; none are for the shipped scenes.
 //!
 //! Determinism: photons are traced in parallel a batch of rows at a time, but every photon's
 //! deposit is added to the field sequentially in row-major photon order, so the result is
@@ -39,7 +40,8 @@
 use crate::scene::{Scene, SceneError, WaveTerm, surface_height_gradient};
 use rayon::prelude::*;
 
-/// Shared optics (BRIEF §6), unit-tested here and usable by other modules.
+/// Shared optics (vector Snell's law, Fresnel transmittance, the flat-water ray and irradiance),
+/// unit-tested here and usable by other modules.
 pub mod physics {
     use crate::scene::Scene;
 
@@ -546,7 +548,7 @@ pub fn focal_depth(scene: &Scene) -> f64 {
     1.0 / ((1.0 - 1.0 / scene.water.ior) * w.amplitude * k * k)
 }
 
-/// The paraxial bottom irradiance for one wave h = A sin(kx + φ) under vertical light (BRIEF §8):
+/// The paraxial bottom irradiance for one wave h = A sin(kx + φ) under vertical light:
 /// E = 1/(1 − (d/f)·sin(kx + φ)), f = [`focal_depth`], φ the wave's phase at `time.t`.
 ///
 /// Sign convention (verified against [`reference`]): the peak, E = 1/(1 − d/f), lies under the

@@ -37,9 +37,9 @@
 //! fps = 24.0          # frames per second of an animation
 //! ```
 //!
-//! The physics these parameters feed is in BRIEF §6; the analytic helpers here ([`Scene::height`],
-//! [`Scene::gradient`], [`Scene::hessian`], [`Scene::light_dir`]) are what the physical reference
-//! (`crate::reference`) traces with.
+//! The physics these parameters feed is stated step by step in `crate::reference`; the analytic
+//! helpers here ([`Scene::height`], [`Scene::gradient`], [`Scene::hessian`], [`Scene::light_dir`])
+//! are what that physical reference traces with.
 
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -299,7 +299,7 @@ impl Default for Light {
     }
 }
 
-/// Which effects to simulate (BRIEF §10: an effect that is off costs nothing).
+/// Which effects to simulate (an effect that is off costs nothing: docs/effects.md).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Effects {

@@ -1,5 +1,5 @@
-//! The CPU executor's shortcuts for point draws (issue 9) must change nothing a program can
-//! see — every image and report equal with each shortcut on and off:
+//! The CPU executor's shortcuts for point draws (docs/performance.md) must change nothing a program
+//! can see — every image and report equal with each shortcut on and off:
 //! * batching: consecutive point draws into one framebuffer run together, band by band, and
 //!   any instruction that looks at pixels must see the draws before it;
 //! * skipping no-op fragments: source tiles whose fragments cannot change the framebuffer

@@ -1,7 +1,7 @@
-//! Simulate only the effects a scene calls for (issue 8): an effect that is off, or at its neutral
-//! value, emits none of its instructions and gives the output of the effect on at that neutral
-//! value; the gather pass count follows the scene; animation frames rebuild nothing; dispersion
-//! gives per-channel caustics that agree with the physical reference.
+//! Simulate only the effects a scene calls for (docs/effects.md): an effect that is off, or at its
+//! neutral value, emits none of its instructions and gives the output of the effect on at that
+//! neutral value; the gather pass count follows the scene; animation frames rebuild nothing;
+//! dispersion gives per-channel caustics that agree with the physical reference.
 //!
 //! "On at a neutral value" is `force_effects = 1` in `programs/caustics.pipe`: the program then
 //! emits extinction's e^{−κ(s − s_min)} factor at κ = 0, diffusion's Gaussian pass at β = 0 (σ = 0,

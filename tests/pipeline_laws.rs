@@ -1,4 +1,4 @@
-//! Algebraic laws of the pipeline that must hold in every profile (issue 2), as property tests,
+//! Algebraic laws of the pipeline that must hold in every profile, as property tests,
 //! plus an independent f64 implementation that `ideal` must agree with.
 
 use fixedpipe::precision::Profile;

@@ -1,4 +1,5 @@
-//! Physics checks of the f64 photon-tracing reference (BRIEF §8) and the shipped scenes.
+//! Physics checks of the f64 photon-tracing reference (`fixedpipe::reference`, whose module
+//! documentation states the model) and the shipped scenes.
 
 use fixedpipe::reference::{
     Field, focal_depth, paraxial_sine, paraxial_sine_bottom, physics, reference, reference_for_ior,

@@ -1,5 +1,6 @@
-//! Property tests of `programs/caustics.pipe` over random physically valid scenes (issue 7),
-//! built on `fixedpipe::testing` — the same strategies a user gets with the `testing` feature.
+//! Property tests of `programs/caustics.pipe` over random physically valid scenes
+//! (docs/stability.md, "Random scenes"), built on `fixedpipe::testing` — the same strategies a
+//! user gets with the `testing` feature.
 //! (Plain `cargo test` enables the feature through fixedpipe's dev-dependency on itself.)
 //!
 //! Scenes come from `SceneRanges::default()` (24²–40², up to 4 waves, slopes ≤ 0.3, depth
@@ -155,11 +156,11 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 64, failure_persistence: None, ..ProptestConfig::default() })]
 
     /// The displacement bound of programs/caustics.pipe (`rho_max`, reported by the program)
-    /// covers every displacement the Stage 4 texture can be asked for: each axis of the residual ρ of BRIEF
-    /// §6's refraction (including back-facing facets, which the texture also holds), sampled
-    /// densely over the whole slope disc |∇h| ≤ Σ|A||k| (121 radii × 720 directions) at both
-    /// extreme heights. Steep and grazing scenes on small grids (the bound in cells scales with
-    /// N; small N keeps the window compilable).
+    /// covers every displacement the Stage 4 texture can be asked for: each axis of the residual ρ
+    /// of the refraction by vector Snell's law (including back-facing facets, which the texture
+    /// also holds), sampled densely over the whole slope disc |∇h| ≤ Σ|A||k| (121 radii × 720
+    /// directions) at both extreme heights. Steep and grazing scenes on small grids (the bound in
+    /// cells scales with N; small N keeps the window compilable).
     #[test]
     fn the_displacement_bound_covers_the_slope_disc(s in scene(SceneRanges {
         size: 8..=24,
@@ -191,7 +192,7 @@ fn compile_caustics(s: &fixedpipe::scene::Scene) -> Result<Program, String> {
 
 /// max(|ρx|, |ρy|) in cells (Stage 4 encodes each axis over ±rho_max) over |∇h| ≤ smax and
 /// h = ±hmax, ρ = (d + h)·t_h/(−t_z)/Δ − round(shift),
-/// with t̂ = ηℓ + (ηc − √(1 − η²(1 − c²)))·n̂ (BRIEF §6) for every normal, lit or not.
+/// with t̂ = ηℓ + (ηc − √(1 − η²(1 − c²)))·n̂ (vector Snell's law) for every normal, lit or not.
 fn dense_displacement_max(s: &fixedpipe::scene::Scene) -> f64 {
     let l = s.light_dir();
     let eta = 1.0 / s.water.ior;

@@ -1,5 +1,5 @@
-//! Precision studies (issue 6): attribution on programs whose loss is known, the error of
-//! caustics.pipe against precision, and the `study` command's outputs.
+//! Precision studies (docs/precision.md): attribution on programs whose loss is known, the error
+//! of caustics.pipe against precision, and the `study` command's outputs.
 
 use fixedpipe::image::HostImage;
 use fixedpipe::lang::{self, CompileOptions, ParamValue};

@@ -1,5 +1,5 @@
-//! Skipping fragments that cannot change the framebuffer (issue 9's "culling of skipped
-//! work"), decided for whole tiles of the source before any of their fragments is computed.
+//! Skipping fragments that cannot change the framebuffer (the culling of skipped work),
+//! decided for whole tiles of the source before any of their fragments is computed.
 //!
 //! A fragment leaves its framebuffer pixel exactly as it was when every component the colour
 //! mask writes is 0 and the blend keeps the destination for a zero source

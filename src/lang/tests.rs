@@ -804,7 +804,8 @@ fn printed_expressions_read_back_identically() {
     }
 }
 
-/// The surface suggested in the project brief, verbatim, is what other programs are written in.
+/// Example lines of the surface language (docs/language.md), kept verbatim, compile: that surface
+/// is what other programs are written in.
 #[test]
 fn the_briefs_example_lines_compile() {
     let src = r#"
