@@ -119,9 +119,17 @@ pub enum Command {
     Compare {
         a: PathBuf,
         b: PathBuf,
-        /// Write A | B | error heat map side by side.
+        /// Write A | B | error heat map side by side, with the heat map's colour bar under it.
         #[arg(long)]
         picture: Option<PathBuf>,
+        /// The heat map's full scale in 8-bit LSBs (yellow at this difference or more; the colour
+        /// bar's right end). Default: the largest difference found, at least 1.
+        #[arg(long, value_name = "LSB")]
+        heat_scale: Option<f64>,
+        /// Display gain for the A and B panels of the picture (values shown as gain·value,
+        /// clamped); the heat map measures the values themselves.
+        #[arg(long, default_value_t = 1.0)]
+        gain: f64,
         #[arg(long)]
         json: bool,
     },
@@ -269,8 +277,10 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
             a,
             b,
             picture,
+            heat_scale,
+            gain,
             json,
-        } => compare_cmd(&a, &b, picture.as_deref(), json),
+        } => compare_cmd(&a, &b, picture.as_deref(), heat_scale, gain, json),
         Command::Run {
             args,
             out,
@@ -1015,13 +1025,35 @@ fn load_any(p: &Path) -> Result<HostImage, Failure> {
     HostImage::load(p).map_err(|e| Failure::usage(format!("error: {e}")))
 }
 
-fn compare_cmd(a: &Path, b: &Path, picture: Option<&Path>, json: bool) -> Result<(), Failure> {
+fn compare_cmd(
+    a: &Path,
+    b: &Path,
+    picture: Option<&Path>,
+    heat_scale: Option<f64>,
+    gain: f64,
+    json: bool,
+) -> Result<(), Failure> {
+    if let Some(s) = heat_scale
+        && !(s.is_finite() && s > 0.0)
+    {
+        return Err(Failure::usage(format!(
+            "error: --heat-scale must be a positive number of LSBs, not {s}"
+        )));
+    }
+    if !(gain.is_finite() && gain > 0.0) {
+        return Err(Failure::usage(format!(
+            "error: --gain must be a positive number, not {gain}"
+        )));
+    }
     let (ia, ib) = (load_any(a)?, load_any(b)?);
     let c = compare::compare(&ia, &ib, 0.0).map_err(|e| Failure::usage(format!("error: {e}")))?;
+    let mut wrote = None;
     if let Some(p) = picture {
-        let pic = compare::picture(&ia, &ib, c.max_lsb.max(1.0)).unwrap();
+        let full = heat_scale.unwrap_or(c.max_lsb.max(1.0));
+        let pic = compare::picture(&ia, &ib, full, gain).unwrap();
         pic.save(p, 8)
             .map_err(|e| Failure::runtime(format!("error: {e}")))?;
+        wrote = Some((p, full));
     }
     if json {
         println!("{}", serde_json::to_string_pretty(&c).unwrap());
@@ -1034,6 +1066,12 @@ fn compare_cmd(a: &Path, b: &Path, picture: Option<&Path>, json: bool) -> Result
             println!(
                 "first difference at ({}, {}): {:?} vs {:?}",
                 f.x, f.y, f.a, f.b
+            );
+        }
+        if let Some((p, full)) = wrote {
+            println!(
+                "wrote {} (A | B | heat map: black 0 to yellow at {full} LSB and above, colour bar below it)",
+                p.display()
             );
         }
     }

@@ -101,30 +101,61 @@ pub fn compare_channels(
     })
 }
 
-/// A side-by-side picture: A | B | error heat map (black = equal, through red to yellow at
-/// `full_scale_lsb` or more).
+/// The heat map's colour for a difference `t` of its full scale (clamped to [0,1]): black at 0,
+/// through red at ½ to yellow at 1 and beyond.
+pub fn heat(t: f64) -> [f64; 4] {
+    let t = t.clamp(0.0, 1.0);
+    [(2.0 * t).min(1.0), (2.0 * t - 1.0).max(0.0), 0.0, 1.0]
+}
+
+/// Rows of the colour bar under the panels of [`picture`].
+fn bar_rows(h: u32) -> u32 {
+    (h / 16).max(4)
+}
+
+/// A side-by-side picture: A | B | error heat map, the heat map black where the images are
+/// equal, through red to yellow at `full_scale_lsb` (8-bit LSBs, the largest difference over
+/// the four channels) or more. The image panels show `gain`·value, clamped to [0,1] (a display
+/// gain for dark images; the heat map always measures the values themselves). Under the heat
+/// map is its colour bar: 0 at the left to `full_scale_lsb` at the right, with a white tick at
+/// every quarter of the scale.
 pub fn picture(
     a: &HostImage,
     b: &HostImage,
     full_scale_lsb: f64,
+    gain: f64,
 ) -> Result<HostImage, SizeMismatch> {
     if (a.width, a.height) != (b.width, b.height) {
         return Err(SizeMismatch(a.width, a.height, b.width, b.height));
     }
     let (w, h) = (a.width, a.height);
-    let mut out = HostImage::new(3 * w, h);
+    let bar = bar_rows(h);
+    let mut out = HostImage::new(3 * w, h + bar);
+    let shown = |p: [f64; 4]| [0, 1, 2].map(|c| (p[c] * gain).clamp(0.0, 1.0));
     for y in 0..h {
         for x in 0..w {
             let (pa, pb) = (a.at(x, y), b.at(x, y));
             let d = (0..4)
                 .map(|c| (pa[c] - pb[c]).abs() * 255.0)
                 .fold(0.0, f64::max);
-            let t = (d / full_scale_lsb.max(1e-12)).clamp(0.0, 1.0);
-            let heat = [(2.0 * t).min(1.0), (2.0 * t - 1.0).max(0.0), 0.0, 1.0];
             let row = (y * 3 * w) as usize;
-            out.data[row + x as usize] = [pa[0], pa[1], pa[2], 1.0];
-            out.data[row + (w + x) as usize] = [pb[0], pb[1], pb[2], 1.0];
-            out.data[row + (2 * w + x) as usize] = heat;
+            let [r, g, bl] = shown(pa);
+            out.data[row + x as usize] = [r, g, bl, 1.0];
+            let [r, g, bl] = shown(pb);
+            out.data[row + (w + x) as usize] = [r, g, bl, 1.0];
+            out.data[row + (2 * w + x) as usize] = heat(d / full_scale_lsb.max(1e-12));
+        }
+    }
+    for y in h..h + bar {
+        for x in 0..w {
+            let t = if w > 1 {
+                x as f64 / (w - 1) as f64
+            } else {
+                1.0
+            };
+            let tick = (0..=4).any(|k| x == (k * (w - 1)) / 4) && y < h + bar / 2;
+            let row = (y * 3 * w) as usize;
+            out.data[row + (2 * w + x) as usize] = if tick { [1.0; 4] } else { heat(t) };
         }
     }
     Ok(out)
@@ -181,12 +212,39 @@ mod tests {
     }
 
     #[test]
-    fn picture_is_three_panels() {
+    fn picture_is_three_panels_and_a_colour_bar() {
         let mut b = img();
         b.data[0][0] = 1.0;
-        let p = picture(&img(), &b, 4.0).unwrap();
-        assert_eq!((p.width, p.height), (15, 3));
+        let p = picture(&img(), &b, 4.0, 1.0).unwrap();
+        assert_eq!((p.width, p.height), (15, 3 + 4));
         assert_eq!(p.at(10, 0)[0], 1.0); // hot where they differ
         assert_eq!(p.at(11, 0)[0], 0.0); // black where equal
+        // The bar: white ticks at 0, ¼, ½, ¾ and 1 of the scale in its upper half (here, 5
+        // columns wide, every column), the heat colour of its position in the lower half.
+        assert_eq!(p.at(10, 3), [1.0; 4]);
+        assert_eq!(p.at(14, 4), [1.0; 4]);
+        assert_eq!(p.at(11, 6), heat(0.25));
+        assert_eq!(p.at(14, 6), heat(1.0));
+        // Wider, ticks fall on quarters only.
+        let wide = HostImage::new(9, 16);
+        let q = picture(&wide, &wide, 8.0, 1.0).unwrap();
+        assert_eq!(q.height, 16 + 4);
+        assert_eq!(q.at(18 + 2, 16), [1.0; 4]);
+        assert_eq!(q.at(18 + 1, 16), heat(1.0 / 8.0));
+    }
+
+    #[test]
+    fn the_heat_scale_is_fixed_and_one_lsb_shows() {
+        // One LSB on a 16-LSB scale is 1/16 of the way to yellow, whatever else differs.
+        let mut b = img();
+        b.data[2][1] += 1.0 / 255.0;
+        let p = picture(&img(), &b, 16.0, 1.0).unwrap();
+        let at = p.at(10 + 2, 0);
+        assert!((at[0] - 2.0 / 16.0).abs() < 1e-9, "{at:?}");
+        assert_eq!(p.at(10 + 3, 0), heat(0.0));
+        // The display gain changes the image panels only.
+        let g = picture(&img(), &b, 16.0, 4.0).unwrap();
+        assert_eq!(g.at(12, 0), at);
+        assert!((g.at(1, 0)[0] - (4.0 * img().data[1][0]).min(1.0)).abs() < 1e-12);
     }
 }

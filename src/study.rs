@@ -619,7 +619,7 @@ impl Study {
             let full = compare::compare(out, reference, 0.0)
                 .map(|c| c.max_lsb.max(1.0))
                 .unwrap_or(1.0);
-            let pic = compare::picture(out, reference, full).map_err(|e| e.to_string())?;
+            let pic = compare::picture(out, reference, full, 1.0).map_err(|e| e.to_string())?;
             let path = dir.join(format!("heat_{}.png", file_safe(label)));
             pic.save(&path, 8)
                 .map_err(|e| format!("{}: {e}", path.display()))?;

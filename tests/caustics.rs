@@ -1,5 +1,5 @@
-//! The refraction program (`programs/caustics.pipe`) against the invariants of BRIEF §8 and the
-//! physical reference: flat water, energy, the output range, the sampling estimator.
+//! The refraction program (`programs/caustics.pipe`) against its invariants and the physical
+//! reference (docs/thesis.md): flat water, energy, the output range, the sampling estimator.
 
 use fixedpipe::cli::compile_for_scene;
 use fixedpipe::precision::Profile;

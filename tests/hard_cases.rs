@@ -1,4 +1,5 @@
-//! The hard cases of BRIEF §9 (issue 7): every scene in `programs/scenes/hard/` through
+//! The hard cases of docs/stability.md (grazing light, steep waves, deep water, calm water, the
+//! focal depth, heavy extinction, tiny and odd grids, wide kernels): every scene in `programs/scenes/hard/` through
 //! `programs/caustics.pipe` under gl8, gl12 and ideal, plus the VM-level cases (tables of width
 //! 1 and 2, a kernel at the size limit, constant images) as small programs.
 //!
