@@ -110,29 +110,28 @@ fn last(reports: &[(String, f64)], name: &str) -> f64 {
 }
 
 #[test]
-fn a_saturated_first_range_is_gathered_again_without_loss() {
-    // A first range of 2 is far below the default pool's peak (about 7× flat water at 64²):
-    // tier 1 saturates, tier 2 gathers again at a range no pixel can exceed. In float profiles
-    // that loses nothing: the image is the one the default range gives, to f64 rounding. In
-    // gl12 the retry range is capped where flat water keeps 4 codes (1023.75) and still holds
-    // the peak; gl8 cannot widen its range (e_cap = 63.75) and keeps the default's.
+fn float_framebuffers_never_clip_and_fixed_point_ones_say_when_they_do() {
+    // The default pool at 64² peaks near 7× flat water. With a first range of 2, a float
+    // framebuffer still gathers at its bound and stores the image at the power of 2 above the
+    // peak: the same E as the default range gives, to f64 rounding, nothing saturated. A
+    // fixed-point framebuffer keeps the range it was given (wider would cost its resolution)
+    // and reports that its floor saturated.
     let s = with(Scene::default_pool(), |s| s.grid.size = 64);
-    let (wide, _) = caustics_reports(&s, "ideal", &[]);
+    let (wide, rep_wide) = caustics_reports(&s, "ideal", &[]);
+    assert_eq!(last(&rep_wide, "e_range"), 64.0, "{rep_wide:?}");
     let (low, rep) = caustics_reports(&s, "ideal", &[("e_range", 2.0)]);
     assert!(wide.max() > 4.0, "the pool focuses: peak {}", wide.max());
-    assert!(last(&rep, "e_range") > wide.max(), "{rep:?}");
+    assert_eq!(last(&rep, "e_range"), 8.0, "the power of 2 above the peak: {rep:?}");
     assert_eq!(last(&rep, "saturated"), 0.0);
     let d = wide.max_abs_diff(&low);
-    assert!(d < 1e-9 * wide.max(), "ideal: retried image differs by {d}");
-    let (g12, rep12) = caustics_reports(&s, "gl12", &[("e_range", 2.0)]);
-    assert_eq!(last(&rep12, "saturated"), 0.0, "{rep12:?}");
-    assert!(
-        (g12.mean() - wide.mean()).abs() < 0.05,
-        "gl12 mean {}",
-        g12.mean()
-    );
-    let (_, rep8) = caustics_reports(&s, "gl8", &[("e_range", 2.0)]);
-    assert!((last(&rep8, "e_range") - 63.75).abs() < 1e-9, "{rep8:?}");
+    assert!(d < 1e-9 * wide.max(), "ideal: image at range 2 differs by {d}");
+    for profile in ["gl8", "gl12"] {
+        let (_, r) = caustics_reports(&s, profile, &[]);
+        assert_eq!(last(&r, "saturated"), 0.0, "{profile} default: {r:?}");
+        let (_, r) = caustics_reports(&s, profile, &[("e_range", 2.0)]);
+        assert_eq!(last(&r, "saturated"), 1.0, "{profile} at range 2: {r:?}");
+        assert!(last(&r, "e_range") < 2.0 + 1e-9, "{profile}: {r:?}");
+    }
 }
 
 /// The shipped scenes, at most 64² (the reference and the program scale as N² and N⁴).
