@@ -121,10 +121,17 @@ fn float_framebuffers_never_clip_and_fixed_point_ones_say_when_they_do() {
     assert_eq!(last(&rep_wide, "e_range"), 64.0, "{rep_wide:?}");
     let (low, rep) = caustics_reports(&s, "ideal", &[("e_range", 2.0)]);
     assert!(wide.max() > 4.0, "the pool focuses: peak {}", wide.max());
-    assert_eq!(last(&rep, "e_range"), 8.0, "the power of 2 above the peak: {rep:?}");
+    assert_eq!(
+        last(&rep, "e_range"),
+        8.0,
+        "the power of 2 above the peak: {rep:?}"
+    );
     assert_eq!(last(&rep, "saturated"), 0.0);
     let d = wide.max_abs_diff(&low);
-    assert!(d < 1e-9 * wide.max(), "ideal: image at range 2 differs by {d}");
+    assert!(
+        d < 1e-9 * wide.max(),
+        "ideal: image at range 2 differs by {d}"
+    );
     for profile in ["gl8", "gl12"] {
         let (_, r) = caustics_reports(&s, profile, &[]);
         assert_eq!(last(&r, "saturated"), 0.0, "{profile} default: {r:?}");
