@@ -4,7 +4,8 @@
 //!   instruction of a compiled program; the setup runs once, unmeasured), in `gl8` and `f32`;
 //! * `memcpy/…` — a plain memory copy of the same pixels, the roofline of a point op: the
 //!   RGBA8 bytes (what the image is at 8 bits) and the VM's in-memory representation;
-//! * `caustics/<profile>/<size>` — whole frames of `programs/caustics.pipe` (Stage 0 built in an
+//! * `caustics/<profile>/<size>` — whole frames of `programs/caustics.pipe` (`gl8_one_sample`:
+//!   gl8 with one surface sample a cell instead of two; Stage 0 built in an
 //!   unmeasured first frame, as in an animation), and `caustics/handwritten_{gather,scatter}/<size>`,
 //!   the same model written by hand without the VM (`fixedpipe::handwritten`).
 //!
@@ -206,15 +207,30 @@ fn caustics(c: &mut Criterion) {
             };
             b.iter(|| black_box(compile_file(&path, &opts).unwrap()))
         });
-        for profile in ["gl8", "gl12", "f32"] {
+        // The program as shipped (two surface samples a cell) in three profiles, and in gl8
+        // with the thesis's one sample a cell (`gl8_one_sample`): the estimator's cost.
+        let one = ParamValue::List(vec![ParamValue::List(vec![
+            ParamValue::Num(0.0),
+            ParamValue::Num(0.0),
+        ])]);
+        for (name, profile, samples) in [
+            ("gl8", "gl8", None),
+            ("gl8_one_sample", "gl8", Some(&one)),
+            ("gl12", "gl12", None),
+            ("f32", "f32", None),
+        ] {
             // Set up on first use, so that a filter that skips this bench skips its first
             // frame too (criterion calls the closure only for selected benches).
             let mut ready: Option<(Program, AnyMachine)> = None;
-            group.bench_function(BenchmarkId::new(profile, size), |b| {
+            group.bench_function(BenchmarkId::new(name, size), |b| {
                 let (prog, m) = ready.get_or_insert_with(|| {
                     let p = Profile::parse(profile).unwrap();
+                    let mut overrides = vec![("size".into(), ParamValue::Num(size as f64))];
+                    if let Some(v) = samples {
+                        overrides.push(("samples".into(), v.clone()));
+                    }
                     let opts = CompileOptions {
-                        overrides: vec![("size".into(), ParamValue::Num(size as f64))],
+                        overrides,
                         limits: p.limits,
                         ..Default::default()
                     };

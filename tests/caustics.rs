@@ -111,7 +111,7 @@ fn last(reports: &[(String, f64)], name: &str) -> f64 {
 
 #[test]
 fn float_framebuffers_never_clip_and_fixed_point_ones_say_when_they_do() {
-    // The default pool at 64² peaks near 7× flat water. With a first range of 2, a float
+    // The default pool at 64² peaks near 8× flat water. With a first range of 2, a float
     // framebuffer still gathers at its bound and stores the image at the power of 2 above the
     // peak: the same E as the default range gives, to f64 rounding, nothing saturated. A
     // fixed-point framebuffer keeps the range it was given (wider would cost its resolution)
@@ -121,10 +121,12 @@ fn float_framebuffers_never_clip_and_fixed_point_ones_say_when_they_do() {
     assert_eq!(last(&rep_wide, "e_range"), 64.0, "{rep_wide:?}");
     let (low, rep) = caustics_reports(&s, "ideal", &[("e_range", 2.0)]);
     assert!(wide.max() > 4.0, "the pool focuses: peak {}", wide.max());
+    let above = 2f64.powf(wide.max().log2().ceil());
     assert_eq!(
         last(&rep, "e_range"),
-        8.0,
-        "the power of 2 above the peak: {rep:?}"
+        above,
+        "the power of 2 above the peak {}: {rep:?}",
+        wide.max()
     );
     assert_eq!(last(&rep, "saturated"), 0.0);
     let d = wide.max_abs_diff(&low);
@@ -167,9 +169,9 @@ fn every_shipped_scene_agrees_with_the_reference_and_clips_nothing() {
     // within 0.5 %), nothing saturated, and Pearson r ≥ R_MIN wherever the reference has
     // caustics to correlate (its standard deviation above 0.02; flat and calm water have none,
     // and there the pointwise error is bounded instead).
-    // Measured at these sizes (docs/thesis.md): 0.973 on the 48² storm (slopes up to 1.4),
-    // 0.984 on the 64² storm, 0.987-0.999 elsewhere.
-    const R_MIN: f64 = 0.97;
+    // Measured at these sizes: 0.9889 on hard/murky (48²), 0.9895 on hard/storm (48², slopes
+    // up to 1.4), 0.9916-0.9994 elsewhere.
+    const R_MIN: f64 = 0.985;
     let mut worst_r: f64 = 1.0;
     for (name, s) in shipped_scenes() {
         if s.effects.dispersion {

@@ -108,16 +108,15 @@ proptest! {
     /// normalised, and the wrapped draws lose nothing. What is left is the LINEAR interpolation
     /// of the Stage 1 and Stage 4 textures (257² and 33³ texels over ±smax): the area factor
     /// √(1+|∇h|²) is convex, so interpolation overestimates it by at most Δ²/8·max f'' with
-    /// Δ = 2·smax/32 ≤ 0.019, i.e. ≤ 5e-5; the tolerance is 1e-3. A wide output range keeps
-    /// caustic peaks from clipping (slopes ≤ 0.3 and sun ≥ 30° keep every facet lit).
+    /// Δ = 2·smax/32 ≤ 0.019, i.e. ≤ 5e-5; the tolerance is 1e-3. The float framebuffer's range is
+    /// a bound on the peak, so nothing clips (slopes ≤ 0.3 and sun ≥ 30° keep every facet lit).
     #[test]
     fn energy_is_conserved_in_ideal(s in scene(SceneRanges {
         fresnel: Some(false),
         extinction: 0.0..=0.0,
         ..SceneRanges::default()
     })) {
-        let range = 256.0;
-        let m = run_scene(&program(), &s, "ideal", &[("e_range", range)]).map_err(TestCaseError::fail)?;
+        let m = run_scene(&program(), &s, "ideal", &[]).map_err(TestCaseError::fail)?;
         all_finite_and_bounded(&m)?;
         let e = irradiance(&m);
         let mean = e.iter().sum::<f64>() / e.len() as f64;
@@ -127,6 +126,35 @@ proptest! {
             s.effects.diffusion, mean - 1.0
         );
         prop_assert!((mean - 1.0).abs() <= 1e-3, "mean E = {}", mean);
+    }
+
+    /// The program in ideal against the f64 photon-tracing reference (8² photons per cell) on
+    /// scenes a user might write, within the default ranges (24²–40², up to 4 waves, slopes
+    /// ≤ 0.3, sun 30°–90°, any Fresnel, extinction and diffusion): nothing saturates, the same
+    /// light arrives (mean E within 1 %; measured ≤ 0.08 % over 60 scenes), and where the
+    /// reference has caustics to correlate (standard deviation of E above 0.02) Pearson r ≥ 0.85.
+    /// Measured over 60 scenes: minimum 0.862, 10th percentile 0.980, median 0.996. The worst
+    /// all have diffusion under oblique light: the program spreads every cell by the flat-water
+    /// path's σ = β·s0 (one final convolution), the reference each photon by its own path's, and
+    /// slopes of 0.25 under a 36° sun make those paths differ by tens of percent.
+    #[test]
+    fn random_scenes_agree_with_the_reference(s in scene(SceneRanges::default())) {
+        let m = run_scene(&program(), &s, "ideal", &[]).map_err(TestCaseError::fail)?;
+        prop_assert_eq!(report(&m, "saturated"), 0.0);
+        let e = irradiance(&m);
+        let r = fixedpipe::reference::reference(&s, 8).map_err(|x| TestCaseError::fail(x.to_string()))?;
+        let n = e.len() as f64;
+        let (me, mr) = (e.iter().sum::<f64>() / n, r.mean());
+        let sd = (r.data.iter().map(|v| (v - mr).powi(2)).sum::<f64>() / n).sqrt();
+        let f = fixedpipe::reference::Field { n: s.grid.size, data: e };
+        let rho = if sd > 0.02 { f.pearson(&r) } else { 1.0 };
+        println!(
+            "N {:>2}, {} waves, slope ≤ {:.3}, d {:.2}, e {:4.1}°, κ {:.2}, β {:.4}: mean {:.4} / {:.4}, sd {:.3}, r {:.4}",
+            s.grid.size, s.water.waves.len(), s.max_slope() + 0.0, s.water.depth, s.light.elevation,
+            s.effects.extinction, s.effects.diffusion, me, mr, sd, rho
+        );
+        prop_assert!((me / mr - 1.0).abs() <= 1e-2, "mean E {} vs reference {}", me, mr);
+        prop_assert!(rho >= 0.85, "Pearson(ideal program, reference) = {}", rho);
     }
 
     /// Random whole programs (random images, state and clipped draws) under gl8, gl12 and
