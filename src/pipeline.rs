@@ -13,8 +13,8 @@ use crate::arith::{Arith, Slot};
 use crate::ops::color_matrix::{ColorMatrix, IDENTITY};
 use crate::ops::color_table::ColorTable;
 use crate::ops::convolution::Filter;
+use crate::ops::gl::BorderMode;
 use crate::ops::scale_bias::{ScaleBias, ScaleBiasState};
-use crate::vm::instr::BorderMode;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
@@ -710,7 +710,7 @@ mod tests {
         let table = Arc::new(
             ColorTable::define(
                 &ar,
-                crate::vm::instr::Format::Luminance,
+                crate::ops::gl::Format::Luminance,
                 &[vec![0.0], vec![1.0]],
                 [1.0; 4],
                 [0.0; 4],

@@ -8,12 +8,12 @@ use crate::backend::cull::{
 };
 use crate::image::Image;
 use crate::ops::blend::{Blend, masked_store_span};
+use crate::ops::gl::{TexEnv, TexFilter, Wrap};
 use crate::ops::histogram::{Histogram, Minmax};
 use crate::ops::pixel_texture::{
     AxisTables, CodeTable, Texture, ZeroCoords, combine_span, combine_wanted,
 };
 use crate::pipeline::{PlaneCache, PointLut, PointStage, Transfer};
-use crate::vm::instr::{TexEnv, TexFilter, Wrap};
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -1181,10 +1181,10 @@ pub(crate) mod tests {
     use crate::ops::blend::BlendState;
     use crate::ops::blend::masked_store;
     use crate::ops::color_table::ColorTable;
+    use crate::ops::gl::{BlendEq, BlendFactor};
     use crate::ops::scale_bias::ScaleBiasState;
     use crate::pipeline::{Purpose, TransferState};
     use crate::precision::Profile;
-    use crate::vm::instr::{BlendEq, BlendFactor};
     use proptest::prelude::*;
 
     /// Every slot width, both roundings, texel ≠ transfer ≠ framebuffer formats.

@@ -673,11 +673,11 @@ mod tests {
     use crate::ops::BaseFormat;
     use crate::ops::blend::BlendState;
     use crate::ops::color_table::ColorTable;
+    use crate::ops::gl::{BlendEq, BlendFactor, TexEnv, TexFilter, Wrap};
     use crate::ops::pixel_texture::Texture;
     use crate::ops::scale_bias::ScaleBiasState;
     use crate::pipeline::{Purpose, Transfer, TransferState};
     use crate::precision::Profile;
-    use crate::vm::instr::{BlendEq, BlendFactor, TexEnv, TexFilter, Wrap};
     use proptest::prelude::*;
     use std::sync::Arc;
 

@@ -12,8 +12,8 @@ pub mod wgpu;
 use crate::arith::Arith;
 use crate::image::Image;
 use crate::ops::accum::AccumBuffer;
+use crate::ops::gl::AccumOp;
 use crate::pipeline::Transfer;
-use crate::vm::instr::AccumOp;
 use cpu::{Fragment, PointDraw, Shortcuts, TransferResult};
 
 /// Runs compiled pipelines on pixels.

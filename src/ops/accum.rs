@@ -5,7 +5,7 @@
 
 use crate::arith::{Arith, CoefKind, Slot};
 use crate::image::Image;
-use crate::vm::instr::AccumOp;
+use crate::ops::gl::AccumOp;
 use rayon::prelude::*;
 
 #[derive(Clone, Debug, PartialEq)]

@@ -3,7 +3,7 @@
 //! converted to the framebuffer format before blending, as fixed-point hardware does.
 
 use crate::arith::{Arith, Slot};
-use crate::vm::instr::{BlendEq, BlendFactor};
+use crate::ops::gl::{BlendEq, BlendFactor};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BlendState {

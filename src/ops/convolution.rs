@@ -14,7 +14,7 @@
 use super::{BaseFormat, expand, source_component, touched};
 use crate::arith::{Arith, CoefKind};
 use crate::image::Image;
-use crate::vm::instr::BorderMode;
+use crate::ops::gl::BorderMode;
 use rayon::prelude::*;
 
 #[derive(Clone, Debug, PartialEq)]

@@ -5,12 +5,13 @@ pub mod blend;
 pub mod color_matrix;
 pub mod color_table;
 pub mod convolution;
+pub mod gl;
 pub mod histogram;
 pub mod pixel_texture;
 pub mod scale_bias;
 
 /// Component masks: which of R, G, B, A a table or filter format touches.
-pub use crate::vm::instr::Format as BaseFormat;
+pub use gl::Format as BaseFormat;
 
 /// Which components a colour table of this base format replaces (GL 1.2.1 table 3.15), and
 /// which components a convolution filter of this format convolves (table 3.17): the same sets.

@@ -5,7 +5,7 @@
 
 use super::{BaseFormat, expand};
 use crate::arith::{Arith, Slot};
-use crate::vm::instr::{TexEnv, TexFilter, Wrap};
+use crate::ops::gl::{TexEnv, TexFilter, Wrap};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Texture<Ar: Arith> {

@@ -7,7 +7,7 @@ use super::transfer::{pixel_bytes, pixels_from, sample_bytes, samples_from};
 use crate::arith::CoefKind;
 use crate::image::Image;
 use crate::ops::accum::AccumBuffer;
-use crate::vm::instr::AccumOp;
+use crate::ops::gl::AccumOp;
 
 pub fn run<Ar: GpuArith>(
     ex: &mut WgpuExecutor,

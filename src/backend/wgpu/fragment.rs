@@ -10,7 +10,7 @@ use crate::arith::Slot;
 use crate::backend::cpu::Fragment;
 use crate::image::Image;
 use crate::ops::BaseFormat;
-use crate::vm::instr::{BlendEq, BlendFactor, TexEnv, TexFilter, Wrap};
+use crate::ops::gl::{BlendEq, BlendFactor, TexEnv, TexFilter, Wrap};
 
 pub fn format_code(f: BaseFormat) -> u32 {
     match f {

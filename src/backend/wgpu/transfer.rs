@@ -8,10 +8,10 @@ use crate::arith::Slot;
 use crate::backend::cpu::TransferResult;
 use crate::image::Image;
 use crate::ops::convolution::Taps;
+use crate::ops::gl::BorderMode;
 use crate::ops::histogram::{Histogram, Minmax};
 use crate::ops::touched;
 use crate::pipeline::{ConvStage, PointStage, Transfer};
-use crate::vm::instr::BorderMode;
 
 /// Samples as the shaders' `array<vec4<S>>` (one 32-bit word per component).
 pub fn sample_bytes<Ar: GpuArith>(data: &[[Ar::S; 4]]) -> Vec<u8> {
