@@ -9,6 +9,8 @@
 //! disabled stages and identities (scale 1 bias 0, the identity matrix, a clamp the transfer
 //! format already applies) are not in the list.
 
+pub mod draw;
+
 use crate::arith::{Arith, Slot};
 use crate::ops::color_matrix::{ColorMatrix, IDENTITY};
 use crate::ops::color_table::ColorTable;

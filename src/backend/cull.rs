@@ -34,10 +34,10 @@
 //! Only integer profiles have codes; float profiles compute every fragment.
 
 use crate::arith::{Arith, Slot};
-use crate::backend::cpu::Fragment;
 use crate::image::Image;
 use crate::ops::blend::Blend;
 use crate::ops::pixel_texture::zero_from;
+use crate::pipeline::draw::Fragment;
 use crate::pipeline::{ComponentMap, PointLut};
 use rayon::prelude::*;
 
@@ -669,13 +669,14 @@ mod tests {
     use super::*;
     use crate::arith::Fixed;
     use crate::backend::cpu::tests::binding;
-    use crate::backend::cpu::{PixelTexture, PointDraw, Shortcuts, Skip, Tables, draw_points_with};
+    use crate::backend::cpu::{Shortcuts, Skip, Tables, draw_points_with};
     use crate::ops::BaseFormat;
     use crate::ops::blend::BlendState;
     use crate::ops::color_table::ColorTable;
     use crate::ops::gl::{BlendEq, BlendFactor, TexEnv, TexFilter, Wrap};
     use crate::ops::pixel_texture::Texture;
     use crate::ops::scale_bias::ScaleBiasState;
+    use crate::pipeline::draw::{PixelTexture, PointDraw};
     use crate::pipeline::{Purpose, Transfer, TransferState};
     use crate::precision::Profile;
     use proptest::prelude::*;

@@ -1,8 +1,9 @@
 //! Backends that execute compiled pipelines: the CPU reference and (feature `gpu`) wgpu.
 //!
-//! The interpreter ([`crate::vm::machine::Machine`]) owns the GL state and compiles it into a
-//! [`Transfer`] and a [`Fragment`] per command; an [`Executor`] runs them on pixels. The CPU
-//! executor is the reference; the wgpu executor mirrors it shader by shader.
+//! The interpreter (`vm::machine::Machine`) owns the GL state and compiles it into a
+//! [`Transfer`] and a [`Fragment`] per command; an [`Executor`] runs them on pixels. Those types
+//! belong to [`crate::pipeline`] (the compiled draw is [`crate::pipeline::draw`]), not to any
+//! backend. The CPU executor is the reference; the wgpu executor mirrors it shader by shader.
 
 pub mod cpu;
 pub mod cull;
@@ -14,7 +15,8 @@ use crate::image::Image;
 use crate::ops::accum::AccumBuffer;
 use crate::ops::gl::AccumOp;
 use crate::pipeline::Transfer;
-use cpu::{Fragment, PointDraw, Shortcuts, TransferResult};
+use crate::pipeline::draw::{Fragment, PointDraw, TransferResult};
+use cpu::Shortcuts;
 
 /// Runs compiled pipelines on pixels.
 pub trait Executor<Ar: Arith>: Send {

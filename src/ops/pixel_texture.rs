@@ -177,7 +177,7 @@ pub const CODE_TABLE_MAX: usize = 1 << 16;
 /// `texels[s + n·t]` is `filter(address(s, t))` with s, t the codes of R and G, all four
 /// components. A lookup replaces addressing and the 2^dims-texel weighted sum by one load, and
 /// is exact by construction: the table holds the filter's own results. Built for integer
-/// profiles when nᵈⁱᵐˢ ≤ [`CODE_TABLE_MAX`] (see [`PixelTexture`](crate::backend::cpu::PixelTexture)
+/// profiles when nᵈⁱᵐˢ ≤ [`CODE_TABLE_MAX`] (see [`PixelTexture`](crate::pipeline::draw::PixelTexture)
 /// for when it pays).
 #[derive(Debug)]
 pub struct CodeTable<Ar: Arith> {

@@ -3,7 +3,6 @@
 use super::expr::{Coord, CoordEnv, Env, Expr, Query};
 use super::instr::*;
 use crate::arith::{Arith, Slot};
-use crate::backend::cpu::{Fragment, PixelTexture, PointDraw};
 use crate::backend::{Cpu, Executor};
 use crate::image::{HostImage, Image};
 use crate::ops::accum::AccumBuffer;
@@ -12,6 +11,7 @@ use crate::ops::color_table::ColorTable;
 use crate::ops::convolution::Filter;
 use crate::ops::histogram::{Histogram, Minmax};
 use crate::ops::pixel_texture::Texture;
+use crate::pipeline::draw::{Fragment, PixelTexture, PointDraw};
 use crate::pipeline::{Purpose, Transfer, TransferState};
 use crate::precision::{Limits, Profile};
 use rayon::prelude::*;
@@ -1496,7 +1496,7 @@ impl<Ar: Arith> Machine<Ar> {
             let fb = self.image(target)?;
             (fb.width as i64, fb.height as i64)
         };
-        let Some((xa, xb, ya, yb)) = crate::backend::cpu::clip(rx, ry, sw, sh, fw, fh) else {
+        let Some((xa, xb, ya, yb)) = crate::pipeline::draw::clip(rx, ry, sw, sh, fw, fh) else {
             // Nothing reaches the framebuffer and no stage counts pixels: nothing to run.
             self.note_culled(index, image);
             return Ok(true);

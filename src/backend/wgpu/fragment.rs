@@ -7,10 +7,10 @@ use super::device::Job;
 use super::transfer::{sample_bytes, samples_from};
 use super::{Resources, WgpuExecutor};
 use crate::arith::Slot;
-use crate::backend::cpu::Fragment;
 use crate::image::Image;
 use crate::ops::BaseFormat;
 use crate::ops::gl::{BlendEq, BlendFactor, TexEnv, TexFilter, Wrap};
+use crate::pipeline::draw::Fragment;
 
 pub fn format_code(f: BaseFormat) -> u32 {
     match f {

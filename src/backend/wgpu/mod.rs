@@ -29,11 +29,11 @@ pub mod transfer;
 
 use crate::arith::{Fixed, Float, Slot};
 use crate::backend::Executor;
-use crate::backend::cpu::{Fragment, TransferResult};
 use crate::image::Image;
 use crate::ops::accum::AccumBuffer;
 use crate::ops::gl::AccumOp;
 use crate::pipeline::Transfer;
+use crate::pipeline::draw::{Fragment, TransferResult};
 use crate::precision::Profile;
 use crate::vm::machine::Machine;
 use crate::vm::run::AnyMachine;

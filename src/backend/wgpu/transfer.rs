@@ -5,12 +5,12 @@ use super::arith::{GpuArith, word};
 use super::device::Job;
 use super::{Resources, WgpuExecutor};
 use crate::arith::Slot;
-use crate::backend::cpu::TransferResult;
 use crate::image::Image;
 use crate::ops::convolution::Taps;
 use crate::ops::gl::BorderMode;
 use crate::ops::histogram::{Histogram, Minmax};
 use crate::ops::touched;
+use crate::pipeline::draw::TransferResult;
 use crate::pipeline::{ConvStage, PointStage, Transfer};
 
 /// Samples as the shaders' `array<vec4<S>>` (one 32-bit word per component).
