@@ -597,7 +597,7 @@ fn new_machine(profile: &Profile, backend: Backend) -> Result<AnyMachine, Failur
     match backend {
         Backend::Cpu => Ok(AnyMachine::new(profile)),
         #[cfg(feature = "gpu")]
-        Backend::Wgpu => crate::backend::wgpu::gpu_machine(profile)
+        Backend::Wgpu => crate::vm::run::gpu_machine(profile)
             .map_err(|e| Failure::runtime(format!("error: {e}"))),
         #[cfg(not(feature = "gpu"))]
         Backend::Wgpu => Err(Failure::usage(

@@ -7,13 +7,13 @@
 
 use crate::arith::Slot;
 use crate::backend::wgpu::arith::GpuArith;
-use crate::backend::wgpu::{AdapterReport, Fault, WgpuExecutor, f64_unsupported, gpu_machine_with};
+use crate::backend::wgpu::{AdapterReport, Fault, WgpuExecutor, f64_unsupported};
 use crate::compare::compare;
 use crate::image::HostImage;
 use crate::precision::{Format, Profile};
 use crate::vm::instr::Program;
 use crate::vm::machine::{Machine, instr_name};
-use crate::vm::run::AnyMachine;
+use crate::vm::run::{AnyMachine, gpu_machine_with};
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::hash::{Hash, Hasher};

@@ -13,14 +13,14 @@
 
 #![cfg(feature = "gpu")]
 
-use fixedpipe::backend::wgpu::{Fault, WgpuExecutor, gpu_machine};
+use fixedpipe::backend::wgpu::{Fault, WgpuExecutor};
 use fixedpipe::crosscheck::{
     CrossOptions, CrossReport, F32_TOLERANCE, compare_machines, crosscheck, crosscheck_with,
 };
 use fixedpipe::precision::Profile;
 use fixedpipe::vm::expr::Expr;
 use fixedpipe::vm::instr::*;
-use fixedpipe::vm::run::{AnyMachine, run_in_memory};
+use fixedpipe::vm::run::{AnyMachine, gpu_machine, run_in_memory};
 use proptest::prelude::*;
 use std::io::Write;
 

@@ -3,6 +3,8 @@
 use super::instr::Program;
 use super::machine::{Explain, Machine, RunError, Saved, Stats, Timing};
 use crate::arith::{Fixed, Float};
+#[cfg(feature = "gpu")]
+use crate::backend::wgpu::{WgpuExecutor, arith::GpuArith, f64_unsupported};
 use crate::image::HostImage;
 use crate::ops::histogram::{Histogram, Minmax};
 use crate::precision::Profile;
@@ -110,4 +112,31 @@ pub fn run_in_memory(profile: &Profile, program: &Program) -> Result<AnyMachine,
     m.set_write_files(false);
     m.run(program)?;
     Ok(m)
+}
+
+/// A machine for `profile` whose pixels run on the GPU: [`AnyMachine::Fixed`] for fixed-point
+/// profiles, [`AnyMachine::F32`] for f32 ones; f64 profiles are an error.
+#[cfg(feature = "gpu")]
+pub fn gpu_machine(profile: &Profile) -> Result<AnyMachine, String> {
+    if !profile.is_fixed() && profile.wants_f64() {
+        return Err(f64_unsupported(profile));
+    }
+    gpu_machine_with(profile, WgpuExecutor::new().map_err(|e| e.to_string())?)
+}
+
+/// [`gpu_machine`] with a given executor (e.g. one with a [`Fault`](crate::backend::wgpu::Fault) set).
+#[cfg(feature = "gpu")]
+pub fn gpu_machine_with(profile: &Profile, executor: WgpuExecutor) -> Result<AnyMachine, String> {
+    Ok(if profile.is_fixed() {
+        let mut m = Machine::<Fixed>::new(profile);
+        m.ar.params_words()?;
+        m.executor = Box::new(executor);
+        AnyMachine::Fixed(m)
+    } else if profile.wants_f64() {
+        return Err(f64_unsupported(profile));
+    } else {
+        let mut m = Machine::<Float<f32>>::new(profile);
+        m.executor = Box::new(executor);
+        AnyMachine::F32(m)
+    })
 }

@@ -27,7 +27,7 @@ pub mod selftest;
 pub mod shaders;
 pub mod transfer;
 
-use crate::arith::{Fixed, Float, Slot};
+use crate::arith::Slot;
 use crate::backend::Executor;
 use crate::image::Image;
 use crate::ops::accum::AccumBuffer;
@@ -35,8 +35,6 @@ use crate::ops::gl::AccumOp;
 use crate::pipeline::Transfer;
 use crate::pipeline::draw::{Fragment, TransferResult};
 use crate::precision::Profile;
-use crate::vm::machine::Machine;
-use crate::vm::run::AnyMachine;
 use arith::GpuArith;
 pub use device::{AdapterReport, GpuBackend, GpuError, INSTALL_HINT, choose_backend};
 use std::any::Any;
@@ -90,7 +88,8 @@ impl Resources {
 }
 
 /// Runs compiled pipelines in WGSL compute shaders; implements [`Executor`] for the integer
-/// path ([`Fixed`]) and the f32 path ([`Float<f32>`]).
+/// path ([`Fixed`](crate::arith::Fixed)) and the f32 path
+/// ([`Float<f32>`](crate::arith::Float)).
 pub struct WgpuExecutor {
     ctx: Arc<device::GpuContext>,
     resources: Resources,
@@ -217,31 +216,6 @@ pub fn f64_unsupported(profile: &Profile) -> String {
          profiles run on the CPU only (use an f32 or fixed-point profile with --backend wgpu)",
         profile.name
     )
-}
-
-/// A machine for `profile` whose pixels run on the GPU: [`AnyMachine::Fixed`] for fixed-point
-/// profiles, [`AnyMachine::F32`] for f32 ones; f64 profiles are an error.
-pub fn gpu_machine(profile: &Profile) -> Result<AnyMachine, String> {
-    if !profile.is_fixed() && profile.wants_f64() {
-        return Err(f64_unsupported(profile));
-    }
-    gpu_machine_with(profile, WgpuExecutor::new().map_err(|e| e.to_string())?)
-}
-
-/// [`gpu_machine`] with a given executor (e.g. one with a [`Fault`] set).
-pub fn gpu_machine_with(profile: &Profile, executor: WgpuExecutor) -> Result<AnyMachine, String> {
-    Ok(if profile.is_fixed() {
-        let mut m = Machine::<Fixed>::new(profile);
-        m.ar.params_words()?;
-        m.executor = Box::new(executor);
-        AnyMachine::Fixed(m)
-    } else if profile.wants_f64() {
-        return Err(f64_unsupported(profile));
-    } else {
-        let mut m = Machine::<Float<f32>>::new(profile);
-        m.executor = Box::new(executor);
-        AnyMachine::F32(m)
-    })
 }
 
 // The machine's executor must be `Send`.
