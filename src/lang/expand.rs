@@ -10,10 +10,11 @@ use super::{
     MAX_CALL_DEPTH, MAX_DEF_DEPTH, MAX_EXPANDED_NODES, MAX_INCLUDE_DEPTH, MAX_LOOP_ITERATIONS,
     MAX_STEPS, MAX_VALUES, ParamValue, instruction_limit,
 };
-use super::{lexer, parser, print::print_expr};
+use super::{lexer, parser};
 use crate::precision::Limits;
 use crate::vm::expr::{BinOp, Coord, Expr, Func, NoEnv, Query};
 use crate::vm::instr::*;
+use crate::vm::print::print_expr;
 use rustc_hash::FxHashMap;
 use std::path::{Component, Path, PathBuf};
 use std::rc::Rc;

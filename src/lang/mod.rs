@@ -18,8 +18,9 @@ mod parser;
 mod print;
 mod value;
 
+pub use crate::vm::print::print_expr;
 pub use diag::{Diagnostic, Diagnostics};
-pub use print::{print_expr, print_program};
+pub use print::print_program;
 
 use crate::precision::Limits;
 use crate::vm::instr::Program;
@@ -66,7 +67,7 @@ impl fmt::Display for ParamValue {
     /// In the language's syntax: `256`, `[0.5, 1, 2]`, `[[1, 2], [3, 4]]`.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            ParamValue::Num(v) => f.write_str(&print::fmt_num(*v)),
+            ParamValue::Num(v) => f.write_str(&crate::vm::print::fmt_num(*v)),
             ParamValue::List(items) => {
                 f.write_str("[")?;
                 for (k, it) in items.iter().enumerate() {

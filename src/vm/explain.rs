@@ -132,7 +132,7 @@ pub fn summarize(program: &Program, records: &[Explain]) -> Summary {
                 }
                 let end = (index + 1 + count).min(program.instrs.len());
                 let condition = match &li.instr {
-                    Instr::SkipUnless { cond, .. } => crate::lang::print_expr(cond),
+                    Instr::SkipUnless { cond, .. } => super::print::print_expr(cond),
                     _ => unreachable!(),
                 };
                 let values = rec

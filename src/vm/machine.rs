@@ -365,7 +365,7 @@ impl<Ar: Arith> Machine<Ar> {
                     self.note_kind(index, ExplainKind::WhenFalse, || {
                         format!(
                             "when `{}`: false{}, {count} instructions skipped",
-                            crate::lang::print_expr(cond),
+                            super::print::print_expr(cond),
                             at.unwrap_or_default()
                         )
                     });
@@ -374,7 +374,7 @@ impl<Ar: Arith> Machine<Ar> {
                     self.note_kind(index, ExplainKind::WhenTrue, || {
                         format!(
                             "when `{}`: true{}, its {count} instructions run",
-                            crate::lang::print_expr(cond),
+                            super::print::print_expr(cond),
                             at.unwrap_or_default()
                         )
                     });

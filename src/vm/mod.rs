@@ -3,4 +3,5 @@ pub mod explain;
 pub mod expr;
 pub mod instr;
 pub mod machine;
+pub mod print;
 pub mod run;
