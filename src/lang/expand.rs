@@ -5,7 +5,7 @@
 use super::ast::{self, Arg, ArgKind, DefKind, ExprKind, Iter, Name, Reduction, Stmt, StmtKind};
 use super::diag::{Diagnostic, Diagnostics, Error, Pos, Res, SourceFile, WithHelp};
 use super::names::{self, did_you_mean, help_for, list_words, lookup};
-use super::value::{Item, List, MAX_LIST_DEPTH, Val};
+use super::value::{BindKind, Binding, Item, List, MAX_LIST_DEPTH, Macro, Val};
 use super::{
     MAX_CALL_DEPTH, MAX_DEF_DEPTH, MAX_EXPANDED_NODES, MAX_INCLUDE_DEPTH, MAX_LOOP_ITERATIONS,
     MAX_STEPS, MAX_VALUES, ParamValue, instruction_limit,
@@ -60,65 +60,6 @@ pub fn run(job: Job, read: Reader) -> Result<Outcome, Diagnostics> {
 }
 
 // ---- bookkeeping types ----------------------------------------------------------------------
-
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum BindKind {
-    Param,
-    Let,
-    LoopVar,
-    BlockParam,
-    Def,
-    ReduceVar,
-}
-
-impl BindKind {
-    fn noun(self) -> &'static str {
-        match self {
-            BindKind::Param => "a param",
-            BindKind::Let => "a `let` constant",
-            BindKind::LoopVar => "a loop variable",
-            BindKind::BlockParam => "a block parameter",
-            BindKind::Def => "a def",
-            BindKind::ReduceVar => "a reduction variable",
-        }
-    }
-}
-
-#[derive(Clone, Debug)]
-struct Binding {
-    val: Val,
-    pos: Pos,
-    kind: BindKind,
-}
-
-/// A `def`: an expression macro. A call evaluates the body with the parameters standing for
-/// the argument expressions (each evaluated where it is used, in the caller's context), so the
-/// result is the tree that textual substitution would give, folded.
-#[derive(Debug)]
-pub(super) struct Macro {
-    name: String,
-    params: Vec<Name>,
-    body: Rc<ast::Expr>,
-    /// The def's name in the source.
-    pos: Pos,
-    /// The body's last token: errors between `body.pos` and here are inside the def.
-    end: Pos,
-    /// The values and defs the body names, as they were where the def was written; the body
-    /// sees nothing else but its parameters (and resources, which are global).
-    captured: FxHashMap<String, Binding>,
-    /// The names of the functions the body calls that are not builtins (for recursion errors).
-    calls: Vec<String>,
-    /// The definition has an error, already reported: a call stands in silently.
-    broken: bool,
-}
-
-impl Macro {
-    /// `name(a, b)`, for messages.
-    pub(super) fn signature(&self) -> String {
-        let params: Vec<&str> = self.params.iter().map(|p| p.text.as_str()).collect();
-        format!("{}({})", self.name, params.join(", "))
-    }
-}
 
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
 enum ResKind {

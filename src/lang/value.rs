@@ -1,8 +1,11 @@
-//! Values during expansion. Everything known at compile time is a number, a list or a name;
-//! anything that reads a run-time result or a body coordinate stays an expression tree.
+//! Values during expansion, and the names bound to them. Everything known at compile time is a
+//! number, a list or a name; anything that reads a run-time result or a body coordinate stays an
+//! expression tree. A [`Binding`] is a value (or a `def`, a [`Macro`]) bound to a name.
 
+use super::ast::{self, Name};
 use super::diag::{Error, Pos, Res, WithHelp};
 use crate::vm::expr::Expr;
+use rustc_hash::FxHashMap;
 use std::rc::Rc;
 
 /// Largest run-time expression tree one value may grow to (block arguments substituted into
@@ -23,7 +26,7 @@ pub enum Val {
     /// A run-time expression (it contains a query, a register or a body coordinate).
     Dyn(Rc<Dyn>),
     /// A `def` (only ever bound to its name; using it as a value is an error).
-    Def(Rc<super::expand::Macro>),
+    Def(Rc<Macro>),
 }
 
 #[derive(Debug)]
@@ -132,5 +135,66 @@ impl List {
         }
         walk(self, &mut out);
         out
+    }
+}
+
+// ---- names bound during expansion ------------------------------------------------------------
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(super) enum BindKind {
+    Param,
+    Let,
+    LoopVar,
+    BlockParam,
+    Def,
+    ReduceVar,
+}
+
+impl BindKind {
+    pub(super) fn noun(self) -> &'static str {
+        match self {
+            BindKind::Param => "a param",
+            BindKind::Let => "a `let` constant",
+            BindKind::LoopVar => "a loop variable",
+            BindKind::BlockParam => "a block parameter",
+            BindKind::Def => "a def",
+            BindKind::ReduceVar => "a reduction variable",
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub(super) struct Binding {
+    pub(super) val: Val,
+    pub(super) pos: Pos,
+    pub(super) kind: BindKind,
+}
+
+/// A `def`: an expression macro. A call evaluates the body with the parameters standing for
+/// the argument expressions (each evaluated where it is used, in the caller's context), so the
+/// result is the tree that textual substitution would give, folded.
+#[derive(Debug)]
+pub(super) struct Macro {
+    pub(super) name: String,
+    pub(super) params: Vec<Name>,
+    pub(super) body: Rc<ast::Expr>,
+    /// The def's name in the source.
+    pub(super) pos: Pos,
+    /// The body's last token: errors between `body.pos` and here are inside the def.
+    pub(super) end: Pos,
+    /// The values and defs the body names, as they were where the def was written; the body
+    /// sees nothing else but its parameters (and resources, which are global).
+    pub(super) captured: FxHashMap<String, Binding>,
+    /// The names of the functions the body calls that are not builtins (for recursion errors).
+    pub(super) calls: Vec<String>,
+    /// The definition has an error, already reported: a call stands in silently.
+    pub(super) broken: bool,
+}
+
+impl Macro {
+    /// `name(a, b)`, for messages.
+    pub(super) fn signature(&self) -> String {
+        let params: Vec<&str> = self.params.iter().map(|p| p.text.as_str()).collect();
+        format!("{}({})", self.name, params.join(", "))
     }
 }
