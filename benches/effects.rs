@@ -15,7 +15,7 @@
 
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{BenchmarkGroup, Criterion, Throughput};
-use fixedpipe::cli::compile_for_scene;
+use fixedpipe::lang::compile_for_scene;
 use fixedpipe::precision::Profile;
 use fixedpipe::scene::Scene;
 use fixedpipe::vm::instr::Program;

@@ -3,6 +3,8 @@
 use crate::compare;
 use crate::image::HostImage;
 use crate::lang::{self, CompileOptions, ParamValue};
+// Compiling a program for a scene lives in `lang`; the names stay public here too.
+pub use crate::lang::{compile_for_scene, scene_params};
 use crate::precision::{PRESETS, Profile};
 use crate::scene::Scene;
 use crate::vm::instr::{Instr, Program};
@@ -385,76 +387,6 @@ fn precisions(json: bool) -> Result<(), Failure> {
         "\ncustom: [PRESET,]key=value,...  e.g. --precision transfer=unorm10,table=unorm12,fb=unorm8,accum=s16,kernel=s4.12"
     );
     Ok(())
-}
-
-/// The params a scene binds (names the shipped programs declare).
-pub fn scene_params(s: &Scene) -> Vec<(String, ParamValue)> {
-    let n = |v: f64| ParamValue::Num(v);
-    let waves = s
-        .water
-        .waves
-        .iter()
-        .map(|w| {
-            ParamValue::List(vec![
-                n(w.amplitude),
-                n(w.m as f64),
-                n(w.n as f64),
-                n(w.phase),
-            ])
-        })
-        .collect();
-    vec![
-        ("size".into(), n(s.grid.size as f64)),
-        ("extent".into(), n(s.grid.extent)),
-        ("depth".into(), n(s.water.depth)),
-        ("ior".into(), n(s.water.ior)),
-        ("ior_r".into(), n(s.water.ior_r)),
-        ("ior_g".into(), n(s.water.ior_g)),
-        ("ior_b".into(), n(s.water.ior_b)),
-        ("waves".into(), ParamValue::List(waves)),
-        ("elevation".into(), n(s.light.elevation)),
-        ("azimuth".into(), n(s.light.azimuth)),
-        ("intensity".into(), n(s.light.intensity)),
-        (
-            "fresnel".into(),
-            n(if s.effects.fresnel { 1.0 } else { 0.0 }),
-        ),
-        ("extinction".into(), n(s.effects.extinction)),
-        ("diffusion".into(), n(s.effects.diffusion)),
-        (
-            "dispersion".into(),
-            n(if s.effects.dispersion { 1.0 } else { 0.0 }),
-        ),
-        ("t".into(), n(s.time.t)),
-    ]
-}
-
-/// Compiles the program at `path` for a scene, as `run --scene` does: the scene's params that the
-/// program declares, then `extra` overrides, which win (a scene param they name is not bound).
-/// For library users, tests and benches that run a program on a [`Scene`].
-pub fn compile_for_scene(
-    path: &Path,
-    scene: &Scene,
-    limits: crate::precision::Limits,
-    extra: &[(&str, f64)],
-) -> Result<Program, lang::Diagnostics> {
-    let mut opts = CompileOptions {
-        overrides: Vec::new(),
-        limits,
-        read_file: &read_file,
-    };
-    let source = lang::read_source(path, &opts)?;
-    let declared = lang::params_of(&source, path, &opts)?;
-    opts.overrides = scene_params(scene)
-        .into_iter()
-        .filter(|(n, _)| declared.iter().any(|(d, _)| d == n) && !extra.iter().any(|(e, _)| e == n))
-        .chain(
-            extra
-                .iter()
-                .map(|(n, v)| (n.to_string(), ParamValue::Num(*v))),
-        )
-        .collect();
-    lang::compile(&source, path, &opts)
 }
 
 fn read_file(p: &Path) -> std::io::Result<String> {

@@ -28,8 +28,8 @@
 //!     .unwrap();
 //! ```
 
-use crate::cli::compile_for_scene;
 use crate::image::HostImage;
+use crate::lang::compile_for_scene;
 use crate::precision::Profile;
 use crate::scene::{Effects, Grid, Light, Scene, Time, Water, Wave};
 use crate::vm::expr::Expr;

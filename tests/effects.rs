@@ -9,8 +9,8 @@
 //! comparison: the same instructions the effect adds when it is on, evaluated where the effect
 //! does nothing, against the program without them.
 
-use fixedpipe::cli::compile_for_scene;
 use fixedpipe::image::HostImage;
+use fixedpipe::lang::compile_for_scene;
 use fixedpipe::lang::print_program;
 use fixedpipe::precision::Profile;
 use fixedpipe::reference::{self, Field};

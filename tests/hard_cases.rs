@@ -9,7 +9,7 @@
 //! beyond a stated noise bound. docs/stability.md quotes the figures this prints
 //! (`cargo test --release --no-default-features --test hard_cases -- --nocapture`).
 
-use fixedpipe::cli::compile_for_scene;
+use fixedpipe::lang::compile_for_scene;
 use fixedpipe::lang::{CompileOptions, compile};
 use fixedpipe::precision::Profile;
 use fixedpipe::scene::Scene;

@@ -8,8 +8,8 @@
 //! Print the figures with `cargo test --release --no-default-features --test scene_properties
 //! -- --nocapture`.
 
-use fixedpipe::cli::compile_for_scene;
 use fixedpipe::lang::CompileOptions;
+use fixedpipe::lang::compile_for_scene;
 use fixedpipe::precision::Profile;
 use fixedpipe::testing::{ProgramRanges, SceneRanges, program as random_program, run_scene, scene};
 use fixedpipe::vm::expr::Expr;

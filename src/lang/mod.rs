@@ -16,11 +16,13 @@ mod lexer;
 mod names;
 mod parser;
 mod print;
+mod scene;
 mod value;
 
 pub use crate::vm::print::print_expr;
 pub use diag::{Diagnostic, Diagnostics};
 pub use print::print_program;
+pub use scene::{compile_for_scene, scene_params};
 
 use crate::precision::Limits;
 use crate::vm::instr::Program;
