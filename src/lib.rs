@@ -1,8 +1,9 @@
 //! fixedpipe: a virtual machine for the OpenGL 1.2 imaging pipeline at any precision.
 //!
-//! Layout: [`precision`] (profiles) and [`arith`] (their arithmetic); one module per imaging
-//! stage in [`ops`]; [`pipeline`] fixes their order; [`backend::cpu`] runs them; [`vm`] runs
-//! programs that [`lang`] compiles.
+//! Layout: [`precision`] (profiles) and [`arith`] (their arithmetic); [`image`]; one module per
+//! imaging stage in [`ops`], with the GL enums in [`ops::gl`]; [`pipeline`] fixes their order and
+//! holds the compiled draw; [`backend`] runs it (CPU, wgpu); [`vm`] runs programs that [`lang`]
+//! compiles. Each layer uses only the layers below it; `docs/architecture.md` draws the layers.
 pub mod arith;
 pub mod backend;
 pub mod cli;
