@@ -201,7 +201,9 @@ impl<Ar: Arith> Fragment<Ar> {
     }
 }
 
-/// One point draw of a batch: the arguments of [`draw_point`].
+/// One point draw of a batch: a transfer with only per-pixel stages (no convolution,
+/// histogram or minmax), the fragment operations, and a source with its pixel (0,0) at
+/// (`x0`, `y0`) of the framebuffer.
 pub struct PointDraw<'a, Ar: Arith> {
     pub t: &'a Transfer<Ar>,
     pub frag: &'a Fragment<Ar>,
