@@ -16,19 +16,35 @@ fn scene(name: &str) -> Scene {
     Scene::load(&root().join("programs/scenes").join(name)).unwrap()
 }
 
-/// Runs caustics.pipe on a scene under a profile, with extra param overrides; returns E.
+/// Runs caustics.pipe on a scene under a profile, with extra param overrides; returns E and the
+/// range the run stored it at.
 fn caustics(s: &Scene, profile: &str, extra: &[(&str, f64)]) -> (Field, f64) {
+    let (e, m) = run_caustics(s, profile, extra);
+    (e, m.register("e_out").unwrap())
+}
+
+/// The run behind [`caustics`] and [`caustics_reports`]: E decoded with the range the program
+/// stored it at (it reports it; the save's encoding is the same), and the machine.
+fn run_caustics(s: &Scene, profile: &str, extra: &[(&str, f64)]) -> (Field, AnyMachine) {
+    run_program(&root().join("programs/caustics.pipe"), s, profile, extra)
+}
+
+/// [`run_caustics`] for a program file of the same outputs (a variant of caustics.pipe).
+fn run_program(
+    path: &Path,
+    s: &Scene,
+    profile: &str,
+    extra: &[(&str, f64)],
+) -> (Field, AnyMachine) {
     let p = Profile::parse(profile).unwrap();
-    let prog = compile_for_scene(&root().join("programs/caustics.pipe"), s, p.limits, extra)
-        .unwrap_or_else(|d| panic!("{d}"));
+    let prog = compile_for_scene(path, s, p.limits, extra).unwrap_or_else(|d| panic!("{d}"));
     let m = run_in_memory(&p, &prog).unwrap_or_else(|e| panic!("{e}"));
-    // The range the run stored E at (the program reports it; the save's encoding is the same).
     let e_range = m.register("e_out").unwrap();
     let img = m.host_image("caustics").unwrap();
     let n = img.width as usize;
     assert_eq!(img.height as usize, n);
     let data = img.data.iter().map(|px| px[0] * e_range).collect();
-    (Field { n, data }, e_range)
+    (Field { n, data }, m)
 }
 
 fn with(mut s: Scene, f: impl FnOnce(&mut Scene)) -> Scene {
@@ -89,20 +105,8 @@ fn caustics_reports(
     profile: &str,
     extra: &[(&str, f64)],
 ) -> (Field, Vec<(String, f64)>) {
-    let p = Profile::parse(profile).unwrap();
-    let prog = compile_for_scene(&root().join("programs/caustics.pipe"), s, p.limits, extra)
-        .unwrap_or_else(|d| panic!("{d}"));
-    let m = run_in_memory(&p, &prog).unwrap_or_else(|e| panic!("{e}"));
-    let e_range = m.register("e_out").unwrap();
-    let img = m.host_image("caustics").unwrap();
-    let data = img.data.iter().map(|px| px[0] * e_range).collect();
-    (
-        Field {
-            n: img.width as usize,
-            data,
-        },
-        m.reports().to_vec(),
-    )
+    let (e, m) = run_caustics(s, profile, extra);
+    (e, m.reports().to_vec())
 }
 
 fn last(reports: &[(String, f64)], name: &str) -> f64 {
@@ -221,7 +225,7 @@ fn two_samples_a_cell_remove_the_sampling_grid() {
     // reference rise (0.970 → 0.994).
     let s = with(scene("sine1d.toml"), |s| s.grid.size = 64);
     let r = reference::reference(&s, 8).unwrap();
-    let n = s.grid.size as usize;
+    let n = s.grid.size;
     let top_octave_power = |e: &Field| {
         // A 1D DFT of the error along x on every row (the sine varies in x only).
         let mut p = 0.0;
@@ -240,24 +244,17 @@ fn two_samples_a_cell_remove_the_sampling_grid() {
         p
     };
     let one = {
-        let p = Profile::ideal();
-        let mut src = std::fs::read_to_string(root().join("programs/caustics.pipe")).unwrap();
-        src = src.replace(
+        let src = std::fs::read_to_string(root().join("programs/caustics.pipe")).unwrap();
+        let src = src.replace(
             "param samples = [[-0.25, -0.25], [0.25, 0.25]]",
             "param samples = [[0, 0]]",
         );
         let path =
             std::env::temp_dir().join(format!("fixedpipe-one-sample-{}.pipe", std::process::id()));
         std::fs::write(&path, src).unwrap();
-        let prog = compile_for_scene(&path, &s, p.limits, &[]).unwrap_or_else(|d| panic!("{d}"));
+        let (e, _) = run_program(&path, &s, "ideal", &[]);
         let _ = std::fs::remove_file(&path);
-        let m = run_in_memory(&p, &prog).unwrap();
-        let e_range = m.register("e_out").unwrap();
-        let img = m.host_image("caustics").unwrap();
-        Field {
-            n,
-            data: img.data.iter().map(|px| px[0] * e_range).collect(),
-        }
+        e
     };
     let (two, _) = caustics_reports(&s, "ideal", &[]);
     let (p1, p2) = (top_octave_power(&one), top_octave_power(&two));

@@ -41,24 +41,6 @@ fn prec(e: &Expr) -> u8 {
     }
 }
 
-fn op_text(op: BinOp) -> &'static str {
-    match op {
-        BinOp::Add => "+",
-        BinOp::Sub => "-",
-        BinOp::Mul => "*",
-        BinOp::Div => "/",
-        BinOp::Pow => "^",
-        BinOp::Lt => "<",
-        BinOp::Le => "<=",
-        BinOp::Gt => ">",
-        BinOp::Ge => ">=",
-        BinOp::Eq => "==",
-        BinOp::Ne => "!=",
-        BinOp::And => "and",
-        BinOp::Or => "or",
-    }
-}
-
 /// An expression in the language's syntax with as few parentheses as its meaning allows.
 pub fn print_expr(e: &Expr) -> String {
     let mut s = String::new();
@@ -88,7 +70,7 @@ fn write_expr(out: &mut String, e: &Expr, min: u8) {
                 _ => (p, p + 1),
             };
             write_expr(out, a, lmin);
-            let _ = write!(out, " {} ", op_text(*op));
+            let _ = write!(out, " {} ", op.text());
             write_expr(out, b, rmin);
         }
         Expr::Call(f, args) => {
