@@ -1,6 +1,7 @@
 //! The `fixedpipe` command line. Exit codes: 0 ok, 1 run-time error, 2 usage or program error.
 
 use crate::compare;
+use crate::files::{ImageFormat, Staged};
 use crate::image::HostImage;
 use crate::lang::{self, CompileOptions, ParamValue};
 // Compiling a program for a scene lives in `lang`; the names stay public here too.
@@ -390,7 +391,7 @@ fn precisions(json: bool) -> Result<(), Failure> {
 }
 
 fn read_file(p: &Path) -> std::io::Result<String> {
-    std::fs::read_to_string(p)
+    crate::files::read_text(p, crate::files::MAX_SOURCE_BYTES)
 }
 
 /// Compiles a program with its overrides: `--scene` first, then `--set`, then `extra`
@@ -402,7 +403,7 @@ pub fn compile(
 ) -> Result<(Program, Profile), Failure> {
     let profile =
         Profile::parse(&args.precision).map_err(|e| Failure::usage(format!("error: {e}")))?;
-    let source = std::fs::read_to_string(&args.program).map_err(|e| {
+    let source = read_file(&args.program).map_err(|e| {
         Failure::usage(format!(
             "error: cannot read {}: {e}",
             args.program.display()
@@ -439,10 +440,21 @@ pub fn compile(
         }
         overrides.extend(bound);
     }
+    // The flag that gave each override, for errors about it (they have no source location).
+    let mut flags: Vec<(String, String)> = Vec::new();
     for s in &args.set {
-        overrides.push(lang::parse_override(s).map_err(|e| Failure::usage(format!("error: {e}")))?);
+        let (name, value) =
+            lang::parse_override(s).map_err(|e| Failure::usage(format!("error: {e}")))?;
+        flags.push((name.clone(), format!("--set {}", lang::quote(s))));
+        overrides.push((name, value));
     }
-    overrides.extend(extra);
+    if let Some((name, value)) = extra {
+        flags.push((
+            name.clone(),
+            format!("--frames (it sets `{name}` each frame)"),
+        ));
+        overrides.push((name, value));
+    }
     // Later overrides win (--set over --scene, the frame time over both).
     let mut seen = std::collections::HashSet::new();
     let mut overrides: Vec<_> = overrides
@@ -456,8 +468,24 @@ pub fn compile(
         limits: profile.limits,
         read_file: &read_file,
     };
-    let prog =
-        lang::compile(&source, &args.program, &opts).map_err(|d| Failure::usage(d.to_string()))?;
+    let prog = lang::compile(&source, &args.program, &opts).map_err(|d| {
+        let d = lang::Diagnostics(
+            d.0.into_iter()
+                .map(|x| match &x.command_line {
+                    Some(p) => {
+                        let flag = flags
+                            .iter()
+                            .rev()
+                            .find(|(n, _)| n == p)
+                            .map_or_else(|| format!("--set {p}"), |(_, f)| f.clone());
+                        x.for_flag(&flag)
+                    }
+                    None => x,
+                })
+                .collect(),
+        );
+        Failure::usage(d.to_string())
+    })?;
     Ok((prog, profile))
 }
 
@@ -585,17 +613,26 @@ fn run_cmd(
         )));
     }
     let t0 = scene.as_ref().map_or(0.0, |s| s.time.t);
-    let gif = out.is_some_and(|o| o.extension().is_some_and(|e| e.eq_ignore_ascii_case("gif")));
+    if frames > MAX_FRAMES {
+        return Err(Failure::usage(format!(
+            "error: --frames {frames} is over the limit of {MAX_FRAMES} frames"
+        )));
+    }
+    // The output's format is checked before anything runs, and the GIF is streamed: each frame
+    // is encoded as it is computed, so memory does not grow with the frame count.
+    let gif = match out.map(ImageFormat::of_output).transpose() {
+        Ok(f) => f == Some(ImageFormat::Gif),
+        Err(why) => return Err(Failure::usage(format!("error: --out: {why}"))),
+    };
     if gif && frames < 2 {
         return Err(Failure::usage(
-            "error: a .gif output needs --frames N with N ≥ 2",
+            "error: --out: a .gif output needs --frames N with N ≥ 2",
         ));
     }
-    let tmpdir =
-        gif.then(|| std::env::temp_dir().join(format!("fixedpipe-gif-{}", std::process::id())));
-    if let Some(d) = &tmpdir {
-        std::fs::create_dir_all(d).map_err(|e| Failure::runtime(format!("error: {e}")))?;
-    }
+    let mut gif_writer = match (gif, out) {
+        (true, Some(o)) => Some(GifWriter::new(o, fps)?),
+        _ => None,
+    };
     let progress = (frames > 1 && std::io::stderr().is_terminal()).then(|| {
         let pb = indicatif::ProgressBar::new(frames as u64);
         pb.set_style(
@@ -605,7 +642,6 @@ fn run_cmd(
     });
     let mut machine: Option<AnyMachine> = None;
     let mut frame_reports = Vec::new();
-    let mut gif_frames = Vec::new();
     // A program whose `t` is an `input` is compiled once and each frame sets `t` before it
     // runs; one whose `t` is a `param` is compiled again for every frame (params are
     // compile-time values).
@@ -650,10 +686,10 @@ fn run_cmd(
             }
         }
         if let Some(o) = out {
-            let path = match (&tmpdir, frames > 1) {
-                (Some(d), _) => d.join(format!("frame_{f:04}.png")),
-                (None, true) => numbered(o, f),
-                (None, false) => o.to_path_buf(),
+            let path = match (gif, frames > 1) {
+                (true, _) => o.to_path_buf(),
+                (false, true) => numbered(o, f),
+                (false, false) => o.to_path_buf(),
             };
             redirect_output(prog, &path)?;
         } else if frames > 1 {
@@ -666,25 +702,37 @@ fn run_cmd(
         if machine.is_none() {
             let mut m = new_machine(profile, backend)?;
             m.set_explain(explain.is_some());
+            if gif {
+                m.set_capture(out.map(Path::to_path_buf));
+            }
             machine = Some(m);
         }
         let m = machine.as_mut().unwrap();
+        if !reuse {
+            m.preflight(prog)
+                .map_err(|e| Failure::usage(e.to_string()))?;
+        }
         m.begin_frame();
         if reuse {
             m.set_input("t", t);
         }
         m.run(prog).map_err(|e| Failure::runtime(e.to_string()))?;
-        if tmpdir.is_some() {
-            if let Some(s) = m.saved().last() {
-                gif_frames.push(s.path.clone());
-            }
+        if let Some(w) = &mut gif_writer {
+            let img = m
+                .take_captured()
+                .ok_or_else(|| Failure::runtime("error: --out: the frame saved no image"))?;
+            w.push(&img)?;
         }
         let summary = explain.map(|_| crate::vm::explain::summarize(prog, m.explain()));
-        let mut report = frame_json(m);
-        if let Some(s) = &summary {
-            report["explain_summary"] = serde_json::to_value(s).unwrap();
+        if json {
+            // Every frame's saves, reports and counters; the per-instruction timings and the
+            // explanation of the last frame only (they are 100 KB a frame for caustics).
+            let mut report = frame_json(m, f + 1 == frames);
+            if let Some(s) = &summary {
+                report["explain_summary"] = serde_json::to_value(s).unwrap();
+            }
+            frame_reports.push(report);
         }
-        frame_reports.push(report);
         if let (Some(level), Some(s), false) = (explain, &summary, json) {
             println!("# frame {f}: by stage and pass");
             print!("{}", s.render());
@@ -702,10 +750,8 @@ fn run_cmd(
     if let Some(pb) = progress {
         pb.finish_and_clear();
     }
-    if let (Some(dir), Some(o)) = (&tmpdir, out) {
-        let r = write_gif(&gif_frames, o, fps);
-        let _ = std::fs::remove_dir_all(dir);
-        r?;
+    if let Some(w) = gif_writer {
+        w.finish()?;
     }
     let m = machine.unwrap();
     if json {
@@ -906,50 +952,135 @@ fn study_cmd(
     Ok(())
 }
 
-fn frame_json(m: &AnyMachine) -> serde_json::Value {
-    json!({
+fn frame_json(m: &AnyMachine, detail: bool) -> serde_json::Value {
+    let mut v = json!({
         "saved": m.saved().iter().map(|s| json!({
             "image": s.image, "path": s.path, "width": s.width, "height": s.height, "bits": s.bits,
             "encoding": {"scale": s.scale, "bias": s.bias},
         })).collect::<Vec<_>>(),
         "reports": m.reports().iter().map(|(k, v)| json!({"name": k, "value": v})).collect::<Vec<_>>(),
         "stats": m.stats(),
-        "timings": m.timings(),
-        "explain": m.explain(),
-    })
+    });
+    if detail {
+        v["timings"] = json!(m.timings());
+        v["explain"] = json!(m.explain());
+    }
+    v
 }
 
-fn write_gif(frames: &[PathBuf], out: &Path, fps: f64) -> Result<(), Failure> {
-    use image::codecs::gif::{GifEncoder, Repeat};
-    let err = |e: String| Failure::runtime(format!("error: writing {}: {e}", out.display()));
-    let dir = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        out.file_name().unwrap_or_default().to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| -> Result<(), String> {
-        let file = std::fs::File::create(&tmp).map_err(|e| e.to_string())?;
-        let mut enc = GifEncoder::new(file);
-        enc.set_repeat(Repeat::Infinite)
-            .map_err(|e| e.to_string())?;
-        let delay = image::Delay::from_numer_denom_ms((1000.0 / fps).round() as u32, 1);
-        for f in frames {
-            let img = image::open(f).map_err(|e| e.to_string())?.to_rgba8();
-            enc.encode_frame(image::Frame::from_parts(img, 0, 0, delay))
-                .map_err(|e| e.to_string())?;
+/// Most frames one `run --frames` computes.
+pub const MAX_FRAMES: u32 = 100_000;
+
+/// A GIF being written frame by frame into a [`Staged`] temporary (renamed onto the target
+/// when the last frame is in; removed if the run fails or is interrupted).
+struct GifWriter {
+    encoder: image::codecs::gif::GifEncoder<Tracked>,
+    /// The temporary, for the final fsync (the encoder owns the writing handle).
+    file: std::fs::File,
+    error: std::sync::Arc<std::sync::Mutex<Option<std::io::Error>>>,
+    staged: Staged,
+    delay: image::Delay,
+}
+
+/// A buffered file that keeps its first write error: the GIF encoder writes its trailer and
+/// the buffer flushes on drop, where errors (a full disk) are otherwise lost.
+struct Tracked {
+    out: std::io::BufWriter<std::fs::File>,
+    error: std::sync::Arc<std::sync::Mutex<Option<std::io::Error>>>,
+}
+
+impl Tracked {
+    fn keep<T>(&self, r: std::io::Result<T>) -> std::io::Result<T> {
+        if let Err(e) = &r {
+            let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
+            slot.get_or_insert_with(|| std::io::Error::new(e.kind(), e.to_string()));
         }
-        Ok(())
-    })();
-    match result {
-        Ok(()) => std::fs::rename(&tmp, out).map_err(|e| err(e.to_string())),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(err(e))
+        r
+    }
+}
+
+impl std::io::Write for Tracked {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let r = self.out.write(buf);
+        self.keep(r)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        let r = self.out.flush();
+        self.keep(r)
+    }
+}
+
+impl Drop for Tracked {
+    fn drop(&mut self) {
+        let r = std::io::Write::flush(&mut self.out);
+        let _ = self.keep(r);
+    }
+}
+
+impl GifWriter {
+    fn new(out: &Path, fps: f64) -> Result<GifWriter, Failure> {
+        use image::codecs::gif::{GifEncoder, Repeat};
+        let err = |e: String| Failure::runtime(format!("error: {e}"));
+        let staged = Staged::new(out).map_err(err)?;
+        let werr = |e: &dyn std::fmt::Display| err(format!("cannot write {}: {e}", out.display()));
+        let file = std::fs::File::create(staged.path()).map_err(|e| werr(&e))?;
+        let error = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let tracked = Tracked {
+            out: std::io::BufWriter::new(file.try_clone().map_err(|e| werr(&e))?),
+            error: error.clone(),
+        };
+        let mut encoder = GifEncoder::new(tracked);
+        encoder.set_repeat(Repeat::Infinite).map_err(|e| werr(&e))?;
+        Ok(GifWriter {
+            encoder,
+            file,
+            error,
+            staged,
+            delay: image::Delay::from_numer_denom_ms((1000.0 / fps).round() as u32, 1),
+        })
+    }
+
+    fn fail(&self, e: &dyn std::fmt::Display) -> Failure {
+        Failure::runtime(format!(
+            "error: cannot write {}: {e}",
+            self.staged.target().display()
+        ))
+    }
+
+    /// Appends a frame: the image's stored values in 8 bits, as a PNG `save` writes them.
+    fn push(&mut self, img: &HostImage) -> Result<(), Failure> {
+        let rgba = image::RgbaImage::from_fn(img.width, img.height, |x, y| {
+            image::Rgba(
+                img.at(x, y)
+                    .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8),
+            )
+        });
+        self.encoder
+            .encode_frame(image::Frame::from_parts(rgba, 0, 0, self.delay))
+            .map_err(|e| self.fail(&e))
+    }
+
+    /// Writes the trailer, checks that every byte reached the file, and renames it into place.
+    fn finish(self) -> Result<(), Failure> {
+        let GifWriter {
+            encoder,
+            file,
+            error,
+            staged,
+            ..
+        } = self;
+        drop(encoder); // writes the trailer and flushes, into `error` if it fails
+        let target = staged.target().display().to_string();
+        let fail = |e: &dyn std::fmt::Display| {
+            Failure::runtime(format!("error: cannot write {target}: {e}"))
+        };
+        if let Some(e) = error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+            return Err(fail(&e));
         }
+        file.sync_all().map_err(|e| fail(&e))?;
+        staged
+            .commit()
+            .map_err(|e| Failure::runtime(format!("error: {e}")))
     }
 }
 
@@ -976,6 +1107,10 @@ fn compare_cmd(
         return Err(Failure::usage(format!(
             "error: --gain must be a positive number, not {gain}"
         )));
+    }
+    if let Some(p) = picture {
+        ImageFormat::of_still(p)
+            .map_err(|why| Failure::usage(format!("error: --picture: {why}")))?;
     }
     let (ia, ib) = (load_any(a)?, load_any(b)?);
     let c = compare::compare(&ia, &ib, 0.0).map_err(|e| Failure::usage(format!("error: {e}")))?;
@@ -1017,6 +1152,7 @@ fn reference_cmd(
     range: f64,
     json: bool,
 ) -> Result<(), Failure> {
+    ImageFormat::of_still(out).map_err(|why| Failure::usage(format!("error: --out: {why}")))?;
     let s = match scene {
         Some(p) => Scene::load(p).map_err(|e| Failure::usage(format!("error: {e}")))?,
         None => Scene::default_pool(),

@@ -16,6 +16,21 @@ pub struct Image<S> {
     pub data: Vec<[S; 4]>,
 }
 
+/// `vec![v; n]`, or an error naming the size when the allocator cannot give it.
+pub fn try_vec<T: Clone>(n: usize, v: T) -> Result<Vec<T>, String> {
+    let mut data = Vec::new();
+    data.try_reserve_exact(n).map_err(|_| {
+        format!(
+            "cannot allocate {} for {n} values",
+            crate::precision::human_bytes(
+                (n as u64).saturating_mul(std::mem::size_of::<T>() as u64)
+            )
+        )
+    })?;
+    data.resize(n, v);
+    Ok(data)
+}
+
 impl<S: Copy + Default> Image<S> {
     pub fn filled(width: u32, height: u32, slot: Slot, px: [S; 4]) -> Self {
         Image {
@@ -24,6 +39,16 @@ impl<S: Copy + Default> Image<S> {
             slot,
             data: vec![px; width as usize * height as usize],
         }
+    }
+    /// [`Image::filled`] that reports a failed allocation instead of aborting: sizes come
+    /// from programs and files, and a profile may raise the limits past what the machine has.
+    pub fn try_filled(width: u32, height: u32, slot: Slot, px: [S; 4]) -> Result<Self, String> {
+        Ok(Image {
+            width,
+            height,
+            slot,
+            data: try_vec(width as usize * height as usize, px)?,
+        })
     }
     #[inline]
     pub fn at(&self, x: u32, y: u32) -> [S; 4] {
@@ -45,8 +70,14 @@ impl<S: Copy + Default + Send + Sync> Image<S> {
     /// [`Image::filled`], in the buffer of `old` when it has `width × height` pixels: an
     /// animation remakes its images every frame, and writing into pages already mapped costs
     /// a fill where a fresh allocation of a large image costs a page fault per 4 KiB.
-    pub fn refilled(old: Option<Self>, width: u32, height: u32, slot: Slot, px: [S; 4]) -> Self {
-        match old {
+    pub fn refilled(
+        old: Option<Self>,
+        width: u32,
+        height: u32,
+        slot: Slot,
+        px: [S; 4],
+    ) -> Result<Self, String> {
+        Ok(match old {
             Some(mut img) if img.width == width && img.height == height => {
                 img.slot = slot;
                 // Large images on every core: the fill is bound by memory bandwidth, which
@@ -56,8 +87,8 @@ impl<S: Copy + Default + Send + Sync> Image<S> {
                     .for_each(|chunk| chunk.fill(px));
                 img
             }
-            _ => Image::filled(width, height, slot, px),
-        }
+            _ => Image::try_filled(width, height, slot, px)?,
+        })
     }
 
     /// Converts to host values (f64 per component).
@@ -159,62 +190,88 @@ impl HostImage {
         })
     }
 
-    /// Loads a PNG (or anything `image` reads), 8 or 16 bits, as RGBA values in [0,1].
-    pub fn load(path: &Path) -> Result<HostImage, ImageIoError> {
-        let img = image::open(path).map_err(|e| ImageIoError::Read {
+    /// [`HostImage::load`] of an image no larger than `max_side` on a side and `max_pixels` in
+    /// all, checked from the header before anything is decoded (a 16 KB PNG can claim
+    /// 4096 × 4097 pixels); the decoder is held to the same size.
+    pub fn load_within(
+        path: &Path,
+        max_side: u32,
+        max_pixels: u64,
+    ) -> Result<HostImage, ImageIoError> {
+        let (w, h) = HostImage::dimensions(path)?;
+        let rerr = |why: String| ImageIoError::Read {
             path: path.display().to_string(),
-            why: e.to_string(),
-        })?;
+            why,
+        };
+        if w > max_side || h > max_side {
+            return Err(rerr(format!(
+                "it is {w}×{h}, over the largest side of {max_side} (profile key maxside)"
+            )));
+        }
+        if w as u64 * h as u64 > max_pixels {
+            return Err(rerr(format!(
+                "it has {w}×{h} = {} pixels, over the limit of {max_pixels} (profile key maxpixels)",
+                w as u64 * h as u64
+            )));
+        }
+        let mut reader = image::ImageReader::open(path)
+            .and_then(|r| r.with_guessed_format())
+            .map_err(|e| rerr(e.to_string()))?;
+        let mut limits = image::Limits::default();
+        limits.max_image_width = Some(max_side);
+        limits.max_image_height = Some(max_side);
+        // The decoder's own buffers: at most 16 bytes a pixel (RGBA f32), twice.
+        limits.max_alloc = Some(max_pixels.saturating_mul(32));
+        reader.limits(limits);
+        let img = reader.decode().map_err(|e| rerr(e.to_string()))?;
+        Ok(HostImage::from_decoded(img))
+    }
+
+    /// Loads a PNG (or anything `image` reads), 8 or 16 bits, as RGBA values in [0,1], with
+    /// the default size limits ([`crate::precision::Limits::DEFAULT`]).
+    pub fn load(path: &Path) -> Result<HostImage, ImageIoError> {
+        let l = crate::precision::Limits::DEFAULT;
+        HostImage::load_within(path, l.max_side, l.max_pixels)
+    }
+
+    fn from_decoded(img: image::DynamicImage) -> HostImage {
         let rgba = img.to_rgba16();
         let (w, h) = rgba.dimensions();
         let data = rgba
             .pixels()
             .map(|p| p.0.map(|c| c as f64 / 65535.0))
             .collect();
-        Ok(HostImage {
+        HostImage {
             width: w,
             height: h,
             data,
-        })
+        }
     }
 
-    /// Writes a PNG of `bits` (8 or 16) per channel, or OpenEXR (f32) when the path ends in
-    /// `.exr`. `encode` maps a stored value to what is written (e.g. a display mapping); values
-    /// are clamped to [0,1] for PNG. The file is written to a temporary name and renamed, so a
-    /// failure never leaves a partial file.
+    /// Writes the image in the format its extension names ([`crate::files::ImageFormat`]):
+    /// PNG or TIFF of `bits` (8 or 16) per channel, values clamped to [0, 1], or OpenEXR (f32,
+    /// unclamped). The file is written through a [`crate::files::Staged`] temporary and renamed,
+    /// so a failure (a full disk, a signal) never leaves a partial file, and an unsupported
+    /// extension is refused before anything is written.
     pub fn save(&self, path: &Path, bits: u8) -> Result<(), ImageIoError> {
+        use crate::files::{ImageFormat, Staged};
         let werr = |why: String| ImageIoError::Write {
             path: path.display().to_string(),
             why,
         };
-        let is_exr = path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
-        let dir = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        if !dir.is_dir() {
-            return Err(werr(format!("directory {} does not exist", dir.display())));
-        }
-        let name = path
-            .file_name()
-            .ok_or_else(|| werr("not a file name".into()))?;
-        let tmp = dir.join(format!(
-            ".{}.tmp{}",
-            name.to_string_lossy(),
-            std::process::id()
-        ));
-        let fmt = if is_exr {
-            image::ImageFormat::OpenExr
-        } else {
-            image::ImageFormat::Png
+        let format = ImageFormat::of_still(path).map_err(werr)?;
+        let staged = Staged::new(path).map_err(werr)?;
+        let fmt = match format {
+            ImageFormat::Exr => image::ImageFormat::OpenExr,
+            ImageFormat::Tiff => image::ImageFormat::Tiff,
+            _ => image::ImageFormat::Png,
         };
-        let result = if is_exr {
+        let tmp = staged.path();
+        let result = if format == ImageFormat::Exr {
             let buf = image::Rgba32FImage::from_fn(self.width, self.height, |x, y| {
                 image::Rgba(self.at(x, y).map(|v| v as f32))
             });
-            image::DynamicImage::ImageRgba32F(buf).save_with_format(&tmp, fmt)
+            image::DynamicImage::ImageRgba32F(buf).save_with_format(tmp, fmt)
         } else if bits == 16 {
             let buf = image::ImageBuffer::<image::Rgba<u16>, _>::from_fn(
                 self.width,
@@ -226,7 +283,7 @@ impl HostImage {
                     )
                 },
             );
-            buf.save_with_format(&tmp, fmt)
+            buf.save_with_format(tmp, fmt)
         } else {
             let buf = image::RgbaImage::from_fn(self.width, self.height, |x, y| {
                 image::Rgba(
@@ -234,16 +291,10 @@ impl HostImage {
                         .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8),
                 )
             });
-            buf.save_with_format(&tmp, fmt)
+            buf.save_with_format(tmp, fmt)
         };
-        if let Err(e) = result {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(werr(e.to_string()));
-        }
-        std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            werr(e.to_string())
-        })
+        result.map_err(|e| werr(e.to_string()))?;
+        staged.commit().map_err(werr)
     }
 }
 
@@ -259,13 +310,13 @@ mod tests {
         let mut old = Image::filled(w, h, Slot::Fb, [1u16, 2, 3, 4]);
         old.data[w as usize * h as usize - 1] = [9; 4];
         let buffer = old.data.as_ptr();
-        let img = Image::refilled(Some(old), w, h, Slot::Transfer, [5, 6, 7, 8]);
+        let img = Image::refilled(Some(old), w, h, Slot::Transfer, [5, 6, 7, 8]).unwrap();
         let want = Image::filled(w, h, Slot::Transfer, [5u16, 6, 7, 8]);
         assert_eq!((img.width, img.height, img.slot), (w, h, Slot::Transfer));
         assert!(img.data == want.data);
         assert_eq!(img.data.as_ptr(), buffer, "the same size reuses the buffer");
         // Another size (the same pixel count, transposed) is a new image of that size.
-        let other = Image::refilled(Some(img), h, w, Slot::Transfer, [0; 4]);
+        let other = Image::refilled(Some(img), h, w, Slot::Transfer, [0; 4]).unwrap();
         assert_eq!((other.width, other.height), (h, w));
         assert!(other.data.iter().all(|&p| p == [0; 4]));
         assert_eq!(other.data.len(), (w * h) as usize);

@@ -10,6 +10,7 @@ pub mod cli;
 pub mod compare;
 #[cfg(feature = "gpu")]
 pub mod crosscheck;
+pub mod files;
 pub mod handwritten;
 pub mod image;
 pub mod lang;

@@ -7,5 +7,6 @@ fn main() {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     fixedpipe::keep_freed_memory();
+    fixedpipe::files::install_cleanup();
     std::process::exit(fixedpipe::cli::main());
 }

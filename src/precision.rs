@@ -67,6 +67,10 @@ pub struct Limits {
     pub max_texture: u32,
     /// Largest 3D texture side (GL MAX_3D_TEXTURE_SIZE).
     pub max_3d: u32,
+    /// Bytes one run may hold in images, textures and accumulation buffers together (and a
+    /// `compare` in its two images and picture); 0 means [`default_memory_budget`]. Checked
+    /// before each allocation: [`Limits::memory_budget`].
+    pub max_bytes: u64,
 }
 
 impl Limits {
@@ -77,7 +81,100 @@ impl Limits {
         max_table: 4096,
         max_texture: 4096,
         max_3d: 256,
+        max_bytes: 0,
     };
+
+    /// The memory budget in bytes: `max_bytes`, or the machine's default when it is 0.
+    pub fn memory_budget(&self) -> u64 {
+        if self.max_bytes == 0 {
+            default_memory_budget()
+        } else {
+            self.max_bytes
+        }
+    }
+
+    /// Refuses `bytes` more on top of `held` when that passes the budget. `what` names the
+    /// thing being made, for the message.
+    pub fn reserve(&self, what: &str, held: u64, bytes: u64) -> Result<(), String> {
+        let budget = self.memory_budget();
+        let after = held.saturating_add(bytes);
+        if after > budget {
+            return Err(format!(
+                "{what} needs {} more, {} in all, over the memory budget of {} (raise it with the profile key maxmem, e.g. --precision gl8,maxmem=8G)",
+                human_bytes(bytes),
+                human_bytes(after),
+                human_bytes(budget)
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Half the memory this process may use: the smaller of the machine's physical memory and the
+/// cgroup's limit (a container), halved; 4 GiB where neither can be read. Half, so that the
+/// working copies an operation makes (at most two images of the largest size) and the rest of
+/// the system still fit.
+pub fn default_memory_budget() -> u64 {
+    static BUDGET: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *BUDGET.get_or_init(|| {
+        let meminfo = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| {
+            let line = t.lines().find(|l| l.starts_with("MemTotal:"))?;
+            let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+            Some(kb * 1024)
+        });
+        let cgroup = std::fs::read_to_string("/sys/fs/cgroup/memory.max")
+            .ok()
+            .and_then(|t| t.trim().parse::<u64>().ok());
+        match (meminfo, cgroup) {
+            (Some(m), Some(c)) => m.min(c) / 2,
+            (Some(m), None) => m / 2,
+            (None, Some(c)) => c / 2,
+            (None, None) => 4 << 30,
+        }
+    })
+}
+
+/// Bytes as a person reads them: `512 B`, `3.0 MiB`, `12.0 GiB`.
+pub fn human_bytes(n: u64) -> String {
+    const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
+    let mut v = n as f64;
+    let mut u = 0;
+    while v >= 1024.0 && u + 1 < UNITS.len() {
+        v /= 1024.0;
+        u += 1;
+    }
+    if u == 0 {
+        format!("{n} B")
+    } else {
+        format!("{v:.1} {}", UNITS[u])
+    }
+}
+
+/// A byte count with an optional binary suffix: `65536`, `512K`, `64M`, `8G`, `1T` (also
+/// `KiB`, `MB`, …: every suffix is binary).
+pub fn parse_bytes(v: &str) -> Result<u64, String> {
+    let t = v.trim();
+    let split = t.find(|c: char| !c.is_ascii_digit()).unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let n: u64 = num
+        .parse()
+        .map_err(|_| format!("`{v}` is not a byte count (e.g. 512M, 8G)"))?;
+    let shift = match unit.trim().to_ascii_uppercase().as_str() {
+        "" | "B" => 0,
+        "K" | "KB" | "KIB" => 10,
+        "M" | "MB" | "MIB" => 20,
+        "G" | "GB" | "GIB" => 30,
+        "T" | "TB" | "TIB" => 40,
+        _ => return Err(format!("`{v}`: unknown unit `{unit}`; use K, M, G or T")),
+    };
+    let bytes = n
+        .checked_mul(1u64 << shift)
+        .filter(|&b| b <= 1 << 50)
+        .ok_or_else(|| format!("`{v}` is over 1 PiB"))?;
+    if bytes == 0 {
+        return Err("the memory budget must be at least 1 byte".into());
+    }
+    Ok(bytes)
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -198,7 +295,7 @@ impl Profile {
     /// Without a leading preset, keys override `gl8`. Keys: transfer, table, texcoord, texel, fb
     /// (`unormN` | `f32` | `f64`); kernel, matrix (`sI.F` | `f32` | `f64`); accum (`sN` | `f32` |
     /// `f64`); weight (bits, or `exact`); round (`nearest` | `truncate`); maxside, maxpixels,
-    /// maxkernel, maxtable, maxtexture, max3d (integers).
+    /// maxkernel, maxtable, maxtexture, max3d (integers); maxmem (bytes: `512M`, `8G`).
     pub fn parse(text: &str) -> Result<Profile, ProfileError> {
         let err = |why: String| ProfileError {
             text: text.to_string(),
@@ -264,10 +361,11 @@ impl Profile {
                 "maxtable" => p.limits.max_table = parse_int(value, 1, 1 << 16).map_err(e)?,
                 "maxtexture" => p.limits.max_texture = parse_int(value, 1, 1 << 14).map_err(e)?,
                 "max3d" => p.limits.max_3d = parse_int(value, 1, 1024).map_err(e)?,
+                "maxmem" => p.limits.max_bytes = parse_bytes(value).map_err(e)?,
                 _ => {
                     return Err(err(format!(
                         "unknown key `{key}`; keys are transfer, table, kernel, matrix, texcoord, texel, \
-                         weight, fb, accum, round, maxside, maxpixels, maxkernel, maxtable, maxtexture, max3d"
+                         weight, fb, accum, round, maxside, maxpixels, maxkernel, maxtable, maxtexture, max3d, maxmem"
                     )));
                 }
             }
@@ -514,5 +612,44 @@ mod tests {
             let e = Profile::parse(text).unwrap_err().to_string();
             assert!(e.contains(needle), "{text}: {e}");
         }
+    }
+}
+
+#[cfg(test)]
+mod budget_tests {
+    use super::*;
+
+    #[test]
+    fn byte_counts_parse_with_binary_suffixes_and_refuse_the_rest() {
+        assert_eq!(parse_bytes("65536"), Ok(65536));
+        assert_eq!(parse_bytes("512K"), Ok(512 << 10));
+        assert_eq!(parse_bytes("64M"), Ok(64 << 20));
+        assert_eq!(parse_bytes("8GiB"), Ok(8 << 30));
+        assert_eq!(parse_bytes("1t"), Ok(1 << 40));
+        for bad in ["", "G", "1.5G", "-1", "8Q", "0", "99999999T"] {
+            assert!(parse_bytes(bad).is_err(), "{bad}");
+        }
+        let p = Profile::parse("ideal,maxmem=100M").unwrap();
+        assert_eq!(p.limits.memory_budget(), 100 << 20);
+        assert!(Profile::parse("gl8,maxmem=lots").is_err());
+    }
+
+    #[test]
+    fn the_budget_refuses_what_passes_it_and_no_less() {
+        let l = Limits {
+            max_bytes: 1000,
+            ..Limits::DEFAULT
+        };
+        assert!(l.reserve("x", 400, 600).is_ok());
+        let e = l.reserve("image a", 400, 601).unwrap_err();
+        assert!(
+            e.starts_with(
+                "image a needs 601 B more, 1001 B in all, over the memory budget of 1000 B"
+            ),
+            "{e}"
+        );
+        assert!(l.reserve("x", u64::MAX, 1).is_err());
+        assert!(Limits::DEFAULT.memory_budget() >= 1 << 20);
+        assert_eq!(human_bytes(3 << 20), "3.0 MiB");
     }
 }

@@ -590,10 +590,16 @@ impl Study {
         serde_json::to_value(self).expect("a study serialises")
     }
 
-    /// Writes study.csv, study.json and the figures into `dir`; returns the paths written.
-    pub fn write(&self, dir: &Path) -> Result<Vec<std::path::PathBuf>, String> {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-        let mut written = Vec::new();
+    /// Writes study.csv, study.json and the figures into `dir` as one set
+    /// ([`crate::files::StagedSet`]: a failure leaves the previous study whole); returns the
+    /// paths written.
+    pub fn write(&self, out: &Path) -> Result<Vec<std::path::PathBuf>, String> {
+        let set = crate::files::StagedSet::new(out)?;
+        self.write_into(set.path())?;
+        set.commit()
+    }
+
+    fn write_into(&self, dir: &Path) -> Result<(), String> {
         let csv_path = dir.join("study.csv");
         let mut w = csv::Writer::from_path(&csv_path)
             .map_err(|e| format!("{}: {e}", csv_path.display()))?;
@@ -603,17 +609,15 @@ impl Study {
         }
         w.flush()
             .map_err(|e| format!("{}: {e}", csv_path.display()))?;
-        written.push(csv_path);
         let json_path = dir.join("study.json");
         std::fs::write(
             &json_path,
             serde_json::to_string_pretty(&self.json()).unwrap(),
         )
         .map_err(|e| format!("{}: {e}", json_path.display()))?;
-        written.push(json_path);
-        written.extend(crate::study::plot::error_vs_time(&self.rows, dir)?);
+        crate::study::plot::error_vs_time(&self.rows, dir)?;
         for a in &self.attributions {
-            written.push(plot::attribution(a, dir)?);
+            plot::attribution(a, dir)?;
         }
         for (label, out, reference) in &self.worst {
             let full = compare::compare(out, reference, 0.0)
@@ -623,9 +627,8 @@ impl Study {
             let path = dir.join(format!("heat_{}.png", file_safe(label)));
             pic.save(&path, 8)
                 .map_err(|e| format!("{}: {e}", path.display()))?;
-            written.push(path);
         }
-        Ok(written)
+        Ok(())
     }
 }
 

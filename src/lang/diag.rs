@@ -26,9 +26,14 @@ pub(crate) struct Error {
     /// Set for errors that stand in for one already reported (a lexer error token reaching the
     /// parser); they stop the statement but are not shown twice.
     pub silent: bool,
+    /// For an error at [`COMMAND_LINE`]: the override's param.
+    pub command_line: Option<String>,
 }
 
 pub(crate) type Res<T> = Result<T, Box<Error>>;
+
+/// The file index of errors in command-line overrides ([`Error::command_line`]).
+pub(crate) const COMMAND_LINE: u32 = u32::MAX;
 
 impl Error {
     pub fn new(pos: Pos, msg: impl Into<String>) -> Box<Error> {
@@ -37,6 +42,22 @@ impl Error {
             msg: msg.into(),
             help: None,
             silent: false,
+            command_line: None,
+        })
+    }
+
+    /// An error in the command-line override of `param`.
+    pub fn in_override(param: &str, msg: impl Into<String>) -> Box<Error> {
+        Box::new(Error {
+            pos: Pos {
+                file: COMMAND_LINE,
+                line: 0,
+                col: 0,
+            },
+            msg: msg.into(),
+            help: None,
+            silent: false,
+            command_line: Some(param.to_string()),
         })
     }
     pub fn silent(pos: Pos) -> Box<Error> {
@@ -45,6 +66,7 @@ impl Error {
             msg: String::new(),
             help: None,
             silent: true,
+            command_line: None,
         })
     }
 }
@@ -110,6 +132,10 @@ pub struct Diagnostic {
     pub help: Option<String>,
     /// The offending line of source (empty when there is none, e.g. an unreadable file).
     pub source_line: String,
+    /// Set when the error is in a command-line override (`--set`, the frame time of
+    /// `--frames`), not in the source: the param it names. Such a diagnostic has no location;
+    /// the command line names the flag ([`Diagnostic::for_flag`]).
+    pub command_line: Option<String>,
 }
 
 /// All errors of one compilation, in the order they were found (syntax errors first).
@@ -125,6 +151,18 @@ impl Diagnostics {
 
 impl Diagnostic {
     pub(crate) fn from_error(e: &Error, files: &[SourceFile]) -> Diagnostic {
+        if let (COMMAND_LINE, Some(param)) = (e.pos.file, &e.command_line) {
+            let param = param.clone();
+            return Diagnostic {
+                file: PathBuf::new(),
+                line: 0,
+                col: 0,
+                message: e.msg.clone(),
+                help: e.help.clone(),
+                source_line: String::new(),
+                command_line: Some(param),
+            };
+        }
         let (file, source_line) = match files.get(e.pos.file as usize) {
             Some(f) => (f.path.clone(), f.line_text(e.pos.line).to_string()),
             None => (PathBuf::new(), String::new()),
@@ -136,9 +174,38 @@ impl Diagnostic {
             message: e.msg.clone(),
             help: e.help.clone(),
             source_line,
+            command_line: None,
         }
     }
+
+    /// The diagnostic of a command-line override, its message prefixed with the flag that gave
+    /// it (`--set size=abc`, `--frames 3`).
+    pub fn for_flag(mut self, flag: &str) -> Diagnostic {
+        self.message = format!("{flag}: {}", self.message);
+        self
+    }
 }
+
+/// Most characters of a source line a diagnostic shows.
+const WINDOW: usize = 80;
+
+/// `text` for quoting in a message: at most [`QUOTE`] characters, cut with `…`.
+pub fn quote(text: &str) -> String {
+    if text.chars().count() <= QUOTE {
+        text.to_string()
+    } else {
+        let mut s: String = text.chars().take(QUOTE - 1).collect();
+        s.push('…');
+        s
+    }
+}
+
+/// A number as a message prints it: the shortest text that reads back as `v`, in exponent
+/// form when it is very small or very large (`1e-300`, not 300 zeros).
+pub use crate::vm::print::fmt_num as num;
+
+/// Most characters of offending text a message quotes.
+pub const QUOTE: usize = 60;
 
 /// How many characters the caret under column `col` should span: the whole word, number or
 /// string that starts there, else one character.
@@ -170,6 +237,13 @@ fn caret_width(line: &[char], col: usize) -> usize {
 impl fmt::Display for Diagnostic {
     /// rustc-style: `error: …`, `--> file:line:col`, the source line, a caret, `= help: …`.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.command_line.is_some() {
+            write!(f, "error: {}", self.message)?;
+            if let Some(help) = &self.help {
+                write!(f, "\n  = help: {help}")?;
+            }
+            return Ok(());
+        }
         let num = self.line.to_string();
         let pad = " ".repeat(num.len());
         writeln!(f, "error: {}", self.message)?;
@@ -188,13 +262,30 @@ impl fmt::Display for Diagnostic {
                 .map(|c| if c == '\t' { ' ' } else { c })
                 .collect();
             let col0 = (self.col as usize - 1).min(chars.len());
-            let text: String = chars.iter().collect();
+            // A long line is shown as a window of WINDOW characters around the caret, with
+            // `…` where it is cut.
+            let (start, end) = if chars.len() <= WINDOW {
+                (0, chars.len())
+            } else {
+                let start = col0.saturating_sub(WINDOW / 3).min(chars.len() - WINDOW);
+                (start, start + WINDOW)
+            };
+            let text: String = chars[start..end].iter().collect();
+            let (open, close) = (
+                if start > 0 { "…" } else { "" },
+                if end < chars.len() { "…" } else { "" },
+            );
+            let caret = caret_width(&chars, col0).min(end.saturating_sub(col0).max(1));
             write!(
                 f,
-                "\n{pad} |\n{num} | {}\n{pad} | {}{}",
-                text.trim_end(),
-                " ".repeat(col0),
-                "^".repeat(caret_width(&chars, col0))
+                "\n{pad} |\n{num} | {open}{}{close}\n{pad} | {}{}",
+                if close.is_empty() {
+                    text.trim_end()
+                } else {
+                    &text
+                },
+                " ".repeat(col0 - start + open.chars().count()),
+                "^".repeat(caret)
             )?;
         }
         if let Some(help) = &self.help {
@@ -235,10 +326,46 @@ mod tests {
             message: "unknown table `sq2`".into(),
             help: Some("tables defined so far: sq".into()),
             source_line: "color_table color_table sq2".into(),
+            command_line: None,
         };
         let text = d.to_string();
         let expected = "error: unknown table `sq2`\n  --> prog.pipe:12:25\n   |\n12 | color_table color_table sq2\n   |                         ^^^\n   = help: tables defined so far: sq";
         assert_eq!(text, expected);
+    }
+
+    #[test]
+    fn a_long_line_is_shown_as_a_window_around_the_caret() {
+        let line = format!("let x = {}y{}", "1+".repeat(5000), "+1".repeat(5000));
+        let col = line.find('y').unwrap() as u32 + 1;
+        let d = Diagnostic {
+            file: "p.pipe".into(),
+            line: 1,
+            col,
+            message: "unknown name `y`".into(),
+            help: None,
+            source_line: line,
+            command_line: None,
+        };
+        let text = d.to_string();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(lines[3].chars().count() < 100, "{}", lines[3]);
+        assert!(
+            lines[3].starts_with("1 | …") && lines[3].ends_with('…'),
+            "{}",
+            lines[3]
+        );
+        // The caret is under the `y`.
+        let caret = lines[4].find('^').unwrap();
+        let shown: Vec<char> = lines[3].chars().collect();
+        let under = lines[4][..caret].chars().count();
+        assert_eq!(shown[under], 'y', "{text}");
+        assert_eq!(quote(&"x".repeat(1000)).chars().count(), QUOTE);
+        assert_eq!(quote("abc"), "abc");
+        assert_eq!(num(1e-300), "1e-300");
+        assert_eq!(num(-2.5e20), "-2.5e20");
+        assert_eq!(num(3.0), "3");
+        assert_eq!(num(0.25), "0.25");
+        assert_eq!(num(f64::INFINITY), "inf");
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! names, kinds, arities and sizes, and emitting the VM's instruction list.
 
 use super::ast::{self, Arg, ArgKind, DefKind, ExprKind, Iter, Name, Reduction, Stmt, StmtKind};
-use super::diag::{Diagnostic, Diagnostics, Error, Pos, Res, SourceFile, WithHelp};
+use super::diag::{Diagnostic, Diagnostics, Error, Pos, Res, SourceFile, WithHelp, num, quote};
 use super::names::{self, did_you_mean, help_for, list_words, lookup};
 use super::value::{BindKind, Binding, Item, List, MAX_LIST_DEPTH, Macro, Val};
 use super::{
@@ -510,15 +510,8 @@ impl<'r> Expander<'r> {
                 h
             };
             errs.push(
-                Error::new(
-                    Pos {
-                        file: 0,
-                        line: 1,
-                        col: 1,
-                    },
-                    format!("`--set {name}`: the program has no param `{name}`"),
-                )
-                .with_help(help),
+                Error::in_override(name, format!("the program has no param or input `{name}`"))
+                    .with_help(help),
             );
         }
         // Command-line mistakes come first: they are the likeliest cause of anything else.
@@ -983,16 +976,21 @@ impl<'r> Expander<'r> {
                 }
             };
             if kind(&pv) == kind(&ov.1) {
-                val = from_param_value(&ov.1, name.pos, 0)?;
+                val = from_param_value(&ov.1, name.pos, 0).map_err(|mut e| {
+                    e.pos.file = super::diag::COMMAND_LINE;
+                    e.command_line = Some(name.text.clone());
+                    e
+                })?;
             } else {
                 mismatch = Some(
-                    Error::new(
-                        name.pos,
+                    Error::in_override(
+                        &name.text,
                         format!(
-                            "`--set {}` gives {}, but the param is {} (default `{pv}`)",
-                            name.text,
+                            "it gives {}, but the param is {} (default `{}`, line {})",
                             kind(&ov.1),
-                            kind(&pv)
+                            kind(&pv),
+                            quote(&pv.to_string()),
+                            name.pos.line
                         ),
                     )
                     .with_help(format!("pass {} like the default", kind(&pv))),
@@ -1045,19 +1043,23 @@ impl<'r> Expander<'r> {
             .with_help(format!("write `input {} = 0` (a number)", name.text)));
         };
         let mut start = default;
+        let mut mismatch = None;
         if let Some(ov) = self.overrides.iter_mut().find(|o| o.0 == name.text) {
             ov.2 = true;
             match ov.1 {
                 ParamValue::Num(x) => start = x,
                 _ => {
-                    return Err(Error::new(
-                        name.pos,
-                        format!(
-                            "`--set {}` gives a list, but the input is a number",
-                            name.text
-                        ),
-                    )
-                    .with_help("pass a number"));
+                    // The input is still declared (at its default), so its uses add no errors.
+                    mismatch = Some(
+                        Error::in_override(
+                            &name.text,
+                            "it gives a list, but the input is a number",
+                        )
+                        .with_help(format!(
+                            "`input {}` is declared at line {}",
+                            name.text, name.pos.line
+                        )),
+                    );
                 }
             }
         }
@@ -1071,7 +1073,7 @@ impl<'r> Expander<'r> {
             },
             name.pos,
         ));
-        Ok(())
+        mismatch.map_or(Ok(()), Err)
     }
 
     fn for_loop(
@@ -1662,7 +1664,7 @@ impl<'r> Expander<'r> {
                     if !is_whole(v) || v < 0.0 {
                         return Err(Error::new(
                             pos,
-                            format!("a noise seed is a whole number ≥ 0, got {v}"),
+                            format!("a noise seed is a whole number ≥ 0, got {}", num(v)),
                         )
                         .with_help("write e.g. `seed 7`"));
                     }
@@ -1963,11 +1965,13 @@ impl<'r> Expander<'r> {
             return Ok((e, None));
         };
         if !is_whole(n) || n < 1.0 {
-            return Err(
-                Error::new(pos, format!("{what} must be a whole number ≥ 1, got {n}")).with_help(
-                    format!("sizes count pixels or entries; the largest allowed is {max}"),
-                ),
-            );
+            return Err(Error::new(
+                pos,
+                format!("{what} must be a whole number ≥ 1, got {}", num(n)),
+            )
+            .with_help(format!(
+                "sizes count pixels or entries; the largest allowed is {max}"
+            )));
         }
         if n > f64::from(max) {
             return Err(Error::new(pos, format!("{what} {n} is over the limit {limit} = {max}"))
@@ -2456,7 +2460,7 @@ impl<'r> Expander<'r> {
                 && v < 0.0
             {
                 return Err(
-                    Error::new(pos, format!("{what} cannot be negative, got {v}"))
+                    Error::new(pos, format!("{what} cannot be negative, got {}", num(v)))
                         .with_help("a region is x y width height with width, height ≥ 0"),
                 );
             }
@@ -2594,6 +2598,9 @@ impl<'r> Expander<'r> {
             return Err(Error::new(ppos, "the file name is empty")
                 .with_help("write e.g. `save fb \"out.png\"`"));
         }
+        if let Err(why) = crate::files::ImageFormat::of_still(Path::new(&path)) {
+            return Err(Error::new(ppos, why).with_help("name the file .png, .tif or .exr"));
+        }
         let (mut bits, mut scale, mut bias) = (None, None, None);
         while let Some(arg) = a.peek() {
             let Some((w, pos)) = a.peek_word() else {
@@ -2611,8 +2618,11 @@ impl<'r> Expander<'r> {
                 "bits" => {
                     let (v, vpos) = self.const_num(a, "the bit depth")?;
                     if v != 8.0 && v != 16.0 {
-                        return Err(Error::new(vpos, format!("bits must be 8 or 16, got {v}"))
-                            .with_help("PNG files hold 8 or 16 bits per component"));
+                        return Err(Error::new(
+                            vpos,
+                            format!("bits must be 8 or 16, got {}", num(v)),
+                        )
+                        .with_help("PNG files hold 8 or 16 bits per component"));
                     }
                     if bits.replace(v as u8).is_some() {
                         return Err(twice());
@@ -2742,7 +2752,7 @@ impl<'r> Expander<'r> {
         {
             return Err(Error::new(
                 pos,
-                format!("{what} must be a whole number of pixels, got {v}"),
+                format!("{what} must be a whole number of pixels, got {}", num(v)),
             )
             .with_help("use floor(…) or round(…)"));
         }
@@ -3628,7 +3638,7 @@ impl<'r> Expander<'r> {
             Val::Num(v) if is_whole(v) => Ok(v as i64),
             Val::Num(v) => Err(Error::new(
                 e.pos,
-                format!("{what} must be a whole number, got {v}"),
+                format!("{what} must be a whole number, got {}", num(v)),
             )
             .with_help("use floor(…) or round(…)")),
             Val::Dyn(_) => Err(
@@ -3764,16 +3774,15 @@ pub(crate) fn to_param_value(v: &Val, pos: Pos) -> Res<ParamValue> {
 fn from_param_value(p: &ParamValue, pos: Pos, depth: u32) -> Res<Val> {
     match p {
         ParamValue::Num(x) if x.is_finite() => Ok(Val::Num(*x)),
-        ParamValue::Num(x) => Err(Error::new(
-            pos,
-            format!("the `--set` value {x} is not a finite number"),
-        )
-        .with_help("pass a finite number")),
+        ParamValue::Num(x) => Err(
+            Error::new(pos, format!("the value {x} is not a finite number"))
+                .with_help("pass a finite number"),
+        ),
         ParamValue::List(items) => {
             if depth >= MAX_LIST_DEPTH {
                 return Err(Error::new(
                     pos,
-                    format!("the `--set` list is nested more than {MAX_LIST_DEPTH} deep"),
+                    format!("the list is nested more than {MAX_LIST_DEPTH} deep"),
                 )
                 .with_help("flatten the list"));
             }

@@ -4,7 +4,7 @@
 //! them inside brackets. Each token records whether whitespace precedes it, because in an
 //! argument list `3 -2` is two arguments and `3 - 2` is one (see `parser`).
 
-use super::diag::{Error, Pos, WithHelp};
+use super::diag::{Error, Pos, WithHelp, num, quote};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Punct {
@@ -80,9 +80,9 @@ impl Tok {
     /// How the token reads in an error message.
     pub fn describe(&self) -> String {
         match self {
-            Tok::Ident(s) => format!("`{s}`"),
-            Tok::Num(v) => format!("the number `{v}`"),
-            Tok::Str(s) => format!("the string \"{s}\""),
+            Tok::Ident(s) => format!("`{}`", quote(s)),
+            Tok::Num(v) => format!("the number `{}`", num(*v)),
+            Tok::Str(s) => format!("the string \"{}\"", quote(s)),
             Tok::Punct(p) => format!("`{}`", p.text()),
             Tok::Newline => "the end of the line".into(),
             Tok::Eof => "the end of the file".into(),
@@ -208,8 +208,10 @@ pub fn lex(text: &str, file: u32) -> (Vec<Token>, Vec<Error>) {
                 match tok {
                     Ok(tok) => push(&mut toks, tok, &mut space),
                     Err((text, why)) => {
-                        errors
-                            .push(*Error::new(pos, format!("bad number `{text}`")).with_help(why));
+                        errors.push(
+                            *Error::new(pos, format!("bad number `{}`", quote(&text)))
+                                .with_help(why),
+                        );
                         push(&mut toks, Tok::Error, &mut space);
                     }
                 }

@@ -20,7 +20,7 @@ mod scene;
 mod value;
 
 pub use crate::vm::print::print_expr;
-pub use diag::{Diagnostic, Diagnostics};
+pub use diag::{Diagnostic, Diagnostics, quote};
 pub use print::print_program;
 pub use scene::{compile_for_scene, scene_params};
 
@@ -92,7 +92,7 @@ pub struct CompileOptions<'a> {
 }
 
 fn read_from_disk(path: &Path) -> std::io::Result<String> {
-    std::fs::read_to_string(path)
+    crate::files::read_text(path, crate::files::MAX_SOURCE_BYTES)
 }
 
 impl Default for CompileOptions<'_> {
@@ -132,6 +132,7 @@ pub fn read_source(path: &Path, opts: &CompileOptions) -> Result<String, Diagnos
             message: format!("cannot read `{}`: {e}", path.display()),
             help: None,
             source_line: String::new(),
+            command_line: None,
         }])
     })
 }
@@ -155,8 +156,9 @@ pub fn params_of(
 /// Parses a command-line override `name=value`, where value is a number or a list in the
 /// language's syntax (`size=128`, `waves=[[0.004, 1, 2, 0]]`); constant expressions fold.
 pub fn parse_override(text: &str) -> Result<(String, ParamValue), String> {
+    let shown = diag::quote(text);
     let Some((name, value)) = text.split_once('=') else {
-        return Err(format!("`{text}` is not name=value"));
+        return Err(format!("--set {shown}: not NAME=VALUE"));
     };
     let (name, value) = (name.trim(), value.trim());
     let source = format!("param {name} = {value}\n");
@@ -166,9 +168,9 @@ pub fn parse_override(text: &str) -> Result<(String, ParamValue), String> {
     };
     match params_of(&source, Path::new("--set"), &opts) {
         Ok(mut params) if params.len() == 1 => Ok(params.remove(0)),
-        Ok(_) => Err(format!("`{text}` is not name=value")),
+        Ok(_) => Err(format!("--set {shown}: not NAME=VALUE")),
         Err(d) => Err(format!(
-            "--set {text}: {}",
+            "--set {shown}: the value must be a number or a list of numbers such as [1, 2] ({})",
             d.0.first().map_or("invalid", |d| d.message.as_str())
         )),
     }

@@ -16,6 +16,8 @@ use std::rc::Rc;
 
 /// Deepest nesting of brackets, expressions and blocks in one file.
 pub const MAX_NESTING: u32 = 100;
+/// Most binary operators in one statement (outside its blocks).
+pub const MAX_OPERATORS: u32 = 100_000;
 /// The parser stops after this many errors in one file.
 const MAX_ERRORS: usize = 50;
 
@@ -47,6 +49,7 @@ pub fn parse(toks: &[Token]) -> (Vec<Stmt>, Vec<Error>) {
         skip_nl: Vec::new(),
         depth: 0,
         block_depth: 0,
+        operators: 0,
         errors: Vec::new(),
     };
     let stmts = p.statements(false);
@@ -62,6 +65,10 @@ struct Parser<'t> {
     depth: u32,
     /// How many statement blocks `{ }` enclose the current statement.
     block_depth: u32,
+    /// Binary operators in the current statement (not counting its blocks' statements), held
+    /// to [`MAX_OPERATORS`]: a chain `1+1+…` is a tree as deep as it is long, and every pass
+    /// over an expression recurses.
+    operators: u32,
     errors: Vec<Error>,
 }
 
@@ -169,6 +176,21 @@ impl<'t> Parser<'t> {
         self.depth -= 1;
     }
 
+    /// Counts a binary operator of the current statement.
+    fn operator(&mut self, pos: Pos) -> PRes<()> {
+        self.operators += 1;
+        if self.operators > MAX_OPERATORS {
+            return Err(Error::new(
+                pos,
+                format!(
+                    "expression too long (more than {MAX_OPERATORS} operators in one statement)"
+                ),
+            )
+            .with_help("compute it in a loop, or split it over several `let`s"));
+        }
+        Ok(())
+    }
+
     // ---- statements -------------------------------------------------------------------------
 
     fn statements(&mut self, in_block: bool) -> Vec<Stmt> {
@@ -192,6 +214,7 @@ impl<'t> Parser<'t> {
                 _ => {}
             }
             let (base, depth, blocks) = (self.skip_nl.len(), self.depth, self.block_depth);
+            self.operators = 0;
             match self.statement() {
                 Ok(s) => out.push(s),
                 Err(e) => {
@@ -709,7 +732,8 @@ impl<'t> Parser<'t> {
     fn or(&mut self, m: Mode) -> PRes<Expr> {
         let mut l = self.and(m)?;
         while self.is_word("or") {
-            self.bump();
+            let pos = self.bump().pos;
+            self.operator(pos)?;
             let r = self.and(m)?;
             l = bin(BinOp::Or, l, r);
         }
@@ -719,7 +743,8 @@ impl<'t> Parser<'t> {
     fn and(&mut self, m: Mode) -> PRes<Expr> {
         let mut l = self.not(m)?;
         while self.is_word("and") {
-            self.bump();
+            let pos = self.bump().pos;
+            self.operator(pos)?;
             let r = self.not(m)?;
             l = bin(BinOp::And, l, r);
         }
@@ -745,7 +770,8 @@ impl<'t> Parser<'t> {
         let Some(op) = cmp_op(&self.peek().tok) else {
             return Ok(l);
         };
-        self.bump();
+        let pos = self.bump().pos;
+        self.operator(pos)?;
         let r = self.add(m)?;
         if cmp_op(&self.peek().tok).is_some() {
             return Err(Error::new(self.peek().pos, "comparisons cannot be chained")
@@ -771,7 +797,8 @@ impl<'t> Parser<'t> {
             if !self.sign_is_binary(m) {
                 break;
             }
-            self.bump();
+            let pos = self.bump().pos;
+            self.operator(pos)?;
             let r = self.mul(m)?;
             l = bin(op, l, r);
         }
@@ -786,7 +813,8 @@ impl<'t> Parser<'t> {
                 Tok::Punct(Punct::Slash) => BinOp::Div,
                 _ => break,
             };
-            self.bump();
+            let pos = self.bump().pos;
+            self.operator(pos)?;
             let r = self.unary(m)?;
             l = bin(op, l, r);
         }
@@ -821,6 +849,7 @@ impl<'t> Parser<'t> {
             return Ok(base);
         }
         let pos = self.bump().pos;
+        self.operator(pos)?;
         self.enter(pos)?;
         let exp = self.unary(m)?;
         self.leave();

@@ -473,7 +473,17 @@ fn overrides_replace_defaults_and_are_checked() {
         .unwrap_err()
         .0
         .remove(0);
-    assert_eq!(d.message, "`--set sise`: the program has no param `sise`");
+    assert_eq!(d.message, "the program has no param or input `sise`");
+    // A command-line error: no source location; the command line names the flag.
+    assert_eq!(d.command_line.as_deref(), Some("sise"));
+    assert_eq!((d.line, d.col), (0, 0));
+    assert!(!d.to_string().contains("-->"), "{d}");
+    assert!(
+        d.clone()
+            .for_flag("--set sise=1")
+            .to_string()
+            .starts_with("error: --set sise=1: the program has no param")
+    );
     assert_eq!(
         d.help.as_deref(),
         Some("did you mean `size`? the declared params are `size` or `waves`")

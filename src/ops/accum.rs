@@ -17,11 +17,15 @@ pub struct AccumBuffer<A> {
 
 impl<A: Copy + Default> AccumBuffer<A> {
     pub fn new(width: u32, height: u32) -> Self {
-        AccumBuffer {
+        AccumBuffer::try_new(width, height).unwrap_or_else(|e| panic!("{e}"))
+    }
+    /// [`AccumBuffer::new`] that reports a failed allocation instead of aborting.
+    pub fn try_new(width: u32, height: u32) -> Result<Self, String> {
+        Ok(AccumBuffer {
             width,
             height,
-            data: vec![[A::default(); 4]; (width * height) as usize],
-        }
+            data: crate::image::try_vec(width as usize * height as usize, [A::default(); 4])?,
+        })
     }
 }
 

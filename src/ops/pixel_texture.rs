@@ -37,7 +37,10 @@ impl<Ar: Arith> Texture<Ar> {
             ));
         }
         let k = format.components();
-        let mut texels = Vec::with_capacity(n);
+        let mut texels = Vec::new();
+        texels
+            .try_reserve_exact(n)
+            .map_err(|_| format!("cannot allocate a texture of {n} texels"))?;
         for (t, e) in entries.iter().enumerate() {
             if e.len() != k {
                 return Err(format!(

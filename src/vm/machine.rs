@@ -128,6 +128,10 @@ struct Cached<T> {
     value: Arc<T>,
 }
 
+/// What writing a file costs a pixel while it is written: the host copy (four f64) and the
+/// encoder's buffer (at most four 16-bit samples).
+const SAVE_BYTES_PER_PIXEL: u64 = 32 + 8;
+
 /// The VM for one arithmetic.
 pub struct Machine<Ar: Arith> {
     pub ar: Ar,
@@ -158,6 +162,11 @@ pub struct Machine<Ar: Arith> {
     pub explain: Option<Vec<Explain>>,
     /// When false, `save` records the image but writes nothing (tests and studies).
     pub write_files: bool,
+    /// A `save` to this path keeps the image in [`Machine::captured`] instead of writing it
+    /// (the frames of a GIF, encoded by the caller as they come).
+    pub capture: Option<PathBuf>,
+    /// The image of the last `save` to [`Machine::capture`]: its stored values.
+    pub captured: Option<HostImage>,
     /// Called after each instruction, when set (for divergence searches).
     pub on_step: Option<Box<dyn FnMut(usize, &Machine<Ar>) + Send>>,
     /// Called before each instruction with its index, its stage label and the arithmetic, when
@@ -245,6 +254,8 @@ impl<Ar: Arith> Machine<Ar> {
             timings: Vec::new(),
             explain: None,
             write_files: true,
+            capture: None,
+            captured: None,
             on_step: None,
             before_step: None,
             executor: Box::new(Cpu::default()),
@@ -292,6 +303,84 @@ impl<Ar: Arith> Machine<Ar> {
     }
 
     /// Runs every instruction in order, with the program's inputs in their registers.
+    /// Checks, before anything runs, that the images and textures of constant size the
+    /// program defines (and the files it loads, from their headers) fit the memory budget
+    /// together, counting each name at its largest definition. The error names the definition
+    /// at which the running total passes the budget. What only a run can size (an image whose
+    /// size is a run-time value, working copies) is checked again as each is made.
+    pub fn preflight(&self, program: &Program) -> Result<(), RunError> {
+        let lim = self.limits();
+        let px = self.pixel_bytes();
+        let mut largest: HashMap<(&str, bool), u64> = HashMap::new();
+        let mut total = 0u64;
+        for li in &program.instrs {
+            let (key, bytes) = match &li.instr {
+                Instr::Image {
+                    name,
+                    width,
+                    height,
+                    source,
+                } => {
+                    let n = match (&**source, &**width, &**height) {
+                        (ImageSource::Load(path), _, _) => match HostImage::dimensions(path) {
+                            Ok((w, h)) => w as u64 * h as u64,
+                            Err(_) => continue, // reported when the load runs
+                        },
+                        (_, Expr::Lit(w), Expr::Lit(h)) if *w >= 1.0 && *h >= 1.0 => {
+                            (*w as u64).saturating_mul(*h as u64)
+                        }
+                        _ => continue,
+                    };
+                    ((name.as_str(), false), n.saturating_mul(px))
+                }
+                Instr::Texture { name, size, .. } => {
+                    let mut n = 1u64;
+                    for e in size.iter() {
+                        match e {
+                            Expr::Lit(v) if *v >= 1.0 => n = n.saturating_mul(*v as u64),
+                            _ => n = 0,
+                        }
+                    }
+                    ((name.as_str(), true), n.saturating_mul(px + 8))
+                }
+                Instr::Save { image, .. } => {
+                    // The host copy and the encoder's buffer, while the file is written.
+                    let held = largest.get(&(image.as_str(), false)).copied().unwrap_or(0);
+                    let transient = held / px * SAVE_BYTES_PER_PIXEL;
+                    if let Err(message) = lim.reserve(&format!("save {image}"), total, transient) {
+                        return Err(RunError {
+                            span: li.span.clone(),
+                            stage: li.stage.clone(),
+                            message: format!(
+                                "{message}; counted before running, with every image and texture of the program at its largest"
+                            ),
+                        });
+                    }
+                    continue;
+                }
+                _ => continue,
+            };
+            let slot = largest.entry(key).or_insert(0);
+            if bytes > *slot {
+                total += bytes - *slot;
+                *slot = bytes;
+                let kind = if key.1 { "texture" } else { "image" };
+                if let Err(message) =
+                    lim.reserve(&format!("{kind} {}", key.0), total - bytes, bytes)
+                {
+                    return Err(RunError {
+                        span: li.span.clone(),
+                        stage: li.stage.clone(),
+                        message: format!(
+                            "{message}; counted before running, with every image and texture of the program at its largest"
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
     pub fn run(&mut self, program: &Program) -> Result<(), RunError> {
         if let Some(name) = self
             .inputs
@@ -463,7 +552,10 @@ impl<Ar: Arith> Machine<Ar> {
     fn size(&self, e: &Expr, what: &str, max: u64) -> Result<u32, String> {
         let v = self.eval(e)?;
         if v.fract() != 0.0 || v < 1.0 {
-            return Err(format!("{what} must be a whole number ≥ 1, got {v}"));
+            return Err(format!(
+                "{what} must be a whole number ≥ 1, got {}",
+                super::print::fmt_num(v)
+            ));
         }
         if v > max as f64 {
             return Err(format!("{what} {v} exceeds the profile limit {max}"));
@@ -473,9 +565,71 @@ impl<Ar: Arith> Machine<Ar> {
     fn int(&self, e: &Expr, what: &str) -> Result<i64, String> {
         let v = self.eval(e)?;
         if v.fract() != 0.0 || v.abs() > 1e9 {
-            return Err(format!("{what} must be a whole number, got {v}"));
+            return Err(format!(
+                "{what} must be a whole number, got {}",
+                super::print::fmt_num(v)
+            ));
         }
         Ok(v as i64)
+    }
+
+    /// Bytes of one stored pixel (four samples).
+    fn pixel_bytes(&self) -> u64 {
+        4 * std::mem::size_of::<Ar::S>() as u64
+    }
+    fn accum_pixel_bytes(&self) -> u64 {
+        4 * std::mem::size_of::<Ar::A>() as u64
+    }
+    fn image_bytes(&self, i: &Image<Ar::S>) -> u64 {
+        i.data.len() as u64 * self.pixel_bytes()
+    }
+    fn texture_bytes(&self, c: &Cached<Texture<Ar>>) -> u64 {
+        c.value.texels.len() as u64 * self.pixel_bytes() + c.values.len() as u64 * 8
+    }
+    fn accum_bytes(&self, a: &AccumBuffer<Ar::A>) -> u64 {
+        a.data.len() as u64 * self.accum_pixel_bytes()
+    }
+
+    /// What the machine holds in images, textures and accumulation buffers: what the memory
+    /// budget ([`Limits::memory_budget`]) counts. Tables, kernels and histograms are at most
+    /// `max_table` or `max_kernel`² entries and are not counted.
+    pub fn held_bytes(&self) -> u64 {
+        let images: u64 = self.images.values().map(|i| self.image_bytes(i)).sum();
+        let textures: u64 = self.textures.values().map(|c| self.texture_bytes(c)).sum();
+        let accum: u64 = self.accum.values().map(|a| self.accum_bytes(a)).sum();
+        images + textures + accum
+    }
+
+    /// Checks the memory budget for (re)defining image `name`, before anything is allocated or
+    /// decoded: the new image (and, for a loaded file, the decoder's and the host copy's
+    /// buffers), less the image it replaces.
+    fn reserve_image(
+        &self,
+        name: &str,
+        width: &Expr,
+        height: &Expr,
+        source: &ImageSource,
+    ) -> Result<(), String> {
+        let lim = self.limits();
+        let (w, h, extra) = match source {
+            ImageSource::Load(path) => {
+                let (w, h) = HostImage::dimensions(path).map_err(|e| e.to_string())?;
+                // Decoded RGBA16 (8 B), its host copy (32 B), the decoder's own (≤ 16 B).
+                (w as u64, h as u64, 56)
+            }
+            _ => {
+                let w = self.size(width, "image width", lim.max_side as u64)?;
+                let h = self.size(height, "image height", lim.max_side as u64)?;
+                (w as u64, h as u64, 0)
+            }
+        };
+        let old = self.images.get(name).map_or(0, |i| self.image_bytes(i));
+        lim.reserve(
+            &format!("image {name} ({w}×{h})"),
+            self.held_bytes() - old,
+            w.saturating_mul(h)
+                .saturating_mul(self.pixel_bytes() + extra),
+        )
     }
 
     fn check_image_size(&self, w: u32, h: u32) -> Result<(), String> {
@@ -572,6 +726,7 @@ impl<Ar: Arith> Machine<Ar> {
             } => {
                 // The image it replaces lends its buffer when the size is the same (and is
                 // kept if the new one cannot be made).
+                self.reserve_image(name, width, height, source)?;
                 let mut old = self.images.remove(name);
                 let made = self.make_image(width, height, source, &lim, &mut old);
                 if let (Err(_), Some(old)) = (&made, old) {
@@ -766,6 +921,13 @@ impl<Ar: Arith> Machine<Ar> {
                         lim.max_pixels
                     ));
                 }
+                // The texels, their host values while they are evaluated (one small vector
+                // each) and the flat copy the cache compares.
+                let comps = format.components() as u64;
+                let per_texel = 4 * std::mem::size_of::<Ar::S>() as u64 + 24 + 8 * comps + 32;
+                let held = self.held_bytes()
+                    - self.textures.get(name).map_or(0, |c| self.texture_bytes(c));
+                lim.reserve(&format!("texture {name}"), held, n * per_texel)?;
                 if self.reuse(&self.textures, name, instr) {
                     self.stats.textures_reused += 1;
                     self.note_kind(index, ExplainKind::Reused, || {
@@ -1145,6 +1307,14 @@ impl<Ar: Arith> Machine<Ar> {
                 let (x, y) = (self.int(x, "read x")?, self.int(y, "read y")?);
                 let w = self.size(width, "read width", lim.max_side as u64)?;
                 let h = self.size(height, "read height", lim.max_side as u64)?;
+                let held =
+                    self.held_bytes() - self.images.get(into).map_or(0, |i| self.image_bytes(i));
+                // The crop and its transferred copy.
+                lim.reserve(
+                    &format!("read into {into}"),
+                    held,
+                    2 * w as u64 * h as u64 * self.pixel_bytes(),
+                )?;
                 let fb = self.image(&target)?;
                 if x < 0
                     || y < 0
@@ -1178,18 +1348,33 @@ impl<Ar: Arith> Machine<Ar> {
                     (fb.width, fb.height)
                 };
                 let v = c.map(|x| self.ar.accum_const(x));
-                let mut buf = AccumBuffer::new(w, h);
+                let held =
+                    self.held_bytes() - self.accum.get(&target).map_or(0, |a| self.accum_bytes(a));
+                lim.reserve(
+                    "the accumulation buffer",
+                    held,
+                    w as u64 * h as u64 * self.accum_pixel_bytes(),
+                )?;
+                let mut buf = AccumBuffer::try_new(w, h)?;
                 buf.data.iter_mut().for_each(|p| *p = v);
                 self.accum.insert(target, buf);
             }
             Instr::Accum { op, value } => {
                 let target = self.target_name()?;
                 let v = self.eval(value)?;
+                if !self.accum.contains_key(&target) {
+                    let fb = self.image(&target)?;
+                    let n = fb.width as u64 * fb.height as u64;
+                    lim.reserve(
+                        "the accumulation buffer",
+                        self.held_bytes(),
+                        n * self.accum_pixel_bytes(),
+                    )?;
+                    let buf = AccumBuffer::try_new(fb.width, fb.height)?;
+                    self.accum.insert(target.clone(), buf);
+                }
                 let mut fb = self.images.remove(&target).unwrap();
-                let buf = self
-                    .accum
-                    .entry(target.clone())
-                    .or_insert_with(|| AccumBuffer::new(fb.width, fb.height));
+                let buf = self.accum.get_mut(&target).expect("made above");
                 let r = if (buf.width, buf.height) != (fb.width, fb.height) {
                     Err(format!(
                         "the accumulation buffer is {}×{} but `{target}` is {}×{}; clear_accum first",
@@ -1215,13 +1400,21 @@ impl<Ar: Arith> Machine<Ar> {
                     return Err(format!("save bits must be 8 or 16, got {bits}"));
                 }
                 let (width, height) = (img.width, img.height);
+                lim.reserve(
+                    &format!("save {image}"),
+                    self.held_bytes(),
+                    width as u64 * height as u64 * SAVE_BYTES_PER_PIXEL,
+                )?;
+                let img = self.image(image)?;
                 let is_exr = path
                     .extension()
                     .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
                 // The host image feeds only the encoder: a run that writes no files (the
                 // benches, callers that read the image from the machine) skips the conversion,
                 // 3 ms of a 256² frame.
-                if self.write_files {
+                if self.capture.as_ref() == Some(path) {
+                    self.captured = Some(img.to_host(&self.ar));
+                } else if self.write_files {
                     let host = img.to_host(&self.ar);
                     if is_exr {
                         // EXR holds floats: write physical values, so its encoding is the identity.
@@ -1276,16 +1469,8 @@ impl<Ar: Arith> Machine<Ar> {
         old: &mut Option<Image<Ar::S>>,
     ) -> Result<Image<Ar::S>, String> {
         if let ImageSource::Load(path) = source {
-            let (w, h) = HostImage::dimensions(path).map_err(|e| e.to_string())?;
-            if w > lim.max_side || h > lim.max_side {
-                return Err(format!(
-                    "{} is {w}×{h}, over the profile's largest side {}",
-                    path.display(),
-                    lim.max_side
-                ));
-            }
-            self.check_image_size(w, h)?;
-            let host = HostImage::load(path).map_err(|e| e.to_string())?;
+            let host = HostImage::load_within(path, lim.max_side, lim.max_pixels)
+                .map_err(|e| e.to_string())?;
             return Ok(host.to_vm(&self.ar, Slot::Transfer));
         }
         let w = self.size(width, "image width", lim.max_side as u64)?;
@@ -1296,10 +1481,10 @@ impl<Ar: Arith> Machine<Ar> {
         Ok(match source {
             ImageSource::Constant(c) => {
                 let c = self.eval4(c)?;
-                Image::refilled(old.take(), w, h, Slot::Transfer, c.map(st))
+                Image::refilled(old.take(), w, h, Slot::Transfer, c.map(st))?
             }
             ImageSource::RampX | ImageSource::RampY => {
-                let mut img = Image::refilled(old.take(), w, h, Slot::Transfer, [st(0.0); 4]);
+                let mut img = Image::refilled(old.take(), w, h, Slot::Transfer, [st(0.0); 4])?;
                 let x_axis = matches!(source, ImageSource::RampX);
                 let n = if x_axis { w } else { h };
                 for (k, px) in img.data.iter_mut().enumerate() {
@@ -1318,7 +1503,7 @@ impl<Ar: Arith> Machine<Ar> {
                 img
             }
             ImageSource::Noise { seed } => {
-                let mut img = Image::refilled(old.take(), w, h, Slot::Transfer, [st(0.0); 4]);
+                let mut img = Image::refilled(old.take(), w, h, Slot::Transfer, [st(0.0); 4])?;
                 let mut s = *seed ^ 0x9E37_79B9_7F4A_7C15;
                 for px in img.data.iter_mut() {
                     for c in px.iter_mut() {
@@ -1358,7 +1543,7 @@ impl<Ar: Arith> Machine<Ar> {
                         self.eval(&wv.phase)?,
                     ]);
                 }
-                let mut img = Image::refilled(old.take(), w, h, Slot::Transfer, [st(0.0); 4]);
+                let mut img = Image::refilled(old.take(), w, h, Slot::Transfer, [st(0.0); 4])?;
                 let grid = WaveTerms::new(&ws, l, t).grid(w as usize, h as usize, l);
                 // Rows in parallel (a 512² image is 1.5 M products); each pixel's value depends
                 // only on its own indices.

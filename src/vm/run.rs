@@ -8,6 +8,7 @@ use crate::backend::wgpu::{WgpuExecutor, arith::GpuArith, f64_unsupported};
 use crate::image::HostImage;
 use crate::ops::histogram::{Histogram, Minmax};
 use crate::precision::Profile;
+use std::path::PathBuf;
 
 /// A machine running one of the three arithmetics a profile can need.
 pub enum AnyMachine {
@@ -48,6 +49,10 @@ impl AnyMachine {
             AnyMachine::F64(_) => "f64",
         }
     }
+    /// [`Machine::preflight`]: the program's images fit the memory budget.
+    pub fn preflight(&self, p: &Program) -> Result<(), RunError> {
+        each!(self, m => m.preflight(p))
+    }
     pub fn run(&mut self, p: &Program) -> Result<(), RunError> {
         each!(self, m => m.run(p))
     }
@@ -60,6 +65,14 @@ impl AnyMachine {
     }
     pub fn set_write_files(&mut self, on: bool) {
         each!(self, m => m.write_files = on)
+    }
+    /// `save`s to `path` are kept in memory ([`AnyMachine::take_captured`]), not written.
+    pub fn set_capture(&mut self, path: Option<PathBuf>) {
+        each!(self, m => m.capture = path)
+    }
+    /// The image the last `save` to the capture path kept, if any since the last call.
+    pub fn take_captured(&mut self) -> Option<HostImage> {
+        each!(self, m => m.captured.take())
     }
     /// Consecutive point draws into one framebuffer run together (on by default).
     pub fn set_batch_draws(&mut self, on: bool) {
