@@ -1112,6 +1112,22 @@ fn compare_cmd(
         ImageFormat::of_still(p)
             .map_err(|why| Failure::usage(format!("error: --picture: {why}")))?;
     }
+    // Both images and the picture (three panels and the colour bar, f64 RGBA) within the
+    // memory budget, from the headers, before anything is decoded.
+    let pixels = |p: &Path| {
+        HostImage::dimensions(p)
+            .map(|(w, h)| w as u64 * h as u64)
+            .map_err(|e| Failure::usage(format!("error: {e}")))
+    };
+    let (na, nb) = (pixels(a)?, pixels(b)?);
+    let picture_pixels = if picture.is_some() { 4 * na.max(nb) } else { 0 };
+    crate::precision::Limits::DEFAULT
+        .reserve(
+            "compare",
+            0,
+            (na + nb + picture_pixels).saturating_mul(32 + 8),
+        )
+        .map_err(|e| Failure::usage(format!("error: {e}")))?;
     let (ia, ib) = (load_any(a)?, load_any(b)?);
     let c = compare::compare(&ia, &ib, 0.0).map_err(|e| Failure::usage(format!("error: {e}")))?;
     let mut wrote = None;

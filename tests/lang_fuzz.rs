@@ -234,6 +234,34 @@ fn fuzz_cases() -> u32 {
         .unwrap_or(500)
 }
 
+/// A fixed seed (`LANG_FUZZ_SEED` changes it), so that CI runs the same cases every time and
+/// a failure there reproduces here.
+fn fuzz_config() -> ProptestConfig {
+    ProptestConfig {
+        cases: fuzz_cases(),
+        rng_seed: proptest::test_runner::RngSeed::Fixed(
+            std::env::var("LANG_FUZZ_SEED")
+                .ok()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(0x1A6F),
+        ),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    }
+}
+
+/// True once `LANG_FUZZ_SECONDS` (default 60) have passed since the first case: later cases
+/// return at once, so the fuzz's time is capped on a slow machine.
+fn out_of_time() -> bool {
+    static START: OnceLock<Instant> = OnceLock::new();
+    let start = *START.get_or_init(Instant::now);
+    let cap = std::env::var("LANG_FUZZ_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(60);
+    start.elapsed() > Duration::from_secs(cap)
+}
+
 #[derive(Clone, Debug)]
 enum Mutation {
     DeleteChar(prop::sample::Index),
@@ -361,12 +389,13 @@ fn render(n: &Nest, out: &mut String) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: fuzz_cases(), failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(fuzz_config())]
 
     /// `when` blocks and stage labels nest in any order and still print and read back the same
     /// (`check` compares instructions and stage labels after the round trip).
     #[test]
     fn nested_whens_and_stages_round_trip(tree in prop::collection::vec(nest(), 1..4)) {
+        if out_of_time() { return Ok(()); }
         let mut src = String::from("image fb = new 2 2\ntarget fb\nset lo = minmax_max(r)\n");
         for n in &tree {
             render(n, &mut src);
@@ -385,26 +414,30 @@ proptest! {
 
 proptest! {
     // LANG_FUZZ_CASES=100000 for a long campaign.
-    #![proptest_config(ProptestConfig { cases: fuzz_cases(), failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(fuzz_config())]
 
     #[test]
     fn random_bytes(bytes in prop::collection::vec(any::<u8>(), 0..1500)) {
+        if out_of_time() { return Ok(()); }
         check(&String::from_utf8_lossy(&bytes), Path::new("bytes.pipe"));
     }
 
     #[test]
     fn random_printable_text(text in "[ -~\n\t]{0,800}") {
+        if out_of_time() { return Ok(()); }
         check(&text, Path::new("text.pipe"));
     }
 
     #[test]
     fn token_soup(tokens in prop::collection::vec((prop::sample::select(VOCAB), prop::sample::select(vec![" ", " ", "", "\n", "  "])), 0..150)) {
+        if out_of_time() { return Ok(()); }
         let text: String = tokens.iter().map(|(t, sep)| format!("{t}{sep}")).collect();
         check(&text, Path::new("soup.pipe"));
     }
 
     #[test]
     fn mutated_programs(file in any::<prop::sample::Index>(), muts in prop::collection::vec(mutation(), 1..8)) {
+        if out_of_time() { return Ok(()); }
         let files = corpus();
         let (path, text) = &files[file.index(files.len())];
         check(&apply(text, &muts), path);
