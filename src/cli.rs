@@ -641,7 +641,9 @@ fn run_cmd(
         pb
     });
     let mut machine: Option<AnyMachine> = None;
-    let mut frame_reports = Vec::new();
+    // `--json` streams: the header once the machine exists, then each frame as it finishes,
+    // so the report's memory does not grow with the frame count either.
+    let mut json_frames = 0u32;
     // A program whose `t` is an `input` is compiled once and each frame sets `t` before it
     // runs; one whose `t` is a `param` is compiled again for every frame (params are
     // compile-time values).
@@ -731,7 +733,26 @@ fn run_cmd(
             if let Some(s) = &summary {
                 report["explain_summary"] = serde_json::to_value(s).unwrap();
             }
-            frame_reports.push(report);
+            if json_frames == 0 {
+                let head = json!({
+                    "program": args.program,
+                    "precision": m.profile().name,
+                    "arithmetic": m.arithmetic(),
+                    "backend": match backend { Backend::Cpu => "cpu", Backend::Wgpu => "wgpu" },
+                    "gpu": gpu_json(backend),
+                    "gif": if gif { json!(out) } else { json!(null) },
+                });
+                let head = serde_json::to_string_pretty(&head).unwrap();
+                print!(
+                    "{},\n  \"frames\": [\n",
+                    head.trim_end().trim_end_matches('}').trim_end()
+                );
+            } else {
+                println!(",");
+            }
+            let frame = serde_json::to_string_pretty(&report).unwrap();
+            print!("    {}", frame.replace('\n', "\n    "));
+            json_frames += 1;
         }
         if let (Some(level), Some(s), false) = (explain, &summary, json) {
             println!("# frame {f}: by stage and pass");
@@ -755,16 +776,7 @@ fn run_cmd(
     }
     let m = machine.unwrap();
     if json {
-        let v = json!({
-            "program": args.program,
-            "precision": m.profile().name,
-            "arithmetic": m.arithmetic(),
-            "backend": match backend { Backend::Cpu => "cpu", Backend::Wgpu => "wgpu" },
-            "gpu": gpu_json(backend),
-            "frames": frame_reports,
-            "gif": if gif { json!(out) } else { json!(null) },
-        });
-        println!("{}", serde_json::to_string_pretty(&v).unwrap());
+        println!("\n  ]\n}}");
     } else {
         for s in m.saved() {
             println!(
