@@ -118,10 +118,27 @@ pub enum Command {
         #[command(flatten)]
         args: ProgramArgs,
     },
-    /// Compare two images: max/RMS error in 8-bit LSBs, PSNR, differing pixels.
+    /// Compare two images: max/RMS error in 8-bit LSBs (per channel too), PSNR, SSIM, differing
+    /// pixels. Exits 1 when a threshold is passed (by default: when any compared value differs).
     Compare {
         a: PathBuf,
         b: PathBuf,
+        /// Fail (exit 1) when the largest difference passes this many LSBs.
+        #[arg(long, value_name = "LSB")]
+        max_lsb: Option<f64>,
+        /// Fail (exit 1) when the RMS difference passes this many LSBs.
+        #[arg(long, value_name = "LSB")]
+        rms: Option<f64>,
+        /// The channels compared and counted, letters of rgba (e.g. `rgb` leaves alpha out).
+        #[arg(long, default_value = "rgba")]
+        channels: String,
+        /// A's encoding: value = SCALE·stored + BIAS on R, G, B (what `run` reports for its saves;
+        /// an EXR holds values already). One LSB is then one 8-bit code of the coarser encoding.
+        #[arg(long, value_name = "SCALE[,BIAS]")]
+        encoding_a: Option<String>,
+        /// B's encoding, as --encoding-a.
+        #[arg(long, value_name = "SCALE[,BIAS]")]
+        encoding_b: Option<String>,
         /// Write A | B | error heat map side by side, with the heat map's colour bar under it.
         #[arg(long)]
         picture: Option<PathBuf>,
@@ -279,11 +296,28 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
         Command::Compare {
             a,
             b,
+            max_lsb,
+            rms,
+            channels,
+            encoding_a,
+            encoding_b,
             picture,
             heat_scale,
             gain,
             json,
-        } => compare_cmd(&a, &b, picture.as_deref(), heat_scale, gain, json),
+        } => compare_cmd(&CompareArgs {
+            a: &a,
+            b: &b,
+            max_lsb,
+            rms,
+            channels: &channels,
+            encoding_a: encoding_a.as_deref(),
+            encoding_b: encoding_b.as_deref(),
+            picture: picture.as_deref(),
+            heat_scale,
+            gain,
+            json,
+        }),
         Command::Run {
             args,
             out,
@@ -1096,18 +1130,58 @@ impl GifWriter {
     }
 }
 
-fn load_any(p: &Path) -> Result<HostImage, Failure> {
-    HostImage::load(p).map_err(|e| Failure::usage(format!("error: {e}")))
-}
-
-fn compare_cmd(
-    a: &Path,
-    b: &Path,
-    picture: Option<&Path>,
+struct CompareArgs<'a> {
+    a: &'a Path,
+    b: &'a Path,
+    max_lsb: Option<f64>,
+    rms: Option<f64>,
+    channels: &'a str,
+    encoding_a: Option<&'a str>,
+    encoding_b: Option<&'a str>,
+    picture: Option<&'a Path>,
     heat_scale: Option<f64>,
     gain: f64,
     json: bool,
-) -> Result<(), Failure> {
+}
+
+/// `SCALE[,BIAS]` of `--encoding-a/-b`.
+fn parse_encoding(flag: &str, text: &str) -> Result<(f64, f64), Failure> {
+    let bad = || {
+        Failure::usage(format!(
+            "error: {flag} {}: expected SCALE or SCALE,BIAS with SCALE > 0 (e.g. 63.75 or 2,-1)",
+            lang::quote(text)
+        ))
+    };
+    let mut parts = text.split(',').map(|p| p.trim().parse::<f64>());
+    let scale = parts.next().and_then(Result::ok).ok_or_else(bad)?;
+    let bias = match parts.next() {
+        Some(b) => b.map_err(|_| bad())?,
+        None => 0.0,
+    };
+    if parts.next().is_some() || !(scale.is_finite() && scale > 0.0) || !bias.is_finite() {
+        return Err(bad());
+    }
+    Ok((scale, bias))
+}
+
+/// Loads an image for `compare`: its values (an EXR's unclamped), one still image only, within
+/// the default size limits.
+fn load_for_compare(p: &Path) -> Result<HostImage, Failure> {
+    let e = |e: crate::image::ImageIoError| Failure::usage(format!("error: {e}"));
+    let frames = HostImage::frame_count(p).map_err(e)?;
+    if frames > 1 {
+        return Err(Failure::usage(format!(
+            "error: {} has {frames} frames; compare compares still images (`run --frames N -o x.png` writes one PNG a frame)",
+            p.display()
+        )));
+    }
+    let l = crate::precision::Limits::DEFAULT;
+    HostImage::load_values_within(p, l.max_side, l.max_pixels).map_err(e)
+}
+
+fn compare_cmd(c: &CompareArgs) -> Result<(), Failure> {
+    let (a, b, picture) = (c.a, c.b, c.picture);
+    let (heat_scale, gain, json) = (c.heat_scale, c.gain, c.json);
     if let Some(s) = heat_scale
         && !(s.is_finite() && s > 0.0)
     {
@@ -1120,6 +1194,25 @@ fn compare_cmd(
             "error: --gain must be a positive number, not {gain}"
         )));
     }
+    for (flag, v) in [("--max-lsb", c.max_lsb), ("--rms", c.rms)] {
+        if let Some(v) = v
+            && !(v >= 0.0)
+        {
+            return Err(Failure::usage(format!(
+                "error: {flag} must be a number of LSBs ≥ 0, not {v}"
+            )));
+        }
+    }
+    let mask = compare::parse_channels(c.channels)
+        .map_err(|e| Failure::usage(format!("error: --channels {e}")))?;
+    let enc_a = c
+        .encoding_a
+        .map(|t| parse_encoding("--encoding-a", t))
+        .transpose()?;
+    let enc_b = c
+        .encoding_b
+        .map(|t| parse_encoding("--encoding-b", t))
+        .transpose()?;
     if let Some(p) = picture {
         ImageFormat::of_still(p)
             .map_err(|why| Failure::usage(format!("error: --picture: {why}")))?;
@@ -1140,24 +1233,79 @@ fn compare_cmd(
             (na + nb + picture_pixels).saturating_mul(32 + 8),
         )
         .map_err(|e| Failure::usage(format!("error: {e}")))?;
-    let (ia, ib) = (load_any(a)?, load_any(b)?);
-    let c = compare::compare(&ia, &ib, 0.0).map_err(|e| Failure::usage(format!("error: {e}")))?;
+    let (mut ia, mut ib) = (load_for_compare(a)?, load_for_compare(b)?);
+    // Values in units of the coarser encoding: its 8-bit code is the LSB.
+    let unit = enc_a.map_or(1.0, |e| e.0).max(enc_b.map_or(1.0, |e| e.0));
+    for (img, enc) in [(&mut ia, enc_a), (&mut ib, enc_b)] {
+        let (s, o) = enc.unwrap_or((1.0, 0.0));
+        for p in img.data.iter_mut() {
+            for v in p.iter_mut().take(3) {
+                *v = (s * *v + o) / unit;
+            }
+        }
+    }
+    let cmp = compare::compare_mask(&ia, &ib, 0.0, mask)
+        .map_err(|e| Failure::usage(format!("error: {e}")))?;
+    let ssim = compare::ssim(&ia, &ib).ok();
     let mut wrote = None;
     if let Some(p) = picture {
-        let full = heat_scale.unwrap_or(c.max_lsb.max(1.0));
+        let full = heat_scale.unwrap_or(cmp.max_lsb.max(1.0));
         let pic = compare::picture(&ia, &ib, full, gain).unwrap();
         pic.save(p, 8)
             .map_err(|e| Failure::runtime(format!("error: {e}")))?;
         wrote = Some((p, full));
     }
+    // The thresholds: by default, any difference in the compared channels fails.
+    let max_allowed = c
+        .max_lsb
+        .unwrap_or(if c.rms.is_some() { f64::INFINITY } else { 0.0 });
+    // The LSB figures carry the f64 rounding of (a − b)·255 (3 codes read 3.0000000000000036).
+    const SLACK: f64 = 1e-9;
+    let mut failed = Vec::new();
+    if !(cmp.max_lsb <= max_allowed + SLACK) {
+        failed.push(format!("max {:.6} LSB > {max_allowed}", cmp.max_lsb));
+    }
+    if let Some(r) = c.rms
+        && !(cmp.rms_lsb <= r + SLACK)
+    {
+        failed.push(format!("RMS {:.6} LSB > {r}", cmp.rms_lsb));
+    }
     if json {
-        println!("{}", serde_json::to_string_pretty(&c).unwrap());
+        let mut v = serde_json::to_value(&cmp).unwrap();
+        v["ssim"] = json!(ssim);
+        v["lsb"] = json!(unit / 255.0);
+        v["pass"] = json!(failed.is_empty());
+        v["picture"] = json!(wrote.map(|(p, _)| p));
+        println!("{}", serde_json::to_string_pretty(&v).unwrap());
     } else {
         println!(
-            "{}×{}: max {:.3} LSB, RMS {:.4} LSB, PSNR {:.2} dB, {} differing pixels",
-            c.width, c.height, c.max_lsb, c.rms_lsb, c.psnr_db, c.differing_pixels
+            "{}×{} ({}): max {:.3} LSB, RMS {:.4} LSB, PSNR {:.2} dB, SSIM {}, {} differing pixels",
+            cmp.width,
+            cmp.height,
+            cmp.channels,
+            cmp.max_lsb,
+            cmp.rms_lsb,
+            cmp.psnr_db,
+            ssim.map_or("n/a".into(), |s| format!("{s:.5}")),
+            cmp.differing_pixels
         );
-        if let Some(f) = &c.first_difference {
+        let names = ["R", "G", "B", "A"];
+        let per: Vec<String> = (0..4)
+            .map(|k| {
+                format!(
+                    "{} max {:.3} RMS {:.4}",
+                    names[k], cmp.per_channel[k].max_lsb, cmp.per_channel[k].rms_lsb
+                )
+            })
+            .collect();
+        println!("per channel: {}", per.join(" · "));
+        if unit != 1.0 {
+            println!(
+                "1 LSB = {} in value (one 8-bit code at scale {unit})",
+                unit / 255.0
+            );
+        }
+        if let Some(f) = &cmp.first_difference {
             println!(
                 "first difference at ({}, {}): {:?} vs {:?}",
                 f.x, f.y, f.a, f.b
@@ -1170,7 +1318,16 @@ fn compare_cmd(
             );
         }
     }
-    Ok(())
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(Failure::runtime(format!(
+            "compare: {} and {} differ: {}",
+            a.display(),
+            b.display(),
+            failed.join(", ")
+        )))
+    }
 }
 
 fn reference_cmd(

@@ -10,18 +10,29 @@ use serde::Serialize;
 pub struct Comparison {
     pub width: u32,
     pub height: u32,
-    /// Largest |a − b| in 8-bit LSBs over every pixel and channel.
+    /// The channels compared (a subset of `rgba`, in that order).
+    pub channels: String,
+    /// Largest |a − b| in 8-bit LSBs over every pixel and compared channel.
     pub max_lsb: f64,
-    /// Root mean square of |a − b| in 8-bit LSBs over every pixel and channel.
+    /// Root mean square of |a − b| in 8-bit LSBs over every pixel and compared channel.
     pub rms_lsb: f64,
     /// 10·log10(1 / MSE) with values in [0,1]; infinite when the images are equal.
     pub psnr_db: f64,
     /// −log₂(RMS error in units of the full range): how many bits agree.
     pub effective_bits: f64,
-    /// Pixels where any channel differs by more than `tolerance`.
+    /// Pixels where any compared channel differs by more than `tolerance`.
     pub differing_pixels: u64,
     /// The first differing pixel (row-major), with both values.
     pub first_difference: Option<FirstDifference>,
+    /// Max and RMS of each of the four channels (alpha too, whether compared or not).
+    pub per_channel: [ChannelStats; 4],
+}
+
+/// The error of one channel.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ChannelStats {
+    pub max_lsb: f64,
+    pub rms_lsb: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -36,10 +47,31 @@ pub struct FirstDifference {
 #[error("cannot compare a {0}×{1} image with a {2}×{3} image")]
 pub struct SizeMismatch(pub u32, pub u32, pub u32, pub u32);
 
+/// The four channels.
+pub const RGBA: [bool; 4] = [true; 4];
+
+/// A channel set from its letters (`rgba`, `rgb`, `a`, …), or why not.
+pub fn parse_channels(text: &str) -> Result<[bool; 4], String> {
+    let mut mask = [false; 4];
+    for ch in text.chars() {
+        let k = "rgba"
+            .find(ch.to_ascii_lowercase())
+            .ok_or_else(|| format!("`{text}`: channels are letters of rgba, e.g. rgb"))?;
+        if mask[k] {
+            return Err(format!("`{text}`: `{ch}` is given twice"));
+        }
+        mask[k] = true;
+    }
+    if !mask.contains(&true) {
+        return Err("no channel to compare; give some of rgba".into());
+    }
+    Ok(mask)
+}
+
 /// Compares `a` with `b` (the reference), channel by channel.
 /// `tolerance` (in value units) decides what counts as a differing pixel; 0 means any difference.
 pub fn compare(a: &HostImage, b: &HostImage, tolerance: f64) -> Result<Comparison, SizeMismatch> {
-    compare_channels(a, b, tolerance, 4)
+    compare_mask(a, b, tolerance, RGBA)
 }
 
 /// Like [`compare`], over the first `channels` channels only (e.g. 3 for RGB data).
@@ -49,22 +81,33 @@ pub fn compare_channels(
     tolerance: f64,
     channels: usize,
 ) -> Result<Comparison, SizeMismatch> {
+    compare_mask(a, b, tolerance, std::array::from_fn(|c| c < channels))
+}
+
+/// Like [`compare`], over the channels set in `mask` (R, G, B, A). The totals (max, RMS,
+/// PSNR, differing pixels) cover the masked channels; `per_channel` has all four.
+pub fn compare_mask(
+    a: &HostImage,
+    b: &HostImage,
+    tolerance: f64,
+    mask: [bool; 4],
+) -> Result<Comparison, SizeMismatch> {
     if (a.width, a.height) != (b.width, b.height) {
         return Err(SizeMismatch(a.width, a.height, b.width, b.height));
     }
-    let mut max: f64 = 0.0;
-    let mut sum_sq = 0.0;
+    let mut max = [0.0f64; 4];
+    let mut sum_sq = [0.0f64; 4];
     let mut differing = 0;
     let mut first = None;
     for (k, (pa, pb)) in a.data.iter().zip(&b.data).enumerate() {
         let mut differs = false;
-        for c in 0..channels {
+        for c in 0..4 {
             let d = (pa[c] - pb[c]).abs();
             // NaN counts as the largest possible difference, never as agreement.
             let d = if d.is_nan() { f64::INFINITY } else { d };
-            max = max.max(d);
-            sum_sq += d * d;
-            differs |= d > tolerance;
+            max[c] = max[c].max(d);
+            sum_sq[c] += d * d;
+            differs |= mask[c] && d > tolerance;
         }
         if differs {
             differing += 1;
@@ -79,12 +122,21 @@ pub fn compare_channels(
             }
         }
     }
-    let n = (a.data.len() * channels).max(1) as f64;
-    let mse = sum_sq / n;
+    let px = a.data.len().max(1) as f64;
+    let used = mask.iter().filter(|&&m| m).count().max(1) as f64;
+    let mse = (0..4).filter(|&c| mask[c]).map(|c| sum_sq[c]).sum::<f64>() / (px * used);
+    let total_max = (0..4)
+        .filter(|&c| mask[c])
+        .map(|c| max[c])
+        .fold(0.0, f64::max);
     Ok(Comparison {
         width: a.width,
         height: a.height,
-        max_lsb: max * 255.0,
+        channels: (0..4)
+            .filter(|&c| mask[c])
+            .map(|c| ['r', 'g', 'b', 'a'][c])
+            .collect(),
+        max_lsb: total_max * 255.0,
         rms_lsb: mse.sqrt() * 255.0,
         psnr_db: if mse == 0.0 {
             f64::INFINITY
@@ -98,7 +150,33 @@ pub fn compare_channels(
         },
         differing_pixels: differing,
         first_difference: first,
+        per_channel: std::array::from_fn(|c| ChannelStats {
+            max_lsb: max[c] * 255.0,
+            rms_lsb: (sum_sq[c] / px).sqrt() * 255.0,
+        }),
     })
+}
+
+/// The structural similarity (SSIM, Wang et al. 2004, as the `image-compare` crate computes
+/// it on 8-bit RGB) of two images, their values clamped to [0, 1] and rounded to 8 bits: 1 for
+/// identical images. A perceptual figure beside the LSB ones; it does not see alpha.
+pub fn ssim(a: &HostImage, b: &HostImage) -> Result<f64, String> {
+    if (a.width, a.height) != (b.width, b.height) {
+        return Err(SizeMismatch(a.width, a.height, b.width, b.height).to_string());
+    }
+    let rgb = |i: &HostImage| {
+        image::RgbImage::from_fn(i.width, i.height, |x, y| {
+            let p = i.at(x, y);
+            image::Rgb([0, 1, 2].map(|c| (p[c].clamp(0.0, 1.0) * 255.0).round() as u8))
+        })
+    };
+    image_compare::rgb_similarity_structure(
+        &image_compare::Algorithm::MSSIMSimple,
+        &rgb(a),
+        &rgb(b),
+    )
+    .map(|s| s.score)
+    .map_err(|e| e.to_string())
 }
 
 /// The heat map's colour for a difference `t` of its full scale (clamped to [0,1]): black at 0,
@@ -199,6 +277,41 @@ mod tests {
                 assert!(r.rms_lsb > 0.0 && r.psnr_db.is_finite());
             }
         }
+    }
+
+    #[test]
+    fn channel_masks_exclude_what_they_leave_out_and_per_channel_figures_see_all() {
+        let mut b = img();
+        b.data[4][3] -= 10.0 / 255.0; // alpha only
+        let all = compare(&img(), &b, 0.0).unwrap();
+        assert!((all.max_lsb - 10.0).abs() < 1e-9);
+        let rgb = compare_mask(&img(), &b, 0.0, parse_channels("rgb").unwrap()).unwrap();
+        assert_eq!((rgb.max_lsb, rgb.differing_pixels), (0.0, 0));
+        assert_eq!(rgb.channels, "rgb");
+        assert!((rgb.per_channel[3].max_lsb - 10.0).abs() < 1e-9);
+        // RMS over the compared channels: one channel of 15 pixels, 10 LSB in one.
+        let a_only = compare_mask(&img(), &b, 0.0, parse_channels("a").unwrap()).unwrap();
+        assert!((a_only.rms_lsb - (100.0f64 / 15.0).sqrt()).abs() < 1e-9);
+        assert!((all.rms_lsb - (100.0f64 / 60.0).sqrt()).abs() < 1e-9);
+        for bad in ["", "rx", "rr"] {
+            assert!(parse_channels(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn ssim_is_one_for_equal_images_and_falls_with_noise() {
+        let mut a = HostImage::new(32, 32);
+        for (k, p) in a.data.iter_mut().enumerate() {
+            let v = ((k * 37) % 101) as f64 / 100.0;
+            *p = [v, 1.0 - v, 0.5, 1.0];
+        }
+        assert!((ssim(&a, &a).unwrap() - 1.0).abs() < 1e-9);
+        let mut b = a.clone();
+        for (k, p) in b.data.iter_mut().enumerate() {
+            p[0] = (p[0] + if k % 2 == 0 { 0.2 } else { -0.2 }).clamp(0.0, 1.0);
+        }
+        let s = ssim(&a, &b).unwrap();
+        assert!(s < 0.99 && s > -1.0, "{s}");
     }
 
     #[test]

@@ -227,6 +227,63 @@ impl HostImage {
         Ok(HostImage::from_decoded(img))
     }
 
+    /// [`HostImage::load_within`], keeping a float image's values as they are (an EXR's
+    /// physical values, unclamped and at f32 precision) instead of going through 16-bit
+    /// samples in [0, 1]. Integer images load as with [`HostImage::load_within`]. Only the first
+    /// frame of an animation is read; [`HostImage::frame_count`] says how many there are.
+    pub fn load_values_within(
+        path: &Path,
+        max_side: u32,
+        max_pixels: u64,
+    ) -> Result<HostImage, ImageIoError> {
+        if !path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("exr"))
+        {
+            return HostImage::load_within(path, max_side, max_pixels);
+        }
+        // Size-check through the common path's header check, then decode as floats.
+        let (w, h) = HostImage::dimensions(path)?;
+        let rerr = |why: String| ImageIoError::Read {
+            path: path.display().to_string(),
+            why,
+        };
+        if w > max_side || h > max_side || w as u64 * h as u64 > max_pixels {
+            return HostImage::load_within(path, max_side, max_pixels);
+        }
+        let img = image::open(path).map_err(|e| rerr(e.to_string()))?;
+        let f = img.to_rgba32f();
+        Ok(HostImage {
+            width: w,
+            height: h,
+            data: f.pixels().map(|p| p.0.map(|c| c as f64)).collect(),
+        })
+    }
+
+    /// How many frames an image file holds: a GIF's frame count, 1 for every other format.
+    pub fn frame_count(path: &Path) -> Result<usize, ImageIoError> {
+        use image::AnimationDecoder;
+        if !path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("gif"))
+        {
+            return Ok(1);
+        }
+        let rerr = |why: String| ImageIoError::Read {
+            path: path.display().to_string(),
+            why,
+        };
+        let file = std::fs::File::open(path).map_err(|e| rerr(e.to_string()))?;
+        let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(file))
+            .map_err(|e| rerr(e.to_string()))?;
+        let mut n = 0;
+        for f in dec.into_frames() {
+            f.map_err(|e| rerr(e.to_string()))?;
+            n += 1;
+        }
+        Ok(n)
+    }
+
     /// Loads a PNG (or anything `image` reads), 8 or 16 bits, as RGBA values in [0,1], with
     /// the default size limits ([`crate::precision::Limits::DEFAULT`]).
     pub fn load(path: &Path) -> Result<HostImage, ImageIoError> {
