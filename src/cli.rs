@@ -74,6 +74,10 @@ pub struct ProgramArgs {
     /// Bind a scene (TOML) to the program's params.
     #[arg(long)]
     pub scene: Option<PathBuf>,
+    /// Read image NAME from FILE: replaces the file of the program's `image NAME = load "…"`
+    /// (PNG, TIFF, JPEG, WebP, BMP, GIF, EXR). Repeatable.
+    #[arg(long = "input", value_name = "NAME=FILE")]
+    pub input: Vec<String>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -82,9 +86,13 @@ pub enum Command {
     Run {
         #[command(flatten)]
         args: ProgramArgs,
-        /// Where the program's last `save` writes (PNG; `.exr` for float data; `.gif` with --frames).
+        /// Where the program's last `save` writes (`.png`, `.tif`; `.exr` for float data; `.gif`
+        /// with --frames); its other saves go into the same directory.
         #[arg(long, short = 'o')]
         out: Option<PathBuf>,
+        /// The directory every `save` of the program writes into (file names kept).
+        #[arg(long, value_name = "DIR")]
+        out_dir: Option<PathBuf>,
         #[arg(long, value_enum, default_value = "cpu")]
         backend: Backend,
         /// The wgpu backend for `--backend wgpu` (overrides WGPU_BACKEND unless `auto`).
@@ -321,6 +329,7 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
         Command::Run {
             args,
             out,
+            out_dir,
             backend,
             gpu_backend,
             frames,
@@ -338,7 +347,21 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
                     .build_global()
                     .map_err(|e| Failure::usage(format!("--threads: {e}")))?;
             }
-            run_cmd(&args, out.as_deref(), frames, fps, explain, json, backend)
+            if let Some(d) = &out_dir {
+                std::fs::create_dir_all(d).map_err(|e| {
+                    Failure::usage(format!("error: --out-dir {}: {e}", d.display()))
+                })?;
+            }
+            run_cmd(
+                &args,
+                out.as_deref(),
+                out_dir.as_deref(),
+                frames,
+                fps,
+                explain,
+                json,
+                backend,
+            )
         }
         Command::Reference {
             scene,
@@ -381,6 +404,7 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
                 precision: "ideal".into(),
                 set,
                 scene,
+                input: Vec::new(),
             };
             study_cmd(
                 &args,
@@ -502,7 +526,7 @@ pub fn compile(
         limits: profile.limits,
         read_file: &read_file,
     };
-    let prog = lang::compile(&source, &args.program, &opts).map_err(|d| {
+    let mut prog = lang::compile(&source, &args.program, &opts).map_err(|d| {
         let d = lang::Diagnostics(
             d.0.into_iter()
                 .map(|x| match &x.command_line {
@@ -520,7 +544,64 @@ pub fn compile(
         );
         Failure::usage(d.to_string())
     })?;
+    for spec in &args.input {
+        bind_input(&mut prog, spec)?;
+    }
     Ok((prog, profile))
+}
+
+/// `--input NAME=FILE`: every `image NAME = load …` of the program reads FILE instead.
+fn bind_input(prog: &mut Program, spec: &str) -> Result<(), Failure> {
+    use crate::vm::instr::ImageSource;
+    let shown = lang::quote(spec);
+    let Some((name, file)) = spec.split_once('=') else {
+        return Err(Failure::usage(format!(
+            "error: --input {shown}: not NAME=FILE"
+        )));
+    };
+    let (name, file) = (name.trim(), PathBuf::from(file.trim()));
+    if !file.is_file() {
+        return Err(Failure::usage(format!(
+            "error: --input {shown}: {} is not a readable file",
+            file.display()
+        )));
+    }
+    let mut bound = 0;
+    let mut loaded = Vec::new();
+    for li in prog.instrs.iter_mut() {
+        if let Instr::Image {
+            name: n, source, ..
+        } = &mut li.instr
+            && let ImageSource::Load(path) = &mut **source
+        {
+            if n == name {
+                *path = file.clone();
+                bound += 1;
+            } else if !loaded.contains(n) {
+                loaded.push(n.clone());
+            }
+        }
+    }
+    if bound == 0 {
+        return Err(Failure::usage(format!(
+            "error: --input {shown}: the program loads no image `{name}` ({})",
+            if loaded.is_empty() {
+                "it has no `image NAME = load \"FILE\"`".to_string()
+            } else {
+                format!("it loads {}", loaded.join(", "))
+            }
+        )));
+    }
+    Ok(())
+}
+
+/// Every `save` of the program writes into `dir`, keeping its file name.
+fn save_into(prog: &mut Program, dir: &Path) {
+    for li in prog.instrs.iter_mut() {
+        if let Instr::Save { path, .. } = &mut li.instr {
+            *path = dir.join(path.file_name().unwrap_or_default());
+        }
+    }
 }
 
 /// Redirects the program's last `save` to `out`.
@@ -624,9 +705,11 @@ fn crosscheck_cmd(_: &ProgramArgs, _: bool) -> Result<(), Failure> {
     ))
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run_cmd(
     args: &ProgramArgs,
     out: Option<&Path>,
+    out_dir: Option<&Path>,
     frames: u32,
     fps: Option<f64>,
     explain: Option<ExplainLevel>,
@@ -721,6 +804,20 @@ fn run_cmd(
                 path.clone_from(original);
             }
         }
+        // --out-dir takes every save; -o takes the last and its directory the others.
+        match (out_dir, out) {
+            (Some(d), _) => save_into(prog, d),
+            (None, Some(o)) => save_into(prog, o.parent().unwrap_or(Path::new(""))),
+            (None, None) => {}
+        }
+        // Each frame of an animation saved as PNGs gets its own numbered files.
+        if frames > 1 && !gif {
+            for li in prog.instrs.iter_mut() {
+                if let Instr::Save { path, .. } = &mut li.instr {
+                    *path = numbered(path, f);
+                }
+            }
+        }
         if let Some(o) = out {
             let path = match (gif, frames > 1) {
                 (true, _) => o.to_path_buf(),
@@ -728,12 +825,6 @@ fn run_cmd(
                 (false, false) => o.to_path_buf(),
             };
             redirect_output(prog, &path)?;
-        } else if frames > 1 {
-            for li in prog.instrs.iter_mut() {
-                if let Instr::Save { path, .. } = &mut li.instr {
-                    *path = numbered(path, f);
-                }
-            }
         }
         if machine.is_none() {
             let mut m = new_machine(profile, backend)?;

@@ -1722,14 +1722,23 @@ impl<'r> Expander<'r> {
                 }
             }
             "load" => {
-                let (path, _) = self.string(&mut a, "a file name in quotes")?;
+                let (path, ppos) = self.string(&mut a, "a file name in quotes")?;
                 a.end()?;
+                // Relative to the file that holds the statement, as `use` is: a program reads
+                // its own inputs wherever it is run from (outputs go to the working directory).
+                let path = normalize(
+                    &self.files[ppos.file as usize]
+                        .path
+                        .parent()
+                        .unwrap_or(Path::new(""))
+                        .join(&path),
+                );
                 // The size comes from the file; 0 × 0 says so.
                 Instr::Image {
                     name,
                     width: Box::new(Expr::Lit(0.0)),
                     height: Box::new(Expr::Lit(0.0)),
-                    source: Box::new(ImageSource::Load(PathBuf::from(path))),
+                    source: Box::new(ImageSource::Load(path)),
                 }
             }
             other => {

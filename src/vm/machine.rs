@@ -303,7 +303,8 @@ impl<Ar: Arith> Machine<Ar> {
     }
 
     /// Runs every instruction in order, with the program's inputs in their registers.
-    /// Checks, before anything runs, that the images and textures of constant size the
+    /// Checks, before anything runs, that every `save` has a directory to write into (when the
+    /// machine writes files), and that the images and textures of constant size the
     /// program defines (and the files it loads, from their headers) fit the memory budget
     /// together, counting each name at its largest definition. The error names the definition
     /// at which the running total passes the budget. What only a run can size (an image whose
@@ -343,7 +344,19 @@ impl<Ar: Arith> Machine<Ar> {
                     }
                     ((name.as_str(), true), n.saturating_mul(px + 8))
                 }
-                Instr::Save { image, .. } => {
+                Instr::Save { image, path, .. } => {
+                    let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+                    if let Some(dir) = dir.filter(|d| self.write_files && !d.is_dir()) {
+                        return Err(RunError {
+                            span: li.span.clone(),
+                            stage: li.stage.clone(),
+                            message: format!(
+                                "cannot save to {}: directory {} does not exist",
+                                path.display(),
+                                dir.display()
+                            ),
+                        });
+                    }
                     // The host copy and the encoder's buffer, while the file is written.
                     let held = largest.get(&(image.as_str(), false)).copied().unwrap_or(0);
                     let transient = held / px * SAVE_BYTES_PER_PIXEL;

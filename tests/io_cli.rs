@@ -1,0 +1,127 @@
+//! Inputs and outputs through the binary: `--input NAME=FILE`, `load` paths relative to the
+//! program, `-o` and `--out-dir` for every save, the image types read.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fixedpipe-io-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn fixedpipe(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// Inverts R, G and B with a colour matrix: a filter of the user's own, on their own image.
+const INVERT: &str = "image src = load \"in.png\"\nimage out = new 4 3\ntarget out\n\
+    color_matrix [-1 0 0 1, 0 -1 0 1, 0 0 -1 1, 0 0 0 1]\ndraw src\nsave out \"inverted.png\"\n\
+    save src \"copy.png\"\n";
+
+fn pixel(path: &Path, x: u32, y: u32) -> [u8; 4] {
+    image::open(path).unwrap().to_rgba8().get_pixel(x, y).0
+}
+
+#[test]
+fn a_filter_runs_on_the_user_s_image_from_anywhere() {
+    let d = scratch("input");
+    let progs = d.join("progs");
+    std::fs::create_dir_all(&progs).unwrap();
+    std::fs::write(progs.join("invert.pipe"), INVERT).unwrap();
+    // The program's own default input sits beside it: `load` is relative to the program.
+    image::RgbaImage::from_pixel(4, 3, image::Rgba([10, 20, 30, 255]))
+        .save(progs.join("in.png"))
+        .unwrap();
+    let o = fixedpipe(&["run", "progs/invert.pipe", "-o", "out/inv.png"], &d);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "no out/ yet: refused before running"
+    );
+    assert!(
+        text(&o).contains("directory out does not exist"),
+        "{}",
+        text(&o)
+    );
+    std::fs::create_dir_all(d.join("out")).unwrap();
+    let o = fixedpipe(&["run", "progs/invert.pipe", "-o", "out/inv.png"], &d);
+    assert!(o.status.success(), "{}", text(&o));
+    // -o names the last save; the other lands beside it, not in the working directory.
+    assert_eq!(pixel(&d.join("out/inv.png"), 0, 0), [10, 20, 30, 255]);
+    assert_eq!(
+        pixel(&d.join("out/inverted.png"), 1, 1),
+        [245, 235, 225, 255]
+    );
+    assert!(!d.join("inverted.png").exists());
+    // --input replaces the file; any format the image crate reads.
+    image::RgbImage::from_pixel(4, 3, image::Rgb([200, 100, 0]))
+        .save(d.join("mine.bmp"))
+        .unwrap();
+    let o = fixedpipe(
+        &[
+            "run",
+            "progs/invert.pipe",
+            "--input",
+            "src=mine.bmp",
+            "--out-dir",
+            "o2",
+        ],
+        &d,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(pixel(&d.join("o2/inverted.png"), 3, 2), [55, 155, 255, 255]);
+    assert_eq!(pixel(&d.join("o2/copy.png"), 3, 2), [200, 100, 0, 255]);
+    for (spec, needle) in [
+        (
+            "dst=mine.bmp",
+            "the program loads no image `dst` (it loads src)",
+        ),
+        ("src=nothing.png", "nothing.png is not a readable file"),
+        ("src", "not NAME=FILE"),
+    ] {
+        let o = fixedpipe(&["run", "progs/invert.pipe", "--input", spec], &d);
+        assert_eq!(o.status.code(), Some(2), "{spec}");
+        assert!(text(&o).contains(needle), "{spec}: {}", text(&o));
+    }
+}
+
+#[test]
+fn jpeg_tiff_and_webp_inputs_load() {
+    let d = scratch("formats");
+    let img = image::RgbImage::from_fn(8, 8, |x, y| {
+        image::Rgb([(x * 30) as u8, (y * 30) as u8, 90])
+    });
+    for ext in ["jpg", "tif", "webp"] {
+        let file = format!("in.{ext}");
+        image::DynamicImage::ImageRgb8(img.clone())
+            .save(d.join(&file))
+            .unwrap();
+        std::fs::write(
+            d.join("p.pipe"),
+            format!("image a = load \"{file}\"\nsave a \"a.png\"\n"),
+        )
+        .unwrap();
+        let o = fixedpipe(&["run", "p.pipe", "-o", &format!("{ext}.png")], &d);
+        assert!(o.status.success(), "{ext}: {}", text(&o));
+        let back = pixel(&d.join(format!("{ext}.png")), 7, 3);
+        // Lossless TIFF and WebP give the codes back; JPEG within its quantisation.
+        let tol = if ext == "jpg" { 12 } else { 0 };
+        for (c, want) in [210u8, 90, 90].iter().enumerate() {
+            assert!(back[c].abs_diff(*want) <= tol, "{ext}: {back:?}");
+        }
+    }
+}
