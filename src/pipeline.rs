@@ -1,7 +1,7 @@
 //! The pixel-transfer pipeline: the one place that fixes the order of the imaging stages
 //! (GL 1.2.1 §3.6.5, figure 3.7 with the imaging subset):
 //!
-//! 1. scale and bias → 2. colour table → 3. convolution → post-convolution scale and bias →
+//! 1. scale and bias → pixel maps (MAP_COLOR, §3.6.5 "RGBA to RGBA Lookup") → 2. colour table → 3. convolution → post-convolution scale and bias →
 //! 4. post-convolution colour table → 5. colour matrix → post-colour-matrix scale and bias →
 //! 6. post-colour-matrix colour table → 7. histogram, minmax → 8. final clamp to [0,1].
 //!
@@ -15,7 +15,7 @@ use crate::arith::{Arith, Slot};
 use crate::ops::color_matrix::{ColorMatrix, IDENTITY};
 use crate::ops::color_table::ColorTable;
 use crate::ops::convolution::Filter;
-use crate::ops::gl::BorderMode;
+use crate::ops::gl::{BorderMode, PixelMapTarget};
 use crate::ops::scale_bias::{ScaleBias, ScaleBiasState};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -41,6 +41,11 @@ pub struct TransferState<Ar: Arith> {
     pub scale_bias: ScaleBiasState,
     pub post_convolution: ScaleBiasState,
     pub post_color_matrix: ScaleBiasState,
+    /// MAP_COLOR: the pixel maps run after the first scale and bias.
+    pub map_color: bool,
+    /// PIXEL_MAP_R_TO_R … A_TO_A ([`crate::ops::pixel_map`]); `None` is the initial map (size 1,
+    /// entry 0).
+    pub pixel_maps: [Option<Arc<ColorTable<Ar>>>; 4],
     /// COLOR_TABLE, POST_CONVOLUTION_COLOR_TABLE, POST_COLOR_MATRIX_COLOR_TABLE.
     pub tables: [Option<Arc<ColorTable<Ar>>>; 3],
     pub table_enabled: [bool; 3],
@@ -63,6 +68,8 @@ impl<Ar: Arith> Default for TransferState<Ar> {
             scale_bias: ScaleBiasState::default(),
             post_convolution: ScaleBiasState::default(),
             post_color_matrix: ScaleBiasState::default(),
+            map_color: false,
+            pixel_maps: [None, None, None, None],
             tables: [None, None, None],
             table_enabled: [false; 3],
             filters: [None, None, None],
@@ -151,6 +158,7 @@ impl<Ar: Arith> PointStage<Ar> {
     pub fn name(&self) -> String {
         match self {
             PointStage::ScaleBias(_, n) => n.to_string(),
+            PointStage::ColorTable(t, n) if t.map_of.is_some() => format!("{n} ({})", t.width),
             PointStage::ColorTable(t, n) => format!("{n} ({} × {})", t.width, t.format.name()),
             PointStage::ColorMatrix(_) => "color_matrix".into(),
         }
@@ -519,6 +527,16 @@ impl<Ar: Arith> Transfer<Ar> {
         };
         let mut before = Vec::new();
         before.extend(scale_bias(&st.scale_bias, "scale_bias")?);
+        if st.map_color {
+            for (c, m) in st.pixel_maps.iter().enumerate() {
+                let target = PixelMapTarget::of(c);
+                let map = match m {
+                    Some(m) => m.clone(),
+                    None => Arc::new(crate::ops::pixel_map::initial(ar, target)),
+                };
+                before.push(PointStage::ColorTable(map, target.name()));
+            }
+        }
         before.extend(table(0, "color_table"));
 
         // Which filter applies: CONVOLUTION_1D only to 1D textures; for the rest 2D takes
@@ -591,6 +609,9 @@ impl<Ar: Arith> Transfer<Ar> {
                 (None, false) => {}
             };
         sb(&mut v, &st.scale_bias, "scale_bias");
+        if !st.map_color && st.pixel_maps.iter().any(Option::is_some) {
+            v.push(("pixel_map", "defined but map_color is off"));
+        }
         table(&mut v, 0, "color_table");
         let on = |k: usize| st.filters[k].is_some() && st.filter_enabled[k];
         let names = ["convolution_1d", "convolution_2d", "separable_2d"];

@@ -142,6 +142,15 @@ fn table(rng: &mut Rng, name: &str, width: usize, format: Format) -> Instr {
     }
 }
 
+/// PIXEL_MAP for component `c` with `n` random entries in [−0.2, 1.2] (clamped when defined).
+fn pixel_map(rng: &mut Rng, c: usize, n: usize) -> Instr {
+    Instr::PixelMap {
+        target: PixelMapTarget::of(c),
+        width: Box::new(lit(n as f64)),
+        body: Body::List(entries(rng, n, 1, -0.2, 1.2)),
+    }
+}
+
 /// Taps in [−lim, lim], with a filter scale/bias that keeps them in the kernel format.
 fn kernel(rng: &mut Rng, name: &str, w: u32, h: u32, format: Format, lim: f64) -> Instr {
     Instr::Kernel {
@@ -247,6 +256,31 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
                 &mut rng,
             );
         }
+    }
+    // Pixel maps of sizes 1, 2, 3, 256 and the default max_table (4096), one size per
+    // component, after a scale/bias; with a colour table after them; one component's map
+    // left at its initial (size 1, entry 0).
+    for (k, sizes) in [[1usize, 2, 3, 256], [4096, 256, 2, 1], [17, 4096, 1, 2]]
+        .into_iter()
+        .enumerate()
+    {
+        let mut state = vec![scale_bias(&mut rng, ScaleBiasStage::Transfer)];
+        for (c, n) in sizes.into_iter().enumerate() {
+            if k == 2 && c == 3 {
+                continue;
+            }
+            state.push(pixel_map(&mut rng, c, n));
+        }
+        state.push(Instr::MapColor(true));
+        if k == 1 {
+            state.push(table(&mut rng, "t", 33, Format::Rgba));
+            state.push(Instr::BindTable {
+                target: TableTarget::ColorTable,
+                table: "t".into(),
+            });
+            state.push(Instr::Enable(Cap::ColorTable, true));
+        }
+        case(format!("pixel maps {sizes:?}"), state, &mut rng);
     }
     for mode in [
         BorderMode::Reduce,
@@ -691,7 +725,7 @@ fn random_program(seed: u64) -> Vec<Instr> {
     let steps = 4 + rng.below(16);
     let mut reads = 0;
     for _ in 0..steps {
-        match rng.below(18) {
+        match rng.below(19) {
             0 => {
                 let stage = rng.pick(&[
                     ScaleBiasStage::Transfer,
@@ -825,6 +859,12 @@ fn random_program(seed: u64) -> Vec<Instr> {
                 v.push(Instr::Enable(Cap::Minmax, rng.below(2) == 0));
             }
             15 => v.push(Instr::Clear(Box::new(l4([0; 4].map(|_| rng.unit()))))),
+            18 => {
+                let c = rng.below(4);
+                let n = rng.pick(&[1usize, 2, 3, 64, 256]);
+                v.push(pixel_map(&mut rng, c, n));
+                v.push(Instr::MapColor(rng.below(3) != 0));
+            }
             17 => {
                 for cap in [
                     Cap::ColorTable,

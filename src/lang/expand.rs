@@ -2219,6 +2219,22 @@ impl<'r> Expander<'r> {
                 self.emit(Instr::BindKernel { target, kernel }, at)
             }
             "pixel_transfer" => self.pixel_transfer(a, at),
+            "pixel_map" => {
+                let (target, _) = self.keyword(a, names::PIXEL_MAPS, "pixel map")?;
+                let max = self.limits.max_table;
+                let (width, w) =
+                    self.dimension(a, "pixel map size", max, "max_table", "maxtable")?;
+                let body = self.body(a, BodyKind::Table, Format::Luminance, w, "pixel map")?;
+                a.end()?;
+                self.emit(
+                    Instr::PixelMap {
+                        target,
+                        width: Box::new(width),
+                        body,
+                    },
+                    at,
+                )
+            }
             "convolution_border" => {
                 let (mode, _) = self.keyword(a, names::BORDERS, "border mode")?;
                 let color = if mode == BorderMode::Constant && a.remaining() > 0 {
@@ -2473,6 +2489,7 @@ impl<'r> Expander<'r> {
         }
         type Pair = ([Option<Expr>; 4], [Option<Expr>; 4]);
         let mut stages: Vec<(ScaleBiasStage, Pair)> = Vec::new();
+        let mut map_color: Option<bool> = None;
         while let Some(arg) = a.peek() {
             let Some((w, pos)) = a.peek_word() else {
                 return Err(Error::new(
@@ -2484,11 +2501,33 @@ impl<'r> Expander<'r> {
                 )
                 .with_help("settings come in pairs: `pixel_transfer red_scale 2 red_bias -0.5`"));
             };
+            if w == "map_color" {
+                a.next();
+                let (e, vpos) = self.num_arg(a, w)?;
+                let on = match e {
+                    Expr::Lit(x) if x == 0.0 || x == 1.0 => x == 1.0,
+                    _ => {
+                        return Err(Error::new(
+                            vpos,
+                            "map_color is a compile-time 0 or 1 (`true` or `false`)",
+                        )
+                        .with_help("write `pixel_transfer map_color true`"));
+                    }
+                };
+                if map_color.replace(on).is_some() {
+                    return Err(Error::new(
+                        pos,
+                        "`map_color` sets a value this statement already set",
+                    )
+                    .with_help("set each component once per statement"));
+                }
+                continue;
+            }
             let Some((stage, comp, is_bias)) = transfer_key(w) else {
                 let keys = transfer_keys();
                 return Err(Error::new(pos, format!("unknown pixel-transfer setting `{w}`")).with_help(
                     did_you_mean(w, keys.iter().map(String::as_str))
-                        .unwrap_or_else(|| "settings are [post_convolution_|post_color_matrix_](red|green|blue|alpha)_(scale|bias), or scale/bias with 4 values".into()),
+                        .unwrap_or_else(|| "settings are [post_convolution_|post_color_matrix_](red|green|blue|alpha)_(scale|bias), or scale/bias with 4 values, or map_color 0|1".into()),
                 ));
             };
             a.next();
@@ -2518,6 +2557,9 @@ impl<'r> Expander<'r> {
                 }
                 *slot = Some(e);
             }
+        }
+        if let Some(on) = map_color {
+            self.emit(Instr::MapColor(on), at)?;
         }
         for (stage, (scale, bias)) in stages {
             self.emit(
@@ -3726,7 +3768,7 @@ fn transfer_key(word: &str) -> Option<(ScaleBiasStage, Option<usize>, bool)> {
 
 /// Every pixel-transfer setting name, for suggestions.
 pub(crate) fn transfer_keys() -> Vec<String> {
-    let mut keys = Vec::new();
+    let mut keys = vec!["map_color".to_string()];
     for (prefix, _) in TRANSFER_STAGES {
         for kind in ["scale", "bias"] {
             keys.push(format!("{prefix}{kind}"));

@@ -2,8 +2,8 @@
 //! mean" suggestions for misspellings.
 
 use crate::vm::instr::{
-    AccumOp, BlendEq, BlendFactor, BorderMode, Cap, ConvTarget, Format, TableTarget, TexEnv,
-    TexFilter, Wrap,
+    AccumOp, BlendEq, BlendFactor, BorderMode, Cap, ConvTarget, Format, PixelMapTarget,
+    TableTarget, TexEnv, TexFilter, Wrap,
 };
 
 /// Every statement keyword, for "unknown statement" suggestions.
@@ -21,6 +21,7 @@ pub const STATEMENTS: &[&str] = &[
     "disable",
     "color_table",
     "pixel_transfer",
+    "pixel_map",
     "convolution_filter",
     "convolution_border",
     "color_matrix",
@@ -83,6 +84,18 @@ pub const TABLE_TARGETS: &[(&str, TableTarget)] = &[
         "post_color_matrix_color_table",
         TableTarget::PostColorMatrix,
     ),
+];
+
+/// The GL names first (they are what `print_program` writes), then short aliases.
+pub const PIXEL_MAPS: &[(&str, PixelMapTarget)] = &[
+    ("pixel_map_r_to_r", PixelMapTarget::RToR),
+    ("pixel_map_g_to_g", PixelMapTarget::GToG),
+    ("pixel_map_b_to_b", PixelMapTarget::BToB),
+    ("pixel_map_a_to_a", PixelMapTarget::AToA),
+    ("r_to_r", PixelMapTarget::RToR),
+    ("g_to_g", PixelMapTarget::GToG),
+    ("b_to_b", PixelMapTarget::BToB),
+    ("a_to_a", PixelMapTarget::AToA),
 ];
 
 pub const CONV_TARGETS: &[(&str, ConvTarget)] = &[

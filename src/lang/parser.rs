@@ -480,6 +480,11 @@ impl<'t> Parser<'t> {
                 };
                 StmtKind::Assert { cond, message }
             }
+            // glPixelMap's values are a table body: `pixel_map r_to_r 256 { x * x }`.
+            "pixel_map" => StmtKind::Command {
+                keyword,
+                args: self.args(Braces::Body)?,
+            },
             w if names::STATEMENTS.contains(&w) => StmtKind::Command {
                 keyword,
                 args: self.args(Braces::None)?,

@@ -231,6 +231,12 @@ fn instr_text(i: &Instr) -> String {
             }
             s
         }
+        Instr::PixelMap {
+            target,
+            width,
+            body: b,
+        } => format!("pixel_map {} {} {}", target.name(), arg(width), body(b)),
+        Instr::MapColor(on) => format!("pixel_transfer map_color {on}"),
         Instr::BindTable { target, table } => format!(
             "color_table {} {table}",
             names::name_of(names::TABLE_TARGETS, *target)

@@ -745,6 +745,48 @@ fn samples_compile_and_round_trip() {
 }
 
 #[test]
+fn pixel_maps_and_map_color() {
+    let v = instrs(
+        "pixel_map pixel_map_g_to_g 3 [0, 0.5, 1]\npixel_map a_to_a 2 { 1 - x }\npixel_transfer red_scale 2 map_color true",
+    );
+    assert_eq!(
+        v[0],
+        Instr::PixelMap {
+            target: PixelMapTarget::GToG,
+            width: Box::new(lit(3.0)),
+            body: Body::List(vec![vec![lit(0.0)], vec![lit(0.5)], vec![lit(1.0)]]),
+        }
+    );
+    assert!(matches!(
+        &v[1],
+        Instr::PixelMap { target: PixelMapTarget::AToA, body: Body::Expr(e), .. } if e.len() == 1
+    ));
+    assert_eq!(v[2], Instr::MapColor(true));
+    assert!(matches!(v[3], Instr::ScaleBias { .. }));
+    let e = first_error("pixel_map r_to_r 3 [0 1]");
+    assert!(e.message.contains("needs 3 values"), "{}", e.message);
+    let e = first_error("pixel_map r_to_r 5000 { x }");
+    assert!(e.message.contains("max_table = 4096"), "{}", e.message);
+    assert_eq!((e.line, e.col), (1, 18));
+    let e = first_error("pixel_map r_to_r 0 { x }");
+    assert!(e.message.contains("whole number"), "{}", e.message);
+    let e = first_error("pixel_map i_to_r 2 [0 1]");
+    assert!(e.message.contains("pixel map"), "{}", e.message);
+    assert_eq!((e.line, e.col), (1, 11));
+    let e = first_error("pixel_map r_to_r 2 { x, x }");
+    assert!(
+        e.message.contains("1 expressions") || e.message.contains("needs 1"),
+        "{}",
+        e.message
+    );
+    let e = first_error("input t = 0\npixel_transfer map_color t");
+    assert!(e.message.contains("compile-time 0 or 1"), "{}", e.message);
+    assert_eq!((e.line, e.col), (2, 26));
+    let e = first_error("pixel_transfer map_color 1 map_color 0");
+    assert!(e.message.contains("already set"), "{}", e.message);
+}
+
+#[test]
 fn printing_is_readable() {
     let p = ok(
         "image fb = new 8 8\ntarget fb\nstage \"s1\" { raster_pos 3 -2\n set lo = minmax_min(r) * -2 + 2^-1 }\ntable t = table 2 rgba [0 0 0 1, 1 1 1 1] scale 2 2 2 2",

@@ -23,6 +23,9 @@ pub struct ColorTable<Ar: Arith> {
     /// construction). Empty for float profiles.
     by_code: Vec<[Ar::S; 4]>,
     replaced: [bool; 4],
+    /// `Some(c)` for a pixel map (`ops::pixel_map`): a one-component table that reads and
+    /// replaces component `c` alone.
+    pub map_of: Option<usize>,
 }
 
 impl<Ar: Arith> ColorTable<Ar> {
@@ -57,11 +60,23 @@ impl<Ar: Arith> ColorTable<Ar> {
                 .collect();
             stored.push(expand(format, &vals, Ar::S::default()));
         }
+        Ok(Self::from_stored(ar, format, stored, touched(format), None))
+    }
+
+    /// The table of entries `stored` (table slot, at RGBA positions) replacing the components
+    /// in `replaced`.
+    pub(crate) fn from_stored(
+        ar: &Ar,
+        format: BaseFormat,
+        stored: Vec<[Ar::S; 4]>,
+        replaced: [bool; 4],
+        map_of: Option<usize>,
+    ) -> Self {
         let lookup: Vec<[Ar::S; 4]> = stored
             .iter()
             .map(|e| e.map(|s| ar.convert(s, Slot::Table, Slot::Transfer)))
             .collect();
-        let width = entries.len();
+        let width = stored.len();
         let by_code = match ar.transfer_codes() {
             Some(n) => (0..n)
                 .map(|k| {
@@ -71,14 +86,20 @@ impl<Ar: Arith> ColorTable<Ar> {
                 .collect(),
             None => Vec::new(),
         };
-        Ok(ColorTable {
+        ColorTable {
             format,
             width,
             stored,
             lookup,
             by_code,
-            replaced: touched(format),
-        })
+            replaced,
+            map_of,
+        }
+    }
+
+    /// The components a lookup replaces.
+    pub fn replaced(&self) -> [bool; 4] {
+        self.replaced
     }
 
     /// Component `c` of [`ColorTable::apply`] alone.

@@ -28,6 +28,46 @@ pub enum TableTarget {
     PostColorMatrix,
 }
 
+/// The RGBA-to-RGBA pixel maps (glPixelMap PIXEL_MAP_R_TO_R … PIXEL_MAP_A_TO_A), applied
+/// when MAP_COLOR is on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum PixelMapTarget {
+    RToR,
+    GToG,
+    BToB,
+    AToA,
+}
+
+impl PixelMapTarget {
+    /// The component the map reads and replaces.
+    pub fn component(self) -> usize {
+        match self {
+            PixelMapTarget::RToR => R,
+            PixelMapTarget::GToG => G,
+            PixelMapTarget::BToB => B,
+            PixelMapTarget::AToA => A,
+        }
+    }
+    /// The map of component `c` (0–3).
+    pub fn of(c: usize) -> Self {
+        [
+            PixelMapTarget::RToR,
+            PixelMapTarget::GToG,
+            PixelMapTarget::BToB,
+            PixelMapTarget::AToA,
+        ][c]
+    }
+    /// The GL name without the `GL_` prefix, lower case.
+    pub fn name(self) -> &'static str {
+        match self {
+            PixelMapTarget::RToR => "pixel_map_r_to_r",
+            PixelMapTarget::GToG => "pixel_map_g_to_g",
+            PixelMapTarget::BToB => "pixel_map_b_to_b",
+            PixelMapTarget::AToA => "pixel_map_a_to_a",
+        }
+    }
+}
+
 /// Base internal formats of colour tables and convolution filters (GL 1.2.1 tables 3.15–3.17).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Format {

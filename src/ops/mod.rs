@@ -7,6 +7,7 @@ pub mod color_table;
 pub mod convolution;
 pub mod gl;
 pub mod histogram;
+pub mod pixel_map;
 pub mod pixel_texture;
 pub mod scale_bias;
 

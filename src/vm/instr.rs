@@ -7,8 +7,8 @@
 use super::expr::Expr;
 // The GL enums and state values the instructions carry, defined with the stages that use them.
 pub use crate::ops::gl::{
-    A, AccumOp, B, BlendEq, BlendFactor, BorderMode, Cap, ConvTarget, Format, G, R, ScaleBiasStage,
-    TableTarget, TexEnv, TexFilter, Wrap,
+    A, AccumOp, B, BlendEq, BlendFactor, BorderMode, Cap, ConvTarget, Format, G, PixelMapTarget, R,
+    ScaleBiasStage, TableTarget, TexEnv, TexFilter, Wrap,
 };
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -164,6 +164,15 @@ pub enum Instr {
         scale: Box<[Option<Expr>; 4]>,
         bias: Box<[Option<Expr>; 4]>,
     },
+    /// glPixelMap of an RGBA map: `width` entries of one value (body coordinate `x`, as in a
+    /// table), clamped to [0,1] and stored at the profile's `table` precision.
+    PixelMap {
+        target: PixelMapTarget,
+        width: Box<Expr>,
+        body: Body,
+    },
+    /// glPixelTransfer(MAP_COLOR): the pixel maps run after the first scale and bias.
+    MapColor(bool),
     /// Bind a named table to a colour-table target (glColorTable copies; so does this).
     BindTable {
         target: TableTarget,

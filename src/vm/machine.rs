@@ -137,6 +137,9 @@ pub struct Machine<Ar: Arith> {
     kernels: HashMap<String, Cached<Filter<Ar>>>,
     textures: HashMap<String, Cached<Texture<Ar>>>,
     transfer: TransferState<Ar>,
+    /// The entries each pixel map was defined from (a redefinition with the same entries
+    /// keeps the map).
+    pixel_map_values: [Vec<f64>; 4],
     pixel_texture: Option<PixelTexture<Ar>>,
     pixel_texture_enabled: bool,
     blend: BlendState,
@@ -227,6 +230,7 @@ impl<Ar: Arith> Machine<Ar> {
             kernels: HashMap::new(),
             textures: HashMap::new(),
             transfer: TransferState::default(),
+            pixel_map_values: Default::default(),
             pixel_texture: None,
             pixel_texture_enabled: false,
             blend: BlendState::default(),
@@ -882,6 +886,50 @@ impl<Ar: Arith> Machine<Ar> {
                     ScaleBiasStage::PostConvolution => &mut self.transfer.post_convolution,
                     ScaleBiasStage::PostColorMatrix => &mut self.transfer.post_color_matrix,
                 } = new;
+            }
+            Instr::PixelMap {
+                target,
+                width,
+                body,
+            } => {
+                let w = self.size(width, "pixel map size", lim.max_table as u64)? as usize;
+                let x = |k: usize| -> [Option<f64>; 6] {
+                    let x = if w == 1 {
+                        0.0
+                    } else {
+                        k as f64 / (w - 1) as f64
+                    };
+                    [Some(x), None, None, None, None, None]
+                };
+                let values: Vec<f64> = self.eval_body(body, w, 1, x)?.concat();
+                let c = target.component();
+                if self.transfer.pixel_maps[c].is_some() && self.pixel_map_values[c] == values {
+                    self.stats.tables_reused += 1;
+                    self.note_kind(index, ExplainKind::Reused, || {
+                        format!("{}: reused (same entries)", target.name())
+                    });
+                    return Ok(());
+                }
+                let m = crate::ops::pixel_map::define(&self.ar, *target, &values)?;
+                self.stats.tables_built += 1;
+                self.note_kind(index, ExplainKind::Built, || {
+                    format!("{}: built ({w} entries)", target.name())
+                });
+                self.transfer.pixel_maps[c] = Some(Arc::new(m));
+                self.pixel_map_values[c] = values;
+            }
+            Instr::MapColor(on) => {
+                self.transfer.map_color = *on;
+                // The initial maps, made once (compiling a transfer would otherwise make them
+                // for every command).
+                for c in 0..4 {
+                    if *on && self.transfer.pixel_maps[c].is_none() {
+                        let t = crate::ops::gl::PixelMapTarget::of(c);
+                        let m = crate::ops::pixel_map::initial(&self.ar, t);
+                        self.transfer.pixel_maps[c] = Some(Arc::new(m));
+                        self.pixel_map_values[c] = vec![0.0];
+                    }
+                }
             }
             Instr::BindTable { target, table } => {
                 let t = self
@@ -1785,6 +1833,7 @@ fn leaves_images_alone(i: &Instr) -> bool {
     }
     match i {
         Instr::Enable(..)
+        | Instr::MapColor(_)
         | Instr::BindTable { .. }
         | Instr::BindKernel { .. }
         | Instr::PixelTexture { .. }
@@ -1795,6 +1844,13 @@ fn leaves_images_alone(i: &Instr) -> bool {
         Instr::ScaleBias { scale, bias, .. } => pure(scale.iter().chain(bias.iter()).flatten()),
         Instr::ColorMatrix(m) => pure(m.iter().flatten()),
         Instr::ConvolutionBorder { color, .. } => pure(color.iter()),
+        Instr::PixelMap { width, body, .. } => {
+            pure(std::iter::once(&**width))
+                && match body {
+                    Body::List(entries) => pure(entries.iter().flatten()),
+                    Body::Expr(exprs) => pure(exprs.iter()),
+                }
+        }
         Instr::BlendColor(c) => pure(c.iter()),
         Instr::RasterPos { x, y } => pure([x, y].into_iter()),
         Instr::Let { value, .. } | Instr::Report { value, .. } => pure(std::iter::once(value)),
@@ -1814,6 +1870,8 @@ pub fn instr_name(i: &Instr) -> &'static str {
         Instr::TextureFromImage { .. } => "texture_from",
         Instr::Enable(..) => "enable",
         Instr::ScaleBias { .. } => "pixel_transfer",
+        Instr::PixelMap { .. } => "pixel_map",
+        Instr::MapColor(_) => "pixel_transfer",
         Instr::BindTable { .. } => "color_table",
         Instr::BindKernel { .. } => "convolution_filter",
         Instr::ConvolutionBorder { .. } => "convolution_border",

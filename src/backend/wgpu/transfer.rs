@@ -173,7 +173,8 @@ fn point_stage<Ar: GpuArith>(
             }
             let entries = resources.upload(job, table, || Ok(sample_bytes::<Ar>(&table.stored)))?;
             let mut words = vec![w, h, table.width as u32, 0];
-            words.extend(mask_words(touched(table.format)));
+            // A pixel map is a table that replaces its one component.
+            words.extend(mask_words(table.replaced()));
             let params = job.uniform(&words);
             job.dispatch(
                 "color_table",

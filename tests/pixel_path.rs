@@ -1,0 +1,318 @@
+//! The data paths of GL 1.2's pixel path beyond the imaging stages' arithmetic: pixel maps
+//! (glPixelMap with MAP_COLOR), run as programs in the language, against values derived by hand
+//! from GL 1.2.1 §3.6.5 ("RGBA to RGBA Lookup": clamp, index round(c·(n − 1)), replace).
+
+use fixedpipe::image::HostImage;
+use fixedpipe::lang::{CompileOptions, compile, print_program};
+use fixedpipe::precision::Profile;
+use fixedpipe::vm::run::{AnyMachine, run_in_memory};
+use proptest::prelude::*;
+use std::path::Path;
+
+fn run(profile: &str, src: &str) -> AnyMachine {
+    let p = Profile::parse(profile).unwrap();
+    let prog = compile(
+        src,
+        Path::new("test.pipe"),
+        &CompileOptions {
+            limits: p.limits,
+            ..Default::default()
+        },
+    )
+    .unwrap_or_else(|d| panic!("does not compile:\n{d}\n{src}"));
+    run_in_memory(&p, &prog).unwrap_or_else(|e| panic!("{profile}: {e}\n{src}"))
+}
+
+fn run_err(profile: &str, src: &str) -> String {
+    let p = Profile::parse(profile).unwrap();
+    let prog = compile(src, Path::new("test.pipe"), &CompileOptions::default())
+        .unwrap_or_else(|d| panic!("does not compile:\n{d}"));
+    match run_in_memory(&p, &prog) {
+        Ok(_) => panic!("expected a run error from\n{src}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn image(m: &AnyMachine, name: &str) -> HostImage {
+    m.host_image(name)
+        .unwrap_or_else(|| panic!("no image {name}"))
+}
+
+/// 8-bit codes of an image's component.
+fn codes(img: &HostImage, c: usize) -> Vec<u32> {
+    img.data
+        .iter()
+        .map(|p| (p[c] * 255.0).round() as u32)
+        .collect()
+}
+
+// ---- hand-derived values -----------------------------------------------------------------
+
+/// Ties: a ramp of 5 values 0, ¼, ½, ¾, 1 through maps of 3 and 5 entries lands exactly on
+/// k + ½ for every other value. GL's rule rounds to nearest; fixedpipe rounds ties up, so
+/// ¼·2 = ½ picks entry 1 (ties-to-even and floor pick 0) and ¾·2 = 1.5 picks entry 2 (floor
+/// picks 1). c·n would index 5·… out of the 3-entry map.
+#[test]
+fn index_ties_round_up_in_float_profiles() {
+    let src = "image src = ramp_x 5 1\nimage fb = new 5 1\ntarget fb\n\
+               pixel_map r_to_r 3 [0.1 0.5 0.9]\n\
+               pixel_map g_to_g 5 [0.0 0.2 0.4 0.6 0.8]\n\
+               pixel_map b_to_b 2 [0.3 0.7]\n\
+               pixel_transfer map_color true\ndraw src";
+    // Index per pixel: R: round(c·2) = 0 1 1 2 2; G: round(c·4) = 0 1 2 3 4;
+    // B: round(c·1) = 0 0 1 1 1 (½ is the tie); A: the initial map, 0.
+    let want_r = [0.1, 0.5, 0.5, 0.9, 0.9];
+    let want_g = [0.0, 0.2, 0.4, 0.6, 0.8];
+    let want_b = [0.3, 0.3, 0.7, 0.7, 0.7];
+    for profile in ["ideal", "f32", "spec"] {
+        let m = run(profile, src);
+        let fb = image(&m, "fb");
+        // spec stores the framebuffer at 8 bits.
+        let q = |v: f64| {
+            if profile == "spec" {
+                (v * 255.0).round() / 255.0
+            } else {
+                v
+            }
+        };
+        for x in 0..5 {
+            let got = fb.data[x];
+            let want = [q(want_r[x]), q(want_g[x]), q(want_b[x]), 0.0];
+            for c in 0..4 {
+                assert!(
+                    (got[c] - want[c]).abs() < 1e-6,
+                    "{profile} x={x} c={c}: {got:?} vs {want:?}"
+                );
+            }
+        }
+    }
+}
+
+/// gl8: codes q index round(q·(n − 1)/255). Around each threshold of a 4-entry map
+/// (q·3/255 = k + ½ at q = 42.5, 127.5, 212.5) the codes on either side pick neighbouring
+/// entries; q = 100 tells round(c·(n−1)) (index 1) from round(c·n) (2); q = 43 tells it from
+/// floor (0). Scale and bias come first, with no clamp of their own in the spec (the gl8
+/// transfer format clamps): R = 2q − 127.5, rounded half up.
+#[test]
+fn gl8_thresholds_and_scale_bias_before_the_map() {
+    let src = "image src = ramp_x 256 1\nimage fb = new 256 1\ntarget fb\n\
+               pixel_map r_to_r 4 [0 0.2 0.6 1]\n\
+               pixel_map g_to_g 4 [0 0.2 0.6 1]\n\
+               pixel_map b_to_b 256 { 1 - x }\n\
+               pixel_map a_to_a 1 [0.6]\n\
+               pixel_transfer red_scale 2 red_bias -0.5 map_color 1\ndraw src";
+    let fb = image(&run("gl8", src), "fb");
+    let entries = [0u32, 51, 153, 255];
+    let index = |q: u32| ((2 * q * 3 + 255) / 510) as usize;
+    assert_eq!(
+        [42, 43, 100, 127, 128, 212, 213].map(index),
+        [0, 1, 1, 1, 2, 2, 3]
+    );
+    let (r, g, b, a) = (codes(&fb, 0), codes(&fb, 1), codes(&fb, 2), codes(&fb, 3));
+    for q in 0..256u32 {
+        let sb = (2 * q).saturating_sub(127).min(255);
+        assert_eq!(r[q as usize], entries[index(sb)], "R at q = {q}");
+        assert_eq!(g[q as usize], entries[index(q)], "G at q = {q}");
+        assert_eq!(b[q as usize], 255 - q, "B at q = {q}");
+        assert_eq!(a[q as usize], 153, "A at q = {q}");
+    }
+    // The clamp before indexing: a scaled value over 1 (q ≥ 191) takes the last entry.
+    assert_eq!(r[200], 255);
+    assert_eq!(r[10], 0);
+}
+
+/// The maps run after scale/bias and before the colour table (GL 1.2.1 §3.6.5): a map that
+/// inverts and a table that squares give 1 − … then squared, not 1 − squared.
+#[test]
+fn maps_run_before_the_colour_table_and_after_scale_bias() {
+    let src = "image src = new 1 1 color 0.25 0.25 0.25 1\nimage fb = new 1 1\ntarget fb\n\
+               pixel_map r_to_r 5 { 1 - x }\npixel_map g_to_g 2 [0 1]\n\
+               pixel_map b_to_b 2 [0 1]\npixel_map a_to_a 2 [0 1]\n\
+               table sq = table 5 luminance { x * x }\ncolor_table color_table sq\n\
+               enable color_table\npixel_transfer map_color true red_scale 2\ndraw src";
+    let fb = image(&run("ideal", src), "fb");
+    // R: 0.25·2 = 0.5 → map index 2 → 0.5 → table index 2 → 0.25.
+    // G: 0.25 → 2-entry map index round(0.25) = 0 → 0 → table 0.
+    // A: 1 → 1 (the table is luminance; A is untouched by it).
+    assert_eq!(fb.data[0], [0.25, 0.0, 0.0, 1.0]);
+    let m = {
+        let p = Profile::ideal();
+        let prog = compile(src, Path::new("t.pipe"), &CompileOptions::default()).unwrap();
+        let mut m = AnyMachine::new(&p);
+        m.set_write_files(false);
+        m.set_explain(true);
+        m.run(&prog).unwrap();
+        m
+    };
+    let transfer = m
+        .explain()
+        .iter()
+        .filter(|e| e.kind == fixedpipe::vm::machine::ExplainKind::Transfer)
+        .map(|e| e.text.clone())
+        .find(|t| t.contains("pixel_map_r_to_r"))
+        .expect("the transfer names the maps");
+    let at = |s: &str| {
+        transfer
+            .find(s)
+            .unwrap_or_else(|| panic!("{s} in {transfer}"))
+    };
+    assert!(at("scale_bias") < at("pixel_map_r_to_r (5)"));
+    assert!(at("pixel_map_a_to_a (2)") < at("color_table (5 × luminance)"));
+}
+
+/// MAP_COLOR with no map defined uses GL's initial maps (one entry, 0); MAP_COLOR off leaves
+/// the maps defined but unused.
+#[test]
+fn initial_maps_and_map_color_off() {
+    let base =
+        "image src = new 2 2 color 0.3 0.6 0.9 1\nimage fb = new 2 2 color 1 1 1 1\ntarget fb\n";
+    let fb = image(
+        &run(
+            "gl8",
+            &format!("{base}pixel_transfer map_color true\ndraw src"),
+        ),
+        "fb",
+    );
+    assert!(fb.data.iter().all(|p| *p == [0.0; 4]));
+    let fb = image(
+        &run(
+            "gl8",
+            &format!(
+                "{base}pixel_map r_to_r 2 [1 1]\npixel_transfer map_color true\npixel_transfer map_color false\ndraw src"
+            ),
+        ),
+        "fb",
+    );
+    assert_eq!(codes(&fb, 0), [77; 4]);
+    assert_eq!(codes(&fb, 2), [230; 4]);
+}
+
+/// Sizes 1, 2, 256 and the profile maximum (max_table: 4096 by default, 16 in a custom profile)
+/// run; one over the maximum given at run time is an error naming the limit.
+#[test]
+fn sizes_up_to_the_limit() {
+    for (profile, max) in [("gl8", 4096), ("gl12", 4096), ("gl8,maxtable=16", 16)] {
+        for n in [1, 2, 16, 256, max] {
+            if n > max {
+                continue;
+            }
+            let src = format!(
+                "image src = ramp_x 64 1\nimage fb = new 64 1\ntarget fb\n\
+                 pixel_map r_to_r {n} {{ x }}\npixel_map g_to_g {n} {{ 1 - x }}\n\
+                 pixel_transfer map_color true\ndraw src"
+            );
+            let fb = image(&run(profile, &src), "fb");
+            for (x, p) in fb.data.iter().enumerate() {
+                let c = x as f64 / 63.0;
+                // Entry round(c·(n−1)) of a ramp is that index over n − 1 (0 for n = 1);
+                // the framebuffer is 8-bit.
+                let level = |k: f64| if n == 1 { 0.0 } else { k / (n - 1) as f64 };
+                let i = (c * (n - 1) as f64 + 0.5).floor();
+                let i_g = i; // the same index; entry 1 − level
+                let tol = 0.5 / 255.0 + 1e-9;
+                assert!(
+                    (p[0] - level(i)).abs() <= tol,
+                    "{profile} n={n} x={x}: {p:?}"
+                );
+                let g_want = if n == 1 { 1.0 } else { 1.0 - level(i_g) };
+                assert!((p[1] - g_want).abs() <= tol, "{profile} n={n} x={x}: {p:?}");
+                assert_eq!(p[2], 0.0);
+            }
+        }
+    }
+    let e = run_err(
+        "gl8,maxtable=16",
+        "image src = new 17 1\npixel_map r_to_r width(src) { x }",
+    );
+    assert!(
+        e.contains("pixel map size 17 exceeds the profile limit 16"),
+        "{e}"
+    );
+    assert!(e.contains("test.pipe:2:1"), "{e}");
+}
+
+/// The printed program reads back to the same instructions.
+#[test]
+fn pixel_maps_print_and_read_back() {
+    let src = "pixel_map pixel_map_r_to_r 3 [0 0.5 1]\npixel_map b_to_b 256 { x ^ 2 }\npixel_transfer map_color true";
+    let p = compile(src, Path::new("t.pipe"), &CompileOptions::default()).unwrap();
+    let text = print_program(&p);
+    assert!(
+        text.contains("pixel_map pixel_map_b_to_b 256 { x ^ 2 }"),
+        "{text}"
+    );
+    assert!(text.contains("pixel_transfer map_color true"), "{text}");
+    let again = compile(&text, Path::new("p.pipe"), &CompileOptions::default()).unwrap();
+    let i = |p: &fixedpipe::vm::instr::Program| {
+        p.instrs.iter().map(|l| l.instr.clone()).collect::<Vec<_>>()
+    };
+    assert_eq!(i(&p), i(&again));
+}
+
+// ---- laws ----------------------------------------------------------------------------------
+
+fn list(v: &[f64]) -> String {
+    let s: Vec<String> = v.iter().map(|x| format!("{x}")).collect();
+    format!("[{}]", s.join(" "))
+}
+
+fn entries_strategy() -> impl Strategy<Value = Vec<f64>> {
+    prop::collection::vec(-0.2f64..1.2, 1..40)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, .. ProptestConfig::default() })]
+
+    /// In a glN profile the map of 2^N entries k/(2^N − 1) is the identity on every code, so
+    /// MAP_COLOR with it changes no pixel, whatever the scale/bias before it.
+    #[test]
+    fn identity_map_is_the_identity(seed in 0u64..1000, scale in 0.2f64..2.0, bias in -0.5f64..0.5, pi in 0usize..3) {
+        let (profile, n) = [("gl8", 256), ("gl10", 1024), ("gl12", 4096)][pi];
+        let base = format!("image src = noise 9 7 seed {seed}\nimage fb = new 9 7\ntarget fb\n\
+                            pixel_transfer red_scale {scale} green_bias {bias}\n");
+        let plain = image(&run(profile, &format!("{base}draw src")), "fb");
+        let maps: String = ["r", "g", "b", "a"].iter()
+            .map(|c| format!("pixel_map {c}_to_{c} {n} {{ x }}\n")).collect();
+        let mapped = image(&run(profile, &format!("{base}{maps}pixel_transfer map_color true\ndraw src")), "fb");
+        prop_assert_eq!(plain.data, mapped.data);
+    }
+
+    /// Map after map (gl8, where tables, transfer and framebuffer are all 8-bit): drawing
+    /// through map A, then drawing the result through map B, equals one draw through the map
+    /// C of A's size with C[k] = B[round(A[k]·(n_B − 1))] (A[k] as stored).
+    #[test]
+    fn map_after_map_is_the_composed_map(seed in 0u64..1000, a in entries_strategy(), b in entries_strategy()) {
+        let store = |v: f64| (v.clamp(0.0, 1.0) * 255.0 + 0.5).floor() / 255.0;
+        let nb = b.len();
+        let c: Vec<f64> = a.iter().map(|&v| {
+            let q = (store(v) * 255.0).round() as u64;
+            let i = ((2 * q * (nb as u64 - 1) + 255) / 510) as usize;
+            b[i]
+        }).collect();
+        let src = format!("image src = noise 11 5 seed {seed}\nimage one = new 11 5\nimage two = new 11 5\nimage fused = new 11 5\n\
+             target one\npixel_map r_to_r {} {}\npixel_map a_to_a {} {}\npixel_transfer map_color true\ndraw src\n\
+             target two\npixel_map r_to_r {} {}\npixel_map a_to_a {} {}\ndraw one\n\
+             target fused\npixel_map r_to_r {} {}\npixel_map a_to_a {} {}\ndraw src",
+             a.len(), list(&a), a.len(), list(&a), nb, list(&b), nb, list(&b), c.len(), list(&c), c.len(), list(&c));
+        let m = run("gl8", &src);
+        let (two, fused) = (image(&m, "two"), image(&m, "fused"));
+        prop_assert_eq!(codes(&two, 0), codes(&fused, 0));
+        prop_assert_eq!(codes(&two, 3), codes(&fused, 3));
+    }
+
+    /// Four maps of one size n equal an RGBA colour table of n entries (R_k, G_k, B_k, A_k):
+    /// the same index rule, the same entry storage (any profile).
+    #[test]
+    fn maps_equal_an_rgba_colour_table(seed in 0u64..1000, e in prop::collection::vec(prop::array::uniform4(-0.2f64..1.2), 1..30), pi in 0usize..4) {
+        let profile = ["gl8", "gl12", "spec", "ideal"][pi];
+        let n = e.len();
+        let comp = |c: usize| e.iter().map(|x| x[c]).collect::<Vec<_>>();
+        let maps: String = ["r", "g", "b", "a"].iter().enumerate()
+            .map(|(c, w)| format!("pixel_map {w}_to_{w} {n} {}\n", list(&comp(c)))).collect();
+        let rows: Vec<String> = e.iter().map(|x| format!("{} {} {} {}", x[0], x[1], x[2], x[3])).collect();
+        let base = format!("image src = noise 8 8 seed {seed}\nimage fb = new 8 8\ntarget fb\npixel_transfer scale 1.5 1.2 0.8 1 bias -0.2 0 0.1 0\n");
+        let mapped = image(&run(profile, &format!("{base}{maps}pixel_transfer map_color true\ndraw src")), "fb");
+        let table = image(&run(profile, &format!("{base}table t = table {n} rgba [{}]\ncolor_table color_table t\nenable color_table\ndraw src", rows.join(", "))), "fb");
+        prop_assert_eq!(mapped.data, table.data);
+    }
+}
