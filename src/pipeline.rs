@@ -11,7 +11,7 @@
 
 pub mod draw;
 
-use crate::arith::{Arith, Slot};
+use crate::arith::{Arith, CoefKind, Slot};
 use crate::ops::color_matrix::{ColorMatrix, IDENTITY};
 use crate::ops::color_table::ColorTable;
 use crate::ops::convolution::Filter;
@@ -52,8 +52,10 @@ pub struct TransferState<Ar: Arith> {
     /// CONVOLUTION_1D, CONVOLUTION_2D, SEPARABLE_2D.
     pub filters: [Option<Arc<Filter<Ar>>>; 3],
     pub filter_enabled: [bool; 3],
-    pub border_mode: BorderMode,
-    pub border_color: [f64; 4],
+    /// CONVOLUTION_BORDER_MODE and CONVOLUTION_BORDER_COLOR of each convolution target (1D, 2D,
+    /// separable), as GL keeps them; the colour is not clamped (GL 1.2.1 §3.6.3).
+    pub border_mode: [BorderMode; 3],
+    pub border_color: [[f64; 4]; 3],
     pub color_matrix: [[f64; 4]; 4],
     pub histogram: bool,
     pub histogram_width: usize,
@@ -74,8 +76,8 @@ impl<Ar: Arith> Default for TransferState<Ar> {
             table_enabled: [false; 3],
             filters: [None, None, None],
             filter_enabled: [false; 3],
-            border_mode: BorderMode::Reduce,
-            border_color: [0.0; 4],
+            border_mode: [BorderMode::Reduce; 3],
+            border_color: [[0.0; 4]; 3],
             color_matrix: IDENTITY,
             histogram: false,
             histogram_width: 256,
@@ -496,6 +498,20 @@ pub struct ConvStage<Ar: Arith> {
     pub name: &'static str,
 }
 
+/// A CONVOLUTION_BORDER_COLOR component as a transfer sample. GL does not clamp it: where the
+/// transfer format clamps (unorm) it is stored like any pixel, clamped and rounded; where it
+/// does not (f32, f64) it keeps its value, on the format's grid, as a bias would.
+pub fn border_sample<Ar: Arith>(ar: &Ar, v: f64) -> Ar::S {
+    if ar.transfer_clamps() {
+        return ar.store(v, Slot::Transfer);
+    }
+    match ar.coef(v, CoefKind::Matrix) {
+        Ok(k) => ar.finish(ar.add_bias(ar.wide_zero(), k), CoefKind::Matrix),
+        // Out of the coefficient range (refused when the colour is set): the nearest in range.
+        Err(_) => ar.store(v, Slot::Transfer),
+    }
+}
+
 /// The stages that run for one draw, copy, read or texture definition, in GL order.
 #[derive(Clone, Debug)]
 pub struct Transfer<Ar: Arith> {
@@ -543,17 +559,17 @@ impl<Ar: Arith> Transfer<Ar> {
         // precedence over SEPARABLE_2D when both are enabled (docs/pipeline.md).
         let pick = |k: usize| st.filters[k].as_ref().filter(|_| st.filter_enabled[k]);
         let chosen = match purpose {
-            Purpose::Texture1D => pick(0).map(|f| (f, "convolution_1d")),
+            Purpose::Texture1D => pick(0).map(|f| (f, 0, "convolution_1d")),
             _ => pick(1)
-                .map(|f| (f, "convolution_2d"))
-                .or_else(|| pick(2).map(|f| (f, "separable_2d"))),
+                .map(|f| (f, 1, "convolution_2d"))
+                .or_else(|| pick(2).map(|f| (f, 2, "separable_2d"))),
         };
-        let conv = chosen.map(|(filter, name)| ConvStage {
+        // The border state is the chosen target's own. The colour is stored in the transfer
+        // format like a pixel (a unorm format clamps it there; a float one keeps it as set).
+        let conv = chosen.map(|(filter, k, name)| ConvStage {
             filter: filter.clone(),
-            mode: st.border_mode,
-            border: st
-                .border_color
-                .map(|v| ar.store(v, crate::arith::Slot::Transfer)),
+            mode: st.border_mode[k],
+            border: [0, 1, 2, 3].map(|c| border_sample(ar, st.border_color[k][c])),
             name,
         });
 

@@ -519,15 +519,26 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
             target: ConvTarget::Convolution1D,
             kernel: "k1".into(),
         },
+        // Every target replicates; then 1D alone gets a constant border, outside [0,1] (kept
+        // in float profiles, clamped by a unorm transfer format).
         Instr::ConvolutionBorder {
-            mode: BorderMode::Constant,
+            mode: BorderMode::Replicate,
             color: Box::new(l4([0.1, 0.9, 0.5, 1.0])),
+        },
+        Instr::ConvolutionParameter {
+            target: ConvTarget::Convolution1D,
+            mode: Some(BorderMode::Constant),
+            color: Some(Box::new(l4([1.4, -0.3, 0.5, 1.0]))),
         },
         Instr::Enable(Cap::Convolution1D, true),
         Instr::TextureFromImage {
             name: "lut".into(),
             image: "row".into(),
             dims: 1,
+        },
+        Instr::ReadTexture {
+            texture: "lut".into(),
+            into: "lut_back".into(),
         },
         Instr::Enable(Cap::Convolution1D, false),
         Instr::PixelTexture {

@@ -316,3 +316,244 @@ proptest! {
         prop_assert_eq!(mapped.data, table.data);
     }
 }
+
+// ---- per-target convolution border state ------------------------------------------------
+
+/// GL keeps CONVOLUTION_BORDER_MODE and CONVOLUTION_BORDER_COLOR per target: each filter uses
+/// its own target's, and the colour is not clamped (ideal keeps 2 and −1; the gl8 transfer
+/// format clamps the border sample to [0,1] like any pixel). Filter [0.25 0 0] (correlation:
+/// out[i] = 0.25·C[i−1]), so output pixel 0 reads the border; post-convolution bias 0.5.
+#[test]
+fn border_state_is_per_target_and_unclamped() {
+    let src = |tail: &str| {
+        format!(
+            "image src = new 3 1 color 0.8 0.8 0.8 1\nimage fb = new 3 1\ntarget fb\n\
+             kernel k = kernel 3 1 luminance [0.25 0 0]\nseparable s = separable 3 1 luminance row [0.25 0 0] column [1]\n\
+             convolution_filter convolution_2d k\nconvolution_filter separable_2d s\nconvolution_filter convolution_1d k\n\
+             convolution_border constant_border 0.1 0.1 0.1 1\n\
+             convolution_parameter convolution_2d border_mode constant_border border_color 2 -1 0.4 1\n\
+             convolution_parameter separable_2d border_mode replicate_border\n\
+             convolution_parameter convolution_1d border_color 0.2 0.6 1 1\n\
+             pixel_transfer post_convolution_bias 0.5 0.5 0.5 0\n{tail}"
+        )
+    };
+    let px0 = |profile: &str, tail: &str, img: &str| image(&run(profile, &src(tail)), img).data[0];
+    // 2D: border (2, −1, 0.4) → 0.25·(2, −1, 0.4) + 0.5 = (1.0, 0.25, 0.6).
+    let p = px0("ideal", "enable convolution_2d\ndraw src", "fb");
+    assert_eq!([p[0], p[1], p[2]], [1.0, 0.25, 0.6]);
+    // gl8 clamps the border sample in its 8-bit transfer format: codes (255, 0, 102); the
+    // convolution rounds 0.25·code (63.75 → 64, 0, 25.5 → 26), the bias adds 127.5 and
+    // rounds again, ties up: (192, 128, 154).
+    let p = px0("gl8", "enable convolution_2d\ndraw src", "fb");
+    assert_eq!(codes_of(p), [192, 128, 154]);
+    // Separable: replicate → 0.25·0.8 + 0.5 = 0.7, whatever the colours.
+    let p = px0("ideal", "enable separable_2d\ndraw src", "fb");
+    assert!(
+        (p[0] - 0.7).abs() < 1e-12 && (p[1] - 0.7).abs() < 1e-12,
+        "{p:?}"
+    );
+    // 1D (texture_from … 1d): mode constant from `convolution_border`, colour its own.
+    let m = run(
+        "ideal",
+        &src("enable convolution_1d\ntexture t = texture_from src 1d\nread_texture t into back"),
+    );
+    let p = image(&m, "back").data[0];
+    assert!(
+        (p[0] - 0.55).abs() < 1e-12 && (p[1] - 0.65).abs() < 1e-12 && (p[2] - 0.75).abs() < 1e-12,
+        "{p:?}"
+    );
+    // `convolution_border` sets every target: after it, 2D uses its colour.
+    let p = px0(
+        "ideal",
+        "convolution_border constant_border 0 0 0 1\nenable convolution_2d\ndraw src",
+        "fb",
+    );
+    assert_eq!([p[0], p[1], p[2]], [0.5, 0.5, 0.5]);
+    // Setting the mode alone keeps the colour; the colour alone keeps the mode.
+    let p = px0(
+        "ideal",
+        "convolution_parameter convolution_2d border_mode reduce\nconvolution_parameter convolution_2d border_mode constant_border\nenable convolution_2d\ndraw src",
+        "fb",
+    );
+    assert_eq!([p[0], p[1], p[2]], [1.0, 0.25, 0.6]);
+}
+
+fn codes_of(p: [f64; 4]) -> [u32; 3] {
+    [0, 1, 2].map(|c| (p[c] * 255.0).round() as u32)
+}
+
+#[test]
+fn convolution_parameter_statements_print_and_read_back() {
+    let src = "convolution_parameter convolution_2d border_mode constant_border border_color 2 -1 0.5 1\n\
+               convolution_parameter separable_2d border_color [0 0 0 1]\n\
+               convolution_parameter convolution_1d border_mode replicate_border";
+    let p = compile(src, Path::new("t.pipe"), &CompileOptions::default()).unwrap();
+    let text = print_program(&p);
+    let again = compile(&text, Path::new("p.pipe"), &CompileOptions::default()).unwrap();
+    let i = |p: &fixedpipe::vm::instr::Program| {
+        p.instrs.iter().map(|l| l.instr.clone()).collect::<Vec<_>>()
+    };
+    assert_eq!(i(&p), i(&again), "{text}");
+    for (bad, want, col) in [
+        ("convolution_parameter convolution_2d", "border_mode", 23),
+        (
+            "convolution_parameter convolution_2d border_mod reduce",
+            "did you mean `border_mode`",
+            38,
+        ),
+        (
+            "convolution_parameter convolution_3d border_mode reduce",
+            "convolution target",
+            23,
+        ),
+        (
+            "convolution_parameter convolution_2d border_mode reduce border_mode reduce",
+            "already set",
+            57,
+        ),
+        (
+            "convolution_parameter convolution_2d border_color 1 2",
+            "border colour",
+            53,
+        ),
+    ] {
+        let d = compile(bad, Path::new("t.pipe"), &CompileOptions::default()).unwrap_err();
+        let e = &d.0[0];
+        let all = format!("{} {}", e.message, e.help.clone().unwrap_or_default());
+        assert!(all.contains(want), "{bad}: {all}");
+        assert_eq!(e.col, col, "{bad}: {all}");
+    }
+}
+
+// ---- texture read-back ---------------------------------------------------------------------
+
+/// `read_texture` returns the texels as `texture_from` stored them — after the transfer path
+/// (scale/bias, pixel maps, colour table, convolution) — with no transfer on the way back,
+/// even with transfer stages still enabled (GL 1.2.1 §6.1.4).
+#[test]
+fn texture_read_back_after_transfer() {
+    let src = "image src = ramp_x 256 1\n\
+               pixel_transfer red_scale 0.5 green_bias 0.25\n\
+               table inv = table 256 alpha { 1 - x }\ncolor_table color_table inv\nenable color_table\n\
+               texture t = texture_from src\nread_texture t into back\n";
+    let back = image(&run("gl8", src), "back");
+    assert_eq!((back.width, back.height), (256, 1));
+    let (r, g, b, a) = (
+        codes(&back, 0),
+        codes(&back, 1),
+        codes(&back, 2),
+        codes(&back, 3),
+    );
+    for q in 0..256u32 {
+        let k = q as usize;
+        // gl8 scale/bias: round(q·0.5) ties up; q + 0.25·255 = q + 63.75 → q + 64, clamped.
+        assert_eq!(r[k], (q + 1) / 2, "R q={q}");
+        assert_eq!(g[k], (q + 64).min(255), "G q={q}");
+        assert_eq!(b[k], q, "B q={q}");
+        assert_eq!(a[k], 255 - q, "A q={q}");
+    }
+    // The texel format decides the precision of what comes back: a 12-bit transfer into 4-bit
+    // texels returns 4-bit levels (0.3 → 4/15 … stored, not 0.3).
+    let m = run(
+        "transfer=unorm12,texel=unorm4",
+        "image src = new 2 2 color 0.3 0.5 0.7 1\ntexture t = texture_from src\nread_texture t into back\nsave back \"unused.png\" bits 16",
+    );
+    let p = image(&m, "back").data[0];
+    let want = [0.3f64, 0.5, 0.7, 1.0].map(|v| (v * 15.0 + 0.5).floor() / 15.0);
+    for c in 0..4 {
+        assert!((p[c] - want[c]).abs() < 1e-12, "{p:?} vs {want:?}");
+    }
+}
+
+/// Formats come back as GL 1.2.1 table 6.1 says: ALPHA (0,0,0,A), LUMINANCE (L,0,0,1),
+/// LUMINANCE_ALPHA (L,0,0,A), INTENSITY (I,0,0,1), RGB (R,G,B,1); 3D slices stack downwards.
+#[test]
+fn texture_read_back_formats_and_3d() {
+    let src = "texture a = texture 1d 2 alpha [0.2 0.4]\ntexture l = texture 1d 2 luminance [0.2 0.4]\n\
+               texture la = texture 1d 2 luminance_alpha [0.2 0.6, 0.4 0.8]\ntexture i = texture 1d 2 intensity [0.2 0.4]\n\
+               texture c = texture 1d 2 rgb [0.2 0.4 0.6, 0.8 1 0]\n\
+               texture v = texture 3d 2 1 3 luminance { w }\n\
+               read_texture a into ra\nread_texture l into rl\nread_texture la into rla\nread_texture i into ri\n\
+               read_texture c into rc\nread_texture v into rv";
+    let m = run("ideal", src);
+    let px = |n: &str, k: usize| image(&m, n).data[k];
+    assert_eq!(px("ra", 1), [0.0, 0.0, 0.0, 0.4]);
+    assert_eq!(px("rl", 1), [0.4, 0.0, 0.0, 1.0]);
+    assert_eq!(px("rla", 1), [0.4, 0.0, 0.0, 0.8]);
+    assert_eq!(px("ri", 0), [0.2, 0.0, 0.0, 1.0]);
+    assert_eq!(px("rc", 0), [0.2, 0.4, 0.6, 1.0]);
+    let v = image(&m, "rv");
+    assert_eq!((v.width, v.height), (2, 3));
+    // w at slice centres: 1/6, 1/2, 5/6, one slice per row.
+    for (row, w) in [1.0 / 6.0, 0.5, 5.0 / 6.0].into_iter().enumerate() {
+        assert!((v.data[row * 2][0] - w).abs() < 1e-12, "{:?}", v.data);
+    }
+}
+
+/// A texture read back can be saved and loaded again bit for bit (16-bit PNG of 12-bit texels).
+#[test]
+fn texture_read_back_saves_and_loads() {
+    let dir = std::env::temp_dir().join(format!("fixedpipe-readtex-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("tex.png");
+    let p = Profile::preset("gl12").unwrap();
+    let src = format!(
+        "image src = noise 7 5 seed 3\npixel_transfer scale 0.9 0.8 0.7 1 bias 0.05 0.1 0 0\n\
+         texture t = texture_from src\nread_texture t into back\nsave back \"{}\" bits 16",
+        file.display()
+    );
+    let prog = compile(&src, Path::new("t.pipe"), &CompileOptions::default()).unwrap();
+    let mut m = AnyMachine::new(&p);
+    m.run(&prog).unwrap();
+    let back = m.host_image("back").unwrap();
+    let again = format!(
+        "image l = load \"{}\"\ntexture t = texture 2d 1 1 rgba [0 0 0 0]",
+        file.display()
+    );
+    let prog = compile(&again, Path::new("t.pipe"), &CompileOptions::default()).unwrap();
+    let mut m2 = AnyMachine::new(&p);
+    m2.run(&prog).unwrap();
+    let loaded = m2.host_image("l").unwrap();
+    assert_eq!(back.data, loaded.data);
+    assert!(
+        back.data.iter().any(|p| p[0] != p[1]),
+        "the transfer changed the components"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn texture_read_back_errors() {
+    let d = compile(
+        "image src = new 2 2\nread_texture src into x",
+        Path::new("t.pipe"),
+        &CompileOptions::default(),
+    )
+    .unwrap_err();
+    assert!(
+        d.0[0].message.contains("is an image, not a texture"),
+        "{}",
+        d.0[0].message
+    );
+    assert_eq!((d.0[0].line, d.0[0].col), (2, 14));
+    let d = compile(
+        "texture t = texture 1d 2 alpha [0 1]\nread_texture t to x",
+        Path::new("t.pipe"),
+        &CompileOptions::default(),
+    )
+    .unwrap_err();
+    assert!(
+        d.0[0].message.contains("expected `into`"),
+        "{}",
+        d.0[0].message
+    );
+    // 3D slices stacked past max_side are refused when the program runs.
+    let e = run_err(
+        "gl8,maxside=64",
+        "texture v = texture 3d 2 40 2 luminance { w }\nread_texture v into rv",
+    );
+    assert!(
+        e.contains("2×80 image") && e.contains("test.pipe:2:1"),
+        "{e}"
+    );
+}

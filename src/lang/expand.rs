@@ -2235,6 +2235,68 @@ impl<'r> Expander<'r> {
                     at,
                 )
             }
+            "convolution_parameter" => {
+                let (target, _) = self.keyword(a, names::CONV_TARGETS, "convolution target")?;
+                let (mut mode, mut color) = (None, None);
+                if a.remaining() == 0 {
+                    return Err(a.missing("`border_mode MODE` or `border_color R G B A`"));
+                }
+                while let Some(arg) = a.peek() {
+                    let Some((w, pos)) = a.peek_word() else {
+                        return Err(Error::new(
+                            arg.pos,
+                            format!(
+                                "expected `border_mode` or `border_color`, found {}",
+                                describe_arg(arg)
+                            ),
+                        )
+                        .with_help("write e.g. `convolution_parameter convolution_2d border_mode constant_border border_color 0 0 0 1`"));
+                    };
+                    let twice = || {
+                        Error::new(
+                            pos,
+                            format!("`{w}` sets a value this statement already set"),
+                        )
+                        .with_help("set each parameter once per statement")
+                    };
+                    match w {
+                        "border_mode" => {
+                            a.next();
+                            let (m, _) = self.keyword(a, names::BORDERS, "border mode")?;
+                            if mode.replace(m).is_some() {
+                                return Err(twice());
+                            }
+                        }
+                        "border_color" => {
+                            a.next();
+                            let c = self.vec4(a, "the border colour")?;
+                            if color.replace(Box::new(c)).is_some() {
+                                return Err(twice());
+                            }
+                        }
+                        _ => {
+                            return Err(Error::new(
+                                pos,
+                                format!("unknown convolution parameter `{w}`"),
+                            )
+                            .with_help(
+                                did_you_mean(w, ["border_mode", "border_color"].into_iter())
+                                    .unwrap_or_else(|| {
+                                        "the parameters are border_mode and border_color (filter scale and bias are given with the kernel)".into()
+                                    }),
+                            ));
+                        }
+                    }
+                }
+                self.emit(
+                    Instr::ConvolutionParameter {
+                        target,
+                        mode,
+                        color,
+                    },
+                    at,
+                )
+            }
             "convolution_border" => {
                 let (mode, _) = self.keyword(a, names::BORDERS, "border mode")?;
                 let color = if mode == BorderMode::Constant && a.remaining() > 0 {
@@ -2365,46 +2427,7 @@ impl<'r> Expander<'r> {
             }
             "read" => {
                 let [x, y, width, height] = self.region(a, true)?;
-                if !a.take_word("into") {
-                    return Err(match a.peek() {
-                        Some(arg) => Error::new(
-                            arg.pos,
-                            format!("expected `into`, found {}", describe_arg(arg)),
-                        ),
-                        None => a.missing("`into NAME`"),
-                    }
-                    .with_help("write `read X Y W H into NAME`"));
-                }
-                let (into, pos) = match a.next() {
-                    Some(Arg {
-                        kind:
-                            ArgKind::Expr(ast::Expr {
-                                kind: ExprKind::Ident(n),
-                                pos,
-                            }),
-                        ..
-                    }) => (
-                        self.target_name(
-                            &Name {
-                                text: n.clone(),
-                                pos: *pos,
-                            },
-                            "an image",
-                        )?,
-                        *pos,
-                    ),
-                    Some(arg) => {
-                        return Err(Error::new(
-                            arg.pos,
-                            format!(
-                                "expected the name of the new image, found {}",
-                                describe_arg(arg)
-                            ),
-                        )
-                        .with_help("write `read X Y W H into NAME`"));
-                    }
-                    None => return Err(a.missing("the name of the image to read into")),
-                };
+                let (into, pos) = self.into_name(a, "read X Y W H into NAME")?;
                 a.end()?;
                 self.need_target(at, what)?;
                 self.check_definable(&into, pos, ResKind::Image)?;
@@ -2414,6 +2437,21 @@ impl<'r> Expander<'r> {
                         y: Box::new(y),
                         width: Box::new(width),
                         height: Box::new(height),
+                        into: into.clone(),
+                    },
+                    at,
+                )?;
+                self.declare(&into, pos, ResKind::Image, None);
+                Ok(())
+            }
+            "read_texture" => {
+                let (texture, _) = self.resource(a, ResKind::Texture)?;
+                let (into, pos) = self.into_name(a, "read_texture TEXTURE into NAME")?;
+                a.end()?;
+                self.check_definable(&into, pos, ResKind::Image)?;
+                self.emit(
+                    Instr::ReadTexture {
+                        texture,
                         into: into.clone(),
                     },
                     at,
@@ -2481,6 +2519,51 @@ impl<'r> Expander<'r> {
         let h = wh.pop().expect("height");
         let w = wh.pop().expect("width");
         Ok([x, y, w, h])
+    }
+
+    /// `into NAME`: the name of an image a command creates.
+    fn into_name(&mut self, a: &mut Args, usage: &str) -> Res<(String, Pos)> {
+        if !a.take_word("into") {
+            return Err(match a.peek() {
+                Some(arg) => Error::new(
+                    arg.pos,
+                    format!("expected `into`, found {}", describe_arg(arg)),
+                ),
+                None => a.missing("`into NAME`"),
+            }
+            .with_help(format!("write `{usage}`")));
+        }
+        let named = match a.next() {
+            Some(Arg {
+                kind:
+                    ArgKind::Expr(ast::Expr {
+                        kind: ExprKind::Ident(n),
+                        pos,
+                    }),
+                ..
+            }) => (
+                self.target_name(
+                    &Name {
+                        text: n.clone(),
+                        pos: *pos,
+                    },
+                    "an image",
+                )?,
+                *pos,
+            ),
+            Some(arg) => {
+                return Err(Error::new(
+                    arg.pos,
+                    format!(
+                        "expected the name of the new image, found {}",
+                        describe_arg(arg)
+                    ),
+                )
+                .with_help(format!("write `{usage}`")));
+            }
+            None => return Err(a.missing("the name of the image to read into")),
+        };
+        Ok(named)
     }
 
     fn pixel_transfer(&mut self, a: &mut Args, at: Pos) -> Res<()> {

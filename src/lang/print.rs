@@ -245,6 +245,23 @@ fn instr_text(i: &Instr) -> String {
             "convolution_filter {} {kernel}",
             names::name_of(names::CONV_TARGETS, *target)
         ),
+        Instr::ConvolutionParameter {
+            target,
+            mode,
+            color,
+        } => {
+            let mut s = format!(
+                "convolution_parameter {}",
+                names::name_of(names::CONV_TARGETS, *target)
+            );
+            if let Some(m) = mode {
+                let _ = write!(s, " border_mode {}", names::name_of(names::BORDERS, *m));
+            }
+            if let Some(c) = color {
+                let _ = write!(s, " border_color {}", args(&c[..]));
+            }
+            s
+        }
         Instr::ConvolutionBorder { mode, color } => match mode {
             BorderMode::Constant => {
                 format!("convolution_border constant_border {}", args(&color[..]))
@@ -306,6 +323,7 @@ fn instr_text(i: &Instr) -> String {
             width,
             height,
         } => format!("copy {} {} {} {}", arg(x), arg(y), arg(width), arg(height)),
+        Instr::ReadTexture { texture, into } => format!("read_texture {texture} into {into}"),
         Instr::Read {
             x,
             y,

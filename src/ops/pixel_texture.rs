@@ -17,6 +17,19 @@ pub struct Texture<Ar: Arith> {
     pub texels: Vec<[Ar::S; 4]>,
 }
 
+/// A texel as glGetTexImage returns it in RGBA (GL 1.2.1 §6.1.4, table 6.1): ALPHA (0, 0, 0, A);
+/// LUMINANCE (L, 0, 0, 1); LUMINANCE_ALPHA (L, 0, 0, A); INTENSITY (I, 0, 0, 1); RGB (R, G, B, 1);
+/// RGBA as stored. `t` is the texel at RGBA positions ([`super::expand`]'s layout).
+pub fn returned<S: Copy>(format: BaseFormat, t: [S; 4], zero: S, one: S) -> [S; 4] {
+    match format {
+        BaseFormat::Rgba => t,
+        BaseFormat::Rgb => [t[0], t[1], t[2], one],
+        BaseFormat::Alpha => [zero, zero, zero, t[3]],
+        BaseFormat::Luminance | BaseFormat::Intensity => [t[0], zero, zero, one],
+        BaseFormat::LuminanceAlpha => [t[0], zero, zero, t[3]],
+    }
+}
+
 impl<Ar: Arith> Texture<Ar> {
     /// Texels from host values (each with `format.components()` values), clamped to [0,1].
     pub fn define(

@@ -183,7 +183,14 @@ pub enum Instr {
         target: ConvTarget,
         kernel: String,
     },
-    /// CONVOLUTION_BORDER_MODE and CONVOLUTION_BORDER_COLOR, for all filters.
+    /// glConvolutionParameter of one target: CONVOLUTION_BORDER_MODE and/or
+    /// CONVOLUTION_BORDER_COLOR (`None` leaves that parameter as it is).
+    ConvolutionParameter {
+        target: ConvTarget,
+        mode: Option<BorderMode>,
+        color: Option<Box<[Expr; 4]>>,
+    },
+    /// CONVOLUTION_BORDER_MODE and CONVOLUTION_BORDER_COLOR of all three targets at once.
     ConvolutionBorder {
         mode: BorderMode,
         color: Box<[Expr; 4]>,
@@ -240,6 +247,14 @@ pub enum Instr {
         y: Box<Expr>,
         width: Box<Expr>,
         height: Box<Expr>,
+        into: String,
+    },
+    /// glGetTexImage: a texture's texels, as they were stored (after the pixel transfer of
+    /// `texture_from`), into a (new) image; no pixel transfer on the way back (GL 1.2.1
+    /// §6.1.4). Components follow GL 1.2.1 table 6.1 (LUMINANCE → (L, 0, 0, 1), …); the slices
+    /// of a 3D texture are stacked top to bottom.
+    ReadTexture {
+        texture: String,
         into: String,
     },
     /// glClear of the colour buffer with the given colour (through the colour mask, as in GL).

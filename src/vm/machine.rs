@@ -463,6 +463,19 @@ impl<Ar: Arith> Machine<Ar> {
             self.eval(&e[3])?,
         ])
     }
+    /// A convolution border colour, checked against the range a float transfer format can
+    /// hold it in (that of a bias).
+    fn border_color(&self, e: &[Expr; 4]) -> Result<[f64; 4], String> {
+        let c = self.eval4(e)?;
+        if !self.ar.transfer_clamps() {
+            for v in c {
+                self.ar
+                    .coef(v, crate::arith::CoefKind::Matrix)
+                    .map_err(|e| format!("border colour: {e}"))?;
+            }
+        }
+        Ok(c)
+    }
     /// Evaluates a size: a whole number in 1..=max.
     fn size(&self, e: &Expr, what: &str, max: u64) -> Result<u32, String> {
         let v = self.eval(e)?;
@@ -952,11 +965,7 @@ impl<Ar: Arith> Machine<Ar> {
                     .ok_or_else(|| format!("no kernel named `{kernel}`"))?
                     .value
                     .clone();
-                let k = match target {
-                    ConvTarget::Convolution1D => 0,
-                    ConvTarget::Convolution2D => 1,
-                    ConvTarget::Separable2D => 2,
-                };
+                let k = conv_index(*target);
                 let separable = matches!(f.taps, crate::ops::convolution::Taps::Separable { .. });
                 if separable != (k == 2) {
                     return Err(format!(
@@ -982,8 +991,23 @@ impl<Ar: Arith> Machine<Ar> {
                 self.transfer.filters[k] = Some(f);
             }
             Instr::ConvolutionBorder { mode, color } => {
-                self.transfer.border_mode = *mode;
-                self.transfer.border_color = self.eval4(color)?.map(|v| v.clamp(0.0, 1.0));
+                // Not clamped: GL keeps CONVOLUTION_BORDER_COLOR as given.
+                let color = self.border_color(color)?;
+                self.transfer.border_mode = [*mode; 3];
+                self.transfer.border_color = [color; 3];
+            }
+            Instr::ConvolutionParameter {
+                target,
+                mode,
+                color,
+            } => {
+                let k = conv_index(*target);
+                if let Some(c) = color {
+                    self.transfer.border_color[k] = self.border_color(c)?;
+                }
+                if let Some(m) = mode {
+                    self.transfer.border_mode[k] = *m;
+                }
             }
             Instr::ColorMatrix(m) => {
                 let mut v = [[0.0; 4]; 4];
@@ -1208,6 +1232,39 @@ impl<Ar: Arith> Machine<Ar> {
                 if let Some(img) = self.transfer(index, region, Purpose::Read)? {
                     self.images.insert(into.clone(), img);
                 }
+            }
+            Instr::ReadTexture { texture, into } => {
+                let t = self
+                    .textures
+                    .get(texture)
+                    .ok_or_else(|| format!("no texture named `{texture}`"))?
+                    .value
+                    .clone();
+                let (w, h) = (t.size[0], t.size[1] * t.size[2]);
+                if w > lim.max_side || h > lim.max_side || w as u64 * h as u64 > lim.max_pixels {
+                    return Err(format!(
+                        "texture `{texture}` reads back as a {w}×{h} image, over the profile's image limits (side {}, {} pixels)",
+                        lim.max_side, lim.max_pixels
+                    ));
+                }
+                let (zero, one) = (self.ar.store(0.0, Slot::Texel), self.ar.one(Slot::Texel));
+                let data = t
+                    .texels
+                    .iter()
+                    .map(|&e| crate::ops::pixel_texture::returned(t.format, e, zero, one))
+                    .collect();
+                self.note(index, || {
+                    format!("image {into}: {w}×{h}, the texels of texture {texture}")
+                });
+                self.images.insert(
+                    into.clone(),
+                    Image {
+                        width: w,
+                        height: h,
+                        slot: Slot::Texel,
+                        data,
+                    },
+                );
             }
             Instr::Clear(c) => {
                 let target = self.target_name()?;
@@ -1758,6 +1815,15 @@ fn wave_term(a: f64, (sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> f64 {
     a * (sa * cb + ca * sb)
 }
 
+/// The index of a convolution target in [`TransferState`]'s per-target arrays.
+fn conv_index(t: ConvTarget) -> usize {
+    match t {
+        ConvTarget::Convolution1D => 0,
+        ConvTarget::Convolution2D => 1,
+        ConvTarget::Separable2D => 2,
+    }
+}
+
 fn crop<S: Copy + Default>(img: &Image<S>, x: u32, y: u32, w: u32, h: u32) -> Image<S> {
     let mut data = Vec::with_capacity((w * h) as usize);
     for r in y..y + h {
@@ -1844,6 +1910,7 @@ fn leaves_images_alone(i: &Instr) -> bool {
         Instr::ScaleBias { scale, bias, .. } => pure(scale.iter().chain(bias.iter()).flatten()),
         Instr::ColorMatrix(m) => pure(m.iter().flatten()),
         Instr::ConvolutionBorder { color, .. } => pure(color.iter()),
+        Instr::ConvolutionParameter { color, .. } => pure(color.iter().flat_map(|c| c.iter())),
         Instr::PixelMap { width, body, .. } => {
             pure(std::iter::once(&**width))
                 && match body {
@@ -1875,6 +1942,7 @@ pub fn instr_name(i: &Instr) -> &'static str {
         Instr::BindTable { .. } => "color_table",
         Instr::BindKernel { .. } => "convolution_filter",
         Instr::ConvolutionBorder { .. } => "convolution_border",
+        Instr::ConvolutionParameter { .. } => "convolution_parameter",
         Instr::ColorMatrix(_) => "color_matrix",
         Instr::HistogramParams { .. } => "histogram",
         Instr::MinmaxParams { .. } => "minmax",
@@ -1890,6 +1958,7 @@ pub fn instr_name(i: &Instr) -> &'static str {
         Instr::Draw { .. } => "draw",
         Instr::Copy { .. } => "copy",
         Instr::Read { .. } => "read",
+        Instr::ReadTexture { .. } => "read_texture",
         Instr::Clear(_) => "clear",
         Instr::ClearAccum(_) => "clear_accum",
         Instr::Accum { .. } => "accum",
