@@ -737,6 +737,16 @@ fn run_cmd(
         for (k, v) in m.reports() {
             println!("{k} = {v}");
         }
+        for t in m.tables() {
+            println!("{} = {} ({} rows of r g b a)", t.name, t.kind, t.rows.len());
+            for (k, r) in t.rows.iter().enumerate() {
+                let label = match t.kind {
+                    "minmax" => ["min", "max"][k.min(1)].to_string(),
+                    _ => format!("bin {k}"),
+                };
+                println!("  {label}: {} {} {} {}", r[0], r[1], r[2], r[3]);
+            }
+        }
     }
     Ok(())
 }
@@ -913,6 +923,7 @@ fn frame_json(m: &AnyMachine) -> serde_json::Value {
             "encoding": {"scale": s.scale, "bias": s.bias},
         })).collect::<Vec<_>>(),
         "reports": m.reports().iter().map(|(k, v)| json!({"name": k, "value": v})).collect::<Vec<_>>(),
+        "tables": m.tables(),
         "stats": m.stats(),
         "timings": m.timings(),
         "explain": m.explain(),

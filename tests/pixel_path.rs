@@ -557,3 +557,165 @@ fn texture_read_back_errors() {
         "{e}"
     );
 }
+
+// ---- bulk histogram / minmax read-back -----------------------------------------------------
+
+fn table<'a>(m: &'a AnyMachine, name: &str) -> &'a fixedpipe::vm::machine::TableReport {
+    m.tables()
+        .iter()
+        .find(|t| t.name == name)
+        .unwrap_or_else(|| panic!("no table {name}"))
+}
+
+/// One statement returns every bin × component, exactly the counts the one-value queries see;
+/// `reset` zeroes the counters after reading (GL's reset flag), without it they accumulate.
+/// gl8 ramp of 256 codes into 16 bins: bin round(q·15/255) = round(q/17), so bin k holds
+/// q = 17k − 8 … 17k + 8 (17 codes), except bins 0 and 15 (9 codes each).
+#[test]
+fn bulk_histogram_read_back() {
+    let src = "image src = ramp_x 256 1\nimage fb = new 256 1\ntarget fb\nhistogram 16\nenable histogram\n\
+               draw src\nreport_histogram first\nreport b0 = histogram(g, 0)\nreport b7 = histogram(a, 7)\n\
+               draw src\nreport_histogram twice reset\ndraw src\nreport_histogram after_reset";
+    let m = run("gl8", src);
+    let want: Vec<f64> = (0..16)
+        .map(|k| if k == 0 || k == 15 { 9.0 } else { 17.0 })
+        .collect();
+    let first = table(&m, "first");
+    assert_eq!(first.kind, "histogram");
+    assert_eq!(first.rows.len(), 16);
+    for (k, row) in first.rows.iter().enumerate() {
+        assert_eq!(*row, [want[k]; 4], "bin {k}");
+    }
+    let reports: std::collections::HashMap<_, _> = m.reports().iter().cloned().collect();
+    assert_eq!(reports["b0"], first.rows[0][1]);
+    assert_eq!(reports["b7"], first.rows[7][3]);
+    let twice = table(&m, "twice");
+    assert!(
+        twice
+            .rows
+            .iter()
+            .zip(&want)
+            .all(|(r, w)| *r == [2.0 * w; 4])
+    );
+    assert_eq!(table(&m, "after_reset").rows, first.rows);
+    let e = run_err("gl8", "image fb = new 2 2\ntarget fb\nreport_histogram h");
+    assert!(
+        e.contains("no histogram") && e.contains("test.pipe:3:1"),
+        "{e}"
+    );
+}
+
+/// Minmax rows are (min, max) as measured, before the final clamp and not clamped on the way
+/// back: `ideal` sees R = 2x − 0.5 over x ∈ [0,1] as [−0.5, 1.5]; gl8's transfer format clamps
+/// every stage, so it sees [0, 1]. `reset` starts minmax again; reading an empty minmax is an
+/// error.
+#[test]
+fn bulk_minmax_read_back() {
+    let src = "image src = ramp_x 11 1\nimage fb = new 11 1\ntarget fb\nminmax\nenable minmax\n\
+               pixel_transfer red_scale 2 red_bias -0.5 alpha_scale 0.5\ndraw src\nreport_minmax mm reset\n\
+               pixel_transfer red_scale 1 red_bias 0 alpha_scale 1\nimage small = ramp_x 3 1\ndraw small\nreport_minmax again";
+    let m = run("ideal", src);
+    let mm = table(&m, "mm");
+    assert_eq!(mm.kind, "minmax");
+    assert_eq!(mm.rows, vec![[-0.5, 0.0, 0.0, 0.0], [1.5, 1.0, 1.0, 0.5]]);
+    assert_eq!(
+        table(&m, "again").rows,
+        vec![[0.0; 4], [1.0; 4]],
+        "the reset forgot the first draw"
+    );
+    let m = run("gl8", src);
+    assert_eq!(
+        table(&m, "mm").rows,
+        vec![[0.0; 4], [1.0, 1.0, 1.0, 128.0 / 255.0]]
+    );
+    let e = run_err(
+        "gl8",
+        "image src = new 2 2\nimage fb = new 2 2\ntarget fb\nminmax\nenable minmax\ndraw src\nreport_minmax a reset\nreport_minmax b",
+    );
+    assert!(
+        e.contains("no pixels have passed minmax") && e.contains("test.pipe:8:1"),
+        "{e}"
+    );
+}
+
+/// `run --json` lists the tables under each frame's "tables"; the text output prints them.
+#[test]
+fn bulk_read_back_on_the_command_line() {
+    let dir = std::env::temp_dir().join(format!("fixedpipe-bulk-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let prog = dir.join("p.pipe");
+    std::fs::write(
+        &prog,
+        "image src = ramp_x 4 1\nimage fb = new 4 1\ntarget fb\nhistogram 2\nminmax\nenable histogram minmax\ndraw src\nreport_histogram h\nreport_minmax m\n",
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
+        .args(["run", prog.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let tables = &v["frames"][0]["tables"];
+    assert_eq!(tables[0]["name"], "h");
+    assert_eq!(tables[0]["kind"], "histogram");
+    // Codes 0, 85, 170, 255 into 2 bins: round(q/255) → 0, 0, 1, 1.
+    assert_eq!(
+        tables[0]["rows"],
+        serde_json::json!([[2.0, 2.0, 2.0, 2.0], [2.0, 2.0, 2.0, 2.0]])
+    );
+    assert_eq!(
+        tables[1]["rows"],
+        serde_json::json!([[0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.0]])
+    );
+    let text = std::process::Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
+        .args(["run", prog.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains("h = histogram (2 rows of r g b a)") && text.contains("  max: 1 1 1 1"),
+        "{text}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bulk_read_back_statements_print_and_read_back() {
+    let src = "report_histogram h reset\nreport_minmax m";
+    let p = compile(src, Path::new("t.pipe"), &CompileOptions::default()).unwrap();
+    let text = print_program(&p);
+    assert!(
+        text.contains("report_histogram h reset") && text.contains("report_minmax m"),
+        "{text}"
+    );
+    let again = compile(&text, Path::new("p.pipe"), &CompileOptions::default()).unwrap();
+    assert_eq!(p.instrs.len(), again.instrs.len());
+    assert!(
+        p.instrs
+            .iter()
+            .zip(&again.instrs)
+            .all(|(a, b)| a.instr == b.instr)
+    );
+    let d = compile(
+        "report_minmax",
+        Path::new("t.pipe"),
+        &CompileOptions::default(),
+    )
+    .unwrap_err();
+    assert!(
+        d.0[0].message.contains("report's name"),
+        "{}",
+        d.0[0].message
+    );
+    let d = compile(
+        "report_minmax m later",
+        Path::new("t.pipe"),
+        &CompileOptions::default(),
+    )
+    .unwrap_err();
+    assert_eq!((d.0[0].line, d.0[0].col), (1, 17), "{}", d.0[0].message);
+}

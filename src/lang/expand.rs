@@ -2444,6 +2444,36 @@ impl<'r> Expander<'r> {
                 self.declare(&into, pos, ResKind::Image, None);
                 Ok(())
             }
+            "report_histogram" | "report_minmax" => {
+                let name = match a.next() {
+                    Some(Arg {
+                        kind:
+                            ArgKind::Expr(ast::Expr {
+                                kind: ExprKind::Ident(n),
+                                ..
+                            }),
+                        ..
+                    }) if n != "reset" => n.clone(),
+                    Some(arg) => {
+                        return Err(Error::new(
+                            arg.pos,
+                            format!("expected the report's name, found {}", describe_arg(arg)),
+                        )
+                        .with_help(format!("write `{what} NAME [reset]`")));
+                    }
+                    None => return Err(a.missing("the report's name")),
+                };
+                let reset = a.take_word("reset");
+                a.end()?;
+                self.emit(
+                    if what == "report_histogram" {
+                        Instr::ReportHistogram { name, reset }
+                    } else {
+                        Instr::ReportMinmax { name, reset }
+                    },
+                    at,
+                )
+            }
             "read_texture" => {
                 let (texture, _) = self.resource(a, ResKind::Texture)?;
                 let (into, pos) = self.into_name(a, "read_texture TEXTURE into NAME")?;

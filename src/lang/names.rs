@@ -12,6 +12,8 @@ pub const STATEMENTS: &[&str] = &[
     "let",
     "set",
     "report",
+    "report_histogram",
+    "report_minmax",
     "image",
     "table",
     "kernel",

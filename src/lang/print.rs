@@ -364,6 +364,15 @@ fn instr_text(i: &Instr) -> String {
         }
         Instr::Let { name, value } => format!("set {name} = {}", print_expr(value)),
         Instr::Report { name, value } => format!("report {name} = {}", print_expr(value)),
+        Instr::ReportHistogram { name, reset } => {
+            format!(
+                "report_histogram {name}{}",
+                if *reset { " reset" } else { "" }
+            )
+        }
+        Instr::ReportMinmax { name, reset } => {
+            format!("report_minmax {name}{}", if *reset { " reset" } else { "" })
+        }
     }
 }
 

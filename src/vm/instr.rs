@@ -285,6 +285,18 @@ pub enum Instr {
         name: String,
         value: Expr,
     },
+    /// glGetHistogram: hands the host the whole histogram (every bin's R, G, B, A counts, exact)
+    /// as one table; with `reset`, the counters are zeroed afterwards, as GL's reset flag does.
+    ReportHistogram {
+        name: String,
+        reset: bool,
+    },
+    /// glGetMinmax: hands the host the minimum and the maximum of each component (two rows),
+    /// as measured (not clamped); with `reset`, minmax starts again.
+    ReportMinmax {
+        name: String,
+        reset: bool,
+    },
     /// A run-time condition (`when COND { … }`): when `cond` evaluates to 0, the next `count`
     /// instructions are skipped. This is how a program culls work that depends on measured
     /// values (e.g. gather passes whose weight is zero over the minmax range).

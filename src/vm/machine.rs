@@ -52,6 +52,17 @@ pub struct Saved {
     pub bias: f64,
 }
 
+/// A table handed to the host by `report_histogram` or `report_minmax`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct TableReport {
+    pub name: String,
+    /// `histogram` or `minmax`.
+    pub kind: &'static str,
+    /// Histogram: one row per bin, the counts of R, G, B, A. Minmax: the minimum, then the
+    /// maximum, of R, G, B, A.
+    pub rows: Vec<[f64; 4]>,
+}
+
 /// Counters for what ran, what was skipped and what was reused.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Stats {
@@ -154,6 +165,8 @@ pub struct Machine<Ar: Arith> {
     /// Values the host gave the program's inputs ([`Machine::set_input`]); kept across frames.
     inputs: HashMap<String, f64>,
     pub reports: Vec<(String, f64)>,
+    /// `report_histogram` / `report_minmax` results, in program order.
+    pub table_reports: Vec<TableReport>,
     pub saved: Vec<Saved>,
     pub stats: Stats,
     pub timings: Vec<Timing>,
@@ -244,6 +257,7 @@ impl<Ar: Arith> Machine<Ar> {
             registers: HashMap::new(),
             inputs: HashMap::new(),
             reports: Vec::new(),
+            table_reports: Vec::new(),
             saved: Vec::new(),
             stats: Stats::default(),
             timings: Vec::new(),
@@ -275,6 +289,7 @@ impl<Ar: Arith> Machine<Ar> {
         self.minmax = Minmax::default();
         self.registers.clear();
         self.reports.clear();
+        self.table_reports.clear();
         self.saved.clear();
         self.stats = Stats::default();
         self.timings.clear();
@@ -1358,6 +1373,34 @@ impl<Ar: Arith> Machine<Ar> {
                 let v = self.eval(value)?;
                 self.reports.push((name.clone(), v));
             }
+            Instr::ReportHistogram { name, reset } => {
+                let h = self.histogram.as_mut().ok_or_else(|| {
+                    "report_histogram: no histogram has been collected (define one with `histogram W` and enable histogram)".to_string()
+                })?;
+                let rows = h.counts.iter().map(|c| c.map(|n| n as f64)).collect();
+                if *reset {
+                    *h = Histogram::new(h.width);
+                }
+                self.table_reports.push(TableReport {
+                    name: name.clone(),
+                    kind: "histogram",
+                    rows,
+                });
+            }
+            Instr::ReportMinmax { name, reset } => {
+                if self.minmax.count == 0 {
+                    return Err("report_minmax: no pixels have passed minmax since it was last reset (enable minmax before the draw)".into());
+                }
+                let rows = vec![self.minmax.min, self.minmax.max];
+                if *reset {
+                    self.minmax = Minmax::default();
+                }
+                self.table_reports.push(TableReport {
+                    name: name.clone(),
+                    kind: "minmax",
+                    rows,
+                });
+            }
             Instr::SkipUnless { .. } => unreachable!("handled by Machine::run"),
         }
         Ok(())
@@ -1965,6 +2008,8 @@ pub fn instr_name(i: &Instr) -> &'static str {
         Instr::Save { .. } => "save",
         Instr::Let { .. } => "set",
         Instr::Report { .. } => "report",
+        Instr::ReportHistogram { .. } => "report_histogram",
+        Instr::ReportMinmax { .. } => "report_minmax",
         Instr::SkipUnless { .. } => "when",
     }
 }

@@ -86,6 +86,10 @@ impl AnyMachine {
     pub fn reports(&self) -> &[(String, f64)] {
         each!(self, m => &m.reports)
     }
+    /// The tables of `report_histogram` and `report_minmax`, in program order.
+    pub fn tables(&self) -> &[crate::vm::machine::TableReport] {
+        each!(self, m => &m.table_reports)
+    }
     pub fn register(&self, name: &str) -> Option<f64> {
         each!(self, m => m.registers.get(name).copied())
     }
