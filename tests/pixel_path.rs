@@ -447,7 +447,7 @@ fn texture_read_back_after_transfer() {
     for q in 0..256u32 {
         let k = q as usize;
         // gl8 scale/bias: round(q·0.5) ties up; q + 0.25·255 = q + 63.75 → q + 64, clamped.
-        assert_eq!(r[k], (q + 1) / 2, "R q={q}");
+        assert_eq!(r[k], q.div_ceil(2), "R q={q}");
         assert_eq!(g[k], (q + 64).min(255), "G q={q}");
         assert_eq!(b[k], q, "B q={q}");
         assert_eq!(a[k], 255 - q, "A q={q}");

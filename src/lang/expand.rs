@@ -2280,7 +2280,7 @@ impl<'r> Expander<'r> {
                                 format!("unknown convolution parameter `{w}`"),
                             )
                             .with_help(
-                                did_you_mean(w, ["border_mode", "border_color"].into_iter())
+                                did_you_mean(w, ["border_mode", "border_color"])
                                     .unwrap_or_else(|| {
                                         "the parameters are border_mode and border_color (filter scale and bias are given with the kernel)".into()
                                     }),
@@ -2427,7 +2427,7 @@ impl<'r> Expander<'r> {
             }
             "read" => {
                 let [x, y, width, height] = self.region(a, true)?;
-                let (into, pos) = self.into_name(a, "read X Y W H into NAME")?;
+                let (into, pos) = self.new_image_name(a, "read X Y W H into NAME")?;
                 a.end()?;
                 self.need_target(at, what)?;
                 self.check_definable(&into, pos, ResKind::Image)?;
@@ -2476,7 +2476,7 @@ impl<'r> Expander<'r> {
             }
             "read_texture" => {
                 let (texture, _) = self.resource(a, ResKind::Texture)?;
-                let (into, pos) = self.into_name(a, "read_texture TEXTURE into NAME")?;
+                let (into, pos) = self.new_image_name(a, "read_texture TEXTURE into NAME")?;
                 a.end()?;
                 self.check_definable(&into, pos, ResKind::Image)?;
                 self.emit(
@@ -2552,7 +2552,7 @@ impl<'r> Expander<'r> {
     }
 
     /// `into NAME`: the name of an image a command creates.
-    fn into_name(&mut self, a: &mut Args, usage: &str) -> Res<(String, Pos)> {
+    fn new_image_name(&mut self, a: &mut Args, usage: &str) -> Res<(String, Pos)> {
         if !a.take_word("into") {
             return Err(match a.peek() {
                 Some(arg) => Error::new(
