@@ -56,6 +56,11 @@ pub trait Arith: Sync + Send + Sized + 'static {
 
     /// Stores a host value in a slot (clamping to [0,1] where the slot's format clamps).
     fn store(&self, v: f64, slot: Slot) -> Self::S;
+    /// Stores float pixel data (a float image file, inline pixels, the convolution border
+    /// colour) as GL takes it: not clamped where the slot's format does not clamp (f32, f64:
+    /// the value in that format), clamped and rounded as [`Arith::store`] where it does
+    /// (unorm). The caller checks that `v` is finite and within ±[`FLOAT_PIXEL_LIMIT`].
+    fn store_float(&self, v: f64, slot: Slot) -> Self::S;
     /// The value a stored sample represents.
     fn value(&self, s: Self::S, slot: Slot) -> f64;
     /// Moves a sample between slots (re-rounding to the destination's grid).
@@ -957,6 +962,10 @@ impl Arith for Fixed {
         // floor (without a call to libm's floor, which baseline x86-64 has no instruction for).
         (if self.nearest { x + 0.5 } else { x }) as u16
     }
+    fn store_float(&self, v: f64, slot: Slot) -> u16 {
+        // Every integer format is unorm: it clamps.
+        self.store(v, slot)
+    }
     fn value(&self, s: u16, slot: Slot) -> f64 {
         s as f64 / self.max[slot as usize] as f64
     }
@@ -1579,6 +1588,22 @@ fn float_slot<F: Real>(f: Format) -> FloatSlot<F> {
 /// Largest magnitude a float coefficient may have, so that no sum can overflow to infinity.
 pub const FLOAT_COEF_LIMIT: f64 = 1.0e6;
 
+/// The largest magnitude of a float pixel value (float image files, inline pixels, the
+/// convolution border colour): values of this size keep every later sum far from the f32
+/// range, so no stage can overflow to infinity.
+pub const FLOAT_PIXEL_LIMIT: f64 = 1.0e6;
+
+/// Checks a float pixel value against [`FLOAT_PIXEL_LIMIT`] (and for NaN and infinity).
+pub fn check_float_pixel(v: f64) -> Result<(), String> {
+    if v.is_finite() && v.abs() <= FLOAT_PIXEL_LIMIT {
+        Ok(())
+    } else {
+        Err(format!(
+            "{v} is not a float pixel value (finite, at most {FLOAT_PIXEL_LIMIT:e} in magnitude)"
+        ))
+    }
+}
+
 /// The constants of a float profile's arithmetic, for backends that re-implement it (the wgpu
 /// backend): read-only, so every formula stays defined in this file alone.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -1691,6 +1716,9 @@ impl<F: Real> Arith for Float<F> {
                 grid: self.slot(slot).grid,
             },
         )
+    }
+    fn store_float(&self, v: f64, slot: Slot) -> F {
+        self.put(F::from_f64(v), self.slot(slot))
     }
     fn value(&self, s: F, _slot: Slot) -> f64 {
         s.to_f64()

@@ -151,6 +151,21 @@ impl HostImage {
         }
     }
 
+    /// Stores host values as float pixel data ([`Arith::store_float`]): unclamped where the
+    /// slot's format does not clamp.
+    pub fn to_vm_float<Ar: Arith>(&self, ar: &Ar, slot: Slot) -> Image<Ar::S> {
+        Image {
+            width: self.width,
+            height: self.height,
+            slot,
+            data: self
+                .data
+                .iter()
+                .map(|p| p.map(|v| ar.store_float(v, slot)))
+                .collect(),
+        }
+    }
+
     /// Reads the header only, so that a size limit can be checked before decoding.
     pub fn dimensions(path: &Path) -> Result<(u32, u32), ImageIoError> {
         image::image_dimensions(path).map_err(|e| ImageIoError::Read {
@@ -159,23 +174,59 @@ impl HostImage {
         })
     }
 
-    /// Loads a PNG (or anything `image` reads), 8 or 16 bits, as RGBA values in [0,1].
+    /// Loads a PNG (or anything `image` reads), 8 or 16 bits, as RGBA values in [0,1]; a float
+    /// file (OpenEXR) as its f32 values.
     pub fn load(path: &Path) -> Result<HostImage, ImageIoError> {
-        let img = image::open(path).map_err(|e| ImageIoError::Read {
+        Self::load_kind(path).map(|(img, _)| img)
+    }
+
+    /// [`HostImage::load`], and whether the file held float samples. Float samples are read
+    /// as f32 (no detour through 16 bits) and must be finite and within
+    /// ±[`crate::arith::FLOAT_PIXEL_LIMIT`]; integer samples become values in [0,1].
+    pub fn load_kind(path: &Path) -> Result<(HostImage, bool), ImageIoError> {
+        let err = |why: String| ImageIoError::Read {
             path: path.display().to_string(),
-            why: e.to_string(),
-        })?;
+            why,
+        };
+        let img = image::open(path).map_err(|e| err(e.to_string()))?;
+        if matches!(
+            img.color(),
+            image::ColorType::Rgb32F | image::ColorType::Rgba32F
+        ) {
+            let rgba = img.to_rgba32f();
+            let (w, h) = rgba.dimensions();
+            let mut data = Vec::with_capacity(w as usize * h as usize);
+            for (x, y, p) in rgba.enumerate_pixels() {
+                let v = p.0.map(f64::from);
+                for (c, &x_c) in v.iter().enumerate() {
+                    crate::arith::check_float_pixel(x_c)
+                        .map_err(|m| err(format!("pixel ({x}, {y}) component {c}: {m}")))?;
+                }
+                data.push(v);
+            }
+            return Ok((
+                HostImage {
+                    width: w,
+                    height: h,
+                    data,
+                },
+                true,
+            ));
+        }
         let rgba = img.to_rgba16();
         let (w, h) = rgba.dimensions();
         let data = rgba
             .pixels()
             .map(|p| p.0.map(|c| c as f64 / 65535.0))
             .collect();
-        Ok(HostImage {
-            width: w,
-            height: h,
-            data,
-        })
+        Ok((
+            HostImage {
+                width: w,
+                height: h,
+                data,
+            },
+            false,
+        ))
     }
 
     /// Writes a PNG of `bits` (8 or 16) per channel, or OpenEXR (f32) when the path ends in

@@ -11,7 +11,7 @@
 
 pub mod draw;
 
-use crate::arith::{Arith, CoefKind, Slot};
+use crate::arith::{Arith, Slot};
 use crate::ops::color_matrix::{ColorMatrix, IDENTITY};
 use crate::ops::color_table::ColorTable;
 use crate::ops::convolution::Filter;
@@ -500,16 +500,9 @@ pub struct ConvStage<Ar: Arith> {
 
 /// A CONVOLUTION_BORDER_COLOR component as a transfer sample. GL does not clamp it: where the
 /// transfer format clamps (unorm) it is stored like any pixel, clamped and rounded; where it
-/// does not (f32, f64) it keeps its value, on the format's grid, as a bias would.
+/// does not (f32, f64) it keeps its value, as float pixel data does ([`Arith::store_float`]).
 pub fn border_sample<Ar: Arith>(ar: &Ar, v: f64) -> Ar::S {
-    if ar.transfer_clamps() {
-        return ar.store(v, Slot::Transfer);
-    }
-    match ar.coef(v, CoefKind::Matrix) {
-        Ok(k) => ar.finish(ar.add_bias(ar.wide_zero(), k), CoefKind::Matrix),
-        // Out of the coefficient range (refused when the colour is set): the nearest in range.
-        Err(_) => ar.store(v, Slot::Transfer),
-    }
+    ar.store_float(v, Slot::Transfer)
 }
 
 /// The stages that run for one draw, copy, read or texture definition, in GL order.

@@ -257,6 +257,43 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
             );
         }
     }
+    // Float pixel data outside [0,1] (kept in f32 profiles, clamped by unorm ones) through
+    // scale/bias, a colour table and a 3×3 convolution with a constant border outside [0,1].
+    {
+        let px = (0..w * h)
+            .map(|_| (0..4).map(|_| lit(rng.range(-0.5, 1.5))).collect())
+            .collect();
+        let mut v = vec![Instr::Image {
+            name: "src".into(),
+            width: Box::new(lit(w as f64)),
+            height: Box::new(lit(h as f64)),
+            source: Box::new(ImageSource::Pixels {
+                format: Format::Rgba,
+                entries: px,
+            }),
+        }];
+        v.extend([
+            scale_bias(&mut rng, ScaleBiasStage::Transfer),
+            table(&mut rng, "t", 64, Format::Rgb),
+            Instr::BindTable {
+                target: TableTarget::ColorTable,
+                table: "t".into(),
+            },
+            Instr::Enable(Cap::ColorTable, true),
+            kernel(&mut rng, "k", 3, 3, Format::Rgba, 1.0),
+            Instr::BindKernel {
+                target: ConvTarget::Convolution2D,
+                kernel: "k".into(),
+            },
+            Instr::ConvolutionParameter {
+                target: ConvTarget::Convolution2D,
+                mode: Some(BorderMode::Constant),
+                color: Some(Box::new(l4([1.5, -0.5, 0.25, 2.0]))),
+            },
+            Instr::Enable(Cap::Convolution2D, true),
+        ]);
+        case("float pixels and border outside [0,1]".into(), v, &mut rng);
+    }
     // Pixel maps of sizes 1, 2, 3, 256 and the default max_table (4096), one size per
     // component, after a scale/bias; with a colour table after them; one component's map
     // left at its initial (size 1, entry 0).

@@ -719,3 +719,133 @@ fn bulk_read_back_statements_print_and_read_back() {
     .unwrap_err();
     assert_eq!((d.0[0].line, d.0[0].col), (1, 17), "{}", d.0[0].message);
 }
+
+// ---- float pixel data ----------------------------------------------------------------------
+
+fn write_exr(path: &Path, w: u32, h: u32, px: &[[f32; 4]]) {
+    let buf = image::Rgba32FImage::from_fn(w, h, |x, y| image::Rgba(px[(y * w + x) as usize]));
+    image::DynamicImage::ImageRgba32F(buf)
+        .save_with_format(path, image::ImageFormat::OpenExr)
+        .unwrap();
+}
+
+fn read_exr(path: &Path) -> Vec<[f32; 4]> {
+    let img = image::open(path).unwrap().to_rgba32f();
+    img.pixels().map(|p| p.0).collect()
+}
+
+/// Values a 16-bit detour would change (0.1, 1/3), and values outside [0,1] that GL does not
+/// clamp on input (GL 1.2.1 §3.6.4).
+const FLOATS: [[f32; 4]; 3] = [
+    [0.1, 1.0 / 3.0, 0.7, 1.0],
+    [1.75, -0.25, 3.0e-3, 0.5],
+    [123.5, 0.0, 1.0e-7, 2.0],
+];
+
+/// EXR in, EXR out, bit for bit in `f32` and `ideal`: a float file loads as its f32 values
+/// (no 16-bit samples on the way) and keeps values outside [0,1]; the pipeline sees them
+/// unclamped (R·0.5 of 1.75 is 0.875 in minmax). A unorm profile clamps and rounds them.
+#[test]
+fn float_exr_round_trip() {
+    let dir = std::env::temp_dir().join(format!("fixedpipe-exr-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let input = dir.join("in.exr");
+    write_exr(&input, 3, 1, &FLOATS);
+    for profile in ["f32", "ideal"] {
+        let out = dir.join(format!("out-{profile}.exr"));
+        let src = format!(
+            "image src = load \"{}\"\nsave src \"{}\"\nimage fb = new 3 1\ntarget fb\nminmax\nenable minmax\n\
+             pixel_transfer red_scale 0.5\ndraw src\nreport_minmax mm",
+            input.display(),
+            out.display()
+        );
+        let p = Profile::parse(profile).unwrap();
+        let prog = compile(&src, Path::new("t.pipe"), &CompileOptions::default()).unwrap();
+        let mut m = AnyMachine::new(&p);
+        m.run(&prog).unwrap_or_else(|e| panic!("{profile}: {e}"));
+        let back = read_exr(&out);
+        for (a, b) in back.iter().zip(&FLOATS) {
+            assert_eq!(
+                a.map(f32::to_bits),
+                b.map(f32::to_bits),
+                "{profile}: {a:?} vs {b:?}"
+            );
+        }
+        let mm = &m.tables()[0].rows;
+        assert_eq!(mm[1][0], 123.5 * 0.5, "{profile}");
+        assert_eq!(mm[0][1], -0.25, "{profile}: G's minimum is kept below 0");
+    }
+    // gl16: clamped to [0,1] and rounded to 16 bits, as every unorm store.
+    let m = run("gl16", &format!("image src = load \"{}\"", input.display()));
+    let img = image(&m, "src");
+    assert_eq!(img.data[1][0], 1.0);
+    assert_eq!(img.data[1][1], 0.0);
+    assert_eq!(img.data[0][0], (0.1f32 as f64 * 65535.0).round() / 65535.0);
+    // A NaN in the file is refused, naming the pixel.
+    let bad = dir.join("nan.exr");
+    write_exr(&bad, 2, 1, &[[0.0; 4], [0.0, f32::NAN, 0.0, 1.0]]);
+    let e = run_err("f32", &format!("image src = load \"{}\"", bad.display()));
+    assert!(
+        e.contains("pixel (1, 0) component 1") && e.contains("test.pipe:1:1"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Inline pixels: given as glDrawPixels takes GL_FLOAT data, expanded to RGBA by format
+/// (§3.6.4), unclamped in float profiles, clamped and rounded in unorm ones.
+#[test]
+fn inline_float_pixels() {
+    let src = "image p = pixels 2 1 [0.1 1.5 -0.5 1, 0.25 0.5 0.75 0]\n\
+               image l = pixels 1 2 luminance [0.3, 2]\nimage la = pixels 1 1 luminance_alpha [0.3 0.6]\n\
+               image a = pixels 1 1 alpha [0.4]\nimage c = pixels 1 1 rgb [0.1 0.2 0.3]";
+    let m = run("ideal", src);
+    assert_eq!(
+        image(&m, "p").data,
+        vec![[0.1, 1.5, -0.5, 1.0], [0.25, 0.5, 0.75, 0.0]]
+    );
+    assert_eq!(
+        image(&m, "l").data,
+        vec![[0.3, 0.3, 0.3, 1.0], [2.0, 2.0, 2.0, 1.0]]
+    );
+    assert_eq!(image(&m, "la").data[0], [0.3, 0.3, 0.3, 0.6]);
+    assert_eq!(image(&m, "a").data[0], [0.0, 0.0, 0.0, 0.4]);
+    assert_eq!(image(&m, "c").data[0], [0.1, 0.2, 0.3, 1.0]);
+    let m = run("f32", src);
+    assert_eq!(image(&m, "p").data[0][0], 0.1f32 as f64);
+    let m = run("gl8", src);
+    assert_eq!(codes(&image(&m, "p"), 1), [255, 128]);
+    assert_eq!(codes(&image(&m, "p"), 2), [0, 191]);
+    // Errors: counts, formats, sizes, values.
+    for (bad, want) in [
+        ("image p = pixels 2 1 [0 0 0 1]", "needs 8 values"),
+        ("image p = pixels 1 1 intensity [0]", "no intensity format"),
+        (
+            "image p = pixels 1 1 rgba \"f.png\"",
+            "expected a list of pixels",
+        ),
+        (
+            "image q = new 2 2\nimage p = pixels width(q) 1 [0 0 0 1, 0 0 0 1]",
+            "known at compile time",
+        ),
+    ] {
+        let d = compile(bad, Path::new("t.pipe"), &CompileOptions::default()).unwrap_err();
+        assert!(d.0[0].message.contains(want), "{bad}: {}", d.0[0].message);
+    }
+    let e = run_err("f32", "image p = pixels 1 1 [0 2e7 0 1]");
+    assert!(
+        e.contains("pixel 0") && e.contains("not a float pixel value"),
+        "{e}"
+    );
+    // Printed and read back.
+    let p = compile(src, Path::new("t.pipe"), &CompileOptions::default()).unwrap();
+    let text = print_program(&p);
+    let again = compile(&text, Path::new("p.pipe"), &CompileOptions::default()).unwrap();
+    assert!(
+        p.instrs
+            .iter()
+            .zip(&again.instrs)
+            .all(|(a, b)| a.instr == b.instr),
+        "{text}"
+    );
+}

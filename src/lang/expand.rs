@@ -21,7 +21,9 @@ use std::rc::Rc;
 use std::sync::Arc;
 
 /// What may follow `image NAME =`.
-const IMAGE_SOURCES: &[&str] = &["new", "load", "ramp_x", "ramp_y", "noise", "waves"];
+const IMAGE_SOURCES: &[&str] = &[
+    "new", "load", "ramp_x", "ramp_y", "noise", "waves", "pixels",
+];
 
 /// Expansion stops after this many errors.
 const MAX_ERRORS: usize = 30;
@@ -1621,7 +1623,7 @@ impl<'r> Expander<'r> {
         let mut a = Args::new(args, at, "image");
         let (src, src_pos) = self.word(
             &mut a,
-            "an image source (new, load, ramp_x, ramp_y, noise or waves)",
+            "an image source (new, load, ramp_x, ramp_y, noise, waves or pixels)",
         )?;
         let name = name.to_string();
         let instr = match src {
@@ -1653,6 +1655,60 @@ impl<'r> Expander<'r> {
                     width: Box::new(width),
                     height: Box::new(height),
                     source: Box::new(source),
+                }
+            }
+            "pixels" => {
+                let (width, height) = self.image_size(&mut a, "image")?;
+                let (Expr::Lit(w), Expr::Lit(h)) = (&width, &height) else {
+                    return Err(Error::new(
+                        at,
+                        "inline pixels need the image's size known at compile time",
+                    )
+                    .with_help("give the width and height as numbers or compile-time values"));
+                };
+                let n = (*w as u64) * (*h as u64);
+                let format = match a.peek_word() {
+                    Some((word, pos)) if lookup(names::FORMATS, word).is_some() => {
+                        a.next();
+                        let f = lookup(names::FORMATS, word).unwrap();
+                        if f == Format::Intensity {
+                            return Err(Error::new(pos, "glDrawPixels has no intensity format")
+                                .with_help("use luminance (L → L L L 1) or rgba"));
+                        }
+                        f
+                    }
+                    _ => Format::Rgba,
+                };
+                let Some(arg) = a.next() else {
+                    return Err(a.missing("the pixels, a list `[r g b a, …]`"));
+                };
+                let ArgKind::Expr(e) = &arg.kind else {
+                    return Err(Error::new(
+                        arg.pos,
+                        format!("expected a list of pixels, found {}", describe_arg(arg)),
+                    )
+                    .with_help(
+                        "write `pixels W H [r g b a, r g b a, …]`, one entry per pixel, row by row",
+                    ));
+                };
+                let v = self.eval(e, Ctx::default())?;
+                let Val::List(list) = &v else {
+                    return Err(Error::new(
+                        arg.pos,
+                        format!("expected a list of pixels, found {}", v.describe()),
+                    )
+                    .with_help(
+                        "write `pixels W H [r g b a, r g b a, …]`, one entry per pixel, row by row",
+                    ));
+                };
+                let entries =
+                    self.entries(list, format.components(), n, arg.pos, format, "image")?;
+                a.end()?;
+                Instr::Image {
+                    name,
+                    width: Box::new(width),
+                    height: Box::new(height),
+                    source: Box::new(ImageSource::Pixels { format, entries }),
                 }
             }
             "noise" => {

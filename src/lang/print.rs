@@ -100,6 +100,11 @@ fn instr_text(i: &Instr) -> String {
                 ImageSource::RampX => format!("image {name} = ramp_x {size}"),
                 ImageSource::RampY => format!("image {name} = ramp_y {size}"),
                 ImageSource::Noise { seed } => format!("image {name} = noise {size} seed {seed}"),
+                ImageSource::Pixels { format, entries } => format!(
+                    "image {name} = pixels {size} {} {}",
+                    format.name(),
+                    body(&Body::List(entries.clone()))
+                ),
                 ImageSource::Load(p) => {
                     format!("image {name} = load {}", quote(&p.to_string_lossy()))
                 }

@@ -80,6 +80,13 @@ pub enum ImageSource {
     Load(PathBuf),
     /// Deterministic pseudo-random values in [0,1] from a seed (for tests and studies).
     Noise { seed: u64 },
+    /// Client pixel data given inline, as glDrawPixels takes GL_FLOAT data: one entry of
+    /// `format.components()` values per pixel, row by row, expanded to RGBA and stored as
+    /// float pixel data (not clamped where the transfer format does not clamp).
+    Pixels {
+        format: Format,
+        entries: Vec<Vec<Expr>>,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]

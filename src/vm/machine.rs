@@ -478,16 +478,12 @@ impl<Ar: Arith> Machine<Ar> {
             self.eval(&e[3])?,
         ])
     }
-    /// A convolution border colour, checked against the range a float transfer format can
-    /// hold it in (that of a bias).
+    /// A convolution border colour: float pixel data, finite and within
+    /// ±[`crate::arith::FLOAT_PIXEL_LIMIT`].
     fn border_color(&self, e: &[Expr; 4]) -> Result<[f64; 4], String> {
         let c = self.eval4(e)?;
-        if !self.ar.transfer_clamps() {
-            for v in c {
-                self.ar
-                    .coef(v, crate::arith::CoefKind::Matrix)
-                    .map_err(|e| format!("border colour: {e}"))?;
-            }
+        for v in c {
+            crate::arith::check_float_pixel(v).map_err(|e| format!("border colour: {e}"))?;
         }
         Ok(c)
     }
@@ -1433,8 +1429,13 @@ impl<Ar: Arith> Machine<Ar> {
                 ));
             }
             self.check_image_size(w, h)?;
-            let host = HostImage::load(path).map_err(|e| e.to_string())?;
-            return Ok(host.to_vm(&self.ar, Slot::Transfer));
+            let (host, float) = HostImage::load_kind(path).map_err(|e| e.to_string())?;
+            // Float files (EXR) enter as float pixel data; integer files as [0,1] samples.
+            return Ok(if float {
+                host.to_vm_float(&self.ar, Slot::Transfer)
+            } else {
+                host.to_vm(&self.ar, Slot::Transfer)
+            });
         }
         let w = self.size(width, "image width", lim.max_side as u64)?;
         let h = self.size(height, "image height", lim.max_side as u64)?;
@@ -1523,6 +1524,31 @@ impl<Ar: Arith> Machine<Ar> {
                 img
             }
             ImageSource::Load(_) => unreachable!(),
+            ImageSource::Pixels { format, entries } => {
+                if entries.len() as u64 != w as u64 * h as u64 {
+                    return Err(format!(
+                        "{} pixels are given for a {w}×{h} image",
+                        entries.len()
+                    ));
+                }
+                let mut data = Vec::with_capacity(entries.len());
+                for (k, e) in entries.iter().enumerate() {
+                    let mut v = Vec::with_capacity(e.len());
+                    for x in e {
+                        let x = self.eval(x)?;
+                        crate::arith::check_float_pixel(x)
+                            .map_err(|m| format!("pixel {k}: {m}"))?;
+                        v.push(x);
+                    }
+                    data.push(unpack(*format, &v).map(|x| ar.store_float(x, Slot::Transfer)));
+                }
+                Image {
+                    width: w,
+                    height: h,
+                    slot: Slot::Transfer,
+                    data,
+                }
+            }
         })
     }
 
@@ -1856,6 +1882,19 @@ impl WaveGrid {
 #[inline(always)]
 fn wave_term(a: f64, (sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> f64 {
     a * (sa * cb + ca * sb)
+}
+
+/// One group of client pixel data of `format` as RGBA (GL 1.2.1 §3.6.4, "Conversion to RGB"
+/// and "Final Expansion to RGBA"): LUMINANCE L → (L, L, L, 1), LUMINANCE_ALPHA → (L, L, L, A),
+/// ALPHA → (0, 0, 0, A), RGB → (R, G, B, 1). `v` holds `format.components()` values.
+fn unpack(format: Format, v: &[f64]) -> [f64; 4] {
+    match format {
+        Format::Rgba => [v[0], v[1], v[2], v[3]],
+        Format::Rgb => [v[0], v[1], v[2], 1.0],
+        Format::Alpha => [0.0, 0.0, 0.0, v[0]],
+        Format::Luminance | Format::Intensity => [v[0], v[0], v[0], 1.0],
+        Format::LuminanceAlpha => [v[0], v[0], v[0], v[1]],
+    }
 }
 
 /// The index of a convolution target in [`TransferState`]'s per-target arrays.
