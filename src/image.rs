@@ -182,6 +182,21 @@ impl HostImage {
         }
     }
 
+    /// Stores host values as float pixel data ([`Arith::store_float`]): unclamped where the
+    /// slot's format does not clamp.
+    pub fn to_vm_float<Ar: Arith>(&self, ar: &Ar, slot: Slot) -> Image<Ar::S> {
+        Image {
+            width: self.width,
+            height: self.height,
+            slot,
+            data: self
+                .data
+                .iter()
+                .map(|p| p.map(|v| ar.store_float(v, slot)))
+                .collect(),
+        }
+    }
+
     /// Reads the header only, so that a size limit can be checked before decoding.
     pub fn dimensions(path: &Path) -> Result<(u32, u32), ImageIoError> {
         image::image_dimensions(path).map_err(|e| ImageIoError::Read {
@@ -190,14 +205,23 @@ impl HostImage {
         })
     }
 
-    /// [`HostImage::load`] of an image no larger than `max_side` on a side and `max_pixels` in
-    /// all, checked from the header before anything is decoded (a 16 KB PNG can claim
-    /// 4096 × 4097 pixels); the decoder is held to the same size.
+    /// [`HostImage::load_kind_within`] without the kind.
     pub fn load_within(
         path: &Path,
         max_side: u32,
         max_pixels: u64,
     ) -> Result<HostImage, ImageIoError> {
+        Self::load_kind_within(path, max_side, max_pixels).map(|(img, _)| img)
+    }
+
+    /// [`HostImage::load_kind`] of an image no larger than `max_side` on a side and
+    /// `max_pixels` in all, checked from the header before anything is decoded (a 16 KB PNG
+    /// can claim 4096 × 4097 pixels); the decoder is held to the same size.
+    pub fn load_kind_within(
+        path: &Path,
+        max_side: u32,
+        max_pixels: u64,
+    ) -> Result<(HostImage, bool), ImageIoError> {
         let (w, h) = HostImage::dimensions(path)?;
         let rerr = |why: String| ImageIoError::Read {
             path: path.display().to_string(),
@@ -224,7 +248,7 @@ impl HostImage {
         limits.max_alloc = Some(max_pixels.saturating_mul(32));
         reader.limits(limits);
         let img = reader.decode().map_err(|e| rerr(e.to_string()))?;
-        Ok(HostImage::from_decoded(img))
+        HostImage::from_decoded(img).map_err(rerr)
     }
 
     /// [`HostImage::load_within`], keeping a float image's values as they are (an EXR's
@@ -284,25 +308,60 @@ impl HostImage {
         Ok(n)
     }
 
-    /// Loads a PNG (or anything `image` reads), 8 or 16 bits, as RGBA values in [0,1], with
-    /// the default size limits ([`crate::precision::Limits::DEFAULT`]).
+    /// Loads a PNG (or anything `image` reads), 8 or 16 bits, as RGBA values in [0,1]; a float
+    /// file (OpenEXR) as its f32 values; within the default size limits
+    /// ([`crate::precision::Limits::DEFAULT`]).
     pub fn load(path: &Path) -> Result<HostImage, ImageIoError> {
-        let l = crate::precision::Limits::DEFAULT;
-        HostImage::load_within(path, l.max_side, l.max_pixels)
+        Self::load_kind(path).map(|(img, _)| img)
     }
 
-    fn from_decoded(img: image::DynamicImage) -> HostImage {
+    /// [`HostImage::load`], and whether the file held float samples. Float samples are read
+    /// as f32 (no detour through 16 bits) and must be finite and within
+    /// ±[`crate::arith::FLOAT_PIXEL_LIMIT`]; integer samples become values in [0,1].
+    pub fn load_kind(path: &Path) -> Result<(HostImage, bool), ImageIoError> {
+        let l = crate::precision::Limits::DEFAULT;
+        HostImage::load_kind_within(path, l.max_side, l.max_pixels)
+    }
+
+    fn from_decoded(img: image::DynamicImage) -> Result<(HostImage, bool), String> {
+        if matches!(
+            img.color(),
+            image::ColorType::Rgb32F | image::ColorType::Rgba32F
+        ) {
+            let rgba = img.to_rgba32f();
+            let (w, h) = rgba.dimensions();
+            let mut data = crate::image::try_vec(w as usize * h as usize, [0.0; 4])?;
+            for ((x, y, p), slot) in rgba.enumerate_pixels().zip(data.iter_mut()) {
+                let v = p.0.map(f64::from);
+                for (c, &x_c) in v.iter().enumerate() {
+                    crate::arith::check_float_pixel(x_c)
+                        .map_err(|m| format!("pixel ({x}, {y}) component {c}: {m}"))?;
+                }
+                *slot = v;
+            }
+            return Ok((
+                HostImage {
+                    width: w,
+                    height: h,
+                    data,
+                },
+                true,
+            ));
+        }
         let rgba = img.to_rgba16();
         let (w, h) = rgba.dimensions();
         let data = rgba
             .pixels()
             .map(|p| p.0.map(|c| c as f64 / 65535.0))
             .collect();
-        HostImage {
-            width: w,
-            height: h,
-            data,
-        }
+        Ok((
+            HostImage {
+                width: w,
+                height: h,
+                data,
+            },
+            false,
+        ))
     }
 
     /// Writes the image in the format its extension names ([`crate::files::ImageFormat`]):

@@ -1,7 +1,7 @@
 //! The pixel-transfer pipeline: the one place that fixes the order of the imaging stages
 //! (GL 1.2.1 §3.6.5, figure 3.7 with the imaging subset):
 //!
-//! 1. scale and bias → 2. colour table → 3. convolution → post-convolution scale and bias →
+//! 1. scale and bias → pixel maps (MAP_COLOR, §3.6.5 "RGBA to RGBA Lookup") → 2. colour table → 3. convolution → post-convolution scale and bias →
 //! 4. post-convolution colour table → 5. colour matrix → post-colour-matrix scale and bias →
 //! 6. post-colour-matrix colour table → 7. histogram, minmax → 8. final clamp to [0,1].
 //!
@@ -15,7 +15,7 @@ use crate::arith::{Arith, Slot};
 use crate::ops::color_matrix::{ColorMatrix, IDENTITY};
 use crate::ops::color_table::ColorTable;
 use crate::ops::convolution::Filter;
-use crate::ops::gl::BorderMode;
+use crate::ops::gl::{BorderMode, PixelMapTarget};
 use crate::ops::scale_bias::{ScaleBias, ScaleBiasState};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -41,14 +41,21 @@ pub struct TransferState<Ar: Arith> {
     pub scale_bias: ScaleBiasState,
     pub post_convolution: ScaleBiasState,
     pub post_color_matrix: ScaleBiasState,
+    /// MAP_COLOR: the pixel maps run after the first scale and bias.
+    pub map_color: bool,
+    /// PIXEL_MAP_R_TO_R … A_TO_A ([`crate::ops::pixel_map`]); `None` is the initial map (size 1,
+    /// entry 0).
+    pub pixel_maps: [Option<Arc<ColorTable<Ar>>>; 4],
     /// COLOR_TABLE, POST_CONVOLUTION_COLOR_TABLE, POST_COLOR_MATRIX_COLOR_TABLE.
     pub tables: [Option<Arc<ColorTable<Ar>>>; 3],
     pub table_enabled: [bool; 3],
     /// CONVOLUTION_1D, CONVOLUTION_2D, SEPARABLE_2D.
     pub filters: [Option<Arc<Filter<Ar>>>; 3],
     pub filter_enabled: [bool; 3],
-    pub border_mode: BorderMode,
-    pub border_color: [f64; 4],
+    /// CONVOLUTION_BORDER_MODE and CONVOLUTION_BORDER_COLOR of each convolution target (1D, 2D,
+    /// separable), as GL keeps them; the colour is not clamped (GL 1.2.1 §3.6.3).
+    pub border_mode: [BorderMode; 3],
+    pub border_color: [[f64; 4]; 3],
     pub color_matrix: [[f64; 4]; 4],
     pub histogram: bool,
     pub histogram_width: usize,
@@ -63,12 +70,14 @@ impl<Ar: Arith> Default for TransferState<Ar> {
             scale_bias: ScaleBiasState::default(),
             post_convolution: ScaleBiasState::default(),
             post_color_matrix: ScaleBiasState::default(),
+            map_color: false,
+            pixel_maps: [None, None, None, None],
             tables: [None, None, None],
             table_enabled: [false; 3],
             filters: [None, None, None],
             filter_enabled: [false; 3],
-            border_mode: BorderMode::Reduce,
-            border_color: [0.0; 4],
+            border_mode: [BorderMode::Reduce; 3],
+            border_color: [[0.0; 4]; 3],
             color_matrix: IDENTITY,
             histogram: false,
             histogram_width: 256,
@@ -151,6 +160,7 @@ impl<Ar: Arith> PointStage<Ar> {
     pub fn name(&self) -> String {
         match self {
             PointStage::ScaleBias(_, n) => n.to_string(),
+            PointStage::ColorTable(t, n) if t.map_of.is_some() => format!("{n} ({})", t.width),
             PointStage::ColorTable(t, n) => format!("{n} ({} × {})", t.width, t.format.name()),
             PointStage::ColorMatrix(_) => "color_matrix".into(),
         }
@@ -488,6 +498,13 @@ pub struct ConvStage<Ar: Arith> {
     pub name: &'static str,
 }
 
+/// A CONVOLUTION_BORDER_COLOR component as a transfer sample. GL does not clamp it: where the
+/// transfer format clamps (unorm) it is stored like any pixel, clamped and rounded; where it
+/// does not (f32, f64) it keeps its value, as float pixel data does ([`Arith::store_float`]).
+pub fn border_sample<Ar: Arith>(ar: &Ar, v: f64) -> Ar::S {
+    ar.store_float(v, Slot::Transfer)
+}
+
 /// The stages that run for one draw, copy, read or texture definition, in GL order.
 #[derive(Clone, Debug)]
 pub struct Transfer<Ar: Arith> {
@@ -519,23 +536,33 @@ impl<Ar: Arith> Transfer<Ar> {
         };
         let mut before = Vec::new();
         before.extend(scale_bias(&st.scale_bias, "scale_bias")?);
+        if st.map_color {
+            for (c, m) in st.pixel_maps.iter().enumerate() {
+                let target = PixelMapTarget::of(c);
+                let map = match m {
+                    Some(m) => m.clone(),
+                    None => Arc::new(crate::ops::pixel_map::initial(ar, target)),
+                };
+                before.push(PointStage::ColorTable(map, target.name()));
+            }
+        }
         before.extend(table(0, "color_table"));
 
         // Which filter applies: CONVOLUTION_1D only to 1D textures; for the rest 2D takes
         // precedence over SEPARABLE_2D when both are enabled (docs/pipeline.md).
         let pick = |k: usize| st.filters[k].as_ref().filter(|_| st.filter_enabled[k]);
         let chosen = match purpose {
-            Purpose::Texture1D => pick(0).map(|f| (f, "convolution_1d")),
+            Purpose::Texture1D => pick(0).map(|f| (f, 0, "convolution_1d")),
             _ => pick(1)
-                .map(|f| (f, "convolution_2d"))
-                .or_else(|| pick(2).map(|f| (f, "separable_2d"))),
+                .map(|f| (f, 1, "convolution_2d"))
+                .or_else(|| pick(2).map(|f| (f, 2, "separable_2d"))),
         };
-        let conv = chosen.map(|(filter, name)| ConvStage {
+        // The border state is the chosen target's own. The colour is stored in the transfer
+        // format like a pixel (a unorm format clamps it there; a float one keeps it as set).
+        let conv = chosen.map(|(filter, k, name)| ConvStage {
             filter: filter.clone(),
-            mode: st.border_mode,
-            border: st
-                .border_color
-                .map(|v| ar.store(v, crate::arith::Slot::Transfer)),
+            mode: st.border_mode[k],
+            border: [0, 1, 2, 3].map(|c| border_sample(ar, st.border_color[k][c])),
             name,
         });
 
@@ -591,6 +618,9 @@ impl<Ar: Arith> Transfer<Ar> {
                 (None, false) => {}
             };
         sb(&mut v, &st.scale_bias, "scale_bias");
+        if !st.map_color && st.pixel_maps.iter().any(Option::is_some) {
+            v.push(("pixel_map", "defined but map_color is off"));
+        }
         table(&mut v, 0, "color_table");
         let on = |k: usize| st.filters[k].is_some() && st.filter_enabled[k];
         let names = ["convolution_1d", "convolution_2d", "separable_2d"];

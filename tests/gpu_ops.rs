@@ -142,6 +142,15 @@ fn table(rng: &mut Rng, name: &str, width: usize, format: Format) -> Instr {
     }
 }
 
+/// PIXEL_MAP for component `c` with `n` random entries in [−0.2, 1.2] (clamped when defined).
+fn pixel_map(rng: &mut Rng, c: usize, n: usize) -> Instr {
+    Instr::PixelMap {
+        target: PixelMapTarget::of(c),
+        width: Box::new(lit(n as f64)),
+        body: Body::List(entries(rng, n, 1, -0.2, 1.2)),
+    }
+}
+
 /// Taps in [−lim, lim], with a filter scale/bias that keeps them in the kernel format.
 fn kernel(rng: &mut Rng, name: &str, w: u32, h: u32, format: Format, lim: f64) -> Instr {
     Instr::Kernel {
@@ -247,6 +256,68 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
                 &mut rng,
             );
         }
+    }
+    // Float pixel data outside [0,1] (kept in f32 profiles, clamped by unorm ones) through
+    // scale/bias, a colour table and a 3×3 convolution with a constant border outside [0,1].
+    {
+        let px = (0..w * h)
+            .map(|_| (0..4).map(|_| lit(rng.range(-0.5, 1.5))).collect())
+            .collect();
+        let mut v = vec![Instr::Image {
+            name: "src".into(),
+            width: Box::new(lit(w as f64)),
+            height: Box::new(lit(h as f64)),
+            source: Box::new(ImageSource::Pixels {
+                format: Format::Rgba,
+                entries: px,
+            }),
+        }];
+        v.extend([
+            scale_bias(&mut rng, ScaleBiasStage::Transfer),
+            table(&mut rng, "t", 64, Format::Rgb),
+            Instr::BindTable {
+                target: TableTarget::ColorTable,
+                table: "t".into(),
+            },
+            Instr::Enable(Cap::ColorTable, true),
+            kernel(&mut rng, "k", 3, 3, Format::Rgba, 1.0),
+            Instr::BindKernel {
+                target: ConvTarget::Convolution2D,
+                kernel: "k".into(),
+            },
+            Instr::ConvolutionParameter {
+                target: ConvTarget::Convolution2D,
+                mode: Some(BorderMode::Constant),
+                color: Some(Box::new(l4([1.5, -0.5, 0.25, 2.0]))),
+            },
+            Instr::Enable(Cap::Convolution2D, true),
+        ]);
+        case("float pixels and border outside [0,1]".into(), v, &mut rng);
+    }
+    // Pixel maps of sizes 1, 2, 3, 256 and the default max_table (4096), one size per
+    // component, after a scale/bias; with a colour table after them; one component's map
+    // left at its initial (size 1, entry 0).
+    for (k, sizes) in [[1usize, 2, 3, 256], [4096, 256, 2, 1], [17, 4096, 1, 2]]
+        .into_iter()
+        .enumerate()
+    {
+        let mut state = vec![scale_bias(&mut rng, ScaleBiasStage::Transfer)];
+        for (c, n) in sizes.into_iter().enumerate() {
+            if k == 2 && c == 3 {
+                continue;
+            }
+            state.push(pixel_map(&mut rng, c, n));
+        }
+        state.push(Instr::MapColor(true));
+        if k == 1 {
+            state.push(table(&mut rng, "t", 33, Format::Rgba));
+            state.push(Instr::BindTable {
+                target: TableTarget::ColorTable,
+                table: "t".into(),
+            });
+            state.push(Instr::Enable(Cap::ColorTable, true));
+        }
+        case(format!("pixel maps {sizes:?}"), state, &mut rng);
     }
     for mode in [
         BorderMode::Reduce,
@@ -485,15 +556,26 @@ fn op_programs(seed: u64) -> Vec<(String, Vec<Instr>)> {
             target: ConvTarget::Convolution1D,
             kernel: "k1".into(),
         },
+        // Every target replicates; then 1D alone gets a constant border, outside [0,1] (kept
+        // in float profiles, clamped by a unorm transfer format).
         Instr::ConvolutionBorder {
-            mode: BorderMode::Constant,
+            mode: BorderMode::Replicate,
             color: Box::new(l4([0.1, 0.9, 0.5, 1.0])),
+        },
+        Instr::ConvolutionParameter {
+            target: ConvTarget::Convolution1D,
+            mode: Some(BorderMode::Constant),
+            color: Some(Box::new(l4([1.4, -0.3, 0.5, 1.0]))),
         },
         Instr::Enable(Cap::Convolution1D, true),
         Instr::TextureFromImage {
             name: "lut".into(),
             image: "row".into(),
             dims: 1,
+        },
+        Instr::ReadTexture {
+            texture: "lut".into(),
+            into: "lut_back".into(),
         },
         Instr::Enable(Cap::Convolution1D, false),
         Instr::PixelTexture {
@@ -691,7 +773,7 @@ fn random_program(seed: u64) -> Vec<Instr> {
     let steps = 4 + rng.below(16);
     let mut reads = 0;
     for _ in 0..steps {
-        match rng.below(18) {
+        match rng.below(19) {
             0 => {
                 let stage = rng.pick(&[
                     ScaleBiasStage::Transfer,
@@ -825,6 +907,12 @@ fn random_program(seed: u64) -> Vec<Instr> {
                 v.push(Instr::Enable(Cap::Minmax, rng.below(2) == 0));
             }
             15 => v.push(Instr::Clear(Box::new(l4([0; 4].map(|_| rng.unit()))))),
+            18 => {
+                let c = rng.below(4);
+                let n = rng.pick(&[1usize, 2, 3, 64, 256]);
+                v.push(pixel_map(&mut rng, c, n));
+                v.push(Instr::MapColor(rng.below(3) != 0));
+            }
             17 => {
                 for cap in [
                     Cap::ColorTable,

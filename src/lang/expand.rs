@@ -21,7 +21,9 @@ use std::rc::Rc;
 use std::sync::Arc;
 
 /// What may follow `image NAME =`.
-const IMAGE_SOURCES: &[&str] = &["new", "load", "ramp_x", "ramp_y", "noise", "waves"];
+const IMAGE_SOURCES: &[&str] = &[
+    "new", "load", "ramp_x", "ramp_y", "noise", "waves", "pixels",
+];
 
 /// Expansion stops after this many errors.
 const MAX_ERRORS: usize = 30;
@@ -1623,7 +1625,7 @@ impl<'r> Expander<'r> {
         let mut a = Args::new(args, at, "image");
         let (src, src_pos) = self.word(
             &mut a,
-            "an image source (new, load, ramp_x, ramp_y, noise or waves)",
+            "an image source (new, load, ramp_x, ramp_y, noise, waves or pixels)",
         )?;
         let name = name.to_string();
         let instr = match src {
@@ -1655,6 +1657,60 @@ impl<'r> Expander<'r> {
                     width: Box::new(width),
                     height: Box::new(height),
                     source: Box::new(source),
+                }
+            }
+            "pixels" => {
+                let (width, height) = self.image_size(&mut a, "image")?;
+                let (Expr::Lit(w), Expr::Lit(h)) = (&width, &height) else {
+                    return Err(Error::new(
+                        at,
+                        "inline pixels need the image's size known at compile time",
+                    )
+                    .with_help("give the width and height as numbers or compile-time values"));
+                };
+                let n = (*w as u64) * (*h as u64);
+                let format = match a.peek_word() {
+                    Some((word, pos)) if lookup(names::FORMATS, word).is_some() => {
+                        a.next();
+                        let f = lookup(names::FORMATS, word).unwrap();
+                        if f == Format::Intensity {
+                            return Err(Error::new(pos, "glDrawPixels has no intensity format")
+                                .with_help("use luminance (L → L L L 1) or rgba"));
+                        }
+                        f
+                    }
+                    _ => Format::Rgba,
+                };
+                let Some(arg) = a.next() else {
+                    return Err(a.missing("the pixels, a list `[r g b a, …]`"));
+                };
+                let ArgKind::Expr(e) = &arg.kind else {
+                    return Err(Error::new(
+                        arg.pos,
+                        format!("expected a list of pixels, found {}", describe_arg(arg)),
+                    )
+                    .with_help(
+                        "write `pixels W H [r g b a, r g b a, …]`, one entry per pixel, row by row",
+                    ));
+                };
+                let v = self.eval(e, Ctx::default())?;
+                let Val::List(list) = &v else {
+                    return Err(Error::new(
+                        arg.pos,
+                        format!("expected a list of pixels, found {}", v.describe()),
+                    )
+                    .with_help(
+                        "write `pixels W H [r g b a, r g b a, …]`, one entry per pixel, row by row",
+                    ));
+                };
+                let entries =
+                    self.entries(list, format.components(), n, arg.pos, format, "image")?;
+                a.end()?;
+                Instr::Image {
+                    name,
+                    width: Box::new(width),
+                    height: Box::new(height),
+                    source: Box::new(ImageSource::Pixels { format, entries }),
                 }
             }
             "noise" => {
@@ -2232,6 +2288,84 @@ impl<'r> Expander<'r> {
                 self.emit(Instr::BindKernel { target, kernel }, at)
             }
             "pixel_transfer" => self.pixel_transfer(a, at),
+            "pixel_map" => {
+                let (target, _) = self.keyword(a, names::PIXEL_MAPS, "pixel map")?;
+                let max = self.limits.max_table;
+                let (width, w) =
+                    self.dimension(a, "pixel map size", max, "max_table", "maxtable")?;
+                let body = self.body(a, BodyKind::Table, Format::Luminance, w, "pixel map")?;
+                a.end()?;
+                self.emit(
+                    Instr::PixelMap {
+                        target,
+                        width: Box::new(width),
+                        body,
+                    },
+                    at,
+                )
+            }
+            "convolution_parameter" => {
+                let (target, _) = self.keyword(a, names::CONV_TARGETS, "convolution target")?;
+                let (mut mode, mut color) = (None, None);
+                if a.remaining() == 0 {
+                    return Err(a.missing("`border_mode MODE` or `border_color R G B A`"));
+                }
+                while let Some(arg) = a.peek() {
+                    let Some((w, pos)) = a.peek_word() else {
+                        return Err(Error::new(
+                            arg.pos,
+                            format!(
+                                "expected `border_mode` or `border_color`, found {}",
+                                describe_arg(arg)
+                            ),
+                        )
+                        .with_help("write e.g. `convolution_parameter convolution_2d border_mode constant_border border_color 0 0 0 1`"));
+                    };
+                    let twice = || {
+                        Error::new(
+                            pos,
+                            format!("`{w}` sets a value this statement already set"),
+                        )
+                        .with_help("set each parameter once per statement")
+                    };
+                    match w {
+                        "border_mode" => {
+                            a.next();
+                            let (m, _) = self.keyword(a, names::BORDERS, "border mode")?;
+                            if mode.replace(m).is_some() {
+                                return Err(twice());
+                            }
+                        }
+                        "border_color" => {
+                            a.next();
+                            let c = self.vec4(a, "the border colour")?;
+                            if color.replace(Box::new(c)).is_some() {
+                                return Err(twice());
+                            }
+                        }
+                        _ => {
+                            return Err(Error::new(
+                                pos,
+                                format!("unknown convolution parameter `{w}`"),
+                            )
+                            .with_help(
+                                did_you_mean(w, ["border_mode", "border_color"])
+                                    .unwrap_or_else(|| {
+                                        "the parameters are border_mode and border_color (filter scale and bias are given with the kernel)".into()
+                                    }),
+                            ));
+                        }
+                    }
+                }
+                self.emit(
+                    Instr::ConvolutionParameter {
+                        target,
+                        mode,
+                        color,
+                    },
+                    at,
+                )
+            }
             "convolution_border" => {
                 let (mode, _) = self.keyword(a, names::BORDERS, "border mode")?;
                 let color = if mode == BorderMode::Constant && a.remaining() > 0 {
@@ -2362,46 +2496,7 @@ impl<'r> Expander<'r> {
             }
             "read" => {
                 let [x, y, width, height] = self.region(a, true)?;
-                if !a.take_word("into") {
-                    return Err(match a.peek() {
-                        Some(arg) => Error::new(
-                            arg.pos,
-                            format!("expected `into`, found {}", describe_arg(arg)),
-                        ),
-                        None => a.missing("`into NAME`"),
-                    }
-                    .with_help("write `read X Y W H into NAME`"));
-                }
-                let (into, pos) = match a.next() {
-                    Some(Arg {
-                        kind:
-                            ArgKind::Expr(ast::Expr {
-                                kind: ExprKind::Ident(n),
-                                pos,
-                            }),
-                        ..
-                    }) => (
-                        self.target_name(
-                            &Name {
-                                text: n.clone(),
-                                pos: *pos,
-                            },
-                            "an image",
-                        )?,
-                        *pos,
-                    ),
-                    Some(arg) => {
-                        return Err(Error::new(
-                            arg.pos,
-                            format!(
-                                "expected the name of the new image, found {}",
-                                describe_arg(arg)
-                            ),
-                        )
-                        .with_help("write `read X Y W H into NAME`"));
-                    }
-                    None => return Err(a.missing("the name of the image to read into")),
-                };
+                let (into, pos) = self.new_image_name(a, "read X Y W H into NAME")?;
                 a.end()?;
                 self.need_target(at, what)?;
                 self.check_definable(&into, pos, ResKind::Image)?;
@@ -2411,6 +2506,51 @@ impl<'r> Expander<'r> {
                         y: Box::new(y),
                         width: Box::new(width),
                         height: Box::new(height),
+                        into: into.clone(),
+                    },
+                    at,
+                )?;
+                self.declare(&into, pos, ResKind::Image, None);
+                Ok(())
+            }
+            "report_histogram" | "report_minmax" => {
+                let name = match a.next() {
+                    Some(Arg {
+                        kind:
+                            ArgKind::Expr(ast::Expr {
+                                kind: ExprKind::Ident(n),
+                                ..
+                            }),
+                        ..
+                    }) if n != "reset" => n.clone(),
+                    Some(arg) => {
+                        return Err(Error::new(
+                            arg.pos,
+                            format!("expected the report's name, found {}", describe_arg(arg)),
+                        )
+                        .with_help(format!("write `{what} NAME [reset]`")));
+                    }
+                    None => return Err(a.missing("the report's name")),
+                };
+                let reset = a.take_word("reset");
+                a.end()?;
+                self.emit(
+                    if what == "report_histogram" {
+                        Instr::ReportHistogram { name, reset }
+                    } else {
+                        Instr::ReportMinmax { name, reset }
+                    },
+                    at,
+                )
+            }
+            "read_texture" => {
+                let (texture, _) = self.resource(a, ResKind::Texture)?;
+                let (into, pos) = self.new_image_name(a, "read_texture TEXTURE into NAME")?;
+                a.end()?;
+                self.check_definable(&into, pos, ResKind::Image)?;
+                self.emit(
+                    Instr::ReadTexture {
+                        texture,
                         into: into.clone(),
                     },
                     at,
@@ -2480,12 +2620,58 @@ impl<'r> Expander<'r> {
         Ok([x, y, w, h])
     }
 
+    /// `into NAME`: the name of an image a command creates.
+    fn new_image_name(&mut self, a: &mut Args, usage: &str) -> Res<(String, Pos)> {
+        if !a.take_word("into") {
+            return Err(match a.peek() {
+                Some(arg) => Error::new(
+                    arg.pos,
+                    format!("expected `into`, found {}", describe_arg(arg)),
+                ),
+                None => a.missing("`into NAME`"),
+            }
+            .with_help(format!("write `{usage}`")));
+        }
+        let named = match a.next() {
+            Some(Arg {
+                kind:
+                    ArgKind::Expr(ast::Expr {
+                        kind: ExprKind::Ident(n),
+                        pos,
+                    }),
+                ..
+            }) => (
+                self.target_name(
+                    &Name {
+                        text: n.clone(),
+                        pos: *pos,
+                    },
+                    "an image",
+                )?,
+                *pos,
+            ),
+            Some(arg) => {
+                return Err(Error::new(
+                    arg.pos,
+                    format!(
+                        "expected the name of the new image, found {}",
+                        describe_arg(arg)
+                    ),
+                )
+                .with_help(format!("write `{usage}`")));
+            }
+            None => return Err(a.missing("the name of the image to read into")),
+        };
+        Ok(named)
+    }
+
     fn pixel_transfer(&mut self, a: &mut Args, at: Pos) -> Res<()> {
         if a.remaining() == 0 {
             return Err(a.missing("a setting such as `red_scale 2`"));
         }
         type Pair = ([Option<Expr>; 4], [Option<Expr>; 4]);
         let mut stages: Vec<(ScaleBiasStage, Pair)> = Vec::new();
+        let mut map_color: Option<bool> = None;
         while let Some(arg) = a.peek() {
             let Some((w, pos)) = a.peek_word() else {
                 return Err(Error::new(
@@ -2497,11 +2683,33 @@ impl<'r> Expander<'r> {
                 )
                 .with_help("settings come in pairs: `pixel_transfer red_scale 2 red_bias -0.5`"));
             };
+            if w == "map_color" {
+                a.next();
+                let (e, vpos) = self.num_arg(a, w)?;
+                let on = match e {
+                    Expr::Lit(x) if x == 0.0 || x == 1.0 => x == 1.0,
+                    _ => {
+                        return Err(Error::new(
+                            vpos,
+                            "map_color is a compile-time 0 or 1 (`true` or `false`)",
+                        )
+                        .with_help("write `pixel_transfer map_color true`"));
+                    }
+                };
+                if map_color.replace(on).is_some() {
+                    return Err(Error::new(
+                        pos,
+                        "`map_color` sets a value this statement already set",
+                    )
+                    .with_help("set each component once per statement"));
+                }
+                continue;
+            }
             let Some((stage, comp, is_bias)) = transfer_key(w) else {
                 let keys = transfer_keys();
                 return Err(Error::new(pos, format!("unknown pixel-transfer setting `{w}`")).with_help(
                     did_you_mean(w, keys.iter().map(String::as_str))
-                        .unwrap_or_else(|| "settings are [post_convolution_|post_color_matrix_](red|green|blue|alpha)_(scale|bias), or scale/bias with 4 values".into()),
+                        .unwrap_or_else(|| "settings are [post_convolution_|post_color_matrix_](red|green|blue|alpha)_(scale|bias), or scale/bias with 4 values, or map_color 0|1".into()),
                 ));
             };
             a.next();
@@ -2531,6 +2739,9 @@ impl<'r> Expander<'r> {
                 }
                 *slot = Some(e);
             }
+        }
+        if let Some(on) = map_color {
+            self.emit(Instr::MapColor(on), at)?;
         }
         for (stage, (scale, bias)) in stages {
             self.emit(
@@ -3745,7 +3956,7 @@ fn transfer_key(word: &str) -> Option<(ScaleBiasStage, Option<usize>, bool)> {
 
 /// Every pixel-transfer setting name, for suggestions.
 pub(crate) fn transfer_keys() -> Vec<String> {
-    let mut keys = Vec::new();
+    let mut keys = vec!["map_color".to_string()];
     for (prefix, _) in TRANSFER_STAGES {
         for kind in ["scale", "bias"] {
             keys.push(format!("{prefix}{kind}"));

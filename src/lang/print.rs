@@ -100,6 +100,11 @@ fn instr_text(i: &Instr) -> String {
                 ImageSource::RampX => format!("image {name} = ramp_x {size}"),
                 ImageSource::RampY => format!("image {name} = ramp_y {size}"),
                 ImageSource::Noise { seed } => format!("image {name} = noise {size} seed {seed}"),
+                ImageSource::Pixels { format, entries } => format!(
+                    "image {name} = pixels {size} {} {}",
+                    format.name(),
+                    body(&Body::List(entries.clone()))
+                ),
                 ImageSource::Load(p) => {
                     format!("image {name} = load {}", quote(&p.to_string_lossy()))
                 }
@@ -231,6 +236,12 @@ fn instr_text(i: &Instr) -> String {
             }
             s
         }
+        Instr::PixelMap {
+            target,
+            width,
+            body: b,
+        } => format!("pixel_map {} {} {}", target.name(), arg(width), body(b)),
+        Instr::MapColor(on) => format!("pixel_transfer map_color {on}"),
         Instr::BindTable { target, table } => format!(
             "color_table {} {table}",
             names::name_of(names::TABLE_TARGETS, *target)
@@ -239,6 +250,23 @@ fn instr_text(i: &Instr) -> String {
             "convolution_filter {} {kernel}",
             names::name_of(names::CONV_TARGETS, *target)
         ),
+        Instr::ConvolutionParameter {
+            target,
+            mode,
+            color,
+        } => {
+            let mut s = format!(
+                "convolution_parameter {}",
+                names::name_of(names::CONV_TARGETS, *target)
+            );
+            if let Some(m) = mode {
+                let _ = write!(s, " border_mode {}", names::name_of(names::BORDERS, *m));
+            }
+            if let Some(c) = color {
+                let _ = write!(s, " border_color {}", args(&c[..]));
+            }
+            s
+        }
         Instr::ConvolutionBorder { mode, color } => match mode {
             BorderMode::Constant => {
                 format!("convolution_border constant_border {}", args(&color[..]))
@@ -300,6 +328,7 @@ fn instr_text(i: &Instr) -> String {
             width,
             height,
         } => format!("copy {} {} {} {}", arg(x), arg(y), arg(width), arg(height)),
+        Instr::ReadTexture { texture, into } => format!("read_texture {texture} into {into}"),
         Instr::Read {
             x,
             y,
@@ -340,6 +369,15 @@ fn instr_text(i: &Instr) -> String {
         }
         Instr::Let { name, value } => format!("set {name} = {}", print_expr(value)),
         Instr::Report { name, value } => format!("report {name} = {}", print_expr(value)),
+        Instr::ReportHistogram { name, reset } => {
+            format!(
+                "report_histogram {name}{}",
+                if *reset { " reset" } else { "" }
+            )
+        }
+        Instr::ReportMinmax { name, reset } => {
+            format!("report_minmax {name}{}", if *reset { " reset" } else { "" })
+        }
     }
 }
 

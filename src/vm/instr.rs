@@ -7,8 +7,8 @@
 use super::expr::Expr;
 // The GL enums and state values the instructions carry, defined with the stages that use them.
 pub use crate::ops::gl::{
-    A, AccumOp, B, BlendEq, BlendFactor, BorderMode, Cap, ConvTarget, Format, G, R, ScaleBiasStage,
-    TableTarget, TexEnv, TexFilter, Wrap,
+    A, AccumOp, B, BlendEq, BlendFactor, BorderMode, Cap, ConvTarget, Format, G, PixelMapTarget, R,
+    ScaleBiasStage, TableTarget, TexEnv, TexFilter, Wrap,
 };
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -80,6 +80,13 @@ pub enum ImageSource {
     Load(PathBuf),
     /// Deterministic pseudo-random values in [0,1] from a seed (for tests and studies).
     Noise { seed: u64 },
+    /// Client pixel data given inline, as glDrawPixels takes GL_FLOAT data: one entry of
+    /// `format.components()` values per pixel, row by row, expanded to RGBA and stored as
+    /// float pixel data (not clamped where the transfer format does not clamp).
+    Pixels {
+        format: Format,
+        entries: Vec<Vec<Expr>>,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -164,6 +171,15 @@ pub enum Instr {
         scale: Box<[Option<Expr>; 4]>,
         bias: Box<[Option<Expr>; 4]>,
     },
+    /// glPixelMap of an RGBA map: `width` entries of one value (body coordinate `x`, as in a
+    /// table), clamped to [0,1] and stored at the profile's `table` precision.
+    PixelMap {
+        target: PixelMapTarget,
+        width: Box<Expr>,
+        body: Body,
+    },
+    /// glPixelTransfer(MAP_COLOR): the pixel maps run after the first scale and bias.
+    MapColor(bool),
     /// Bind a named table to a colour-table target (glColorTable copies; so does this).
     BindTable {
         target: TableTarget,
@@ -174,7 +190,14 @@ pub enum Instr {
         target: ConvTarget,
         kernel: String,
     },
-    /// CONVOLUTION_BORDER_MODE and CONVOLUTION_BORDER_COLOR, for all filters.
+    /// glConvolutionParameter of one target: CONVOLUTION_BORDER_MODE and/or
+    /// CONVOLUTION_BORDER_COLOR (`None` leaves that parameter as it is).
+    ConvolutionParameter {
+        target: ConvTarget,
+        mode: Option<BorderMode>,
+        color: Option<Box<[Expr; 4]>>,
+    },
+    /// CONVOLUTION_BORDER_MODE and CONVOLUTION_BORDER_COLOR of all three targets at once.
     ConvolutionBorder {
         mode: BorderMode,
         color: Box<[Expr; 4]>,
@@ -233,6 +256,14 @@ pub enum Instr {
         height: Box<Expr>,
         into: String,
     },
+    /// glGetTexImage: a texture's texels, as they were stored (after the pixel transfer of
+    /// `texture_from`), into a (new) image; no pixel transfer on the way back (GL 1.2.1
+    /// §6.1.4). Components follow GL 1.2.1 table 6.1 (LUMINANCE → (L, 0, 0, 1), …); the slices
+    /// of a 3D texture are stacked top to bottom.
+    ReadTexture {
+        texture: String,
+        into: String,
+    },
     /// glClear of the colour buffer with the given colour (through the colour mask, as in GL).
     Clear(Box<[Expr; 4]>),
     /// glClear of the accumulation buffer with a colour in [−1,1].
@@ -260,6 +291,18 @@ pub enum Instr {
     Report {
         name: String,
         value: Expr,
+    },
+    /// glGetHistogram: hands the host the whole histogram (every bin's R, G, B, A counts, exact)
+    /// as one table; with `reset`, the counters are zeroed afterwards, as GL's reset flag does.
+    ReportHistogram {
+        name: String,
+        reset: bool,
+    },
+    /// glGetMinmax: hands the host the minimum and the maximum of each component (two rows),
+    /// as measured (not clamped); with `reset`, minmax starts again.
+    ReportMinmax {
+        name: String,
+        reset: bool,
     },
     /// A run-time condition (`when COND { … }`): when `cond` evaluates to 0, the next `count`
     /// instructions are skipped. This is how a program culls work that depends on measured

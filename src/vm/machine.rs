@@ -52,6 +52,17 @@ pub struct Saved {
     pub bias: f64,
 }
 
+/// A table handed to the host by `report_histogram` or `report_minmax`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct TableReport {
+    pub name: String,
+    /// `histogram` or `minmax`.
+    pub kind: &'static str,
+    /// Histogram: one row per bin, the counts of R, G, B, A. Minmax: the minimum, then the
+    /// maximum, of R, G, B, A.
+    pub rows: Vec<[f64; 4]>,
+}
+
 /// Counters for what ran, what was skipped and what was reused.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Stats {
@@ -141,6 +152,9 @@ pub struct Machine<Ar: Arith> {
     kernels: HashMap<String, Cached<Filter<Ar>>>,
     textures: HashMap<String, Cached<Texture<Ar>>>,
     transfer: TransferState<Ar>,
+    /// The entries each pixel map was defined from (a redefinition with the same entries
+    /// keeps the map).
+    pixel_map_values: [Vec<f64>; 4],
     pixel_texture: Option<PixelTexture<Ar>>,
     pixel_texture_enabled: bool,
     blend: BlendState,
@@ -155,6 +169,8 @@ pub struct Machine<Ar: Arith> {
     /// Values the host gave the program's inputs ([`Machine::set_input`]); kept across frames.
     inputs: HashMap<String, f64>,
     pub reports: Vec<(String, f64)>,
+    /// `report_histogram` / `report_minmax` results, in program order.
+    pub table_reports: Vec<TableReport>,
     pub saved: Vec<Saved>,
     pub stats: Stats,
     pub timings: Vec<Timing>,
@@ -236,6 +252,7 @@ impl<Ar: Arith> Machine<Ar> {
             kernels: HashMap::new(),
             textures: HashMap::new(),
             transfer: TransferState::default(),
+            pixel_map_values: Default::default(),
             pixel_texture: None,
             pixel_texture_enabled: false,
             blend: BlendState::default(),
@@ -249,6 +266,7 @@ impl<Ar: Arith> Machine<Ar> {
             registers: HashMap::new(),
             inputs: HashMap::new(),
             reports: Vec::new(),
+            table_reports: Vec::new(),
             saved: Vec::new(),
             stats: Stats::default(),
             timings: Vec::new(),
@@ -282,6 +300,7 @@ impl<Ar: Arith> Machine<Ar> {
         self.minmax = Minmax::default();
         self.registers.clear();
         self.reports.clear();
+        self.table_reports.clear();
         self.saved.clear();
         self.stats = Stats::default();
         self.timings.clear();
@@ -560,6 +579,15 @@ impl<Ar: Arith> Machine<Ar> {
             self.eval(&e[2])?,
             self.eval(&e[3])?,
         ])
+    }
+    /// A convolution border colour: float pixel data, finite and within
+    /// ±[`crate::arith::FLOAT_PIXEL_LIMIT`].
+    fn border_color(&self, e: &[Expr; 4]) -> Result<[f64; 4], String> {
+        let c = self.eval4(e)?;
+        for v in c {
+            crate::arith::check_float_pixel(v).map_err(|e| format!("border colour: {e}"))?;
+        }
+        Ok(c)
     }
     /// Evaluates a size: a whole number in 1..=max.
     fn size(&self, e: &Expr, what: &str, max: u64) -> Result<u32, String> {
@@ -1058,6 +1086,50 @@ impl<Ar: Arith> Machine<Ar> {
                     ScaleBiasStage::PostColorMatrix => &mut self.transfer.post_color_matrix,
                 } = new;
             }
+            Instr::PixelMap {
+                target,
+                width,
+                body,
+            } => {
+                let w = self.size(width, "pixel map size", lim.max_table as u64)? as usize;
+                let x = |k: usize| -> [Option<f64>; 6] {
+                    let x = if w == 1 {
+                        0.0
+                    } else {
+                        k as f64 / (w - 1) as f64
+                    };
+                    [Some(x), None, None, None, None, None]
+                };
+                let values: Vec<f64> = self.eval_body(body, w, 1, x)?.concat();
+                let c = target.component();
+                if self.transfer.pixel_maps[c].is_some() && self.pixel_map_values[c] == values {
+                    self.stats.tables_reused += 1;
+                    self.note_kind(index, ExplainKind::Reused, || {
+                        format!("{}: reused (same entries)", target.name())
+                    });
+                    return Ok(());
+                }
+                let m = crate::ops::pixel_map::define(&self.ar, *target, &values)?;
+                self.stats.tables_built += 1;
+                self.note_kind(index, ExplainKind::Built, || {
+                    format!("{}: built ({w} entries)", target.name())
+                });
+                self.transfer.pixel_maps[c] = Some(Arc::new(m));
+                self.pixel_map_values[c] = values;
+            }
+            Instr::MapColor(on) => {
+                self.transfer.map_color = *on;
+                // The initial maps, made once (compiling a transfer would otherwise make them
+                // for every command).
+                for c in 0..4 {
+                    if *on && self.transfer.pixel_maps[c].is_none() {
+                        let t = crate::ops::gl::PixelMapTarget::of(c);
+                        let m = crate::ops::pixel_map::initial(&self.ar, t);
+                        self.transfer.pixel_maps[c] = Some(Arc::new(m));
+                        self.pixel_map_values[c] = vec![0.0];
+                    }
+                }
+            }
             Instr::BindTable { target, table } => {
                 let t = self
                     .tables
@@ -1079,11 +1151,7 @@ impl<Ar: Arith> Machine<Ar> {
                     .ok_or_else(|| format!("no kernel named `{kernel}`"))?
                     .value
                     .clone();
-                let k = match target {
-                    ConvTarget::Convolution1D => 0,
-                    ConvTarget::Convolution2D => 1,
-                    ConvTarget::Separable2D => 2,
-                };
+                let k = conv_index(*target);
                 let separable = matches!(f.taps, crate::ops::convolution::Taps::Separable { .. });
                 if separable != (k == 2) {
                     return Err(format!(
@@ -1109,8 +1177,23 @@ impl<Ar: Arith> Machine<Ar> {
                 self.transfer.filters[k] = Some(f);
             }
             Instr::ConvolutionBorder { mode, color } => {
-                self.transfer.border_mode = *mode;
-                self.transfer.border_color = self.eval4(color)?.map(|v| v.clamp(0.0, 1.0));
+                // Not clamped: GL keeps CONVOLUTION_BORDER_COLOR as given.
+                let color = self.border_color(color)?;
+                self.transfer.border_mode = [*mode; 3];
+                self.transfer.border_color = [color; 3];
+            }
+            Instr::ConvolutionParameter {
+                target,
+                mode,
+                color,
+            } => {
+                let k = conv_index(*target);
+                if let Some(c) = color {
+                    self.transfer.border_color[k] = self.border_color(c)?;
+                }
+                if let Some(m) = mode {
+                    self.transfer.border_mode[k] = *m;
+                }
             }
             Instr::ColorMatrix(m) => {
                 let mut v = [[0.0; 4]; 4];
@@ -1344,6 +1427,39 @@ impl<Ar: Arith> Machine<Ar> {
                     self.images.insert(into.clone(), img);
                 }
             }
+            Instr::ReadTexture { texture, into } => {
+                let t = self
+                    .textures
+                    .get(texture)
+                    .ok_or_else(|| format!("no texture named `{texture}`"))?
+                    .value
+                    .clone();
+                let (w, h) = (t.size[0], t.size[1] * t.size[2]);
+                if w > lim.max_side || h > lim.max_side || w as u64 * h as u64 > lim.max_pixels {
+                    return Err(format!(
+                        "texture `{texture}` reads back as a {w}×{h} image, over the profile's image limits (side {}, {} pixels)",
+                        lim.max_side, lim.max_pixels
+                    ));
+                }
+                let (zero, one) = (self.ar.store(0.0, Slot::Texel), self.ar.one(Slot::Texel));
+                let data = t
+                    .texels
+                    .iter()
+                    .map(|&e| crate::ops::pixel_texture::returned(t.format, e, zero, one))
+                    .collect();
+                self.note(index, || {
+                    format!("image {into}: {w}×{h}, the texels of texture {texture}")
+                });
+                self.images.insert(
+                    into.clone(),
+                    Image {
+                        width: w,
+                        height: h,
+                        slot: Slot::Texel,
+                        data,
+                    },
+                );
+            }
             Instr::Clear(c) => {
                 let target = self.target_name()?;
                 let c = self.eval4(c)?.map(|v| self.ar.store(v, Slot::Fb));
@@ -1459,6 +1575,34 @@ impl<Ar: Arith> Machine<Ar> {
                 let v = self.eval(value)?;
                 self.reports.push((name.clone(), v));
             }
+            Instr::ReportHistogram { name, reset } => {
+                let h = self.histogram.as_mut().ok_or_else(|| {
+                    "report_histogram: no histogram has been collected (define one with `histogram W` and enable histogram)".to_string()
+                })?;
+                let rows = h.counts.iter().map(|c| c.map(|n| n as f64)).collect();
+                if *reset {
+                    *h = Histogram::new(h.width);
+                }
+                self.table_reports.push(TableReport {
+                    name: name.clone(),
+                    kind: "histogram",
+                    rows,
+                });
+            }
+            Instr::ReportMinmax { name, reset } => {
+                if self.minmax.count == 0 {
+                    return Err("report_minmax: no pixels have passed minmax since it was last reset (enable minmax before the draw)".into());
+                }
+                let rows = vec![self.minmax.min, self.minmax.max];
+                if *reset {
+                    self.minmax = Minmax::default();
+                }
+                self.table_reports.push(TableReport {
+                    name: name.clone(),
+                    kind: "minmax",
+                    rows,
+                });
+            }
             Instr::SkipUnless { .. } => unreachable!("handled by Machine::run"),
         }
         Ok(())
@@ -1482,9 +1626,14 @@ impl<Ar: Arith> Machine<Ar> {
         old: &mut Option<Image<Ar::S>>,
     ) -> Result<Image<Ar::S>, String> {
         if let ImageSource::Load(path) = source {
-            let host = HostImage::load_within(path, lim.max_side, lim.max_pixels)
+            let (host, float) = HostImage::load_kind_within(path, lim.max_side, lim.max_pixels)
                 .map_err(|e| e.to_string())?;
-            return Ok(host.to_vm(&self.ar, Slot::Transfer));
+            // Float files (EXR) enter as float pixel data; integer files as [0,1] samples.
+            return Ok(if float {
+                host.to_vm_float(&self.ar, Slot::Transfer)
+            } else {
+                host.to_vm(&self.ar, Slot::Transfer)
+            });
         }
         let w = self.size(width, "image width", lim.max_side as u64)?;
         let h = self.size(height, "image height", lim.max_side as u64)?;
@@ -1573,6 +1722,31 @@ impl<Ar: Arith> Machine<Ar> {
                 img
             }
             ImageSource::Load(_) => unreachable!(),
+            ImageSource::Pixels { format, entries } => {
+                if entries.len() as u64 != w as u64 * h as u64 {
+                    return Err(format!(
+                        "{} pixels are given for a {w}×{h} image",
+                        entries.len()
+                    ));
+                }
+                let mut data = Vec::with_capacity(entries.len());
+                for (k, e) in entries.iter().enumerate() {
+                    let mut v = Vec::with_capacity(e.len());
+                    for x in e {
+                        let x = self.eval(x)?;
+                        crate::arith::check_float_pixel(x)
+                            .map_err(|m| format!("pixel {k}: {m}"))?;
+                        v.push(x);
+                    }
+                    data.push(unpack(*format, &v).map(|x| ar.store_float(x, Slot::Transfer)));
+                }
+                Image {
+                    width: w,
+                    height: h,
+                    slot: Slot::Transfer,
+                    data,
+                }
+            }
         })
     }
 
@@ -1908,6 +2082,28 @@ fn wave_term(a: f64, (sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> f64 {
     a * (sa * cb + ca * sb)
 }
 
+/// One group of client pixel data of `format` as RGBA (GL 1.2.1 §3.6.4, "Conversion to RGB"
+/// and "Final Expansion to RGBA"): LUMINANCE L → (L, L, L, 1), LUMINANCE_ALPHA → (L, L, L, A),
+/// ALPHA → (0, 0, 0, A), RGB → (R, G, B, 1). `v` holds `format.components()` values.
+fn unpack(format: Format, v: &[f64]) -> [f64; 4] {
+    match format {
+        Format::Rgba => [v[0], v[1], v[2], v[3]],
+        Format::Rgb => [v[0], v[1], v[2], 1.0],
+        Format::Alpha => [0.0, 0.0, 0.0, v[0]],
+        Format::Luminance | Format::Intensity => [v[0], v[0], v[0], 1.0],
+        Format::LuminanceAlpha => [v[0], v[0], v[0], v[1]],
+    }
+}
+
+/// The index of a convolution target in [`TransferState`]'s per-target arrays.
+fn conv_index(t: ConvTarget) -> usize {
+    match t {
+        ConvTarget::Convolution1D => 0,
+        ConvTarget::Convolution2D => 1,
+        ConvTarget::Separable2D => 2,
+    }
+}
+
 fn crop<S: Copy + Default>(img: &Image<S>, x: u32, y: u32, w: u32, h: u32) -> Image<S> {
     let mut data = Vec::with_capacity((w * h) as usize);
     for r in y..y + h {
@@ -1983,6 +2179,7 @@ fn leaves_images_alone(i: &Instr) -> bool {
     }
     match i {
         Instr::Enable(..)
+        | Instr::MapColor(_)
         | Instr::BindTable { .. }
         | Instr::BindKernel { .. }
         | Instr::PixelTexture { .. }
@@ -1993,6 +2190,14 @@ fn leaves_images_alone(i: &Instr) -> bool {
         Instr::ScaleBias { scale, bias, .. } => pure(scale.iter().chain(bias.iter()).flatten()),
         Instr::ColorMatrix(m) => pure(m.iter().flatten()),
         Instr::ConvolutionBorder { color, .. } => pure(color.iter()),
+        Instr::ConvolutionParameter { color, .. } => pure(color.iter().flat_map(|c| c.iter())),
+        Instr::PixelMap { width, body, .. } => {
+            pure(std::iter::once(&**width))
+                && match body {
+                    Body::List(entries) => pure(entries.iter().flatten()),
+                    Body::Expr(exprs) => pure(exprs.iter()),
+                }
+        }
         Instr::BlendColor(c) => pure(c.iter()),
         Instr::RasterPos { x, y } => pure([x, y].into_iter()),
         Instr::Let { value, .. } | Instr::Report { value, .. } => pure(std::iter::once(value)),
@@ -2012,9 +2217,12 @@ pub fn instr_name(i: &Instr) -> &'static str {
         Instr::TextureFromImage { .. } => "texture_from",
         Instr::Enable(..) => "enable",
         Instr::ScaleBias { .. } => "pixel_transfer",
+        Instr::PixelMap { .. } => "pixel_map",
+        Instr::MapColor(_) => "pixel_transfer",
         Instr::BindTable { .. } => "color_table",
         Instr::BindKernel { .. } => "convolution_filter",
         Instr::ConvolutionBorder { .. } => "convolution_border",
+        Instr::ConvolutionParameter { .. } => "convolution_parameter",
         Instr::ColorMatrix(_) => "color_matrix",
         Instr::HistogramParams { .. } => "histogram",
         Instr::MinmaxParams { .. } => "minmax",
@@ -2030,12 +2238,15 @@ pub fn instr_name(i: &Instr) -> &'static str {
         Instr::Draw { .. } => "draw",
         Instr::Copy { .. } => "copy",
         Instr::Read { .. } => "read",
+        Instr::ReadTexture { .. } => "read_texture",
         Instr::Clear(_) => "clear",
         Instr::ClearAccum(_) => "clear_accum",
         Instr::Accum { .. } => "accum",
         Instr::Save { .. } => "save",
         Instr::Let { .. } => "set",
         Instr::Report { .. } => "report",
+        Instr::ReportHistogram { .. } => "report_histogram",
+        Instr::ReportMinmax { .. } => "report_minmax",
         Instr::SkipUnless { .. } => "when",
     }
 }
