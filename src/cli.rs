@@ -111,6 +111,10 @@ pub enum Command {
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+        /// Print the values the program reports (`report`, `report_histogram`,
+        /// `report_minmax`); `--json` always has them.
+        #[arg(long)]
+        reports: bool,
         #[arg(long)]
         json: bool,
     },
@@ -243,6 +247,10 @@ pub enum Command {
 pub struct Failure {
     pub code: i32,
     pub message: String,
+    /// The compile errors behind it, when there are any (for `--json`).
+    pub diagnostics: Vec<lang::Diagnostic>,
+    /// Set when the failure's JSON is already on stdout (a streamed `run --json`).
+    pub json_done: bool,
 }
 
 impl Failure {
@@ -250,12 +258,51 @@ impl Failure {
         Failure {
             code: 2,
             message: m.into(),
+            diagnostics: Vec::new(),
+            json_done: false,
         }
     }
     fn runtime(m: impl Into<String>) -> Self {
         Failure {
             code: 1,
-            message: m.into(),
+            ..Failure::usage(m)
+        }
+    }
+
+    /// The failure as `--json` reports it: `ok: false`, the exit code, and each error (with its
+    /// location when it has one).
+    fn json(&self) -> serde_json::Value {
+        let errors: Vec<serde_json::Value> = if self.diagnostics.is_empty() {
+            vec![json!({"message": self.message.trim_start_matches("error: ")})]
+        } else {
+            self.diagnostics
+                .iter()
+                .map(|d| {
+                    json!({
+                        "message": d.message, "help": d.help,
+                        "file": (d.command_line.is_none()).then(|| d.file.display().to_string()),
+                        "line": (d.command_line.is_none()).then_some(d.line),
+                        "col": (d.command_line.is_none()).then_some(d.col),
+                    })
+                })
+                .collect()
+        };
+        json!({"ok": false, "exit_code": self.code, "errors": errors})
+    }
+}
+
+impl Command {
+    /// True when the command was asked for `--json` output.
+    fn wants_json(&self) -> bool {
+        match self {
+            Command::Run { json, .. }
+            | Command::Check { json, .. }
+            | Command::Compare { json, .. }
+            | Command::Crosscheck { json, .. }
+            | Command::Study { json, .. }
+            | Command::Precisions { json }
+            | Command::Reference { json, .. } => *json,
+            Command::Expand { .. } => false,
         }
     }
 }
@@ -268,9 +315,14 @@ pub fn main() -> i32 {
             return if e.use_stderr() { 2 } else { 0 };
         }
     };
+    let json = cli.command.wants_json();
     match dispatch(cli.command) {
         Ok(()) => 0,
         Err(f) => {
+            // With --json the error is JSON on stdout too; people still read stderr.
+            if json && !f.json_done {
+                println!("{}", serde_json::to_string_pretty(&f.json()).unwrap());
+            }
             eprintln!("{}", f.message);
             f.code
         }
@@ -336,6 +388,7 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
             fps,
             explain,
             threads,
+            reports,
             json,
         } => {
             if backend == Backend::Wgpu {
@@ -359,6 +412,7 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
                 frames,
                 fps,
                 explain,
+                json || reports,
                 json,
                 backend,
             )
@@ -542,7 +596,9 @@ pub fn compile(
                 })
                 .collect(),
         );
-        Failure::usage(d.to_string())
+        let mut f = Failure::usage(d.to_string());
+        f.diagnostics = d.0;
+        f
     })?;
     for spec in &args.input {
         bind_input(&mut prog, spec)?;
@@ -713,8 +769,51 @@ fn run_cmd(
     frames: u32,
     fps: Option<f64>,
     explain: Option<ExplainLevel>,
+    reports: bool,
     json: bool,
     backend: Backend,
+) -> Result<(), Failure> {
+    let mut streamed = 0;
+    let r = run_frames(
+        args,
+        out,
+        out_dir,
+        frames,
+        fps,
+        explain,
+        reports,
+        json,
+        backend,
+        &mut streamed,
+    );
+    match r {
+        // A streamed `--json` that fails closes its document with the error.
+        Err(mut f) if json && streamed > 0 => {
+            let v = f.json();
+            println!(
+                "\n  ],\n  \"ok\": false,\n  \"exit_code\": {},\n  \"errors\": {}\n}}",
+                f.code,
+                serde_json::to_string(&v["errors"]).unwrap()
+            );
+            f.json_done = true;
+            Err(f)
+        }
+        r => r,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_frames(
+    args: &ProgramArgs,
+    out: Option<&Path>,
+    out_dir: Option<&Path>,
+    frames: u32,
+    fps: Option<f64>,
+    explain: Option<ExplainLevel>,
+    reports: bool,
+    json: bool,
+    backend: Backend,
+    json_frames: &mut u32,
 ) -> Result<(), Failure> {
     if frames == 0 {
         return Err(Failure::usage("error: --frames must be at least 1"));
@@ -760,7 +859,6 @@ fn run_cmd(
     let mut machine: Option<AnyMachine> = None;
     // `--json` streams: the header once the machine exists, then each frame as it finishes,
     // so the report's memory does not grow with the frame count either.
-    let mut json_frames = 0u32;
     // A program whose `t` is an `input` is compiled once and each frame sets `t` before it
     // runs; one whose `t` is a `param` is compiled again for every frame (params are
     // compile-time values).
@@ -858,7 +956,7 @@ fn run_cmd(
             if let Some(s) = &summary {
                 report["explain_summary"] = serde_json::to_value(s).unwrap();
             }
-            if json_frames == 0 {
+            if *json_frames == 0 {
                 let head = json!({
                     "program": args.program,
                     "precision": m.profile().name,
@@ -877,7 +975,7 @@ fn run_cmd(
             }
             let frame = serde_json::to_string_pretty(&report).unwrap();
             print!("    {}", frame.replace('\n', "\n    "));
-            json_frames += 1;
+            *json_frames += 1;
         }
         if let (Some(level), Some(s), false) = (explain, &summary, json) {
             println!("# frame {f}: by stage and pass");
@@ -901,7 +999,7 @@ fn run_cmd(
     }
     let m = machine.unwrap();
     if json {
-        println!("\n  ]\n}}");
+        println!("\n  ],\n  \"ok\": true\n}}");
     } else {
         for s in m.saved() {
             println!(
@@ -917,10 +1015,19 @@ fn run_cmd(
         if gif {
             println!("wrote {} ({frames} frames)", out.unwrap().display());
         }
-        for (k, v) in m.reports() {
+        let n = m.reports().len() + m.tables().len();
+        if !reports && n > 0 {
+            println!(
+                "({n} value{} reported: --reports prints {}, --json has {})",
+                if n == 1 { "" } else { "s" },
+                if n == 1 { "it" } else { "them" },
+                if n == 1 { "it" } else { "them" }
+            );
+        }
+        for (k, v) in m.reports().iter().filter(|_| reports) {
             println!("{k} = {v}");
         }
-        for t in m.tables() {
+        for t in m.tables().iter().filter(|_| reports) {
             println!("{} = {} ({} rows of r g b a)", t.name, t.kind, t.rows.len());
             for (k, r) in t.rows.iter().enumerate() {
                 let label = match t.kind {
@@ -1423,12 +1530,14 @@ fn compare_cmd(c: &CompareArgs) -> Result<(), Failure> {
     if failed.is_empty() {
         Ok(())
     } else {
-        Err(Failure::runtime(format!(
+        let mut f = Failure::runtime(format!(
             "compare: {} and {} differ: {}",
             a.display(),
             b.display(),
             failed.join(", ")
-        )))
+        ));
+        f.json_done = json; // the report above says `"pass": false`
+        Err(f)
     }
 }
 

@@ -65,7 +65,7 @@ fn long_expressions_are_refused_at_their_operator_and_the_limit_itself_compiles(
     let d = scratch("expr");
     let at_limit = format!("let x = {}\nreport x = x\n", vec!["1"; 100_001].join("+"));
     std::fs::write(d.join("ok.pipe"), &at_limit).unwrap();
-    let o = run(&["run", "ok.pipe"], &d);
+    let o = run(&["run", "ok.pipe", "--reports"], &d);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("x = 100001"));
     // 500 000 terms once overflowed the compiler's stack.

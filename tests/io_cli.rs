@@ -125,3 +125,44 @@ fn jpeg_tiff_and_webp_inputs_load() {
         }
     }
 }
+
+#[test]
+fn json_output_stays_json_on_failure() {
+    let d = scratch("json");
+    std::fs::write(d.join("e.pipe"), "image a = new 2 2\nsave b \"x.png\"\n").unwrap();
+    let o = fixedpipe(&["check", "e.pipe", "--json"], &d);
+    assert_eq!(o.status.code(), Some(2));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["ok"], false);
+    assert_eq!(v["exit_code"], 2);
+    assert_eq!(
+        (
+            v["errors"][0]["line"].as_u64(),
+            v["errors"][0]["col"].as_u64()
+        ),
+        (Some(2), Some(6))
+    );
+    // A streamed animation that fails in its second frame closes its document with the error.
+    std::fs::write(
+        d.join("f.pipe"),
+        "input t = 0\nimage a = new 2 2\nimage b = new (1 + (t > 0.05) * 100000) 1\nsave a \"x.png\"\n",
+    )
+    .unwrap();
+    let o = fixedpipe(&["run", "f.pipe", "--frames", "3", "--json"], &d);
+    assert_eq!(o.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        (v["ok"].as_bool(), v["frames"].as_array().map(Vec::len)),
+        (Some(false), Some(2))
+    );
+    assert!(
+        v["errors"][0]["message"]
+            .as_str()
+            .unwrap()
+            .contains("f.pipe:3:1"),
+        "{v}"
+    );
+    let o = fixedpipe(&["run", "f.pipe", "--json"], &d);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["ok"], true);
+}

@@ -672,7 +672,7 @@ fn bulk_read_back_on_the_command_line() {
         serde_json::json!([[0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.0]])
     );
     let text = std::process::Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
-        .args(["run", prog.to_str().unwrap()])
+        .args(["run", prog.to_str().unwrap(), "--reports"])
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&text.stdout);
