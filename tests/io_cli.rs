@@ -166,3 +166,46 @@ fn json_output_stays_json_on_failure() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["ok"], true);
 }
+
+/// The library path of `examples/filter_in_memory.rs`: a program run on an image the host
+/// hands it, with the same result as the file the program would load.
+#[test]
+fn a_provided_image_replaces_the_file_and_gives_the_same_result() {
+    use fixedpipe::image::HostImage;
+    use fixedpipe::lang::{CompileOptions, compile};
+    use fixedpipe::precision::Profile;
+    use fixedpipe::vm::run::AnyMachine;
+    let d = scratch("provide");
+    let mut card = HostImage::new(5, 4);
+    for (k, p) in card.data.iter_mut().enumerate() {
+        let v = (k * 13 % 256) as f64 / 255.0;
+        *p = [v, 1.0 - v, 0.25, 1.0];
+    }
+    card.save(&d.join("card.png"), 8).unwrap();
+    let src = format!(
+        "image src = load \"{}\"\nimage out = new 5 4\ntarget out\n\
+         color_matrix [0 1 0 0, 1 0 0 0, 0 0 1 0, 0 0 0 1]\ndraw src\nsave out \"x.png\"\n",
+        d.join("card.png").display()
+    );
+    let prog = compile(&src, Path::new("p.pipe"), &CompileOptions::default()).unwrap();
+    let run = |provide: Option<&HostImage>| {
+        let mut m = AnyMachine::new(&Profile::parse("gl8").unwrap());
+        m.set_write_files(false);
+        if let Some(i) = provide {
+            m.provide_image("src", i.clone());
+        }
+        m.run(&prog).unwrap();
+        m.host_image("out").unwrap()
+    };
+    let from_file = run(None);
+    let from_memory = run(Some(&card));
+    assert_eq!(from_file, from_memory);
+    // Red and green swapped by the matrix.
+    let g8 = (card.at(2, 1)[1] * 255.0).round() / 255.0; // gl8 stores 8-bit codes
+    assert!((from_memory.at(2, 1)[0] - g8).abs() < 1e-12);
+    // A provided image that breaks the profile's limits is refused, not cut.
+    let mut m = AnyMachine::new(&Profile::parse("gl8,maxside=4").unwrap());
+    m.provide_image("src", card.clone());
+    let e = m.run(&prog).unwrap_err().to_string();
+    assert!(e.contains("over the profile's image limits"), "{e}");
+}

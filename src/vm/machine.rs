@@ -183,6 +183,9 @@ pub struct Machine<Ar: Arith> {
     pub capture: Option<PathBuf>,
     /// The image of the last `save` to [`Machine::capture`]: its stored values.
     pub captured: Option<HostImage>,
+    /// Images the host hands the program ([`Machine::provide_image`]): an `image NAME = load …`
+    /// of one of these names takes it instead of reading the file.
+    provided: HashMap<String, HostImage>,
     /// Called after each instruction, when set (for divergence searches).
     pub on_step: Option<Box<dyn FnMut(usize, &Machine<Ar>) + Send>>,
     /// Called before each instruction with its index, its stage label and the arithmetic, when
@@ -274,6 +277,7 @@ impl<Ar: Arith> Machine<Ar> {
             write_files: true,
             capture: None,
             captured: None,
+            provided: HashMap::new(),
             on_step: None,
             before_step: None,
             executor: Box::new(Cpu::default()),
@@ -322,6 +326,19 @@ impl<Ar: Arith> Machine<Ar> {
     }
 
     /// Runs every instruction in order, with the program's inputs in their registers.
+    /// Hands the program an image: every `image NAME = load "…"` takes `image` instead of
+    /// reading its file, its values entering as float pixel data do (clamped and rounded in
+    /// unorm profiles, kept in `spec`, `f32` and `ideal`). For running a program on an image in
+    /// memory; it stays until [`Machine::clear_provided`].
+    pub fn provide_image(&mut self, name: &str, image: HostImage) {
+        self.provided.insert(name.to_string(), image);
+    }
+
+    /// Forgets every provided image.
+    pub fn clear_provided(&mut self) {
+        self.provided.clear();
+    }
+
     /// Checks, before anything runs, that every `save` has a directory to write into (when the
     /// machine writes files), and that the images and textures of constant size the
     /// program defines (and the files it loads, from their headers) fit the memory budget
@@ -342,6 +359,10 @@ impl<Ar: Arith> Machine<Ar> {
                     source,
                 } => {
                     let n = match (&**source, &**width, &**height) {
+                        (ImageSource::Load(_), _, _) if self.provided.contains_key(name) => {
+                            let i = &self.provided[name];
+                            i.width as u64 * i.height as u64
+                        }
                         (ImageSource::Load(path), _, _) => match HostImage::dimensions(path) {
                             Ok((w, h)) => w as u64 * h as u64,
                             Err(_) => continue, // reported when the load runs
@@ -653,6 +674,10 @@ impl<Ar: Arith> Machine<Ar> {
     ) -> Result<(), String> {
         let lim = self.limits();
         let (w, h, extra) = match source {
+            ImageSource::Load(_) if self.provided.contains_key(name) => {
+                let i = &self.provided[name];
+                (i.width as u64, i.height as u64, 0)
+            }
             ImageSource::Load(path) => {
                 let (w, h) = HostImage::dimensions(path).map_err(|e| e.to_string())?;
                 // Decoded RGBA16 (8 B), its host copy (32 B), the decoder's own (≤ 16 B).
@@ -769,7 +794,35 @@ impl<Ar: Arith> Machine<Ar> {
                 // kept if the new one cannot be made).
                 self.reserve_image(name, width, height, source)?;
                 let mut old = self.images.remove(name);
-                let made = self.make_image(width, height, source, &lim, &mut old);
+                let made = match (self.provided.get(name), &**source) {
+                    (Some(host), ImageSource::Load(_)) => {
+                        if host.width > lim.max_side
+                            || host.height > lim.max_side
+                            || host.width as u64 * host.height as u64 > lim.max_pixels
+                        {
+                            Err(format!(
+                                "the {}×{} image provided as `{name}` is over the profile's image limits (side {}, {} pixels)",
+                                host.width, host.height, lim.max_side, lim.max_pixels
+                            ))
+                        } else if let Some((k, c, m)) =
+                            host.data.iter().enumerate().find_map(|(k, p)| {
+                                p.iter().enumerate().find_map(|(c, &v)| {
+                                    crate::arith::check_float_pixel(v).err().map(|m| (k, c, m))
+                                })
+                            })
+                        {
+                            let w = host.width as usize;
+                            Err(format!(
+                                "the image provided as `{name}`: pixel ({}, {}) component {c}: {m}",
+                                k % w,
+                                k / w
+                            ))
+                        } else {
+                            Ok(host.to_vm_float(&self.ar, Slot::Transfer))
+                        }
+                    }
+                    _ => self.make_image(width, height, source, &lim, &mut old),
+                };
                 if let (Err(_), Some(old)) = (&made, old) {
                     self.images.insert(name.clone(), old);
                 }

@@ -66,6 +66,10 @@ impl AnyMachine {
     pub fn set_write_files(&mut self, on: bool) {
         each!(self, m => m.write_files = on)
     }
+    /// [`Machine::provide_image`]: `image NAME = load …` takes this image instead of a file.
+    pub fn provide_image(&mut self, name: &str, image: HostImage) {
+        each!(self, m => m.provide_image(name, image.clone()))
+    }
     /// `save`s to `path` are kept in memory ([`AnyMachine::take_captured`]), not written.
     pub fn set_capture(&mut self, path: Option<PathBuf>) {
         each!(self, m => m.capture = path)
