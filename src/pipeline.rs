@@ -592,7 +592,9 @@ impl<Ar: Arith> Transfer<Ar> {
             conv,
             after_conv: after,
             histogram: st.histogram.then_some(st.histogram_width),
-            minmax: st.minmax,
+            // A histogram that sinks its pixels ends pixel transfer (GL 1.2.1 §3.6.5): they
+            // never reach minmax, which comes after it.
+            minmax: st.minmax && !(st.histogram && st.histogram_sink),
             sink: (st.histogram && st.histogram_sink) || (st.minmax && st.minmax_sink),
         })
     }

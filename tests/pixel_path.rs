@@ -849,3 +849,23 @@ fn inline_float_pixels() {
         "{text}"
     );
 }
+
+/// A histogram that sinks its pixels ends pixel transfer: minmax, after it, sees nothing
+/// (GL 1.2.1 §3.6.5); without the sink it sees them.
+#[test]
+fn a_histogram_sink_keeps_pixels_from_minmax() {
+    let run = |sink: &str| {
+        let src = format!(
+            "image a = new 2 2 color 0.25 0.5 0.75 1\nimage fb = new 2 2\ntarget fb\n\
+             histogram 16 {sink}\nminmax\nenable histogram minmax\ndraw a\n\
+             report seen = minmax_max(r)\n"
+        );
+        let p = compile(&src, Path::new("t.pipe"), &CompileOptions::default()).unwrap();
+        fixedpipe::vm::run::run_in_memory(&fixedpipe::precision::Profile::ideal(), &p)
+            .map(|m| m.reports()[0].1)
+            .map_err(|e| e.to_string())
+    };
+    assert_eq!(run("").unwrap(), 0.25);
+    let e = run("sink").unwrap_err();
+    assert!(e.contains("minmax"), "{e}");
+}
