@@ -335,10 +335,8 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
         Command::Check { args, json } => {
             let (prog, profile) = compile(&args, None, None)?;
             if json {
-                println!(
-                    "{}",
-                    json!({"ok": true, "program": args.program, "instructions": prog.instrs.len(), "precision": profile.name})
-                );
+                let v = json!({"ok": true, "program": args.program, "instructions": prog.instrs.len(), "precision": profile.name});
+                println!("{}", serde_json::to_string_pretty(&v).unwrap());
             } else {
                 println!(
                     "{}: ok ({} instructions)",
@@ -1580,11 +1578,9 @@ fn reference_cmd(
     img.save(out, 16)
         .map_err(|e| Failure::runtime(format!("error: {e}")))?;
     if json {
-        println!(
-            "{}",
-            json!({"path": out, "width": n, "height": n, "encoding": {"scale": scale, "bias": 0.0},
-                   "mean": field.mean(), "max": field.max(), "seconds": seconds})
-        );
+        let v = json!({"ok": true, "path": out, "width": n, "height": n, "encoding": {"scale": scale, "bias": 0.0},
+                       "mean": field.mean(), "max": field.max(), "seconds": seconds});
+        println!("{}", serde_json::to_string_pretty(&v).unwrap());
     } else {
         println!(
             "wrote {} ({n}×{n}; E = {scale}·stored); mean E {:.6}, max E {:.4}, {seconds:.2} s",

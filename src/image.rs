@@ -139,8 +139,10 @@ impl<S: Copy + Default + Send + Sync> Image<S> {
     }
 }
 
-/// An image of f64 values outside the VM: what is loaded, saved and compared.
-#[derive(Clone, Debug, PartialEq)]
+/// An image of f64 values outside the VM: what is loaded, saved and compared. Its `Debug`
+/// is short (the size and the top-left corner as 8-bit codes), so a shrunk proptest failure
+/// reads at a glance.
+#[derive(Clone, PartialEq)]
 pub struct HostImage {
     pub width: u32,
     pub height: u32,
@@ -153,6 +155,40 @@ pub enum ImageIoError {
     Read { path: String, why: String },
     #[error("cannot write image {path}: {why}")]
     Write { path: String, why: String },
+}
+
+impl std::fmt::Debug for HostImage {
+    /// `HostImage 5×3, 8-bit codes of the top-left 4×4: [r g b a] …`, one row a line, values
+    /// outside [0, 1] or not on an 8-bit code written in full.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (cw, ch) = (self.width.min(4), self.height.min(4));
+        write!(
+            f,
+            "HostImage {}×{}, 8-bit codes of the top-left {cw}×{ch}:",
+            self.width, self.height
+        )?;
+        for y in 0..ch {
+            f.write_str("\n ")?;
+            for x in 0..cw {
+                let p = self.at(x, y).map(|v| {
+                    let code = v * 255.0;
+                    if (0.0..=255.0).contains(&code) && (code - code.round()).abs() < 1e-9 {
+                        format!("{}", code.round() as u8)
+                    } else {
+                        format!("{v}")
+                    }
+                });
+                write!(f, " [{}]", p.join(" "))?;
+            }
+            if self.width > cw {
+                f.write_str(" …")?;
+            }
+        }
+        if self.height > ch {
+            f.write_str("\n  …")?;
+        }
+        Ok(())
+    }
 }
 
 impl HostImage {
@@ -420,6 +456,19 @@ mod tests {
 
     /// A refilled image is the filled image, in the old buffer only when the size matches
     /// (larger than one parallel chunk, so that every chunk is checked).
+    #[test]
+    fn a_host_image_debugs_short() {
+        let mut i = HostImage::new(70, 30);
+        i.data[1] = [1.0, 0.5, 2.0 / 255.0, 1.0];
+        let text = format!("{i:?}");
+        assert!(
+            text.starts_with("HostImage 70×30, 8-bit codes of the top-left 4×4:"),
+            "{text}"
+        );
+        assert!(text.contains("[0 0 0 0] [255 0.5 2 255]"), "{text}");
+        assert!(text.lines().count() == 6 && text.len() < 400, "{text}");
+    }
+
     #[test]
     fn a_refilled_image_is_a_filled_one() {
         let (w, h) = (300u32, 70u32);
