@@ -405,14 +405,16 @@ fn dispatch(cmd: Command) -> Result<(), Failure> {
             }
             run_cmd(
                 &args,
-                out.as_deref(),
-                out_dir.as_deref(),
-                frames,
-                fps,
-                explain,
-                json || reports,
-                json,
-                backend,
+                &RunOptions {
+                    out: out.as_deref(),
+                    out_dir: out_dir.as_deref(),
+                    frames,
+                    fps,
+                    explain,
+                    reports: json || reports,
+                    json,
+                    backend,
+                },
             )
         }
         Command::Reference {
@@ -759,34 +761,24 @@ fn crosscheck_cmd(_: &ProgramArgs, _: bool) -> Result<(), Failure> {
     ))
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_cmd(
-    args: &ProgramArgs,
-    out: Option<&Path>,
-    out_dir: Option<&Path>,
+/// What `run` was asked for, besides the program.
+#[derive(Clone, Copy)]
+struct RunOptions<'a> {
+    out: Option<&'a Path>,
+    out_dir: Option<&'a Path>,
     frames: u32,
     fps: Option<f64>,
     explain: Option<ExplainLevel>,
     reports: bool,
     json: bool,
     backend: Backend,
-) -> Result<(), Failure> {
+}
+
+fn run_cmd(args: &ProgramArgs, opts: &RunOptions) -> Result<(), Failure> {
     let mut streamed = 0;
-    let r = run_frames(
-        args,
-        out,
-        out_dir,
-        frames,
-        fps,
-        explain,
-        reports,
-        json,
-        backend,
-        &mut streamed,
-    );
-    match r {
+    match run_frames(args, opts, &mut streamed) {
         // A streamed `--json` that fails closes its document with the error.
-        Err(mut f) if json && streamed > 0 => {
+        Err(mut f) if opts.json && streamed > 0 => {
             let v = f.json();
             println!(
                 "\n  ],\n  \"ok\": false,\n  \"exit_code\": {},\n  \"errors\": {}\n}}",
@@ -800,19 +792,19 @@ fn run_cmd(
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_frames(
-    args: &ProgramArgs,
-    out: Option<&Path>,
-    out_dir: Option<&Path>,
-    frames: u32,
-    fps: Option<f64>,
-    explain: Option<ExplainLevel>,
-    reports: bool,
-    json: bool,
-    backend: Backend,
-    json_frames: &mut u32,
-) -> Result<(), Failure> {
+/// Runs the frames, printing each frame's `--json` report as it finishes (`json_frames`
+/// counts them).
+fn run_frames(args: &ProgramArgs, opts: &RunOptions, json_frames: &mut u32) -> Result<(), Failure> {
+    let RunOptions {
+        out,
+        out_dir,
+        frames,
+        fps,
+        explain,
+        reports,
+        json,
+        backend,
+    } = *opts;
     if frames == 0 {
         return Err(Failure::usage("error: --frames must be at least 1"));
     }

@@ -258,6 +258,20 @@ impl HostImage {
         max_side: u32,
         max_pixels: u64,
     ) -> Result<(HostImage, bool), ImageIoError> {
+        let img = HostImage::decode_within(path, max_side, max_pixels)?;
+        HostImage::from_decoded(img).map_err(|why| ImageIoError::Read {
+            path: path.display().to_string(),
+            why,
+        })
+    }
+
+    /// Decodes a file no larger than `max_side` on a side and `max_pixels` in all, checked
+    /// from the header first; the decoder is held to the same size.
+    fn decode_within(
+        path: &Path,
+        max_side: u32,
+        max_pixels: u64,
+    ) -> Result<image::DynamicImage, ImageIoError> {
         let (w, h) = HostImage::dimensions(path)?;
         let rerr = |why: String| ImageIoError::Read {
             path: path.display().to_string(),
@@ -283,41 +297,37 @@ impl HostImage {
         // The decoder's own buffers: at most 16 bytes a pixel (RGBA f32), twice.
         limits.max_alloc = Some(max_pixels.saturating_mul(32));
         reader.limits(limits);
-        let img = reader.decode().map_err(|e| rerr(e.to_string()))?;
-        HostImage::from_decoded(img).map_err(rerr)
+        reader.decode().map_err(|e| rerr(e.to_string()))
     }
 
     /// [`HostImage::load_within`], keeping a float image's values as they are (an EXR's
-    /// physical values, unclamped and at f32 precision) instead of going through 16-bit
-    /// samples in [0, 1]. Integer images load as with [`HostImage::load_within`]. Only the first
-    /// frame of an animation is read; [`HostImage::frame_count`] says how many there are.
+    /// physical values, unclamped — NaN and infinities included, for a comparison to see —
+    /// and at f32 precision) instead of going through 16-bit samples in [0, 1]. Integer images
+    /// load as with [`HostImage::load_within`]. Only the first frame of an animation is read;
+    /// [`HostImage::frame_count`] says how many there are.
     pub fn load_values_within(
         path: &Path,
         max_side: u32,
         max_pixels: u64,
     ) -> Result<HostImage, ImageIoError> {
-        if !path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("exr"))
-        {
-            return HostImage::load_within(path, max_side, max_pixels);
+        let img = HostImage::decode_within(path, max_side, max_pixels)?;
+        if matches!(
+            img.color(),
+            image::ColorType::Rgb32F | image::ColorType::Rgba32F
+        ) {
+            let f = img.to_rgba32f();
+            return Ok(HostImage {
+                width: f.width(),
+                height: f.height(),
+                data: f.pixels().map(|p| p.0.map(f64::from)).collect(),
+            });
         }
-        // Size-check through the common path's header check, then decode as floats.
-        let (w, h) = HostImage::dimensions(path)?;
-        let rerr = |why: String| ImageIoError::Read {
-            path: path.display().to_string(),
-            why,
-        };
-        if w > max_side || h > max_side || w as u64 * h as u64 > max_pixels {
-            return HostImage::load_within(path, max_side, max_pixels);
-        }
-        let img = image::open(path).map_err(|e| rerr(e.to_string()))?;
-        let f = img.to_rgba32f();
-        Ok(HostImage {
-            width: w,
-            height: h,
-            data: f.pixels().map(|p| p.0.map(|c| c as f64)).collect(),
-        })
+        HostImage::from_decoded(img)
+            .map(|(i, _)| i)
+            .map_err(|why| ImageIoError::Read {
+                path: path.display().to_string(),
+                why,
+            })
     }
 
     /// How many frames an image file holds: a GIF's frame count, 1 for every other format.

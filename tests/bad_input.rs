@@ -2,27 +2,15 @@
 //! exit, never a panic, a runaway allocation, a partial output file or a leftover temporary.
 //! docs/stability.md lists the limits these tests hold the tool to.
 
+mod common;
+
+use common::{bin, fixedpipe as run, stderr};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
-}
-
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fixedpipe-bad-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(args: &[&str], cwd: &Path) -> Output {
-    bin().args(args).current_dir(cwd).output().unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    common::scratch(&format!("bad-{name}"))
 }
 
 /// Exit 2 with `needle` in the message, no panic.
@@ -274,42 +262,11 @@ fn kill(pid: u32, sig: &str) {
         .unwrap();
 }
 
+/// A 2000-frame GIF run of `prog` in `d`, returned once its temporary exists (frames are
+/// being written).
 #[cfg(unix)]
-#[test]
-fn an_interrupted_run_leaves_no_file_and_no_temporary() {
-    let d = scratch("signal");
-    let prog = animation(&d);
-    std::fs::write(d.join("x.gif"), "old").unwrap();
-    for sig in ["-INT", "-TERM"] {
-        let mut child = bin()
-            .args([
-                "run",
-                prog.to_str().unwrap(),
-                "--frames",
-                "2000",
-                "-o",
-                "x.gif",
-            ])
-            .current_dir(&d)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        // Wait until the GIF's temporary exists (frames are being written), then interrupt.
-        let start = Instant::now();
-        while temporaries(&d).is_empty() && start.elapsed() < Duration::from_secs(60) {
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        assert!(!temporaries(&d).is_empty(), "the run never started writing");
-        std::thread::sleep(Duration::from_millis(300));
-        kill(child.id(), sig);
-        let status = child.wait().unwrap();
-        assert_eq!(status.code(), Some(130), "{sig}: {status:?}");
-        assert!(temporaries(&d).is_empty(), "{sig}: {:?}", temporaries(&d));
-        assert_eq!(std::fs::read_to_string(d.join("x.gif")).unwrap(), "old");
-    }
-    // SIGKILL cannot be cleaned up after: the next run that writes x.gif removes it.
-    let mut child = bin()
+fn writing_gif(d: &Path, prog: &Path) -> std::process::Child {
+    let child = bin()
         .args([
             "run",
             prog.to_str().unwrap(),
@@ -318,15 +275,36 @@ fn an_interrupted_run_leaves_no_file_and_no_temporary() {
             "-o",
             "x.gif",
         ])
-        .current_dir(&d)
+        .current_dir(d)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
     let start = Instant::now();
-    while temporaries(&d).is_empty() && start.elapsed() < Duration::from_secs(60) {
+    while temporaries(d).is_empty() && start.elapsed() < Duration::from_secs(60) {
         std::thread::sleep(Duration::from_millis(20));
     }
+    assert!(!temporaries(d).is_empty(), "the run never started writing");
+    child
+}
+
+#[cfg(unix)]
+#[test]
+fn an_interrupted_run_leaves_no_file_and_no_temporary() {
+    let d = scratch("signal");
+    let prog = animation(&d);
+    std::fs::write(d.join("x.gif"), "old").unwrap();
+    for sig in ["-INT", "-TERM"] {
+        let mut child = writing_gif(&d, &prog);
+        std::thread::sleep(Duration::from_millis(300));
+        kill(child.id(), sig);
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(130), "{sig}: {status:?}");
+        assert!(temporaries(&d).is_empty(), "{sig}: {:?}", temporaries(&d));
+        assert_eq!(std::fs::read_to_string(d.join("x.gif")).unwrap(), "old");
+    }
+    // SIGKILL cannot be cleaned up after: the next run that writes x.gif removes it.
+    let mut child = writing_gif(&d, &prog);
     kill(child.id(), "-KILL");
     child.wait().unwrap();
     assert_eq!(temporaries(&d).len(), 1);

@@ -2,30 +2,13 @@
 //! float images, and what it refuses. The comparator itself is tested in `src/compare.rs`
 //! (a one-LSB change in any channel of any pixel is caught).
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fixedpipe-cmp-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use common::{fixedpipe, text};
+use std::path::Path;
 
-fn fixedpipe(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
+fn scratch(name: &str) -> std::path::PathBuf {
+    common::scratch(&format!("cmp-{name}"))
 }
 
 /// Writes an 8-bit RGBA PNG whose pixel (x, y) is `f(x, y)`.

@@ -1,30 +1,13 @@
 //! Inputs and outputs through the binary: `--input NAME=FILE`, `load` paths relative to the
 //! program, `-o` and `--out-dir` for every save, the image types read.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fixedpipe-io-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use common::{fixedpipe, text};
+use std::path::Path;
 
-fn fixedpipe(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
+fn scratch(name: &str) -> std::path::PathBuf {
+    common::scratch(&format!("io-{name}"))
 }
 
 /// Inverts R, G and B with a colour matrix: a filter of the user's own, on their own image.

@@ -1,0 +1,38 @@
+//! What the tests that drive the `fixedpipe` binary share: a scratch directory, a run of the
+//! binary, and its output as text. (Each test file uses the parts it needs.)
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// An empty directory for one test, unique to this process.
+pub fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fixedpipe-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The binary under test, not yet run.
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fixedpipe"))
+}
+
+/// Runs the binary with `args` in `cwd` and waits for it.
+pub fn fixedpipe(args: &[&str], cwd: &Path) -> Output {
+    bin().args(args).current_dir(cwd).output().unwrap()
+}
+
+/// What it printed: stdout, then stderr.
+pub fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// What it printed on stderr.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
