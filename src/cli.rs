@@ -1437,11 +1437,7 @@ fn compare_cmd(c: &CompareArgs) -> Result<(), Failure> {
     let unit = enc_a.map_or(1.0, |e| e.0).max(enc_b.map_or(1.0, |e| e.0));
     for (img, enc) in [(&mut ia, enc_a), (&mut ib, enc_b)] {
         let (s, o) = enc.unwrap_or((1.0, 0.0));
-        for p in img.data.iter_mut() {
-            for v in p.iter_mut().take(3) {
-                *v = (s * *v + o) / unit;
-            }
-        }
+        compare::decode_rgb(img, s, o, unit);
     }
     let cmp = compare::compare_mask(&ia, &ib, 0.0, mask)
         .map_err(|e| Failure::usage(format!("error: {e}")))?;

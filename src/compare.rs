@@ -68,6 +68,20 @@ pub fn parse_channels(text: &str) -> Result<[bool; 4], String> {
     Ok(mask)
 }
 
+/// Re-expresses the colour channels of an image stored at `value = scale·stored + bias` in units
+/// of `unit` (R, G, B become value/unit); alpha is kept as stored, since an encoding describes
+/// the colour channels (as `run` reports it for a `save`).
+pub fn decode_rgb(img: &mut HostImage, scale: f64, bias: f64, unit: f64) {
+    if (scale, bias, unit) == (1.0, 0.0, 1.0) {
+        return;
+    }
+    for p in img.data.iter_mut() {
+        for v in p.iter_mut().take(3) {
+            *v = (scale * *v + bias) / unit;
+        }
+    }
+}
+
 /// Compares `a` with `b` (the reference), channel by channel.
 /// `tolerance` (in value units) decides what counts as a differing pixel; 0 means any difference.
 pub fn compare(a: &HostImage, b: &HostImage, tolerance: f64) -> Result<Comparison, SizeMismatch> {

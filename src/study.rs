@@ -195,18 +195,57 @@ fn label_size(size: Option<u32>) -> Vec<String> {
     size.map(|n| vec![format!("size={n}")]).unwrap_or_default()
 }
 
+/// The image a program saves last and the encoding its `save` gives it (physical value =
+/// scale · stored + bias). Profiles may store one image at different encodings (a program may
+/// choose its output range from what the frame measures), so outputs are compared as physical
+/// values, in the LSBs of the reference's encoding.
+#[derive(Clone, Debug)]
+pub struct Output {
+    pub image: HostImage,
+    pub scale: f64,
+    pub bias: f64,
+}
+
+impl Output {
+    /// The stored colour values re-expressed in `other`'s encoding: the same physical values,
+    /// in units where one of `other`'s 8-bit LSBs is 1/255 (alpha as stored: an encoding
+    /// describes R, G, B, as `compare --encoding-a` takes it).
+    pub fn in_encoding_of(&self, other: &Output) -> HostImage {
+        let mut img = self.image.clone();
+        compare::decode_rgb(&mut img, self.scale, self.bias - other.bias, other.scale);
+        img
+    }
+}
+
 /// The image the program saves last, read from the machine at the end of the run.
-fn output_of(m: &AnyMachine) -> Result<HostImage, String> {
-    let s = m
-        .saved()
+fn output_of(m: &AnyMachine) -> Result<Output, String> {
+    saved_output(m.saved(), |name| m.host_image(name))
+}
+
+fn saved_output(
+    saved: &[crate::vm::machine::Saved],
+    image: impl Fn(&str) -> Option<HostImage>,
+) -> Result<Output, String> {
+    let s = saved
         .last()
         .ok_or("the program saves no image; a study compares the image it saves last")?;
-    m.host_image(&s.image)
-        .ok_or_else(|| format!("the saved image `{}` no longer exists", s.image))
+    let img =
+        image(&s.image).ok_or_else(|| format!("the saved image `{}` no longer exists", s.image))?;
+    if !(s.scale.is_finite() && s.scale != 0.0 && s.bias.is_finite()) {
+        return Err(format!(
+            "the saved image `{}` has the encoding scale {} bias {}, which cannot be compared",
+            s.image, s.scale, s.bias
+        ));
+    }
+    Ok(Output {
+        image: img,
+        scale: s.scale,
+        bias: s.bias,
+    })
 }
 
 /// Runs the program once under a profile; returns its output.
-fn output_once(profile: &Profile, prog: &Program) -> Result<HostImage, String> {
+fn output_once(profile: &Profile, prog: &Program) -> Result<Output, String> {
     let mut m = AnyMachine::new(profile);
     m.set_write_files(false);
     m.run(prog).map_err(|e| e.to_string())?;
@@ -227,8 +266,9 @@ pub fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-fn cmp(a: &HostImage, reference: &HostImage) -> Result<Comparison, String> {
-    compare::compare(a, reference, 0.0).map_err(|e| e.to_string())
+/// Compares an output with a reference as physical values, in the reference's LSBs.
+fn cmp(a: &Output, reference: &Output) -> Result<Comparison, String> {
+    compare::compare(&a.in_encoding_of(reference), &reference.image, 0.0).map_err(|e| e.to_string())
 }
 
 /// True when the profile stores anything on a grid the f64 emulation models (unorm, sI.F, sN,
@@ -279,7 +319,7 @@ pub fn run_mixed(
     prog: &Program,
     unit_of: &[usize],
     pick: impl Fn(usize) -> bool + Send + 'static,
-) -> Result<HostImage, String> {
+) -> Result<Output, String> {
     let mut ideal_p = Profile::ideal();
     ideal_p.limits = profile.limits;
     let ideal = Float::<f64>::new(&ideal_p);
@@ -295,12 +335,7 @@ pub fn run_mixed(
         };
     }));
     m.run(prog).map_err(|e| e.to_string())?;
-    let s = m
-        .saved
-        .last()
-        .ok_or("the program saves no image; a study compares the image it saves last")?;
-    m.host_image(&s.image)
-        .ok_or_else(|| format!("the saved image `{}` no longer exists", s.image))
+    saved_output(&m.saved, |name| m.host_image(name))
 }
 
 /// Attributes a profile's error to the program's units; `reference` is the ideal output and
@@ -309,8 +344,8 @@ pub fn attribute(
     profile: &Profile,
     prog: &Program,
     grouping: Grouping,
-    reference: &HostImage,
-    actual: &HostImage,
+    reference: &Output,
+    actual: &Output,
     mut tick: impl FnMut(),
 ) -> Result<Attribution, String> {
     let (unit_of, names) = units(prog, &grouping);
@@ -359,8 +394,8 @@ pub fn attribute(
     Ok(Attribution {
         profile: profile.name.clone(),
         variant: String::new(),
-        width: reference.width,
-        height: reference.height,
+        width: reference.image.width,
+        height: reference.image.height,
         grouping,
         emulated_rms_lsb: last.map_or(0.0, |u| u.cumulative_rms_lsb),
         emulated_max_lsb: last.map_or(0.0, |u| u.cumulative_max_lsb),
@@ -427,16 +462,24 @@ pub fn run(
             tick();
             let c = cmp(&out, &reference).map_err(ctx)?;
             let own = cmp(&out, own_ideal).map_err(ctx)?;
-            let label = format!("{} {} {}x{}", p.name, variant.label, out.width, out.height);
+            let label = format!(
+                "{} {} {}x{}",
+                p.name, variant.label, out.image.width, out.image.height
+            );
             if si == 0 && own.rms_lsb > 0.0 {
-                worst.push((own.rms_lsb, label, out.clone(), own_ideal.clone()));
+                worst.push((
+                    own.rms_lsb,
+                    label,
+                    out.in_encoding_of(own_ideal),
+                    own_ideal.image.clone(),
+                ));
                 worst.sort_by(|a, b| b.0.total_cmp(&a.0));
                 worst.truncate(2);
             }
             rows.push(Row {
                 variant: variant.label.clone(),
-                width: out.width,
-                height: out.height,
+                width: out.image.width,
+                height: out.image.height,
                 profile: p.name.clone(),
                 arithmetic,
                 median_ms: ms,
@@ -524,7 +567,7 @@ impl Study {
     /// The tables as markdown.
     pub fn markdown(&self) -> String {
         let mut s = format!("## Precision study of `{}`\n\n", self.program);
-        s += "Error against `ideal` running the baseline at the same size (8-bit LSBs of the saved image, all four channels); `own` against `ideal` running the same variant. Time: median of the timed frames after one untimed frame. `*`: on the error-vs-time Pareto front of its size.\n\n";
+        s += "Error against `ideal` running the baseline at the same size (the saved images' physical values — scale · stored + bias on R, G, B, alpha as stored — in 8-bit LSBs of the ideal's encoding, all four channels); `own` against `ideal` running the same variant. Time: median of the timed frames after one untimed frame. `*`: on the error-vs-time Pareto front of its size.\n\n";
         s += "| variant | size | profile | arithmetic | ms/frame | max LSB | RMS LSB | PSNR dB | eff. bits | own max | own RMS | front |\n";
         s += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for r in &self.rows {
@@ -943,6 +986,46 @@ pub mod plot {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// E = 3 and E = 1 stored at range 4 (stored 0.75, 0.25) and at range 8 (0.375, 0.125).
+    fn output(range: f64, e: [f64; 2]) -> Output {
+        Output {
+            image: HostImage {
+                width: 2,
+                height: 1,
+                data: e
+                    .iter()
+                    .map(|&e| [e / range, e / range, e / range, 1.0])
+                    .collect(),
+            },
+            scale: range,
+            bias: 0.0,
+        }
+    }
+
+    #[test]
+    fn outputs_compare_as_physical_values_across_encodings() {
+        // The same E at two ranges is no error; one LSB of the reference's encoding (range 4:
+        // 4/255 in E) in one colour channel of the other is exactly one LSB; alpha is not
+        // rescaled (it would read as 255 LSB at half the scale otherwise).
+        let reference = output(4.0, [3.0, 1.0]);
+        let same = output(8.0, [3.0, 1.0]);
+        let c = cmp(&same, &reference).unwrap();
+        assert!(c.max_lsb < 1e-9, "{c:?}");
+        let mut off = same.clone();
+        off.image.data[1][2] += 4.0 / 255.0 / 8.0;
+        let c = cmp(&off, &reference).unwrap();
+        assert!((c.max_lsb - 1.0).abs() < 1e-9, "{c:?}");
+        let biased = Output {
+            bias: 0.5,
+            image: HostImage {
+                data: output(8.0, [2.5, 0.5]).image.data,
+                ..same.image.clone()
+            },
+            ..same
+        };
+        assert!(cmp(&biased, &reference).unwrap().max_lsb < 1e-9);
+    }
 
     fn row(w: u32, ms: f64, rms: f64) -> Row {
         Row {

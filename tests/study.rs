@@ -31,9 +31,15 @@ fn caustics(overrides: &[(&str, f64)]) -> Program {
     lang::compile_file(&path, &opts).unwrap_or_else(|d| panic!("{d}"))
 }
 
-fn output(profile: &Profile, prog: &Program) -> HostImage {
+/// The image the program saves last, with its save's encoding.
+fn output(profile: &Profile, prog: &Program) -> study::Output {
     let m = run_in_memory(profile, prog).unwrap();
-    m.host_image(&m.saved().last().unwrap().image).unwrap()
+    let s = m.saved().last().unwrap();
+    study::Output {
+        image: m.host_image(&s.image).unwrap(),
+        scale: s.scale,
+        bias: s.bias,
+    }
 }
 
 fn attribute(profile: &str, prog: &Program, by: Grouping) -> Attribution {
@@ -236,7 +242,7 @@ fn caustics_error_falls_from_gl8_to_gl16() {
         .iter()
         .map(|p| {
             let out = output(&Profile::parse(p).unwrap(), &prog);
-            fixedpipe::compare::compare(&out, &reference, 0.0)
+            fixedpipe::compare::compare(&out.in_encoding_of(&reference), &reference.image, 0.0)
                 .unwrap()
                 .rms_lsb
         })
