@@ -4,9 +4,10 @@
 //!   instruction of a compiled program; the setup runs once, unmeasured), in `gl8` and `f32`;
 //! * `memcpy/…` — a plain memory copy of the same pixels, the roofline of a point op: the
 //!   RGBA8 bytes (what the image is at 8 bits) and the VM's in-memory representation;
-//! * `caustics/<profile>/<size>` — whole frames of `programs/caustics.pipe` (`gl8_one_sample`:
-//!   gl8 with one surface sample a cell instead of two; Stage 0 built in an
-//!   unmeasured first frame, as in an animation), and `caustics/handwritten_{gather,scatter}/<size>`,
+//! * `caustics/<profile>/<size>` — whole frames of `programs/caustics.pipe` (`gl8_no_flush`,
+//!   `gl8_one_sample`, `gl8_thesis`: gl8 with the accumulation-buffer gather, the second surface
+//!   sample, or both undone; Stage 0 built in an unmeasured first frame, as in an animation), and
+//!   `caustics/handwritten_{gather,scatter}/<size>`,
 //!   the same model written by hand without the VM (`fixedpipe::handwritten`).
 //!
 //!     cargo bench --bench performance                 # everything (long: 512² frames)
@@ -207,18 +208,26 @@ fn caustics(c: &mut Criterion) {
             };
             b.iter(|| black_box(compile_file(&path, &opts).unwrap()))
         });
-        // The program as shipped (two surface samples a cell) in three profiles, and in gl8
-        // with the thesis's one sample a cell (`gl8_one_sample`): the estimator's cost.
-        let one = ParamValue::List(vec![ParamValue::List(vec![
-            ParamValue::Num(0.0),
-            ParamValue::Num(0.0),
-        ])]);
-        for (name, profile, samples) in [
-            ("gl8", "gl8", None),
-            ("gl8_one_sample", "gl8", Some(&one)),
-            ("gl12", "gl12", None),
-            ("f32", "f32", None),
-        ] {
+        // The program as shipped (two surface samples a cell, the gather summed in the
+        // accumulation buffer in groups of 4 offsets) in three profiles, and in gl8 with each
+        // choice undone: `gl8_no_flush` sums the gather in the framebuffer (flush_rows = 0),
+        // `gl8_one_sample` samples each cell once, and `gl8_thesis` does both (the thesis's
+        // formulation at the measured ranges). Their ratios are what each choice costs.
+        let num = ParamValue::Num;
+        let one = ParamValue::List(vec![ParamValue::List(vec![num(0.0), num(0.0)])]);
+        let no_flush = [("flush_rows", num(0.0))];
+        let one_sample = [("samples", one.clone())];
+        let thesis = [("flush_rows", num(0.0)), ("samples", one)];
+        let shipped: [(&str, ParamValue); 0] = [];
+        let variants: [(&str, &str, &[(&str, ParamValue)]); 6] = [
+            ("gl8", "gl8", &shipped),
+            ("gl8_no_flush", "gl8", &no_flush),
+            ("gl8_one_sample", "gl8", &one_sample),
+            ("gl8_thesis", "gl8", &thesis),
+            ("gl12", "gl12", &shipped),
+            ("f32", "f32", &shipped),
+        ];
+        for (name, profile, extra) in variants {
             // Set up on first use, so that a filter that skips this bench skips its first
             // frame too (criterion calls the closure only for selected benches).
             let mut ready: Option<(Program, AnyMachine)> = None;
@@ -226,9 +235,7 @@ fn caustics(c: &mut Criterion) {
                 let (prog, m) = ready.get_or_insert_with(|| {
                     let p = Profile::parse(profile).unwrap();
                     let mut overrides = vec![("size".into(), ParamValue::Num(size as f64))];
-                    if let Some(v) = samples {
-                        overrides.push(("samples".into(), v.clone()));
-                    }
+                    overrides.extend(extra.iter().map(|(k, v)| (k.to_string(), v.clone())));
                     let opts = CompileOptions {
                         overrides,
                         limits: p.limits,

@@ -114,24 +114,30 @@ fn last(reports: &[(String, f64)], name: &str) -> f64 {
 }
 
 #[test]
-fn float_framebuffers_never_clip_and_fixed_point_ones_say_when_they_do() {
-    // The default pool at 64² peaks near 8× flat water. With a first range of 2, a float
-    // framebuffer still gathers at its bound and stores the image at the power of 2 above the
-    // peak: the same E as the default range gives, to f64 rounding, nothing saturated. A
-    // fixed-point framebuffer keeps the range it was given (wider would cost its resolution)
-    // and reports that its floor saturated.
+fn the_output_range_holds_the_peak_and_fixed_ranges_say_when_they_clip() {
+    // The default pool at 64² peaks near 8× flat water. By default every profile stores E at
+    // the smallest range ≥ max(peak, 4) whose inverse is a code (255/m in 8-bit outputs), and
+    // nothing saturates. Given a fixed range of 2, a float framebuffer still stores the image
+    // at the peak's range (the same E, to f64 rounding); a fixed-point one keeps the range it
+    // was given and reports that light was clipped.
     let s = with(Scene::default_pool(), |s| s.grid.size = 64);
     let (wide, rep_wide) = caustics_reports(&s, "ideal", &[]);
-    assert_eq!(last(&rep_wide, "e_range"), 64.0, "{rep_wide:?}");
-    let (low, rep) = caustics_reports(&s, "ideal", &[("e_range", 2.0)]);
     assert!(wide.max() > 4.0, "the pool focuses: peak {}", wide.max());
-    let above = 2f64.powf(wide.max().log2().ceil());
-    assert_eq!(
-        last(&rep, "e_range"),
-        above,
-        "the power of 2 above the peak {}: {rep:?}",
+    let e = last(&rep_wide, "e_range");
+    let m = 255.0 / e;
+    assert!(
+        (m - m.round()).abs() < 1e-9,
+        "1/e_range = {m}/255 is an 8-bit code"
+    );
+    assert!(e >= wide.max(), "range {e} below the peak {}", wide.max());
+    assert!(
+        255.0 / (m.round() + 1.0) < wide.max(),
+        "range {e} is not the smallest code-aligned range above the peak {}",
         wide.max()
     );
+    assert_eq!(last(&rep_wide, "saturated"), 0.0);
+    let (low, rep) = caustics_reports(&s, "ideal", &[("e_range", 2.0)]);
+    assert_eq!(last(&rep, "e_range"), e, "{rep:?}");
     assert_eq!(last(&rep, "saturated"), 0.0);
     let d = wide.max_abs_diff(&low);
     assert!(
@@ -139,8 +145,9 @@ fn float_framebuffers_never_clip_and_fixed_point_ones_say_when_they_do() {
         "ideal: image at range 2 differs by {d}"
     );
     for profile in ["gl8", "gl12"] {
-        let (_, r) = caustics_reports(&s, profile, &[]);
+        let (img, r) = caustics_reports(&s, profile, &[]);
         assert_eq!(last(&r, "saturated"), 0.0, "{profile} default: {r:?}");
+        assert!(last(&r, "e_range") >= img.max(), "{profile}: {r:?}");
         let (_, r) = caustics_reports(&s, profile, &[("e_range", 2.0)]);
         assert_eq!(last(&r, "saturated"), 1.0, "{profile} at range 2: {r:?}");
         assert!(last(&r, "e_range") < 2.0 + 1e-9, "{profile}: {r:?}");

@@ -115,12 +115,13 @@ fn extinction_instrs(p: &Program) -> usize {
         .count()
 }
 
-/// Diffusion: the Gaussian separable filter, its padding image and its pass.
+/// Diffusion: the Gaussian separable filter, its binding and its padding image. (Stage 1's slope
+/// stencil is a separable filter too, so the filter is recognised by its name.)
 fn diffusion_instrs(p: &Program) -> usize {
     p.instrs
         .iter()
         .filter(|l| match &l.instr {
-            Instr::Separable { .. } | Instr::Enable(Cap::Separable2D, _) => true,
+            Instr::Separable { name, .. } => name.starts_with("gauss"),
             Instr::BindKernel { kernel, .. } => kernel.starts_with("gauss"),
             i => resource_name(i) == Some("fpad"),
         })
@@ -175,7 +176,7 @@ fn an_effect_that_is_off_emits_none_of_its_instructions() {
         "gl8",
         &[],
     );
-    assert!(diffusion_instrs(&beta) >= 4);
+    assert!(diffusion_instrs(&beta) >= 3);
     // Dispersion: off, and on with equal iors (neutral), emit no per-channel resource.
     assert_eq!(dispersion_instrs(&on), 0);
     let neutral = with(pool.clone(), |s| {
@@ -242,15 +243,18 @@ fn off_equals_on_at_a_neutral_value() {
 
 #[test]
 fn each_dispersed_channel_is_the_grey_program_at_its_ior() {
+    // At one output range (a measured range is the brightest channel's, which a grey run of
+    // one channel does not see), each channel is the grey program at its ior, bit for bit.
     let s = with(scene("dispersion.toml"), |s| s.grid.size = 48);
-    let (rgb, _) = run(&program(&s, "gl8", &[]), "gl8");
+    let fixed = [("e_range", 64.0)];
+    let (rgb, _) = run(&program(&s, "gl8", &fixed), "gl8");
     let iors = [s.water.ior_r, s.water.ior_g, s.water.ior_b];
     for (c, ior) in iors.into_iter().enumerate() {
         let grey = with(s.clone(), |s| {
             s.effects.dispersion = false;
             s.water.ior = ior;
         });
-        let (g, _) = run(&program(&grey, "gl8", &[]), "gl8");
+        let (g, _) = run(&program(&grey, "gl8", &fixed), "gl8");
         let same = rgb.data.iter().zip(&g.data).all(|(p, q)| p[c] == q[0]);
         assert!(
             same,
