@@ -85,10 +85,16 @@ fn compile_program(file: &str, profile: &str, overrides: &[(&str, f64)]) -> Prog
 
 #[test]
 fn caustics_is_the_same_batched_or_not() {
-    // The thesis's program (two surface samples averaged in the accumulation buffer) and its
-    // study variant (Stages 1-4 fused), with and without the effects.
+    // The program as shipped (two surface samples; in fixed point the gather flushed into the
+    // accumulation buffer every 8 offsets, so Stage 6 is hundreds of short batches of one
+    // unchanged source, whose code index the CPU executor keeps from batch to batch while the
+    // source stays the same — and the second sample's source is a new image of the same size),
+    // flushed every 2 offsets, summed in the floor (the thesis's way), its study variant (Stages
+    // 1-4 fused), with and without the effects.
     let variants: &[(&str, &[(&str, f64)])] = &[
         ("default", &[]),
+        ("flush 2", &[("flush_rows", 2.0)]),
+        ("no flush", &[("flush_rows", 0.0)]),
         ("fused", &[("fused", 1.0)]),
         (
             "effects",
@@ -208,5 +214,66 @@ fn reads_see_the_draws_before_them() {
         let on = run(profile, &prog, None);
         let a = on.reports().iter().find(|(n, _)| n == "a").unwrap().1;
         assert!((a - 0.1).abs() > 1e-3, "{profile}: a = {a}");
+    }
+}
+
+/// Draws with accumulation-buffer operations and clears of their framebuffer among them (the
+/// pattern of a gather flushed into the buffer every few passes): each runs in its place, band
+/// by band with the draws, and the whole sequence is one batch.
+const ACCUMULATES: &str = r#"
+image src = new 16 12 color 0.2 0.4 0.6 1
+image fb = new 16 12 color 0 0 0 0
+target fb
+clear_accum 0 0 0 0
+blend_func one one
+enable blend
+draw src
+accum accum 0.5
+clear 0 0 0 0
+raster_pos 3 2
+draw src
+raster_pos -2 5
+draw src
+accum accum 0.25
+color_mask 1 0 1 1
+clear 0.1 0.1 0.1 0.1
+raster_pos 1 -1
+draw src
+accum load 0.75
+draw src
+accum mult 1.5
+accum add -0.0625
+accum return 2
+raster_pos 0 0
+draw src
+"#;
+
+#[test]
+fn accumulation_and_clears_run_in_their_place_among_batched_draws() {
+    for profile in ["gl8", "gl12", "f32"] {
+        let p = Profile::parse(profile).unwrap();
+        let opts = CompileOptions {
+            limits: p.limits,
+            ..Default::default()
+        };
+        let prog = compile(ACCUMULATES, Path::new("accumulates.pipe"), &opts)
+            .unwrap_or_else(|e| panic!("{e:?}"));
+        let stats = same_either_way("accumulates", profile, &prog, Shortcut::Batching);
+        assert_eq!(stats.batched_draws, 6, "{profile}: {stats:?}");
+        assert_eq!(stats.batches, 1, "{profile}: one batch with its operations");
+        // Not vacuous: an operation one draw later changes the image, so one run out of its
+        // place in the batch would be seen.
+        let moved = ACCUMULATES.replacen(
+            "accum accum 0.25\ncolor_mask 1 0 1 1\nclear 0.1 0.1 0.1 0.1\nraster_pos 1 -1\ndraw src\n",
+            "color_mask 1 0 1 1\nraster_pos 1 -1\ndraw src\naccum accum 0.25\nclear 0.1 0.1 0.1 0.1\n",
+            1,
+        );
+        assert_ne!(moved, ACCUMULATES);
+        let moved = compile(&moved, Path::new("moved.pipe"), &opts).unwrap();
+        let (a, b) = (run(profile, &prog, None), run(profile, &moved, None));
+        assert!(
+            a.host_image("fb") != b.host_image("fb"),
+            "{profile}: moving the operations changes nothing"
+        );
     }
 }

@@ -7,13 +7,74 @@ use crate::backend::cull::{
     BLOCK, Candidates, CodeIndex, NoopTest, PixelCodes, SourceTiles, TILE_H, TILE_W, index_shift,
 };
 use crate::image::Image;
+use crate::ops::accum::{AccumBuffer, AccumStep};
 use crate::ops::blend::masked_store_span;
 use crate::ops::histogram::{Histogram, Minmax};
 use crate::ops::pixel_texture::{CodeTable, combine_span};
-use crate::pipeline::draw::{Fragment, PointDraw, TransferResult, clip};
+use crate::pipeline::draw::{BatchOp, BatchOpKind, Fragment, PointDraw, TransferResult, clip};
 use crate::pipeline::{PlaneCache, PointLut, PointStage, Transfer};
 use rayon::prelude::*;
 use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+/// The last [`CodeIndex`] a batch of point draws built, kept for the next batch that draws the
+/// same source by the same components: a gather whose passes are flushed into the accumulation
+/// buffer every few passes (Stage 6 of `caustics.pipe` in fixed point) draws one unchanged
+/// source in hundreds of short batches, and sorting it once per batch would cost more than
+/// its draws. A hit needs the source's samples to be equal to the cached copy's, so a changed
+/// image is never served a stale index.
+#[derive(Default)]
+pub struct IndexCache(Mutex<Option<Box<dyn std::any::Any + Send>>>);
+
+impl std::fmt::Debug for IndexCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("IndexCache")
+    }
+}
+
+impl Clone for IndexCache {
+    /// A clone starts empty (the cache is a speed-up, never state).
+    fn clone(&self) -> Self {
+        IndexCache::default()
+    }
+}
+
+/// What [`IndexCache`] holds: the index and what it was built from.
+struct CachedIndex<S> {
+    key: (Slot, u32, u32, usize, [usize; 2]),
+    data: Vec<[S; 4]>,
+    index: Arc<CodeIndex<S>>,
+}
+
+impl IndexCache {
+    /// The index of `src` by `comps`: the cached one when `src` holds the samples it was built
+    /// from, else a new one (which replaces it).
+    fn get_or_build<Ar: Arith>(
+        &self,
+        ar: &Ar,
+        src: &Image<Ar::S>,
+        comps: [usize; 2],
+    ) -> Option<Arc<CodeIndex<Ar::S>>> {
+        let codes = ar.slot_codes(src.slot)?;
+        let key = (src.slot, src.width, src.height, codes, comps);
+        let mut slot = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(c) = slot
+            .as_ref()
+            .and_then(|b| b.downcast_ref::<CachedIndex<Ar::S>>())
+            && c.key == key
+            && c.data == src.data
+        {
+            return Some(c.index.clone());
+        }
+        let index = Arc::new(CodeIndex::build(ar, src, comps)?);
+        *slot = Some(Box::new(CachedIndex {
+            key,
+            data: src.data.clone(),
+            index: index.clone(),
+        }));
+        Some(index)
+    }
+}
 
 /// Runs the transfer stages on a source image in the transfer slot.
 pub fn run_transfer<Ar: Arith>(
@@ -285,7 +346,34 @@ pub fn draw_points_with<Ar: Arith>(
     fb: &mut Image<Ar::S>,
     shortcuts: Shortcuts,
 ) -> usize {
-    draw_points_in_bands(ar, draws, fb, shortcuts, Banding::Auto)
+    draw_points_in_bands(ar, draws, &[], fb, None, shortcuts, Banding::Auto, None)
+        .expect("no accumulation operations")
+}
+
+/// [`draw_points_with`] with pixel-local operations (glAccum, glClear) among the draws, each
+/// run on every band of rows in its place, and code indexes taken from `cache` where it can
+/// (the same pixels; [`IndexCache`]). A gather flushed into the accumulation buffer every few
+/// passes is then one batch, each band in cache through all of it, instead of hundreds of
+/// short batches with a full-image ACCUM and CLEAR between them.
+pub fn draw_points_and_ops<Ar: Arith>(
+    ar: &Ar,
+    draws: &[PointDraw<Ar>],
+    ops: &[BatchOp<Ar::S>],
+    fb: &mut Image<Ar::S>,
+    acc: Option<&mut AccumBuffer<Ar::A>>,
+    shortcuts: Shortcuts,
+    cache: &IndexCache,
+) -> Result<usize, String> {
+    draw_points_in_bands(
+        ar,
+        draws,
+        ops,
+        fb,
+        acc,
+        shortcuts,
+        Banding::Auto,
+        Some(cache),
+    )
 }
 
 /// How [`draw_points_in_bands`] splits the framebuffer rows into bands.
@@ -304,15 +392,36 @@ enum Banding {
 const BAND_VISIT: usize = 256;
 
 /// [`draw_points_with`] in bands chosen by `banding`, run in parallel.
+#[allow(clippy::too_many_arguments)]
 fn draw_points_in_bands<Ar: Arith>(
     ar: &Ar,
     draws: &[PointDraw<Ar>],
+    ops: &[BatchOp<Ar::S>],
     fb: &mut Image<Ar::S>,
+    acc: Option<&mut AccumBuffer<Ar::A>>,
     shortcuts: Shortcuts,
     banding: Banding,
-) -> usize {
+    cache: Option<&IndexCache>,
+) -> Result<usize, String> {
     debug_assert_eq!(fb.slot, Slot::Fb);
     let (fw, fh) = (fb.width as i64, fb.height as i64);
+    // The operations between the draws, made ready once for every band.
+    let steps: Vec<Option<AccumStep<Ar>>> = ops
+        .iter()
+        .map(|o| match o.kind {
+            BatchOpKind::Accum { op, value, .. } => {
+                AccumStep::new(ar, op, value, fb.data.len() * 4).map(Some)
+            }
+            BatchOpKind::Clear { .. } => Ok(None),
+        })
+        .collect::<Result<_, _>>()?;
+    if steps.iter().any(Option::is_some)
+        && acc
+            .as_ref()
+            .is_none_or(|a| (a.width, a.height) != (fb.width, fb.height))
+    {
+        return Err("an accumulation operation in a batch needs the framebuffer's buffer".into());
+    }
     // Consecutive draws of one state and source format share their tables (a gather pass's
     // four draws; each pass has its own scale and bias): groups found in order, their tables
     // built in parallel.
@@ -338,16 +447,24 @@ fn draw_points_in_bands<Ar: Arith>(
             DrawSetup::new(ar, d.t, d.frag, d.src.slot, pixels, shortcuts, &planes)
         })
         .collect();
-    let prepared: Vec<PreparedDraw<Ar>> = draws
+    // Each prepared draw with its place in the batch (draws clipped away have none).
+    let (order, prepared): (Vec<usize>, Vec<PreparedDraw<Ar>>) = draws
         .iter()
         .zip(&group_of)
-        .filter_map(|(d, &g)| PreparedDraw::new(d, fw, fh, g, &setups[g]))
-        .collect();
-    let (Some(ya), Some(yb)) = (
-        prepared.iter().map(|p| p.ya).min(),
-        prepared.iter().map(|p| p.yb).max(),
-    ) else {
-        return 0;
+        .enumerate()
+        .filter_map(|(i, (d, &g))| Some((i, PreparedDraw::new(d, fw, fh, g, &setups[g])?)))
+        .unzip();
+    // Operations cover the whole framebuffer; draws only their rows.
+    let (ya, yb) = if !ops.is_empty() {
+        (0, fh)
+    } else {
+        match (
+            prepared.iter().map(|p| p.ya).min(),
+            prepared.iter().map(|p| p.yb).max(),
+        ) {
+            (Some(ya), Some(yb)) => (ya, yb),
+            _ => return Ok(0),
+        }
     };
     // How the draws with a no-op test find their live fragments: per source, a code index for
     // the groups whose live codes are few and the tile ranges for the rest, made once for the
@@ -367,7 +484,7 @@ fn draw_points_in_bands<Ar: Arith>(
     }
     sources
         .par_iter_mut()
-        .for_each(|s| s.prepare(ar, &setups, shortcuts));
+        .for_each(|s| s.prepare(ar, &setups, shortcuts, cache));
     // The indexed (source, group) pairs, as (source, entry of its `indexed`).
     let pairs: Vec<(usize, usize)> = sources
         .iter()
@@ -425,14 +542,35 @@ fn draw_points_in_bands<Ar: Arith>(
                 _ => p.pixels(),
             })
             .sum();
-        let bands = (work / (BAND_VISIT * prepared.len())).max(rayon::current_num_threads());
+        let bands = (work / (BAND_VISIT * prepared.len().max(1))).max(rayon::current_num_threads());
         band = band.max((rows.len() / fwu).div_ceil(bands) * fwu);
     }
-    let run_band = |(k, block): (usize, &mut [[Ar::S; 4]])| -> usize {
+    // The operations placed before draw `at` (all of them, at the end, with `at` = the
+    // number of draws) run on a band's rows.
+    let run_ops =
+        |from: &mut usize, at: usize, block: &mut [[Ar::S; 4]], acc_block: &mut [[Ar::A; 4]]| {
+            while *from < ops.len() && ops[*from].at <= at {
+                match (ops[*from].kind, &steps[*from]) {
+                    (BatchOpKind::Accum { mask, .. }, Some(step)) => {
+                        step.run(ar, acc_block, block, mask)
+                    }
+                    (BatchOpKind::Clear { color, mask }, _) => {
+                        for px in block.iter_mut() {
+                            crate::ops::blend::masked_store(px, color, mask);
+                        }
+                    }
+                    (BatchOpKind::Accum { .. }, None) => unreachable!("accum steps are made above"),
+                }
+                *from += 1;
+            }
+        };
+    let run_band = |k: usize, block: &mut [[Ar::S; 4]], acc_block: &mut [[Ar::A; 4]]| -> usize {
         let y_first = ya + (k * band / fwu) as i64;
         let mut scratch = Scratch::new();
         let mut skipped = 0;
-        for (p, live) in prepared.iter().zip(&live) {
+        let mut next_op = 0;
+        for ((p, live), &at) in prepared.iter().zip(&live).zip(&order) {
+            run_ops(&mut next_op, at, block, acc_block);
             if let DrawCull::Pixels(candidates) = live {
                 skipped += p.live_pixels(ar, y_first, block, fwu, candidates, &mut scratch);
                 continue;
@@ -445,13 +583,35 @@ fn draw_points_in_bands<Ar: Arith>(
                 skipped += p.row(ar, y_first + j as i64, row, tiles, &mut scratch);
             }
         }
+        run_ops(&mut next_op, draws.len(), block, acc_block);
         skipped
     };
-    if pixels <= min_band || rows.len() <= band {
-        rows.chunks_mut(band).enumerate().map(run_band).sum()
-    } else {
-        rows.par_chunks_mut(band).enumerate().map(run_band).sum()
-    }
+    let serial = (pixels <= min_band && ops.is_empty()) || rows.len() <= band;
+    let acc_rows = acc.map(|a| &mut a.data[ya as usize * fwu..yb as usize * fwu]);
+    Ok(match (acc_rows, serial) {
+        (Some(acc_rows), true) => rows
+            .chunks_mut(band)
+            .zip(acc_rows.chunks_mut(band))
+            .enumerate()
+            .map(|(k, (b, a))| run_band(k, b, a))
+            .sum(),
+        (Some(acc_rows), false) => rows
+            .par_chunks_mut(band)
+            .zip(acc_rows.par_chunks_mut(band))
+            .enumerate()
+            .map(|(k, (b, a))| run_band(k, b, a))
+            .sum(),
+        (None, true) => rows
+            .chunks_mut(band)
+            .enumerate()
+            .map(|(k, b)| run_band(k, b, &mut []))
+            .sum(),
+        (None, false) => rows
+            .par_chunks_mut(band)
+            .enumerate()
+            .map(|(k, b)| run_band(k, b, &mut []))
+            .sum(),
+    })
 }
 
 /// The span buffers of a draw's rows, made once per task rather than once per row or span
@@ -503,7 +663,7 @@ struct SourceCull<'a, Ar: Arith> {
     src: &'a Image<Ar::S>,
     groups: Vec<usize>,
     indexed: Vec<(usize, [Vec<bool>; 2])>,
-    index: Option<CodeIndex<Ar::S>>,
+    index: Option<Arc<CodeIndex<Ar::S>>>,
     tiles: Option<SourceTiles>,
 }
 
@@ -522,7 +682,13 @@ impl<'a, Ar: Arith> SourceCull<'a, Ar> {
     /// groups, cover the fewest bin pairs — and the groups it serves (those at most
     /// [`INDEXED_SHARE`], or all with [`Tables::Always`]); builds the index and, for the other
     /// groups, the tile ranges.
-    fn prepare(&mut self, ar: &Ar, setups: &[DrawSetup<Ar>], sc: Shortcuts) {
+    fn prepare(
+        &mut self,
+        ar: &Ar,
+        setups: &[DrawSetup<Ar>],
+        sc: Shortcuts,
+        cache: Option<&IndexCache>,
+    ) {
         let tests: Vec<(usize, &NoopTest)> = self
             .groups
             .iter()
@@ -555,7 +721,10 @@ impl<'a, Ar: Arith> SourceCull<'a, Ar> {
                 }
             }
             if !self.indexed.is_empty() {
-                self.index = CodeIndex::build(ar, self.src, best);
+                self.index = match cache {
+                    Some(c) => c.get_or_build(ar, self.src, best),
+                    None => CodeIndex::build(ar, self.src, best).map(Arc::new),
+                };
                 if self.index.is_none() {
                     self.indexed.clear(); // too large an image: tiles
                 }
@@ -1140,7 +1309,17 @@ pub(crate) mod tests {
                 tables: Tables::Always,
                 skip: Skip::Indexed,
             };
-            draw_points_in_bands(ar, &batch, &mut out, sc, Banding::AtLeast(band));
+            draw_points_in_bands(
+                ar,
+                &batch,
+                &[],
+                &mut out,
+                None,
+                sc,
+                Banding::AtLeast(band),
+                None,
+            )
+            .unwrap();
             assert_eq!(out, one_by_one, "bands of {band} pixels {cases:?}");
         }
         // Each draw three times in a row with one state, clipped differently (as a gather pass

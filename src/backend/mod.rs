@@ -15,7 +15,7 @@ use crate::image::Image;
 use crate::ops::accum::AccumBuffer;
 use crate::ops::gl::AccumOp;
 use crate::pipeline::Transfer;
-use crate::pipeline::draw::{Fragment, PointDraw, TransferResult};
+use crate::pipeline::draw::{BatchOp, BatchOpKind, Fragment, PointDraw, TransferResult};
 use cpu::Shortcuts;
 
 /// Runs compiled pipelines on pixels.
@@ -78,6 +78,36 @@ pub trait Executor<Ar: Arith>: Send {
         }
         Ok(skipped)
     }
+    /// [`Executor::draw_points`] with pixel-local operations (glAccum, glClear) among the
+    /// draws, each after the draws before its place: what the default does, one after another.
+    fn draw_points_and_ops(
+        &mut self,
+        ar: &Ar,
+        draws: &[PointDraw<Ar>],
+        ops: &[BatchOp<Ar::S>],
+        fb: &mut Image<Ar::S>,
+        mut acc: Option<&mut AccumBuffer<Ar::A>>,
+    ) -> Result<usize, String> {
+        let (mut skipped, mut done) = (0, 0);
+        for o in ops {
+            skipped += self.draw_points(ar, &draws[done..o.at], fb)?;
+            done = o.at;
+            match o.kind {
+                BatchOpKind::Accum { op, value, mask } => {
+                    let buf = acc
+                        .as_deref_mut()
+                        .ok_or("an accumulation operation in a batch needs its buffer")?;
+                    self.accum(ar, op, value, buf, fb, mask)?;
+                }
+                BatchOpKind::Clear { color, mask } => {
+                    for px in &mut fb.data {
+                        crate::ops::blend::masked_store(px, color, mask);
+                    }
+                }
+            }
+        }
+        Ok(skipped + self.draw_points(ar, &draws[done..], fb)?)
+    }
     /// Whether the executor may skip fragments that cannot change the framebuffer (on by
     /// default where it can; the pixels are the same either way).
     fn set_skip_noops(&mut self, _on: bool) {}
@@ -94,9 +124,11 @@ pub trait Executor<Ar: Arith>: Send {
 }
 
 /// The CPU reference executor (rayon over rows), with the shortcuts its point draws take.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct Cpu {
     pub shortcuts: Shortcuts,
+    /// The last code index of a batch's source, for the next batch of the same source.
+    pub index_cache: cpu::IndexCache,
 }
 
 impl<Ar: Arith> Executor<Ar> for Cpu {
@@ -156,7 +188,17 @@ impl<Ar: Arith> Executor<Ar> for Cpu {
         draws: &[PointDraw<Ar>],
         fb: &mut Image<Ar::S>,
     ) -> Result<usize, String> {
-        Ok(cpu::draw_points_with(ar, draws, fb, self.shortcuts))
+        cpu::draw_points_and_ops(ar, draws, &[], fb, None, self.shortcuts, &self.index_cache)
+    }
+    fn draw_points_and_ops(
+        &mut self,
+        ar: &Ar,
+        draws: &[PointDraw<Ar>],
+        ops: &[BatchOp<Ar::S>],
+        fb: &mut Image<Ar::S>,
+        acc: Option<&mut AccumBuffer<Ar::A>>,
+    ) -> Result<usize, String> {
+        cpu::draw_points_and_ops(ar, draws, ops, fb, acc, self.shortcuts, &self.index_cache)
     }
     fn set_skip_noops(&mut self, on: bool) {
         self.shortcuts.skip = if on {

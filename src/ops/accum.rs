@@ -29,7 +29,96 @@ impl<A: Copy + Default> AccumBuffer<A> {
     }
 }
 
-/// Applies one glAccum operation between the framebuffer `fb` and the buffer `acc`.
+/// One glAccum operation made ready for any run of pixels: its operand in the coefficient
+/// format and, for LOAD and ACCUM in integer profiles, v·C per framebuffer code.
+pub struct AccumStep<Ar: Arith> {
+    op: AccumOp,
+    value: f64,
+    v: Ar::K,
+    table: Option<Vec<Ar::A>>,
+}
+
+impl<Ar: Arith> AccumStep<Ar> {
+    /// The operation `op` with operand `value`, for buffers of `samples` values (a per-code
+    /// table of v·C is built when there are more samples than codes).
+    pub fn new(ar: &Ar, op: AccumOp, value: f64, samples: usize) -> Result<Self, String> {
+        let v = ar.coef(value, CoefKind::Matrix)?;
+        // v·C has one value per framebuffer code: in integer profiles, when the buffer has
+        // more samples than the framebuffer has codes, each is computed once (the formula's
+        // division) and every sample reads its own.
+        let table = matches!(op, AccumOp::Load | AccumOp::Accum)
+            .then(|| ar.slot_codes(Slot::Fb))
+            .flatten()
+            .filter(|&codes| codes <= samples)
+            .map(|codes| {
+                (0..codes)
+                    .map(|k| ar.accum_scaled(ar.from_code(k), v))
+                    .collect()
+            });
+        Ok(AccumStep {
+            op,
+            value,
+            v,
+            table,
+        })
+    }
+
+    /// The operation on a run of pixels: `acc[i]` and `fb[i]` are one pixel's buffer values
+    /// and framebuffer samples.
+    pub fn run(&self, ar: &Ar, acc: &mut [[Ar::A; 4]], fb: &mut [[Ar::S; 4]], mask: [bool; 4]) {
+        let v = self.v;
+        match self.op {
+            AccumOp::Load | AccumOp::Accum => {
+                let load = self.op == AccumOp::Load;
+                let scaled = |c: Ar::S| match &self.table {
+                    Some(t) => t[ar.code(c)],
+                    None => ar.accum_scaled(c, v),
+                };
+                // In integer profiles ACCUM of a zero pixel adds v·0 = 0 to values already
+                // inside [−1, 1]: it changes nothing, and a framebuffer between gather flushes
+                // is mostly zeros. (Float profiles add it: −0 + 0 is +0.)
+                let zero = [Ar::S::default(); 4];
+                let skip_zero = !load && self.table.is_some();
+                for (a, c) in acc.iter_mut().zip(fb.iter()) {
+                    if skip_zero && *c == zero {
+                        continue;
+                    }
+                    for k in 0..4 {
+                        let x = scaled(c[k]);
+                        a[k] = if load { x } else { ar.accum_add(a[k], x) };
+                    }
+                }
+            }
+            AccumOp::Add => {
+                let x = ar.accum_const(self.value);
+                for a in acc.iter_mut() {
+                    for k in a.iter_mut() {
+                        *k = ar.accum_add(*k, x);
+                    }
+                }
+            }
+            AccumOp::Mult => {
+                for a in acc.iter_mut() {
+                    for k in a.iter_mut() {
+                        *k = ar.accum_mul(*k, v);
+                    }
+                }
+            }
+            AccumOp::Return => {
+                for (c, a) in fb.iter_mut().zip(acc.iter()) {
+                    for k in 0..4 {
+                        if mask[k] {
+                            c[k] = ar.accum_return(a[k], v);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Applies one glAccum operation between the framebuffer `fb` and the buffer `acc`, in
+/// parallel runs of rows (each pixel depends only on itself).
 pub fn apply<Ar: Arith>(
     ar: &Ar,
     op: AccumOp,
@@ -38,61 +127,12 @@ pub fn apply<Ar: Arith>(
     fb: &mut Image<Ar::S>,
     mask: [bool; 4],
 ) -> Result<(), String> {
-    let v = ar.coef(value, CoefKind::Matrix)?;
-    match op {
-        AccumOp::Load | AccumOp::Accum => {
-            let load = op == AccumOp::Load;
-            // v·C has one value per framebuffer code: in integer profiles, when the buffer
-            // has more samples than the framebuffer has codes, each is computed once (the
-            // formula's division) and every sample reads its own.
-            let samples = fb.data.len() * 4;
-            let table: Option<Vec<Ar::A>> = ar
-                .slot_codes(Slot::Fb)
-                .filter(|&codes| codes <= samples)
-                .map(|codes| {
-                    (0..codes)
-                        .map(|k| ar.accum_scaled(ar.from_code(k), v))
-                        .collect()
-                });
-            let scaled = |c: Ar::S| match &table {
-                Some(t) => t[ar.code(c)],
-                None => ar.accum_scaled(c, v),
-            };
-            acc.data
-                .par_iter_mut()
-                .zip(fb.data.par_iter())
-                .for_each(|(a, c)| {
-                    for k in 0..4 {
-                        let x = scaled(c[k]);
-                        a[k] = if load { x } else { ar.accum_add(a[k], x) };
-                    }
-                });
-        }
-        AccumOp::Add => {
-            let x = ar.accum_const(value);
-            acc.data.par_iter_mut().for_each(|a| {
-                for k in a.iter_mut() {
-                    *k = ar.accum_add(*k, x);
-                }
-            });
-        }
-        AccumOp::Mult => acc.data.par_iter_mut().for_each(|a| {
-            for k in a.iter_mut() {
-                *k = ar.accum_mul(*k, v);
-            }
-        }),
-        AccumOp::Return => fb
-            .data
-            .par_iter_mut()
-            .zip(acc.data.par_iter())
-            .for_each(|(c, a)| {
-                for k in 0..4 {
-                    if mask[k] {
-                        c[k] = ar.accum_return(a[k], v);
-                    }
-                }
-            }),
-    }
+    let step = AccumStep::new(ar, op, value, fb.data.len() * 4)?;
+    const RUN: usize = 4096;
+    acc.data
+        .par_chunks_mut(RUN)
+        .zip(fb.data.par_chunks_mut(RUN))
+        .for_each(|(a, c)| step.run(ar, a, c, mask));
     Ok(())
 }
 

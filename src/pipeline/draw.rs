@@ -212,6 +212,26 @@ pub struct PointDraw<'a, Ar: Arith> {
     pub y0: i64,
 }
 
+/// A pixel-local operation on the framebuffer of a batch of point draws, run in its place among
+/// them: glAccum (any op: each pixel's buffer value depends only on that pixel) or glClear
+/// through the colour mask. `at` is the number of the batch's draws before it.
+#[derive(Clone, Copy, Debug)]
+pub struct BatchOp<S> {
+    pub at: usize,
+    pub kind: BatchOpKind<S>,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub enum BatchOpKind<S> {
+    Accum {
+        op: crate::ops::gl::AccumOp,
+        value: f64,
+        mask: [bool; 4],
+    },
+    /// The colour already in the framebuffer's format.
+    Clear { color: [S; 4], mask: [bool; 4] },
+}
+
 /// The framebuffer rectangle `[xa, xb) × [ya, yb)` that an image of `sw × sh` pixels drawn at
 /// `(x0, y0)` covers after clipping, or `None` when nothing survives.
 pub fn clip(x0: i64, y0: i64, sw: i64, sh: i64, fw: i64, fh: i64) -> Option<(i64, i64, i64, i64)> {

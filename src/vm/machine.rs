@@ -11,7 +11,7 @@ use crate::ops::color_table::ColorTable;
 use crate::ops::convolution::Filter;
 use crate::ops::histogram::{Histogram, Minmax};
 use crate::ops::pixel_texture::Texture;
-use crate::pipeline::draw::{Fragment, PixelTexture, PointDraw};
+use crate::pipeline::draw::{BatchOp, BatchOpKind, Fragment, PixelTexture, PointDraw};
 use crate::pipeline::{Purpose, Transfer, TransferState};
 use crate::precision::{Limits, Profile};
 use rayon::prelude::*;
@@ -223,6 +223,10 @@ type DrawState<Ar> = (Arc<Transfer<Ar>>, Arc<Fragment<Ar>>);
 struct PendingDraws<Ar: Arith> {
     target: String,
     draws: Vec<PendingDraw<Ar>>,
+    /// glAccum and glClear of the target issued among the draws, each after the draws before
+    /// it ([`Machine::joins_pending`]): pixel-local, so the executor runs them band by band
+    /// with the draws.
+    ops: Vec<BatchOp<Ar::S>>,
     /// The instruction index of the latest draw: when the batch runs between instructions,
     /// its timing is charged with the batch's time.
     last: usize,
@@ -485,7 +489,10 @@ impl<Ar: Arith> Machine<Ar> {
             if index < skip_until {
                 continue;
             }
-            if self.pending.is_some() && !leaves_images_alone(&li.instr) {
+            if self.pending.is_some()
+                && !leaves_images_alone(&li.instr)
+                && !self.joins_pending(&li.instr)
+            {
                 self.flush_draws_between().map_err(|message| RunError {
                     span: li.span.clone(),
                     stage: li.stage.clone(),
@@ -1517,10 +1524,19 @@ impl<Ar: Arith> Machine<Ar> {
                 let target = self.target_name()?;
                 let c = self.eval4(c)?.map(|v| self.ar.store(v, Slot::Fb));
                 let mask = self.mask;
-                let fb = self.images.get_mut(&target).unwrap();
-                for px in &mut fb.data {
-                    crate::ops::blend::masked_store(px, c, mask);
+                if let Some(p) = self.pending.as_mut().filter(|p| p.target == target) {
+                    p.ops.push(BatchOp {
+                        at: p.draws.len(),
+                        kind: BatchOpKind::Clear { color: c, mask },
+                    });
+                    return Ok(());
                 }
+                let fb = self.images.get_mut(&target).unwrap();
+                fb.data.par_chunks_mut(4096).for_each(|chunk| {
+                    for px in chunk {
+                        crate::ops::blend::masked_store(px, c, mask);
+                    }
+                });
             }
             Instr::ClearAccum(c) => {
                 let target = self.target_name()?;
@@ -1554,6 +1570,25 @@ impl<Ar: Arith> Machine<Ar> {
                     )?;
                     let buf = AccumBuffer::try_new(fb.width, fb.height)?;
                     self.accum.insert(target.clone(), buf);
+                }
+                if let Some(p) = self.pending.as_mut().filter(|p| p.target == target) {
+                    let buf = &self.accum[&target];
+                    let fb = &self.images[&target];
+                    if (buf.width, buf.height) != (fb.width, fb.height) {
+                        return Err(format!(
+                            "the accumulation buffer is {}×{} but `{target}` is {}×{}; clear_accum first",
+                            buf.width, buf.height, fb.width, fb.height
+                        ));
+                    }
+                    p.ops.push(BatchOp {
+                        at: p.draws.len(),
+                        kind: BatchOpKind::Accum {
+                            op: *op,
+                            value: v,
+                            mask: self.mask,
+                        },
+                    });
+                    return Ok(());
                 }
                 let mut fb = self.images.remove(&target).unwrap();
                 let buf = self.accum.get_mut(&target).expect("made above");
@@ -1946,6 +1981,7 @@ impl<Ar: Arith> Machine<Ar> {
             let p = self.pending.get_or_insert_with(|| PendingDraws {
                 target: target.to_string(),
                 draws: Vec::new(),
+                ops: Vec::new(),
                 last: index,
             });
             p.draws.push(PendingDraw {
@@ -1976,6 +2012,23 @@ impl<Ar: Arith> Machine<Ar> {
         self.note(index, || {
             format!("draw {image}: entirely outside the framebuffer; culled")
         });
+    }
+
+    /// True when `instr` can join the pending draws instead of running them first: a glAccum
+    /// or glClear of their framebuffer whose operands read no pixels (each is pixel-local, so
+    /// it can run band by band in its place among the draws).
+    fn joins_pending(&self, instr: &Instr) -> bool {
+        let Some(p) = &self.pending else {
+            return false;
+        };
+        if self.target.as_deref() != Some(p.target.as_str()) || p.ops.len() >= MAX_PENDING {
+            return false;
+        }
+        match instr {
+            Instr::Accum { value, .. } => !value.reads_pixels(),
+            Instr::Clear(c) => !c.iter().any(Expr::reads_pixels),
+            _ => false,
+        }
     }
 
     /// True when point draws may be held back: batching is on, the executor takes draws
@@ -2033,7 +2086,24 @@ impl<Ar: Arith> Machine<Ar> {
                 })
             })
             .collect();
-        let ran = draws.and_then(|draws| self.executor.draw_points(&self.ar, &draws, &mut fb));
+        let ran = if batch.ops.is_empty() {
+            draws.and_then(|draws| self.executor.draw_points(&self.ar, &draws, &mut fb))
+        } else {
+            let mut acc = self.accum.remove(&batch.target);
+            let ran = draws.and_then(|draws| {
+                self.executor.draw_points_and_ops(
+                    &self.ar,
+                    &draws,
+                    &batch.ops,
+                    &mut fb,
+                    acc.as_mut(),
+                )
+            });
+            if let Some(acc) = acc {
+                self.accum.insert(batch.target.clone(), acc);
+            }
+            ran
+        };
         self.images.insert(batch.target, fb);
         self.stats.skipped_fragments += ran? as u64;
         Ok(())
