@@ -154,6 +154,43 @@ fn the_output_range_holds_the_peak_and_fixed_ranges_say_when_they_clip() {
     }
 }
 
+#[test]
+fn gl8_agrees_with_the_reference_on_the_hard_scenes() {
+    // The 8-bit machine against f64 photon tracing on the hard scenes (their own grids, 48²
+    // and 37²): Pearson r ≥ 0.97 wherever there are caustics to correlate. Measured: 0.974
+    // (deep) to 0.998 (focus). The 256² scenes of programs/scenes reach 0.974–0.997 except the
+    // long-wave sine (0.80) and the storm (0.92), where 8-bit slopes limit (docs/thesis.md).
+    let dir = root().join("programs/scenes/hard");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    let mut checked = 0;
+    for f in files {
+        let s = Scene::load(&f).unwrap();
+        if s.grid.size > 64 {
+            continue;
+        }
+        let reference = reference::reference(&s, 8).unwrap();
+        let m = reference.mean();
+        let sd = (reference.data.iter().map(|v| (v - m).powi(2)).sum::<f64>()
+            / reference.data.len() as f64)
+            .sqrt();
+        if sd <= 0.02 {
+            continue;
+        }
+        let (e, rep) = caustics_reports(&s, "gl8", &[]);
+        let r = e.pearson(&reference);
+        println!("{}: gl8 r = {r:.4}", f.display());
+        assert_eq!(last(&rep, "saturated"), 0.0, "{}", f.display());
+        assert!(r >= 0.97, "{}: gl8 r = {r}", f.display());
+        checked += 1;
+    }
+    assert!(checked >= 6, "only {checked} hard scenes have caustics");
+}
+
 /// The shipped scenes, at most 64² (the reference and the program scale as N² and N⁴).
 fn shipped_scenes() -> Vec<(String, Scene)> {
     let mut out = Vec::new();
@@ -277,9 +314,11 @@ fn two_samples_a_cell_remove_the_sampling_grid() {
 
 #[test]
 fn gl8_keeps_the_light_within_its_rounding() {
-    // gl8 stores each gather pass's contribution P·K in 8 bits of a floor whose range holds
-    // the peak (63.75× flat water: flat water is 4 codes), so contributions below half a code
-    // round away: the measured loss on the default pool at 64² is a few percent, bounded here.
+    // gl8 sums the gather in the accumulation buffer, each group of passes drawn at the
+    // framebuffer's full range, so no contribution rounds away: on the default pool at 64² its
+    // mean E is within 2 % of ideal's (the rest is the flat-water normalisation of a rounding
+    // tie, docs/thesis.md "Power"). Summed in the floor at a range of 64 (`flush_rows = 0`,
+    // the thesis's formulation) each pass's P·K is a code or two and gl8 loses over 5 %.
     // gl12 holds 16 times finer codes and loses far less.
     let s = with(Scene::default_pool(), |s| s.grid.size = 64);
     let (ideal, _) = caustics_reports(&s, "ideal", &[]);
@@ -292,7 +331,14 @@ fn gl8_keeps_the_light_within_its_rounding() {
         g12.pearson(&ideal)
     );
     assert_eq!(last(&r8, "saturated"), 0.0);
-    assert!((m8 / m0 - 1.0).abs() < 0.12, "gl8 mean {m8} vs ideal {m0}");
+    assert!((m8 / m0 - 1.0).abs() < 0.02, "gl8 mean {m8} vs ideal {m0}");
+    let (floor_summed, _) = caustics_reports(&s, "gl8", &[("flush_rows", 0.0)]);
+    let m_floor = floor_summed.mean();
+    println!("gl8 summed in the floor: mean E {m_floor:.4}");
+    assert!(
+        m_floor / m0 < 0.95,
+        "summing in the floor no longer loses light ({m_floor}): the comparison is moot"
+    );
     assert!(
         (m12 / m0 - 1.0).abs() < (m8 / m0 - 1.0).abs(),
         "gl12 {m12} not closer than gl8 {m8}"
@@ -373,12 +419,22 @@ fn gl8_stays_close_to_ideal_on_the_default_pool() {
         .sum::<f64>()
         / a.data.len() as f64)
         .sqrt();
+    // The goal in the unit it was set in: LSBs of an 8-bit image of E/4 (4/255 in E), at most
+    // 4 (21 before the gather summed in the accumulation buffer and the ranges were measured).
+    let lsb4 = 4.0 / 255.0;
     println!(
-        "gl8 vs ideal at 64²: RMS {rms:.4} (in E units), {:.2} output LSB",
-        rms / (range / 255.0)
+        "gl8 vs ideal at 64²: RMS {rms:.4} in E = {:.2} LSB of E/4, {:.2} output LSB; r {:.5}",
+        rms / lsb4,
+        rms / (range / 255.0),
+        a.pearson(&b)
     );
     assert!(
-        a.pearson(&b) > 0.9,
+        rms <= 4.0 * lsb4,
+        "gl8 vs ideal RMS {} LSB of E/4",
+        rms / lsb4
+    );
+    assert!(
+        a.pearson(&b) > 0.995,
         "gl8 and ideal disagree: Pearson {}",
         a.pearson(&b)
     );
