@@ -466,7 +466,8 @@ pub fn run(
                 "{} {} {}x{}",
                 p.name, variant.label, out.image.width, out.image.height
             );
-            if si == 0 && own.rms_lsb > 0.0 {
+            // (an exact profile decodes with f64 rounding: 1e-15 LSB is no loss to picture)
+            if si == 0 && own.rms_lsb > 1e-9 {
                 worst.push((
                     own.rms_lsb,
                     label,
