@@ -10,7 +10,7 @@ use crate::backend::wgpu::arith::GpuArith;
 use crate::backend::wgpu::{AdapterReport, Fault, WgpuExecutor, f64_unsupported};
 use crate::compare::compare;
 use crate::image::HostImage;
-use crate::precision::{Format, Profile};
+use crate::precision::{Arithmetic, Format, Profile};
 use crate::vm::instr::Program;
 use crate::vm::machine::{Machine, instr_name};
 use crate::vm::run::{AnyMachine, gpu_machine_with};
@@ -220,14 +220,16 @@ pub fn crosscheck_with(
     program: &Program,
     opts: &CrossOptions,
 ) -> Result<CrossReport, String> {
-    if !profile.is_fixed() && profile.wants_f64() {
+    if profile.arithmetic() == Arithmetic::F64 {
         return Err(f64_unsupported(profile));
     }
-    let tolerance = opts.tolerance.unwrap_or(if profile.is_fixed() {
-        0.0
-    } else {
-        F32_TOLERANCE
-    });
+    let tolerance = opts
+        .tolerance
+        .unwrap_or(if profile.arithmetic() == Arithmetic::Integer {
+            0.0
+        } else {
+            F32_TOLERANCE
+        });
     let make_gpu = || -> Result<AnyMachine, String> {
         let mut ex = WgpuExecutor::new().map_err(|e| e.to_string())?;
         ex.fault = opts.fault;
@@ -307,7 +309,9 @@ fn slot_max(profile: &Profile, slot: Slot) -> Option<f64> {
         Slot::Fb => profile.fb,
     };
     match f {
-        Format::Unorm(n) if profile.is_fixed() => Some(((1u64 << n) - 1) as f64),
+        Format::Unorm(n) if profile.arithmetic() == Arithmetic::Integer => {
+            Some(((1u64 << n) - 1) as f64)
+        }
         _ => None,
     }
 }

@@ -201,6 +201,26 @@ pub struct Profile {
     pub limits: Limits,
 }
 
+/// The arithmetic a profile runs in: integer formulas when every format is fixed point (bit-exact
+/// with the GPU backend), else floats, in f64 when any format is f64.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Arithmetic {
+    Integer,
+    F32,
+    F64,
+}
+
+impl Arithmetic {
+    /// "integer", "f32" or "f64", as `run --json` and the study report it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Arithmetic::Integer => "integer",
+            Arithmetic::F32 => "f32",
+            Arithmetic::F64 => "f64",
+        }
+    }
+}
+
 /// The names of the presets, in the order `fixedpipe precisions` lists them.
 pub const PRESETS: &[&str] = &["gl8", "gl10", "gl12", "gl16", "spec", "f32", "ideal"];
 
@@ -394,6 +414,18 @@ impl Profile {
         Ok(())
     }
 
+    /// The number system a run of this profile computes in — the one place the choice is made
+    /// (`vm::run::AnyMachine`, the GPU machine, crosscheck and the tests follow it).
+    pub fn arithmetic(&self) -> Arithmetic {
+        if self.is_fixed() {
+            Arithmetic::Integer
+        } else if self.wants_f64() {
+            Arithmetic::F64
+        } else {
+            Arithmetic::F32
+        }
+    }
+
     /// True when every format is fixed point, so the integer path runs (bit-exact on GPU).
     pub fn is_fixed(&self) -> bool {
         let u = |f: Format| matches!(f, Format::Unorm(_));
@@ -440,16 +472,7 @@ impl Profile {
             ("fb", self.fb.to_string()),
             ("accum", self.accum.to_string()),
             ("round", format!("{:?}", self.rounding).to_lowercase()),
-            (
-                "path",
-                if self.is_fixed() {
-                    "integer".into()
-                } else if self.wants_f64() {
-                    "f64".into()
-                } else {
-                    "f32".into()
-                },
-            ),
+            ("path", self.arithmetic().name().into()),
         ]
     }
 }

@@ -284,7 +284,8 @@ pub struct SceneRanges {
     pub size: RangeInclusive<usize>,
     /// Number of waves (0 gives flat water).
     pub waves: RangeInclusive<usize>,
-    /// Largest |m|, |n| of a wave (also kept below N/2).
+    /// Largest |m|, |n| of a wave (also kept below N/2, and |(m, n)| ≤ N/6: at least 6 cells a
+    /// wavelength).
     pub max_wave_number: i32,
     /// The slope bound Σ|A||k| is drawn from [0, max_slope].
     pub max_slope: f64,
@@ -302,7 +303,7 @@ pub struct SceneRanges {
 }
 
 impl Default for SceneRanges {
-    /// Lively but well-behaved pools: 24²–40², up to 4 waves of wave number ≤ 6, slopes up to
+    /// Lively but well-behaved pools: 24²–40², up to 4 waves of wave number ≤ 6 (and ≥ 6 cells a wavelength), slopes up to
     /// 0.3, depth 0.1–1, sun 30°–90°, any Fresnel, κ ≤ 2, β ≤ 0.02.
     fn default() -> Self {
         SceneRanges {
@@ -361,6 +362,17 @@ pub fn scene(r: SceneRanges) -> impl Strategy<Value = Scene> {
                     .into_iter()
                     .map(|(m, n, a, phase)| {
                         let (m, n) = (m.clamp(-lim, lim), n.clamp(-lim, lim));
+                        // At least 6 cells a wavelength: a local slope stencil cannot resolve
+                        // shorter waves (the 5-tap one returns 0.82 of a wave's slope at 3.8
+                        // cells, and the caustics it predicts decorrelate from the reference).
+                        let most = size as f64 / 6.0;
+                        let norm = ((m * m + n * n) as f64).sqrt();
+                        let (m, n) = if norm > most {
+                            let f = most / norm;
+                            ((m as f64 * f) as i32, (n as f64 * f) as i32)
+                        } else {
+                            (m, n)
+                        };
                         let (m, n) = if m == 0 && n == 0 {
                             (1.min(lim), 0)
                         } else {

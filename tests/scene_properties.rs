@@ -129,14 +129,13 @@ proptest! {
     }
 
     /// The program in ideal against the f64 photon-tracing reference (8² photons per cell) on
-    /// scenes a user might write, within the default ranges (24²–40², up to 4 waves, slopes
-    /// ≤ 0.3, sun 30°–90°, any Fresnel, extinction and diffusion): nothing saturates, the same
-    /// light arrives (mean E within 1 %; measured ≤ 0.08 % over 60 scenes), and where the
-    /// reference has caustics to correlate (standard deviation of E above 0.02) Pearson r ≥ 0.85.
-    /// Measured over 60 scenes: minimum 0.862, 10th percentile 0.980, median 0.996. The worst
-    /// all have diffusion under oblique light: the program spreads every cell by the flat-water
-    /// path's σ = β·s0 (one final convolution), the reference each photon by its own path's, and
-    /// slopes of 0.25 under a 36° sun make those paths differ by tens of percent.
+    /// scenes a user might write, within the default ranges (24²–40², up to 4 waves of at least
+    /// 6 cells a wavelength, slopes ≤ 0.3, sun 30°–90°, any Fresnel, extinction and diffusion):
+    /// nothing saturates, the same light arrives (mean E within 1 %), and where the reference
+    /// has caustics to correlate (standard deviation of E above 0.02) Pearson r ≥ 0.975.
+    /// Measured over 60 scenes (`PROPTEST_CASES=60`): minimum 0.9868, 10th percentile 0.9913,
+    /// median 0.9966. Waves of under 6 cells were drawn before and gave r down to 0.55 (a wave
+    /// of 3.8 cells: the 5-tap stencil returns 0.82 of its slope); the ranges exclude them now.
     #[test]
     fn random_scenes_agree_with_the_reference(s in scene(SceneRanges::default())) {
         let m = run_scene(&program(), &s, "ideal", &[]).map_err(TestCaseError::fail)?;
@@ -154,7 +153,7 @@ proptest! {
             s.effects.extinction, s.effects.diffusion, me, mr, sd, rho
         );
         prop_assert!((me / mr - 1.0).abs() <= 1e-2, "mean E {} vs reference {}", me, mr);
-        prop_assert!(rho >= 0.85, "Pearson(ideal program, reference) = {}", rho);
+        prop_assert!(rho >= 0.975, "Pearson(ideal program, reference) = {}", rho);
     }
 
     /// Random whole programs (random images, state and clipped draws) under gl8, gl12 and

@@ -1,7 +1,6 @@
 //! Precision studies (docs/precision.md): attribution on programs whose loss is known, the error
 //! of caustics.pipe against precision, and the `study` command's outputs.
 
-use fixedpipe::image::HostImage;
 use fixedpipe::lang::{self, CompileOptions, ParamValue};
 use fixedpipe::precision::Profile;
 use fixedpipe::study::{self, Attribution, Grouping};

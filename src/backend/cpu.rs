@@ -1149,7 +1149,7 @@ pub(crate) mod tests {
     use crate::ops::scale_bias::ScaleBiasState;
     use crate::pipeline::draw::PixelTexture;
     use crate::pipeline::{Purpose, TransferState};
-    use crate::precision::Profile;
+    use crate::precision::{Arithmetic, Profile};
     use proptest::prelude::*;
     use std::sync::Arc;
 
@@ -1468,24 +1468,20 @@ pub(crate) mod tests {
             p in 0..PROFILES.len(),
         ) {
             let profile = Profile::parse(PROFILES[p]).unwrap();
-            if profile.is_fixed() {
-                check_batch(&Fixed::new(&profile), &cases);
-            } else if profile.wants_f64() {
-                check_batch(&Float::<f64>::new(&profile), &cases);
-            } else {
-                check_batch(&Float::<f32>::new(&profile), &cases);
+            match profile.arithmetic() {
+                Arithmetic::Integer => check_batch(&Fixed::new(&profile), &cases),
+                Arithmetic::F64 => check_batch(&Float::<f64>::new(&profile), &cases),
+                Arithmetic::F32 => check_batch(&Float::<f32>::new(&profile), &cases),
             }
         }
 
         #[test]
         fn fused_point_draw_is_transfer_then_rasterize(c in case(), p in 0..PROFILES.len()) {
             let profile = Profile::parse(PROFILES[p]).unwrap();
-            if profile.is_fixed() {
-                check(&Fixed::new(&profile), &c);
-            } else if profile.wants_f64() {
-                check(&Float::<f64>::new(&profile), &c);
-            } else {
-                check(&Float::<f32>::new(&profile), &c);
+            match profile.arithmetic() {
+                Arithmetic::Integer => check(&Fixed::new(&profile), &c),
+                Arithmetic::F64 => check(&Float::<f64>::new(&profile), &c),
+                Arithmetic::F32 => check(&Float::<f32>::new(&profile), &c),
             }
         }
     }

@@ -7,7 +7,7 @@ use crate::arith::{Fixed, Float};
 use crate::backend::wgpu::{WgpuExecutor, arith::GpuArith, f64_unsupported};
 use crate::image::HostImage;
 use crate::ops::histogram::{Histogram, Minmax};
-use crate::precision::Profile;
+use crate::precision::{Arithmetic, Profile};
 use std::path::PathBuf;
 
 /// A machine running one of the three arithmetics a profile can need.
@@ -30,12 +30,10 @@ macro_rules! each {
 
 impl AnyMachine {
     pub fn new(profile: &Profile) -> Self {
-        if profile.is_fixed() {
-            AnyMachine::Fixed(Machine::new(profile))
-        } else if profile.wants_f64() {
-            AnyMachine::F64(Machine::new(profile))
-        } else {
-            AnyMachine::F32(Machine::new(profile))
+        match profile.arithmetic() {
+            Arithmetic::Integer => AnyMachine::Fixed(Machine::new(profile)),
+            Arithmetic::F64 => AnyMachine::F64(Machine::new(profile)),
+            Arithmetic::F32 => AnyMachine::F32(Machine::new(profile)),
         }
     }
     pub fn profile(&self) -> &Profile {
@@ -44,10 +42,11 @@ impl AnyMachine {
     /// The arithmetic in words: "integer", "f32" or "f64".
     pub fn arithmetic(&self) -> &'static str {
         match self {
-            AnyMachine::Fixed(_) => "integer",
-            AnyMachine::F32(_) => "f32",
-            AnyMachine::F64(_) => "f64",
+            AnyMachine::Fixed(_) => Arithmetic::Integer,
+            AnyMachine::F32(_) => Arithmetic::F32,
+            AnyMachine::F64(_) => Arithmetic::F64,
         }
+        .name()
     }
     /// [`Machine::preflight`]: the program's images fit the memory budget.
     pub fn preflight(&self, p: &Program) -> Result<(), RunError> {
@@ -139,7 +138,7 @@ pub fn run_in_memory(profile: &Profile, program: &Program) -> Result<AnyMachine,
 /// profiles, [`AnyMachine::F32`] for f32 ones; f64 profiles are an error.
 #[cfg(feature = "gpu")]
 pub fn gpu_machine(profile: &Profile) -> Result<AnyMachine, String> {
-    if !profile.is_fixed() && profile.wants_f64() {
+    if profile.arithmetic() == Arithmetic::F64 {
         return Err(f64_unsupported(profile));
     }
     gpu_machine_with(profile, WgpuExecutor::new().map_err(|e| e.to_string())?)
@@ -148,16 +147,18 @@ pub fn gpu_machine(profile: &Profile) -> Result<AnyMachine, String> {
 /// [`gpu_machine`] with a given executor (e.g. one with a [`Fault`](crate::backend::wgpu::Fault) set).
 #[cfg(feature = "gpu")]
 pub fn gpu_machine_with(profile: &Profile, executor: WgpuExecutor) -> Result<AnyMachine, String> {
-    Ok(if profile.is_fixed() {
-        let mut m = Machine::<Fixed>::new(profile);
-        m.ar.params_words()?;
-        m.executor = Box::new(executor);
-        AnyMachine::Fixed(m)
-    } else if profile.wants_f64() {
-        return Err(f64_unsupported(profile));
-    } else {
-        let mut m = Machine::<Float<f32>>::new(profile);
-        m.executor = Box::new(executor);
-        AnyMachine::F32(m)
+    Ok(match profile.arithmetic() {
+        Arithmetic::Integer => {
+            let mut m = Machine::<Fixed>::new(profile);
+            m.ar.params_words()?;
+            m.executor = Box::new(executor);
+            AnyMachine::Fixed(m)
+        }
+        Arithmetic::F64 => return Err(f64_unsupported(profile)),
+        Arithmetic::F32 => {
+            let mut m = Machine::<Float<f32>>::new(profile);
+            m.executor = Box::new(executor);
+            AnyMachine::F32(m)
+        }
     })
 }
