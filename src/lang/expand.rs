@@ -837,8 +837,22 @@ impl<'r> Expander<'r> {
                 self.bind(name, v, BindKind::Let)
             }
             StmtKind::Set { name, value } => {
-                let v = self.eval(value, Ctx::default())?;
-                let value = self.numeric(&v, value.pos, "a register")?;
+                let v = self
+                    .eval(value, Ctx::default())
+                    .and_then(|v| self.numeric(&v, value.pos, "a register"));
+                let value = match v {
+                    Ok(v) => v,
+                    Err(e) => {
+                        // The register is declared all the same, so that its value's error is
+                        // reported once, not again as an unknown name at every later use.
+                        if let Ok(reg) = self.target_name(name, "a register")
+                            && !self.resources.contains_key(&reg)
+                        {
+                            self.registers.entry(reg).or_insert(name.pos);
+                        }
+                        return Err(e);
+                    }
+                };
                 let reg = self.target_name(name, "a register")?;
                 if let Some((_, at)) = self.inputs.iter().find(|(i, _)| i.name == reg) {
                     return Err(Error::new(

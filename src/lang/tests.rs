@@ -1609,3 +1609,25 @@ fn an_input_is_not_a_compile_time_value_nor_a_register_to_set() {
         assert!(d.message.contains(says), "{src}: {}", d.message);
     }
 }
+
+#[test]
+fn a_register_whose_value_fails_is_reported_once() {
+    // The failing `set` still declares its register: its later uses are not each reported as
+    // an unknown name (one typo used to give an error per use).
+    let src = "set a = max(1, 2, 3)\nset b = a + 1\nset c = b * a\nreport c = c\n";
+    let errors = compile_with(src, &[], &[]).unwrap_err().0;
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(
+        errors[0].message.contains("`max` takes 2 arguments"),
+        "{errors:?}"
+    );
+    // A name never declared is still unknown.
+    let errors = compile_with("set a = max(1, 2, 3)\nset b = zz + 1\n", &[], &[])
+        .unwrap_err()
+        .0;
+    assert_eq!(errors.len(), 2, "{errors:?}");
+    assert!(
+        errors[1].message.contains("unknown name `zz`"),
+        "{errors:?}"
+    );
+}
