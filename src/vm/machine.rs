@@ -1571,15 +1571,14 @@ impl<Ar: Arith> Machine<Ar> {
                     let buf = AccumBuffer::try_new(fb.width, fb.height)?;
                     self.accum.insert(target.clone(), buf);
                 }
+                let (buf, fb) = (&self.accum[&target], &self.images[&target]);
+                if (buf.width, buf.height) != (fb.width, fb.height) {
+                    return Err(format!(
+                        "the accumulation buffer is {}×{} but `{target}` is {}×{}; clear_accum first",
+                        buf.width, buf.height, fb.width, fb.height
+                    ));
+                }
                 if let Some(p) = self.pending.as_mut().filter(|p| p.target == target) {
-                    let buf = &self.accum[&target];
-                    let fb = &self.images[&target];
-                    if (buf.width, buf.height) != (fb.width, fb.height) {
-                        return Err(format!(
-                            "the accumulation buffer is {}×{} but `{target}` is {}×{}; clear_accum first",
-                            buf.width, buf.height, fb.width, fb.height
-                        ));
-                    }
                     p.ops.push(BatchOp {
                         at: p.draws.len(),
                         kind: BatchOpKind::Accum {
@@ -1592,15 +1591,9 @@ impl<Ar: Arith> Machine<Ar> {
                 }
                 let mut fb = self.images.remove(&target).unwrap();
                 let buf = self.accum.get_mut(&target).expect("made above");
-                let r = if (buf.width, buf.height) != (fb.width, fb.height) {
-                    Err(format!(
-                        "the accumulation buffer is {}×{} but `{target}` is {}×{}; clear_accum first",
-                        buf.width, buf.height, fb.width, fb.height
-                    ))
-                } else {
-                    self.executor
-                        .accum(&self.ar, *op, v, buf, &mut fb, self.mask)
-                };
+                let r = self
+                    .executor
+                    .accum(&self.ar, *op, v, buf, &mut fb, self.mask);
                 self.images.insert(target, fb);
                 r?;
             }
