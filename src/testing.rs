@@ -85,14 +85,40 @@ pub fn host_image(max_side: u32) -> impl Strategy<Value = HostImage> {
     })
 }
 
-/// How an image is filled: a constant colour, a ramp or seeded noise — the sources a program
-/// can create without files.
+/// How an image is filled: a constant colour, a ramp, seeded noise or waves (whole or split) —
+/// the sources a program can create without files.
 pub fn image_source() -> impl Strategy<Value = ImageSource> {
     prop_oneof![
         prop::array::uniform4(0.0..=1.0f64).prop_map(|c| ImageSource::Constant(c.map(lit))),
         Just(ImageSource::RampX),
         Just(ImageSource::RampY),
         any::<u64>().prop_map(|seed| ImageSource::Noise { seed }),
+        (
+            0.0..=1.0f64,
+            0.0..4.0f64,
+            prop::collection::vec((-0.1..0.1f64, -3i32..4, -3i32..4, 0.0..6.3f64), 0..3),
+            prop_oneof![
+                Just(crate::vm::instr::WaveSplit::Whole),
+                Just(crate::vm::instr::WaveSplit::Hi),
+                Just(crate::vm::instr::WaveSplit::Lo)
+            ],
+        )
+            .prop_map(|(offset, scale, waves, split)| ImageSource::Waves {
+                extent: lit(1.0),
+                time: lit(0.0),
+                scale: lit(scale),
+                offset: lit(offset),
+                split,
+                waves: waves
+                    .into_iter()
+                    .map(|(a, m, n, p)| crate::vm::instr::Wave {
+                        amplitude: lit(a),
+                        m: lit(m as f64),
+                        n: lit(n as f64),
+                        phase: lit(p),
+                    })
+                    .collect(),
+            }),
     ]
 }
 

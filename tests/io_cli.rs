@@ -192,3 +192,50 @@ fn a_provided_image_replaces_the_file_and_gives_the_same_result() {
     let e = m.run(&prog).unwrap_err().to_string();
     assert!(e.contains("over the profile's image limits"), "{e}");
 }
+
+/// `fixedpipe reference` on a dispersed scene writes each channel traced with its own index of
+/// refraction (the channels differ, and each is the library's field for that ior), and one grey
+/// field without dispersion.
+#[test]
+fn the_reference_writes_one_field_per_channel_under_dispersion() {
+    use fixedpipe::reference::reference_for_ior;
+    use fixedpipe::scene::Scene;
+    let d = scratch("reference-rgb");
+    let scene_path = d.join("disp.toml");
+    std::fs::write(
+        &scene_path,
+        "[grid]\nsize = 32\n[water]\ndepth = 0.6\nior_r = 1.30\nior_g = 1.336\nior_b = 1.40\n\
+         [[water.waves]]\namplitude = 0.004\nm = 2\nn = 1\nphase = 0.3\n\
+         [effects]\ndispersion = true\n",
+    )
+    .unwrap();
+    let out = d.join("ref.exr");
+    let o = fixedpipe(
+        &[
+            "reference",
+            "--photons",
+            "2",
+            "--scene",
+            "disp.toml",
+            "--out",
+            "ref.exr",
+        ],
+        &d,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let img = fixedpipe::image::HostImage::load(&out).unwrap();
+    let s = Scene::load(&scene_path).unwrap();
+    for (c, ior) in s.channel_iors().into_iter().enumerate() {
+        let f = reference_for_ior(&s, 2, ior).unwrap().0;
+        let worst = img
+            .data
+            .iter()
+            .zip(&f.data)
+            .map(|(p, &e)| (p[c] - e).abs() / e.max(1.0))
+            .fold(0.0, f64::max);
+        // The EXR holds f32 samples (half-float would be 1e-3).
+        assert!(worst < 1e-6, "channel {c}: relative difference {worst}");
+    }
+    let differ = img.data.iter().any(|p| (p[0] - p[2]).abs() > 1e-3);
+    assert!(differ, "R and B must differ when their iors do");
+}

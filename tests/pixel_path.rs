@@ -869,3 +869,40 @@ fn a_histogram_sink_keeps_pixels_from_minmax() {
     let e = run("sink").unwrap_err();
     assert!(e.contains("minmax"), "{e}");
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    /// `waves … split hi` and `split lo` carry one height in two stores: in unormN (C = 2ᴺ − 1
+    /// codes) hi is the code at or below the encoded value v, lo ∈ [0,1] the rest in codes, and
+    /// hi + lo/C is v to within half a code of a code (1/(2C²)), against the whole value in f64
+    /// (`ideal`, where hi is v itself and lo is 0).
+    #[test]
+    fn a_split_height_is_the_whole_height_to_a_code_of_a_code(
+        offset in 0.05f64..0.95, amp in 0.0f64..0.04, m in -3i32..4, n in -3i32..4, phase in 0.0f64..6.3,
+    ) {
+        let src = format!(
+            "image whole = waves 9 7 scale 1 offset {offset} {{ wave {amp} {m} {n} {phase} }}\n\
+             image hi = waves 9 7 scale 1 offset {offset} split hi {{ wave {amp} {m} {n} {phase} }}\n\
+             image lo = waves 9 7 scale 1 offset {offset} split lo {{ wave {amp} {m} {n} {phase} }}\n");
+        let exact = image(&run("ideal", &src), "whole");
+        let m_ideal = run("ideal", &src);
+        for (k, p) in image(&m_ideal, "hi").data.iter().enumerate() {
+            prop_assert_eq!(p[0], exact.data[k][0]);
+            prop_assert_eq!(image(&m_ideal, "lo").data[k][0], 0.0);
+        }
+        for (profile, bits) in [("gl8", 8), ("gl10", 10), ("gl12", 12), ("gl16", 16)] {
+            let c = ((1u32 << bits) - 1) as f64;
+            let mm = run(profile, &src);
+            let (hi, lo) = (image(&mm, "hi"), image(&mm, "lo"));
+            for k in 0..exact.data.len() {
+                let v = exact.data[k][0];
+                let (h, l) = (hi.data[k][0], lo.data[k][0]);
+                prop_assert!((h * c - (h * c).round()).abs() < 1e-9, "{profile}: hi {h} is not a code");
+                prop_assert!(h <= v + 1e-12 && v - h < 1.0 / c + 1e-12, "{profile}: hi {h} for v {v}");
+                prop_assert!((0.0..=1.0).contains(&l));
+                let err = (h + l / c - v).abs();
+                prop_assert!(err <= 0.5 / (c * c) + 1e-12, "{profile}: hi + lo/C off v {v} by {err:e}");
+            }
+        }
+    }
+}

@@ -1753,15 +1753,34 @@ impl<'r> Expander<'r> {
             "waves" => {
                 let (width, height) = self.image_size(&mut a, "image")?;
                 let mut opts: [Option<Expr>; 4] = Default::default();
-                const KEYS: [&str; 4] = ["extent", "time", "scale", "offset"];
+                let mut split: Option<WaveSplit> = None;
+                const KEYS: [&str; 5] = ["extent", "time", "scale", "offset", "split"];
                 while let Some((w, pos)) = a.peek_word() {
                     let Some(k) = KEYS.iter().position(|key| *key == w) else {
                         return Err(Error::new(pos, format!("unknown waves option `{w}`"))
                             .with_help(did_you_mean(w, KEYS).unwrap_or_else(|| {
-                                "the options are extent, time, scale and offset".into()
+                                "the options are extent, time, scale, offset and split".into()
                             })));
                     };
                     a.next();
+                    if w == "split" {
+                        if split.is_some() {
+                            return Err(Error::new(pos, "`split` is given twice")
+                                .with_help("give each option once"));
+                        }
+                        let part = match a.peek_word() {
+                            Some(("hi", _)) => WaveSplit::Hi,
+                            Some(("lo", _)) => WaveSplit::Lo,
+                            Some((other, p)) => {
+                                return Err(Error::new(p, format!("unknown split part `{other}`"))
+                                    .with_help("`split hi` stores the code at or below each value, `split lo` the rest in codes"));
+                            }
+                            None => return Err(a.missing("the part, `hi` or `lo`")),
+                        };
+                        a.next();
+                        split = Some(part);
+                        continue;
+                    }
                     if opts[k].is_some() {
                         return Err(Error::new(pos, format!("`{w}` is given twice"))
                             .with_help("give each option once"));
@@ -1787,6 +1806,7 @@ impl<'r> Expander<'r> {
                         time: time.unwrap_or(Expr::Lit(0.0)),
                         scale: scale.unwrap_or(Expr::Lit(1.0)),
                         offset: offset.unwrap_or(Expr::Lit(0.5)),
+                        split: split.unwrap_or(WaveSplit::Whole),
                         waves,
                     }),
                 }

@@ -113,10 +113,15 @@ fn instr_text(i: &Instr) -> String {
                     time,
                     scale,
                     offset,
+                    split,
                     waves,
                 } => {
+                    let part = split
+                        .name()
+                        .map(|p| format!(" split {p}"))
+                        .unwrap_or_default();
                     let mut s = format!(
-                        "image {name} = waves {size} extent {} time {} scale {} offset {} {{",
+                        "image {name} = waves {size} extent {} time {} scale {} offset {}{part} {{",
                         arg(extent),
                         arg(time),
                         arg(scale),

@@ -69,11 +69,14 @@ pub enum ImageSource {
     /// A height field h(x,y) = Σ Aᵢ sin(2π(mᵢ x + nᵢ y)/L − ωᵢ t + φᵢ), ωᵢ = √(g|kᵢ|), sampled at
     /// cell centres ((ix+½)L/W, (iy+½)L/H) in f64, encoded as R=G=B = offset + scale·h, A = 1,
     /// then stored at the profile's transfer precision. An input, not a computation.
+    /// `split` stores the value in two images, as a 2ᴺ-level quantity is carried in two N-bit
+    /// channels: the code at or below it, and the rest in codes (`WaveSplit`).
     Waves {
         extent: Expr,
         time: Expr,
         scale: Expr,
         offset: Expr,
+        split: WaveSplit,
         waves: Vec<Wave>,
     },
     /// A PNG (8- or 16-bit, any colour type; converted to RGBA) loaded from disk.
@@ -87,6 +90,39 @@ pub enum ImageSource {
         format: Format,
         entries: Vec<Vec<Expr>>,
     },
+}
+
+/// Which part of each encoded height v a `waves` image stores. With C the image's code count
+/// (2ᴺ − 1 in unormN) and ⌊·⌋ taken to the code at or below v: `Hi` stores ⌊v·C⌋/C (a code,
+/// exact), `Lo` the rest v·C − ⌊v·C⌋ ∈ [0,1) (rounded as any value), so hi + lo/C is v to within
+/// half a code of a code (1/(2C²)). A float format has no codes: `Hi` stores v and `Lo` 0.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WaveSplit {
+    Whole,
+    Hi,
+    Lo,
+}
+
+impl WaveSplit {
+    /// The (hi, lo) parts of v for a store of `levels` codes 0..levels (C = levels − 1; None: a
+    /// float format).
+    pub fn parts(v: f64, levels: Option<usize>) -> (f64, f64) {
+        let Some(n) = levels else { return (v, 0.0) };
+        let c = n.saturating_sub(1).max(1) as f64;
+        let x = v.clamp(0.0, 1.0) * c;
+        // A value a rounding error below a code is that code (128/255·255 is 127.99999999999999
+        // in f64): its rest is 0, not 0.99999999.
+        let k = (x + 1e-9).floor().min(c);
+        (k / c, (x - k).max(0.0))
+    }
+
+    pub fn name(self) -> Option<&'static str> {
+        match self {
+            WaveSplit::Whole => None,
+            WaveSplit::Hi => Some("hi"),
+            WaveSplit::Lo => Some("lo"),
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]

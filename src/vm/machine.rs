@@ -1766,6 +1766,7 @@ impl<Ar: Arith> Machine<Ar> {
                 time,
                 scale,
                 offset,
+                split,
                 waves,
             } => {
                 let (l, t, sc, off) = (
@@ -1792,11 +1793,18 @@ impl<Ar: Arith> Machine<Ar> {
                 // only on its own indices.
                 let rows = img.data.par_chunks_mut(w as usize).with_min_len(16);
                 let one = st(1.0);
+                let (split, codes) = (*split, ar.slot_codes(Slot::Transfer));
                 rows.enumerate()
                     .for_each_init(Vec::new, |heights, (iy, row)| {
                         grid.row(iy, heights);
                         for (px, h) in row.iter_mut().zip(heights.iter()) {
-                            let v = st(off + sc * h);
+                            let v = off + sc * h;
+                            let v = match split {
+                                WaveSplit::Whole => v,
+                                WaveSplit::Hi => WaveSplit::parts(v, codes).0,
+                                WaveSplit::Lo => WaveSplit::parts(v, codes).1,
+                            };
+                            let v = st(v);
                             *px = [v, v, v, one];
                         }
                     });
