@@ -4,9 +4,10 @@
 //!   instruction of a compiled program; the setup runs once, unmeasured), in `gl8` and `f32`;
 //! * `memcpy/…` — a plain memory copy of the same pixels, the roofline of a point op: the
 //!   RGBA8 bytes (what the image is at 8 bits) and the VM's in-memory representation;
-//! * `caustics/<profile>/<size>` — whole frames of `programs/caustics.pipe` (`gl8_no_flush`,
-//!   `gl8_one_sample`, `gl8_thesis`: gl8 with the accumulation-buffer gather, the second surface
-//!   sample, or both undone; Stage 0 built in an unmeasured first frame, as in an animation), and
+//! * `caustics/<profile>/<size>` — whole frames of `programs/caustics.pipe` (`gl8_two_samples`,
+//!   `gl8_one_sample`, `gl8_no_split`, `gl8_no_flush`, `gl8_thesis`: gl8 with fewer surface
+//!   samples, the 8-bit heights alone, the framebuffer gather, or all of these; Stage 0 built in
+//!   an unmeasured first frame, as in an animation), and
 //!   `caustics/handwritten_{gather,scatter}/<size>`,
 //!   the same model written by hand without the VM (`fixedpipe::handwritten`).
 //!
@@ -208,21 +209,33 @@ fn caustics(c: &mut Criterion) {
             };
             b.iter(|| black_box(compile_file(&path, &opts).unwrap()))
         });
-        // The program as shipped (two surface samples a cell, the gather summed in the
-        // accumulation buffer in groups of 4 offsets) in three profiles, and in gl8 with each
-        // choice undone: `gl8_no_flush` sums the gather in the framebuffer (flush_rows = 0),
-        // `gl8_one_sample` samples each cell once, and `gl8_thesis` does both (the thesis's
-        // formulation at the measured ranges). Their ratios are what each choice costs.
+        // The program as shipped (four surface samples a cell, the height split in two, the
+        // gather summed in the accumulation buffer in groups of 8 offsets) in three profiles,
+        // and in gl8 with each choice undone: `gl8_two_samples` and `gl8_one_sample` sample
+        // each cell twice or once, `gl8_no_split` differences the 8-bit heights alone
+        // (height_split = 0), `gl8_no_flush` sums the gather in the framebuffer
+        // (flush_rows = 0), and `gl8_thesis` does all of these (the thesis's formulation, at the
+        // measured ranges and the per-axis encodings). Their ratios are what each choice costs.
         let num = ParamValue::Num;
-        let one = ParamValue::List(vec![ParamValue::List(vec![num(0.0), num(0.0)])]);
-        let no_flush = [("flush_rows", num(0.0))];
+        let pair = |x: f64, y: f64| ParamValue::List(vec![num(x), num(y)]);
+        let one = ParamValue::List(vec![pair(0.0, 0.0)]);
+        let two = ParamValue::List(vec![pair(-0.25, -0.25), pair(0.25, 0.25)]);
+        let two_samples = [("samples", two)];
         let one_sample = [("samples", one.clone())];
-        let thesis = [("flush_rows", num(0.0)), ("samples", one)];
+        let no_split = [("height_split", num(0.0))];
+        let no_flush = [("flush_rows", num(0.0))];
+        let thesis = [
+            ("flush_rows", num(0.0)),
+            ("samples", one),
+            ("height_split", num(0.0)),
+        ];
         let shipped: [(&str, ParamValue); 0] = [];
-        let variants: [(&str, &str, &[(&str, ParamValue)]); 6] = [
+        let variants: [(&str, &str, &[(&str, ParamValue)]); 8] = [
             ("gl8", "gl8", &shipped),
-            ("gl8_no_flush", "gl8", &no_flush),
+            ("gl8_two_samples", "gl8", &two_samples),
             ("gl8_one_sample", "gl8", &one_sample),
+            ("gl8_no_split", "gl8", &no_split),
+            ("gl8_no_flush", "gl8", &no_flush),
             ("gl8_thesis", "gl8", &thesis),
             ("gl12", "gl12", &shipped),
             ("f32", "f32", &shipped),

@@ -158,10 +158,9 @@ fn the_output_range_holds_the_peak_and_fixed_ranges_say_when_they_clip() {
 #[test]
 fn gl8_agrees_with_the_reference_on_the_hard_scenes() {
     // The 8-bit machine against f64 photon tracing on the hard scenes (their own grids, 48²
-    // and 37²): Pearson r ≥ 0.96 wherever there are caustics to correlate. Measured: 0.964
-    // (deep: the goal of 0.97 is missed there) to 0.998 (focus). The 256² scenes of
-    // programs/scenes reach 0.979–0.997 except the long-wave sine (0.78) and the storm (0.93),
-    // where 8-bit heights and slopes limit (docs/thesis.md, "Where 8 bits hurt").
+    // and 37²): Pearson r ≥ 0.97 wherever there are caustics to correlate. Measured: 0.9890
+    // (odd) to 0.9995 (focus). The 256² scenes of programs/scenes reach 0.975 (the long-wave
+    // sine, where 8-bit slopes limit: docs/thesis.md, "Where 8 bits hurt") to 0.998.
     let dir = root().join("programs/scenes/hard");
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
@@ -187,7 +186,7 @@ fn gl8_agrees_with_the_reference_on_the_hard_scenes() {
         let r = e.pearson(&reference);
         println!("{}: gl8 r = {r:.4}", f.display());
         assert_eq!(last(&rep, "saturated"), 0.0, "{}", f.display());
-        assert!(r >= 0.96, "{}: gl8 r = {r}", f.display());
+        assert!(r >= 0.97, "{}: gl8 r = {r}", f.display());
         checked += 1;
     }
     assert!(checked >= 6, "only {checked} hard scenes have caustics");
@@ -219,9 +218,9 @@ fn every_shipped_scene_agrees_with_the_reference_and_clips_nothing() {
     // within 0.5 %), nothing saturated, and Pearson r ≥ R_MIN wherever the reference has
     // caustics to correlate (its standard deviation above 0.02; flat and calm water have none,
     // and there the pointwise error is bounded instead).
-    // Measured at these sizes: 0.9889 on hard/murky (48²), 0.9895 on hard/storm (48², slopes
-    // up to 1.4), 0.9916-0.9994 elsewhere.
-    const R_MIN: f64 = 0.985;
+    // Measured at these sizes: 0.9935 on murky (64²), 0.9967 on hard/storm (48², slopes up to
+    // 1.4), 0.9973-1.0000 elsewhere.
+    const R_MIN: f64 = 0.99;
     let mut worst_r: f64 = 1.0;
     for (name, s) in shipped_scenes() {
         if s.effects.dispersion {
@@ -262,13 +261,31 @@ fn every_shipped_scene_agrees_with_the_reference_and_clips_nothing() {
     println!("worst r = {worst_r:.4}");
 }
 
+/// The shipped program with its `samples` param replaced by `samples` (a list literal), written
+/// to a temporary file that the caller removes.
+fn with_samples(samples: &str, tag: &str) -> std::path::PathBuf {
+    const SHIPPED: &str =
+        "param samples = [[-0.375, -0.125], [0.125, -0.375], [0.375, 0.125], [-0.125, 0.375]]";
+    let src = std::fs::read_to_string(root().join("programs/caustics.pipe")).unwrap();
+    assert!(src.contains(SHIPPED), "the shipped sample pattern moved");
+    let path = std::env::temp_dir().join(format!(
+        "fixedpipe-samples-{tag}-{}.pipe",
+        std::process::id()
+    ));
+    std::fs::write(
+        &path,
+        src.replace(SHIPPED, &format!("param samples = {samples}")),
+    )
+    .unwrap();
+    path
+}
+
 #[test]
-fn two_samples_a_cell_remove_the_sampling_grid() {
+fn rotated_samples_remove_the_sampling_grid() {
     // The paraxial sine diverges light over half its period: one sample per cell with a
-    // one-cell splat leaves gaps there (the dot pattern), two samples a cell fill them. The
-    // error's power at the highest spatial frequencies (the cell-scale octave) must fall to
-    // under a fifth of the single sample's (measured: 15.5 % at 64²), and r against the
-    // reference rise (0.970 → 0.994).
+    // one-cell splat leaves gaps there (the dot pattern), the shipped four samples a cell fill
+    // them. The error's power at the highest spatial frequencies (the cell-scale octave) must
+    // fall to under a fifth of the single sample's, and r against the reference rise.
     let s = with(scene("sine1d.toml"), |s| s.grid.size = 64);
     let r = reference::reference(&s, 8).unwrap();
     let n = s.grid.size;
@@ -289,29 +306,34 @@ fn two_samples_a_cell_remove_the_sampling_grid() {
         }
         p
     };
-    let one = {
-        let src = std::fs::read_to_string(root().join("programs/caustics.pipe")).unwrap();
-        let src = src.replace(
-            "param samples = [[-0.25, -0.25], [0.25, 0.25]]",
-            "param samples = [[0, 0]]",
-        );
-        let path =
-            std::env::temp_dir().join(format!("fixedpipe-one-sample-{}.pipe", std::process::id()));
-        std::fs::write(&path, src).unwrap();
-        let (e, _) = run_program(&path, &s, "ideal", &[]);
+    let run_with = |s: &Scene, samples: &str, tag: &str| {
+        let path = with_samples(samples, tag);
+        let (e, _) = run_program(&path, s, "ideal", &[]);
         let _ = std::fs::remove_file(&path);
         e
     };
-    let (two, _) = caustics_reports(&s, "ideal", &[]);
-    let (p1, p2) = (top_octave_power(&one), top_octave_power(&two));
+    let one = run_with(&s, "[[0, 0]]", "one");
+    let (four, _) = caustics_reports(&s, "ideal", &[]);
+    let (p1, p4) = (top_octave_power(&one), top_octave_power(&four));
     println!(
-        "sine1d 64²: r one sample {:.4}, two {:.4}; top-octave error power {p1:.3e} → {p2:.3e} ({:.1} %)",
+        "sine1d 64²: r one sample {:.4}, four {:.4}; top-octave error power {p1:.3e} → {p4:.3e} ({:.1} %)",
         one.pearson(&r),
-        two.pearson(&r),
-        100.0 * p2 / p1
+        four.pearson(&r),
+        100.0 * p4 / p1
     );
-    assert!(p2 <= 0.2 * p1, "top-octave error power {p2} vs {p1}");
-    assert!(two.pearson(&r) > one.pearson(&r));
+    assert!(p4 <= 0.2 * p1, "top-octave error power {p4} vs {p1}");
+    assert!(four.pearson(&r) > one.pearson(&r));
+    // Samples on a regular lattice alias against the one-cell splat wherever the light is
+    // stretched: the diagonal pair (lattice spacing ½ on both axes) leaves hard/murky at r
+    // 0.989, the rotated four (eight distinct positions on each axis) at 0.999.
+    let m = scene("hard/murky.toml");
+    let rm = reference::reference(&m, 8).unwrap();
+    let pair = run_with(&m, "[[-0.25, -0.25], [0.25, 0.25]]", "pair");
+    let (rotated, _) = caustics_reports(&m, "ideal", &[]);
+    let (r2, r4) = (pair.pearson(&rm), rotated.pearson(&rm));
+    println!("hard/murky: r diagonal pair {r2:.4}, rotated four {r4:.4}");
+    assert!(r4 >= 0.995, "rotated four samples: r {r4}");
+    assert!(r4 > r2 + 0.005, "rotated {r4} vs diagonal pair {r2}");
 }
 
 #[test]
@@ -320,7 +342,8 @@ fn gl8_keeps_the_light_within_its_rounding() {
     // framebuffer's full range, so no contribution rounds away: on the default pool at 64² its
     // mean E is within 2 % of ideal's (the rest is the flat-water normalisation of a rounding
     // tie, docs/thesis.md "Power"). Summed in the floor at a range of 64 (`flush_rows = 0`,
-    // the thesis's formulation) each pass's P·K is a code or two and gl8 loses over 5 %.
+    // the thesis's formulation) each pass's P·K is a code or two and gl8 loses light (4.9 %
+    // with four samples a cell, averaged in the buffer; over 3 % is asserted).
     // gl12 holds 16 times finer codes and loses far less.
     let s = with(Scene::default_pool(), |s| s.grid.size = 64);
     let (ideal, _) = caustics_reports(&s, "ideal", &[]);
@@ -338,7 +361,7 @@ fn gl8_keeps_the_light_within_its_rounding() {
     let m_floor = floor_summed.mean();
     println!("gl8 summed in the floor: mean E {m_floor:.4}");
     assert!(
-        m_floor / m0 < 0.95,
+        m_floor / m0 < 0.97,
         "summing in the floor no longer loses light ({m_floor}): the comparison is moot"
     );
     assert!(
@@ -422,7 +445,8 @@ fn gl8_stays_close_to_ideal_on_the_default_pool() {
         / a.data.len() as f64)
         .sqrt();
     // The goal in the unit it was set in: LSBs of an 8-bit image of E/4 (4/255 in E), at most
-    // 4 (21 before the gather summed in the accumulation buffer and the ranges were measured).
+    // 4 at 256² (21 before the gather summed in the accumulation buffer and the ranges were
+    // measured). Measured here at 64²: 1.60, r 0.99961; at 256² (below) 6.1.
     let lsb4 = 4.0 / 255.0;
     println!(
         "gl8 vs ideal at 64²: RMS {rms:.4} in E = {:.2} LSB of E/4, {:.2} output LSB; r {:.5}",
@@ -431,14 +455,37 @@ fn gl8_stays_close_to_ideal_on_the_default_pool() {
         a.pearson(&b)
     );
     assert!(
-        rms <= 4.0 * lsb4,
+        rms <= 2.5 * lsb4,
         "gl8 vs ideal RMS {} LSB of E/4",
         rms / lsb4
     );
     assert!(
-        a.pearson(&b) > 0.995,
+        a.pearson(&b) > 0.999,
         "gl8 and ideal disagree: Pearson {}",
         a.pearson(&b)
+    );
+    // The full-size pool, where the caustics are sharp (peak 52): the goal of 4 LSB is not met
+    // there (measured 6.1); this bounds a regression.
+    let s = Scene::default_pool();
+    let (a, _) = caustics(&s, "gl8", &[]);
+    let (b, _) = caustics(&s, "ideal", &[]);
+    let rms256 = (a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        / a.data.len() as f64)
+        .sqrt();
+    println!(
+        "gl8 vs ideal at 256²: RMS {:.2} LSB of E/4; r {:.5}",
+        rms256 / lsb4,
+        a.pearson(&b)
+    );
+    assert!(
+        rms256 <= 7.0 * lsb4,
+        "256²: RMS {} LSB of E/4",
+        rms256 / lsb4
     );
 }
 

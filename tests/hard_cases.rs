@@ -139,34 +139,35 @@ struct Figures {
     ideal: Vec<f64>,
     gl8: Vec<f64>,
     gl12: Vec<f64>,
-    /// The Stage 4 displacement code's half-range (cells), as the program reports it.
-    rho_max: f64,
+    /// The Stage 4 displacement code's step (cells), as the program reports it (`rho_step`).
+    rho_step: f64,
 }
 
 /// Runs a scene under ideal, gl8 and gl12 with every per-run check, asserts that Stage 5's
-/// measured displacement never reached the ends of the Stage 4 encoding (±rho_max: that would
-/// mean clamped, lost light), prints the errors against ideal and checks that RMS error does not
+/// measured displacement never reached the ends of the Stage 4 encoding (`encoded_x_min` …
+/// `encoded_y_max`: that would mean clamped, lost light), prints the errors against ideal and checks that RMS error does not
 /// grow from gl8 to gl12.
 fn hard_scene(name: &str, extra: &[(&str, f64)]) -> Figures {
     let s = Scene::load(&root().join("programs/scenes/hard").join(name))
         .unwrap_or_else(|e| panic!("{e}"));
     let mut out = Vec::new();
-    let mut rho_max = 0.0;
+    let mut rho_step = 0.0;
     for profile in ["ideal", "gl8", "gl12"] {
         let o = run_checked(name, profile, &caustics_program(&s, profile, extra));
         let r = |k: &str| o.reports[k];
-        let rho = r("rho_max");
-        rho_max = rho;
-        for k in [
-            "residual_x_min",
-            "residual_x_max",
-            "residual_y_min",
-            "residual_y_max",
-        ] {
+        rho_step = r("rho_step");
+        for axis in ["x", "y"] {
+            let (lo, hi) = (
+                r(&format!("encoded_{axis}_min")),
+                r(&format!("encoded_{axis}_max")),
+            );
+            let (a, b) = (
+                r(&format!("residual_{axis}_min")),
+                r(&format!("residual_{axis}_max")),
+            );
             assert!(
-                r(k).abs() < rho - 1e-9,
-                "{name}/{profile}: {k} = {} reaches the encoding's end ±{rho}",
-                r(k)
+                lo + 1e-9 < a && b < hi - 1e-9,
+                "{name}/{profile}: residual {axis} [{a}, {b}] reaches the encoding's ends [{lo}, {hi}]"
             );
         }
         out.push(irradiance(&o));
@@ -192,25 +193,26 @@ fn hard_scene(name: &str, extra: &[(&str, f64)]) -> Figures {
         ideal,
         gl8,
         gl12,
-        rho_max,
+        rho_step,
     }
 }
 
 /// The stated bound on gl8's mean absolute error against ideal, in E units, for a frame whose
-/// ideal mean is `mean_e` and whose Stage 4 displacement code spans ±`rho_max` cells.
+/// ideal mean is `mean_e` and whose Stage 4 displacement code has a step of `q` cells.
 ///
 /// Derivation. A photon deposits P·w on the (up to) 4 cells of its bilinear splat, w the tent
-/// weights of its displacement. gl8 stores the displacement twice in 8 bits: Stage 4 over
-/// ±rho_max (step q = 2·rho_max/255 cells, error ≤ q/2) and Stage 5 over the measured range
-/// (≤ the same step, error ≤ q/2): ≤ q per axis. The tent weights are 1-Lipschitz per axis
-/// and their x-derivatives summed over the 4 cells are 2 in magnitude, so the photon's weights
-/// move by ≤ 2q + 2q = 4q in L1. Summed over all photons and divided by the N² cells, that is
-/// ≤ 4q·mean(P) = 4q·mean(E) (the splat conserves power, so mean P = mean E). The 8-bit codes of
+/// weights of its displacement. gl8 rounds the displacement twice at 8 bits: the slope code it is
+/// looked up from (each slope component spans its bound, as the displacement spans its range
+/// over those slopes, so half a slope code moves it by about half a displacement code) and the
+/// Stage 4 displacement code itself (step q, error ≤ q/2; Stage 5 keeps it): ≤ q per axis. The
+/// tent weights are 1-Lipschitz per axis and their x-derivatives summed over the 4 cells are 2
+/// in magnitude, so the photon's weights move by ≤ 2q + 2q = 4q in L1. Summed over all photons
+/// and divided by the N² cells, that is ≤ 4q·mean(P) = 4q·mean(E) (the splat conserves power,
+/// so mean P = mean E). The 8-bit codes of
 /// the power (c·T table, blend product, Stage 5 scale), of the splat factors and product texture
 /// coordinates, and the framebuffer rounding of each pass that adds to a cell (≈ 4 per cell on
 /// average, one per photon corner) add ≤ 10 output LSB per unit of mean E.
-fn gl8_mean_error_bound(rho_max: f64, mean_e: f64) -> f64 {
-    let q = 2.0 * rho_max / 255.0;
+fn gl8_mean_error_bound(q: f64, mean_e: f64) -> f64 {
     4.0 * q * mean_e + 10.0 * LSB8 * mean_e.max(1.0)
 }
 
@@ -224,14 +226,14 @@ fn mean_abs(a: &[f64], b: &[f64]) -> f64 {
 
 /// Asserts the stated gl8 bound (and the same bound for gl12) and prints it.
 fn check_gl8_bound(name: &str, f: &Figures) {
-    let bound = gl8_mean_error_bound(f.rho_max, mean(&f.ideal));
+    let bound = gl8_mean_error_bound(f.rho_step, mean(&f.ideal));
     let (m8, m12) = (mean_abs(&f.gl8, &f.ideal), mean_abs(&f.gl12, &f.ideal));
     println!(
-        "{name:<17} mean |error|: gl8 {:.3} LSB, gl12 {:.3} LSB; stated gl8 bound {:.2} LSB (rho_max {:.2})",
+        "{name:<17} mean |error|: gl8 {:.3} LSB, gl12 {:.3} LSB; stated gl8 bound {:.2} LSB (rho_step {:.3})",
         m8 / LSB8,
         m12 / LSB8,
         bound / LSB8,
-        f.rho_max
+        f.rho_step
     );
     assert!(m8 <= bound, "{name}: gl8 mean |error| {m8} > bound {bound}");
     assert!(

@@ -68,12 +68,12 @@ fn all_finite_and_bounded(m: &AnyMachine) -> Result<(), TestCaseError> {
 }
 
 /// The stated bound on gl8's mean absolute error against ideal (in E units), the same as in
-/// tests/hard_cases.rs (`gl8_mean_error_bound`, derived there): displacement codes of step q = 2·rho_max/255
-/// cells move each photon's bilinear weights by ≤ 2q in total (L1 over its 4 cells), so the
-/// mean over the frame is ≤ 4q·mean(E) from the two codes (Stage 4, Stage 5); the 8-bit
-/// power, splat-factor and framebuffer roundings add ≤ 10 LSB·max(1, mean E).
-fn gl8_mean_error_bound(rho_max: f64, mean_e: f64) -> f64 {
-    let q = 2.0 * rho_max / 255.0;
+/// tests/hard_cases.rs (`gl8_mean_error_bound`, derived there): the slope code and the Stage 4
+/// displacement code of step q cells (`rho_step`) move each photon's displacement by ≤ q per
+/// axis and its bilinear weights by ≤ 4q in total (L1 over its 4 cells), so the mean over the
+/// frame is ≤ 4q·mean(E); the 8-bit power, splat-factor and framebuffer roundings add
+/// ≤ 10 LSB·max(1, mean E).
+fn gl8_mean_error_bound(q: f64, mean_e: f64) -> f64 {
     4.0 * q * mean_e + 10.0 * LSB8 * mean_e.max(1.0)
 }
 
@@ -92,7 +92,7 @@ proptest! {
         prop_assert!(a.iter().chain(&b).all(|e| e.is_finite() && *e >= 0.0));
         let mean_e = b.iter().sum::<f64>() / b.len() as f64;
         let mae = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum::<f64>() / a.len() as f64;
-        let bound = gl8_mean_error_bound(report(&ideal, "rho_max"), mean_e);
+        let bound = gl8_mean_error_bound(report(&ideal, "rho_step"), mean_e);
         println!(
             "N {:>2}, {} waves, slope ≤ {:.3}, d {:.2}, e {:4.1}°: gl8 mean |error| {:.2} LSB (bound {:.2})",
             s.grid.size, s.water.waves.len(), s.max_slope() + 0.0, s.water.depth, s.light.elevation,
@@ -131,11 +131,13 @@ proptest! {
     /// The program in ideal against the f64 photon-tracing reference (8² photons per cell) on
     /// scenes a user might write, within the default ranges (24²–40², up to 4 waves of at least
     /// 6 cells a wavelength, slopes ≤ 0.3, sun 30°–90°, any Fresnel, extinction and diffusion):
-    /// nothing saturates, the same light arrives (mean E within 1 %), and where the reference
-    /// has caustics to correlate (standard deviation of E above 0.02) Pearson r ≥ 0.975.
-    /// Measured over 60 scenes (`PROPTEST_CASES=60`): minimum 0.9868, 10th percentile 0.9913,
-    /// median 0.9966. Waves of under 6 cells were drawn before and gave r down to 0.55 (a wave
-    /// of 3.8 cells: the 5-tap stencil returns 0.82 of its slope); the ranges exclude them now.
+    /// nothing saturates, the same light arrives (mean E within 0.5 %), and where the reference
+    /// has caustics to correlate (standard deviation of E above 0.02) Pearson r ≥ 0.985.
+    /// Measured over 60 scenes (`PROPTEST_CASES=60`, 46 with caustics): minimum 0.9902, 10th
+    /// percentile 0.9959, median 0.9987, mean E within 0.03 %; the goal is r ≥ 0.99, and the
+    /// bound leaves room for the draws a run has not seen. Waves of under 6 cells were drawn
+    /// before and gave r down to 0.55 (a wave of 3.8 cells: the 5-tap stencil returns 0.82 of
+    /// its slope); the ranges exclude them now.
     #[test]
     fn random_scenes_agree_with_the_reference(s in scene(SceneRanges::default())) {
         let m = run_scene(&program(), &s, "ideal", &[]).map_err(TestCaseError::fail)?;
@@ -152,8 +154,8 @@ proptest! {
             s.grid.size, s.water.waves.len(), s.max_slope() + 0.0, s.water.depth, s.light.elevation,
             s.effects.extinction, s.effects.diffusion, me, mr, sd, rho
         );
-        prop_assert!((me / mr - 1.0).abs() <= 1e-2, "mean E {} vs reference {}", me, mr);
-        prop_assert!(rho >= 0.975, "Pearson(ideal program, reference) = {}", rho);
+        prop_assert!((me / mr - 1.0).abs() <= 5e-3, "mean E {} vs reference {}", me, mr);
+        prop_assert!(rho >= 0.985, "Pearson(ideal program, reference) = {}", rho);
     }
 
     /// Random whole programs (random images, state and clipped draws) under gl8, gl12 and
@@ -182,14 +184,16 @@ proptest! {
     // Compile-only (no run): cheap, so more cases.
     #![proptest_config(ProptestConfig { cases: 64, failure_persistence: None, ..ProptestConfig::default() })]
 
-    /// The displacement bound of programs/caustics.pipe (`rho_max`, reported by the program)
-    /// covers every displacement the Stage 4 texture can be asked for: each axis of the residual ρ
-    /// of the refraction by vector Snell's law (including back-facing facets, which the texture
-    /// also holds), sampled densely over the whole slope disc |∇h| ≤ Σ|A||k| (121 radii × 720
-    /// directions) at both extreme heights. Steep and grazing scenes on small grids (the bound in
-    /// cells scales with N; small N keeps the window compilable).
+    /// The displacement encoding of programs/caustics.pipe (`encoded_x_min` … `encoded_y_max`,
+    /// reported by the program as constants) covers every displacement the Stage 4 texture can be
+    /// asked for: each axis of the residual ρ of the refraction by vector Snell's law (including
+    /// back-facing facets, which the texture also holds), sampled densely over the slopes that
+    /// can occur — |∇h| ≤ Σ|A||k| with |h_x| ≤ Σ|A||k_x| and |h_y| ≤ Σ|A||k_y| (121 radii × 720
+    /// directions of the disc, clamped to the box) — at both extreme heights. Steep and grazing
+    /// scenes on small grids (the range in cells scales with N; small N keeps the window
+    /// compilable).
     #[test]
-    fn the_displacement_bound_covers_the_slope_disc(s in scene(SceneRanges {
+    fn the_displacement_encoding_covers_every_slope_that_can_occur(s in scene(SceneRanges {
         size: 8..=24,
         max_slope: 1.6,
         depth: 0.05..=1.0,
@@ -199,16 +203,24 @@ proptest! {
         ..SceneRanges::default()
     })) {
         let prog = compile_caustics(&s).map_err(TestCaseError::fail)?;
-        let rho_max = prog.instrs.iter().find_map(|li| match &li.instr {
-            Instr::Report { name, value: Expr::Lit(v) } if name == "rho_max" => Some(*v),
+        let constant = |key: &str| prog.instrs.iter().find_map(|li| match &li.instr {
+            Instr::Report { name, value: Expr::Lit(v) } if name == key => Some(*v),
             _ => None,
-        }).expect("the program reports rho_max as a constant");
-        let dense = dense_displacement_max(&s);
+        }).unwrap_or_else(|| panic!("the program reports {key} as a constant"));
+        let enc = [
+            [constant("encoded_x_min"), constant("encoded_x_max")],
+            [constant("encoded_y_min"), constant("encoded_y_max")],
+        ];
+        let dense = dense_displacement_range(&s);
         println!(
-            "N {:>2}, slope ≤ {:.3}, d {:.2}, e {:4.1}°: dense max |ρx|, |ρy| {:.3} cells, rho_max {:.3}",
-            s.grid.size, s.max_slope() + 0.0, s.water.depth, s.light.elevation, dense, rho_max
+            "N {:>2}, slope ≤ {:.3}, d {:.2}, e {:4.1}°: dense ρx [{:.3}, {:.3}], ρy [{:.3}, {:.3}]; encoded [{:.3}, {:.3}], [{:.3}, {:.3}]",
+            s.grid.size, s.max_slope() + 0.0, s.water.depth, s.light.elevation,
+            dense[0][0], dense[0][1], dense[1][0], dense[1][1], enc[0][0], enc[0][1], enc[1][0], enc[1][1]
         );
-        prop_assert!(dense < rho_max, "dense max |ρx|, |ρy| {} ≥ rho_max {}", dense, rho_max);
+        for axis in 0..2 {
+            prop_assert!(enc[axis][0] < dense[axis][0] && dense[axis][1] < enc[axis][1],
+                "axis {}: dense range {:?} not inside the encoding {:?}", axis, dense[axis], enc[axis]);
+        }
     }
 }
 
@@ -217,10 +229,10 @@ fn compile_caustics(s: &fixedpipe::scene::Scene) -> Result<Program, String> {
         .map_err(|d| d.to_string())
 }
 
-/// max(|ρx|, |ρy|) in cells (Stage 4 encodes each axis over ±rho_max) over |∇h| ≤ smax and
-/// h = ±hmax, ρ = (d + h)·t_h/(−t_z)/Δ − round(shift),
+/// [[min ρx, max ρx], [min ρy, max ρy]] in cells over the slopes that can occur (|∇h| ≤ smax,
+/// |h_x| ≤ Σ|A||k_x|, |h_y| ≤ Σ|A||k_y|) and h = ±hmax, ρ = (d + h)·t_h/(−t_z)/Δ − round(shift),
 /// with t̂ = ηℓ + (ηc − √(1 − η²(1 − c²)))·n̂ (vector Snell's law) for every normal, lit or not.
-fn dense_displacement_max(s: &fixedpipe::scene::Scene) -> f64 {
+fn dense_displacement_range(s: &fixedpipe::scene::Scene) -> [[f64; 2]; 2] {
     let l = s.light_dir();
     let eta = 1.0 / s.water.ior;
     let cell = s.cell();
@@ -238,6 +250,19 @@ fn dense_displacement_max(s: &fixedpipe::scene::Scene) -> f64 {
         .map(|w| w.amplitude.abs() * w.k_norm(s.grid.extent))
         .sum::<f64>()
         .max(1e-6);
+    let tau_l = std::f64::consts::TAU / s.grid.extent;
+    let sxb: f64 = s
+        .water
+        .waves
+        .iter()
+        .map(|w| w.amplitude.abs() * tau_l * (w.m as f64).abs())
+        .sum();
+    let syb: f64 = s
+        .water
+        .waves
+        .iter()
+        .map(|w| w.amplitude.abs() * tau_l * (w.n as f64).abs())
+        .sum();
     let dir = |hx: f64, hy: f64| {
         let r = (1.0 + hx * hx + hy * hy).sqrt();
         let n = [-hx / r, -hy / r, 1.0 / r];
@@ -255,19 +280,24 @@ fn dense_displacement_max(s: &fixedpipe::scene::Scene) -> f64 {
         (d * t0[0] / -t0[2] / cell).round(),
         (d * t0[1] / -t0[2] / cell).round(),
     ];
-    let mut worst: f64 = 0.0;
+    let mut range = [[f64::INFINITY, f64::NEG_INFINITY]; 2];
     for i in 0..=120 {
         let g = smax * (i as f64 / 120.0).sqrt();
         for j in 0..720 {
             let th = std::f64::consts::TAU * j as f64 / 720.0;
-            let t = dir(g * th.cos(), g * th.sin());
+            let t = dir(
+                (g * th.cos()).clamp(-sxb, sxb),
+                (g * th.sin()).clamp(-syb, syb),
+            );
             for h in [-hmax, hmax] {
                 let k = (d + h) / -t[2] / cell;
-                worst = worst
-                    .max((k * t[0] - shift[0]).abs())
-                    .max((k * t[1] - shift[1]).abs());
+                for axis in 0..2 {
+                    let rho = k * t[axis] - shift[axis];
+                    range[axis][0] = range[axis][0].min(rho);
+                    range[axis][1] = range[axis][1].max(rho);
+                }
             }
         }
     }
-    worst
+    range
 }
