@@ -197,6 +197,9 @@ pub trait Arith: Sync + Send + Sized + 'static {
     /// [`Arith::transfer_codes`] for the samples of any slot (a source image may be stored in
     /// the framebuffer slot): [`Arith::code`] maps them to `0..slot_codes(slot)`.
     fn slot_codes(&self, slot: Slot) -> Option<usize>;
+    /// The steps C of a slot's store grid — 2ᴺ − 1 for unormN, whether integer or emulated in
+    /// a float profile — or None for a float store (no grid).
+    fn slot_steps(&self, slot: Slot) -> Option<f64>;
     /// The code of a transfer sample, in `0..transfer_codes()`. Only called when
     /// [`Arith::transfer_codes`] is `Some`.
     fn code(&self, s: Self::S) -> usize;
@@ -1250,6 +1253,9 @@ impl Arith for Fixed {
     fn slot_codes(&self, slot: Slot) -> Option<usize> {
         Some(self.max[slot as usize] as usize + 1)
     }
+    fn slot_steps(&self, slot: Slot) -> Option<f64> {
+        Some(self.max[slot as usize] as f64)
+    }
     #[inline]
     fn code(&self, s: u16) -> usize {
         s as usize
@@ -1817,6 +1823,9 @@ impl<F: Real> Arith for Float<F> {
     }
     fn slot_codes(&self, _: Slot) -> Option<usize> {
         None
+    }
+    fn slot_steps(&self, slot: Slot) -> Option<f64> {
+        self.slots[slot as usize].grid.map(|g| g.to_f64())
     }
     fn code(&self, _: F) -> usize {
         unreachable!("float samples have no codes (transfer_codes() is None)")

@@ -890,18 +890,21 @@ proptest! {
             prop_assert_eq!(p[0], exact.data[k][0]);
             prop_assert_eq!(image(&m_ideal, "lo").data[k][0], 0.0);
         }
-        for (profile, bits) in [("gl8", 8), ("gl10", 10), ("gl12", 12), ("gl16", 16)] {
+        // The integer presets, and a float profile whose transfer store is an emulated unorm8
+        // grid (f32 samples: their own rounding, 6e-8, is the tolerance there).
+        for (profile, bits, tol) in [("gl8", 8, 1e-12), ("gl10", 10, 1e-12), ("gl12", 12, 1e-12),
+                                     ("gl16", 16, 1e-12), ("f32,transfer=unorm8", 8, 1e-6)] {
             let c = ((1u32 << bits) - 1) as f64;
             let mm = run(profile, &src);
             let (hi, lo) = (image(&mm, "hi"), image(&mm, "lo"));
             for k in 0..exact.data.len() {
                 let v = exact.data[k][0];
                 let (h, l) = (hi.data[k][0], lo.data[k][0]);
-                prop_assert!((h * c - (h * c).round()).abs() < 1e-9, "{profile}: hi {h} is not a code");
-                prop_assert!(h <= v + 1e-12 && v - h < 1.0 / c + 1e-12, "{profile}: hi {h} for v {v}");
+                prop_assert!((h * c - (h * c).round()).abs() < 1e3 * tol, "{profile}: hi {h} is not a code");
+                prop_assert!(h <= v + tol && v - h < 1.0 / c + tol, "{profile}: hi {h} for v {v}");
                 prop_assert!((0.0..=1.0).contains(&l));
                 let err = (h + l / c - v).abs();
-                prop_assert!(err <= 0.5 / (c * c) + 1e-12, "{profile}: hi + lo/C off v {v} by {err:e}");
+                prop_assert!(err <= 0.5 / (c * c) + tol, "{profile}: hi + lo/C off v {v} by {err:e}");
             }
         }
     }

@@ -104,11 +104,10 @@ pub enum WaveSplit {
 }
 
 impl WaveSplit {
-    /// The (hi, lo) parts of v for a store of `levels` codes 0..levels (C = levels − 1; None: a
-    /// float format).
-    pub fn parts(v: f64, levels: Option<usize>) -> (f64, f64) {
-        let Some(n) = levels else { return (v, 0.0) };
-        let c = n.saturating_sub(1).max(1) as f64;
+    /// The (hi, lo) parts of v for a store of C `steps` (codes 0..=C; None: a float format).
+    pub fn parts(v: f64, steps: Option<f64>) -> (f64, f64) {
+        let Some(c) = steps else { return (v, 0.0) };
+        let c = c.max(1.0);
         let x = v.clamp(0.0, 1.0) * c;
         // A value a rounding error below a code is that code (128/255·255 is 127.99999999999999
         // in f64): its rest is 0, not 0.99999999.

@@ -1793,7 +1793,7 @@ impl<Ar: Arith> Machine<Ar> {
                 // only on its own indices.
                 let rows = img.data.par_chunks_mut(w as usize).with_min_len(16);
                 let one = st(1.0);
-                let (split, codes) = (*split, ar.slot_codes(Slot::Transfer));
+                let (split, codes) = (*split, ar.slot_steps(Slot::Transfer));
                 rows.enumerate()
                     .for_each_init(Vec::new, |heights, (iy, row)| {
                         grid.row(iy, heights);
