@@ -18,6 +18,39 @@ use crate::precision::{AccumFormat, CoefFormat, Format, Profile, Rounding};
 use std::fmt::Debug;
 use strength_reduce::StrengthReducedU64;
 
+/// 0: not yet decided; 1: the AVX2 kernels run; 2: the scalar ones.
+#[cfg(target_arch = "x86_64")]
+static SIMD: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+
+/// Whether the AVX2 kernels run: the CPU has AVX2 and the environment does not say
+/// `FIXEDPIPE_SIMD=scalar`. Both paths give the same bits; the variable lets a test run (and CI
+/// leg) take the scalar paths, which an AVX2 machine otherwise runs only as the tails of spans.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn use_avx2() -> bool {
+    use std::sync::atomic::Ordering;
+    match SIMD.load(Ordering::Relaxed) {
+        1 => true,
+        2 => false,
+        _ => {
+            let on = std::arch::is_x86_feature_detected!("avx2")
+                && std::env::var("FIXEDPIPE_SIMD").map_or(true, |v| v != "scalar");
+            SIMD.store(if on { 1 } else { 2 }, Ordering::Relaxed);
+            on
+        }
+    }
+}
+
+/// Tests: take the scalar kernels (`true`), or detect again (`false`). Never turns AVX2 on by
+/// itself, so a CPU without it stays on the scalar paths.
+#[cfg(all(test, target_arch = "x86_64"))]
+pub(crate) fn force_scalar(scalar: bool) {
+    SIMD.store(
+        if scalar { 2 } else { 0 },
+        std::sync::atomic::Ordering::Relaxed,
+    );
+}
+
 /// Where a colour value is stored; each place has its own format in a profile.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Slot {
@@ -497,8 +530,8 @@ fn column_sums(
     }
     if narrow {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
+        if use_avx2() {
+            // SAFETY: the CPU has AVX2 (`use_avx2` checks it).
             unsafe { sums_avx2(rows, ks, lo, acc) };
             return;
         }
@@ -1042,8 +1075,8 @@ impl Arith for Fixed {
         debug_assert!(k.iter().all(|&k| i32::try_from(k).is_ok()));
         let k = k.map(|k| k as i32);
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
+        if use_avx2() {
+            // SAFETY: the CPU has AVX2 (`use_avx2` checks it).
             unsafe { mac_span_avx2(acc, line, k) };
             return;
         }
@@ -1064,8 +1097,8 @@ impl Arith for Fixed {
             .max()
             .is_some_and(|k| k * self.tmax() as u64 + to_code.bias as u64 <= i32::MAX as u64);
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
+        if use_avx2() {
+            // SAFETY: the CPU has AVX2 (`use_avx2` checks it).
             unsafe {
                 if small {
                     matrix_span_i32_avx2(&m, span, to_code)
@@ -1103,8 +1136,8 @@ impl Arith for Fixed {
     ) {
         let to_code = self.shift_to_code(self.frac(kind));
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
+        if use_avx2() {
+            // SAFETY: the CPU has AVX2 (`use_avx2` checks it).
             unsafe { finish_span_avx2(acc, keep, out, conv, to_code) };
             return;
         }
@@ -1173,8 +1206,8 @@ impl Arith for Fixed {
             })
             .collect();
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
+        if use_avx2() {
+            // SAFETY: the CPU has AVX2 (`use_avx2` checks it).
             unsafe { conv_span_avx2(lines, &taps, fw, keep, out, conv, to_code) };
             return true;
         }
@@ -1188,9 +1221,9 @@ impl Arith for Fixed {
     /// order of the additions does not matter.
     fn row_sums(&self, line: &[[u16; 4]], taps: &[[i64; 4]], out: &mut [[i64; 4]]) {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
+        if use_avx2() {
             debug_assert!(taps.iter().flatten().all(|&k| i32::try_from(k).is_ok()));
-            // SAFETY: the CPU has AVX2, checked just above.
+            // SAFETY: the CPU has AVX2 (`use_avx2` checks it).
             unsafe { row_sums_avx2(line, taps, out) };
             return;
         }

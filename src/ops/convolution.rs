@@ -469,6 +469,78 @@ mod tests {
         }
     }
 
+    /// The AVX2 kernels (where the CPU has them) and the scalar ones give the same bits: 2D and
+    /// separable filters, small (32-bit sums) and wide (64-bit) taps, and the colour matrix's
+    /// span, on images wide enough for whole vector spans plus tails, at 8, 12 and 16 bits.
+    /// `FIXEDPIPE_SIMD=scalar` runs the whole suite on the scalar kernels (a CI leg).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn simd_and_scalar_kernels_agree() {
+        use crate::ops::color_matrix::ColorMatrix;
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for profile in ["gl8", "gl12", "gl16"] {
+            let ar = Fixed::new(&Profile::parse(profile).unwrap());
+            let mut src = img(&ar, 67, 45, |_, _| 0.0);
+            for p in src.data.iter_mut() {
+                *p = [next(), next(), next(), next()].map(|v| ar.store(v, Slot::Transfer));
+            }
+            let taps = |n: usize, scale: f64, next: &mut dyn FnMut() -> f64| -> Vec<Vec<f64>> {
+                (0..n)
+                    .map(|_| (0..4).map(|_| (next() - 0.5) * scale).collect())
+                    .collect()
+            };
+            let mut filters = Vec::new();
+            for (fw, fh, scale) in [(3u32, 3u32, 0.5), (7, 5, 0.2), (5, 5, 40.0)] {
+                let t = taps((fw * fh) as usize, scale, &mut next);
+                filters.push(
+                    Filter::full(&ar, BaseFormat::Rgba, fw, fh, &t, [1.0; 4], [0.0; 4]).unwrap(),
+                );
+            }
+            for (n, scale) in [(15usize, 0.3), (9, 30.0)] {
+                let (r, c) = (taps(n, scale, &mut next), taps(n, scale, &mut next));
+                filters.push(
+                    Filter::separable(&ar, BaseFormat::Rgba, &r, &c, [1.0; 4], [0.0; 4]).unwrap(),
+                );
+            }
+            let m: [[f64; 4]; 4] =
+                std::array::from_fn(|_| std::array::from_fn(|_| (next() - 0.5) * 3.0));
+            let matrix = ColorMatrix::prepare(&ar, &m).unwrap();
+            let run = || {
+                let mut out = Vec::new();
+                for f in &filters {
+                    for mode in [
+                        BorderMode::Reduce,
+                        BorderMode::Constant,
+                        BorderMode::Replicate,
+                    ] {
+                        out.push(
+                            f.apply(&ar, &src, mode, [ar.store(0.3, Slot::Transfer); 4])
+                                .data,
+                        );
+                    }
+                }
+                let mut span = src.data.clone();
+                matrix.apply_span(&ar, &mut span);
+                out.push(span);
+                out
+            };
+            let vector = run();
+            crate::arith::force_scalar(true);
+            let scalar = run();
+            crate::arith::force_scalar(false);
+            assert!(
+                vector == scalar,
+                "{profile}: the AVX2 and scalar kernels differ"
+            );
+        }
+    }
+
     fn img<Ar: Arith>(ar: &Ar, w: u32, h: u32, f: impl Fn(u32, u32) -> f64) -> Image<Ar::S> {
         let mut data = Vec::new();
         for y in 0..h {
