@@ -540,7 +540,13 @@ pub fn total_runs(cfg: &Config, units: usize) -> u64 {
     (rows + attributed * 2 * units) as u64
 }
 
-/// Marks, within each output size, the rows no other row beats in both time and error.
+/// How much faster (relatively) a row must measure to count as faster: the medians of a few
+/// frames on a shared machine differ by a few per cent between runs of the same code.
+pub const TIME_NOISE: f64 = 0.05;
+
+/// Marks, within each output size, the rows no other row beats: a row leaves the front only
+/// when another is at least as accurate and faster by more than [`TIME_NOISE`] of its time.
+/// (Two rows whose times are within the noise both stay: the measurement cannot order them.)
 pub fn mark_pareto(rows: &mut [Row]) {
     let n = rows.len();
     for i in 0..n {
@@ -548,9 +554,8 @@ pub fn mark_pareto(rows: &mut [Row]) {
             let (a, b) = (&rows[j], &rows[i]);
             j != i
                 && (a.width, a.height) == (b.width, b.height)
-                && a.median_ms <= b.median_ms
                 && a.rms_lsb <= b.rms_lsb
-                && (a.median_ms < b.median_ms || a.rms_lsb < b.rms_lsb)
+                && a.median_ms < b.median_ms * (1.0 - TIME_NOISE)
         });
         rows[i].pareto = !dominated;
     }
@@ -568,7 +573,7 @@ impl Study {
     /// The tables as markdown.
     pub fn markdown(&self) -> String {
         let mut s = format!("## Precision study of `{}`\n\n", self.program);
-        s += "Error against `ideal` running the baseline at the same size (the saved images' physical values — scale · stored + bias on R, G, B, alpha as stored — in 8-bit LSBs of the ideal's encoding, all four channels); `own` against `ideal` running the same variant. Time: median of the timed frames after one untimed frame. `*`: on the error-vs-time Pareto front of its size.\n\n";
+        s += "Error against `ideal` running the baseline at the same size (the saved images' physical values — scale · stored + bias on R, G, B, alpha as stored — in 8-bit LSBs of the ideal's encoding, all four channels); `own` against `ideal` running the same variant. Time: median of the timed frames after one untimed frame. `*`: on the error-vs-time Pareto front of its size (a row leaves it only when another is as accurate and over 5 % faster).\n\n";
         s += "| variant | size | profile | arithmetic | ms/frame | max LSB | RMS LSB | PSNR dB | eff. bits | own max | own RMS | front |\n";
         s += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for r in &self.rows {
@@ -1056,10 +1061,38 @@ mod tests {
             row(8, 4.0, 0.0),  // most accurate: on the front
             row(16, 9.0, 9.0), // alone at its size: on the front
             row(8, 2.0, 1.0),  // a tie with row 1: neither dominates the other
+            row(8, 1.03, 5.0), // slower than row 0 by 3 %, within the noise: stays
+            row(8, 1.2, 4.5),  // 20 % slower than row 0 and less accurate: leaves
         ];
         mark_pareto(&mut rows);
         let front: Vec<bool> = rows.iter().map(|r| r.pareto).collect();
-        assert_eq!(front, [true, true, false, true, true, true]);
+        assert_eq!(front, [true, true, false, true, true, true, true, false]);
+        // The case that made the margin: gl10 measured 0.02 ms faster than gl8 and is more
+        // accurate; gl8 (15.2 ms) must not leave the front for that.
+        let mut rows = vec![row(128, 15.2, 1.37), row(128, 15.18, 0.374)];
+        mark_pareto(&mut rows);
+        assert!(rows[0].pareto && rows[1].pareto);
+    }
+
+    /// By-instruction units name each instruction by its index, line and statement: a
+    /// `disable` is "disable", and the iterations of a loop on one line are separate units.
+    #[test]
+    fn instruction_units_name_what_they_are() {
+        let src = "image a = new 2 2\ntarget a\nenable blend\nfor k in 0..2 { clear k 0 0 0 }\ndisable blend\n";
+        let prog = crate::lang::compile(src, std::path::Path::new("u.pipe"), &Default::default())
+            .unwrap_or_else(|d| panic!("{d}"));
+        let (of, names) = units(&prog, &Grouping::Instruction);
+        assert_eq!(of.len(), prog.instrs.len());
+        assert!(
+            names.iter().any(|n| n.ends_with("line 3: enable")),
+            "{names:?}"
+        );
+        assert!(
+            names.iter().any(|n| n.ends_with("line 5: disable")),
+            "{names:?}"
+        );
+        let clears = names.iter().filter(|n| n.contains("line 4:")).count();
+        assert_eq!(clears, 2, "{names:?}");
     }
 
     #[test]

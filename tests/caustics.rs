@@ -1,16 +1,15 @@
 //! The refraction program (`programs/caustics.pipe`) against its invariants and the physical
 //! reference (docs/thesis.md): flat water, energy, the output range, the sampling estimator.
 
+mod common;
+
+use common::root;
 use fixedpipe::cli::compile_for_scene;
 use fixedpipe::precision::Profile;
 use fixedpipe::reference::{self, Field};
 use fixedpipe::scene::Scene;
 use fixedpipe::vm::run::{AnyMachine, run_in_memory};
-use std::path::{Path, PathBuf};
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use std::path::Path;
 
 fn scene(name: &str) -> Scene {
     Scene::load(&root().join("programs/scenes").join(name)).unwrap()

@@ -9,6 +9,9 @@
 //! comparison: the same instructions the effect adds when it is on, evaluated where the effect
 //! does nothing, against the program without them.
 
+mod common;
+
+use common::root;
 use fixedpipe::image::HostImage;
 use fixedpipe::lang::compile_for_scene;
 use fixedpipe::lang::print_program;
@@ -18,11 +21,6 @@ use fixedpipe::scene::Scene;
 use fixedpipe::vm::explain::summarize;
 use fixedpipe::vm::instr::{Cap, Instr, Program};
 use fixedpipe::vm::run::AnyMachine;
-use std::path::PathBuf;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 fn scene(name: &str) -> Scene {
     Scene::load(root().join("programs/scenes").join(name)).unwrap()

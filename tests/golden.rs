@@ -16,14 +16,10 @@
 
 mod common;
 
-use common::{fixedpipe, text};
+use common::{fixedpipe, root, text};
 use std::path::{Path, PathBuf};
 
 const PROFILES: [(&str, u16); 3] = [("gl8", 0), ("gl12", 0), ("f32", 1)];
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 /// Decoded samples of a PNG at its own bit depth (as u16), with its size.
 fn samples(path: &Path) -> (u32, u32, Vec<u16>) {

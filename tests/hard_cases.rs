@@ -9,6 +9,9 @@
 //! beyond a stated noise bound. docs/stability.md quotes the figures this prints
 //! (`cargo test --release --no-default-features --test hard_cases -- --nocapture`).
 
+mod common;
+
+use common::root;
 use fixedpipe::lang::compile_for_scene;
 use fixedpipe::lang::{CompileOptions, compile};
 use fixedpipe::precision::Profile;
@@ -16,11 +19,7 @@ use fixedpipe::scene::Scene;
 use fixedpipe::vm::instr::Program;
 use fixedpipe::vm::run::{AnyMachine, run_in_memory};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use std::path::Path;
 
 /// The caustics program's gl8 output step in E: its first output range, `e_range` = 64, moved to
 /// the nearest range whose inverse is an 8-bit code (255/4 = 63.75), over 255 codes. The images

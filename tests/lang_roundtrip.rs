@@ -2,13 +2,12 @@
 //! printing the expanded program and compiling the text again gives the same instructions and
 //! stage labels (spans differ: they point into the printed text).
 
+mod common;
+
+use common::root;
 use fixedpipe::lang::{CompileOptions, compile, compile_file, print_program};
 use fixedpipe::vm::instr::Program;
 use std::path::{Path, PathBuf};
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 /// The language's sample programs and the project's programs.
 fn programs() -> Vec<PathBuf> {

@@ -14,17 +14,7 @@ fn l4(v: [f64; 4]) -> [Expr; 4] {
     v.map(lit)
 }
 fn prog(instrs: Vec<Instr>) -> Program {
-    Program {
-        inputs: Vec::new(),
-        instrs: instrs
-            .into_iter()
-            .map(|instr| Located {
-                instr,
-                span: Span::default(),
-                stage: None,
-            })
-            .collect(),
-    }
+    fixedpipe::testing::program_of(instrs)
 }
 
 const PROFILES: &[&str] = &["gl8", "gl10", "gl12", "gl16", "spec", "f32", "ideal"];

@@ -1,9 +1,14 @@
-//! What the tests that drive the `fixedpipe` binary share: a scratch directory, a run of the
+//! What the integration tests share: the repository root, a scratch directory, a run of the
 //! binary, and its output as text. (Each test file uses the parts it needs.)
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+
+/// The repository root (programs/, tests/golden/ and the scenes are found from it).
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
 
 /// An empty directory for one test, unique to this process.
 pub fn scratch(name: &str) -> PathBuf {
