@@ -185,6 +185,8 @@ pub struct Study {
     pub rows: Vec<Row>,
     pub attributions: Vec<Attribution>,
     pub not_attributed: Vec<Skipped>,
+    /// Variants whose precision loss does not fall with bits ([`bits_warnings`]).
+    pub warnings: Vec<String>,
     /// The outputs with the largest precision loss (`own_rms_lsb`) at the first size, worst
     /// first, each with the `ideal` output of its variant: (label, output, ideal).
     #[serde(skip)]
@@ -507,6 +509,7 @@ pub fn run(
         }
     }
     mark_pareto(&mut rows);
+    let warnings = bits_warnings(&rows);
     let not_attributed = cfg
         .attribute
         .iter()
@@ -521,6 +524,7 @@ pub fn run(
         rows,
         attributions,
         not_attributed,
+        warnings,
         worst: worst.into_iter().map(|(_, l, a, b)| (l, a, b)).collect(),
     })
 }
@@ -538,6 +542,38 @@ pub fn total_runs(cfg: &Config, units: usize) -> u64 {
         })
         .count();
     (rows + attributed * 2 * units) as u64
+}
+
+/// The variants (at each size) whose precision loss does not fall with bits. Rounding error
+/// halves with every bit, so across the glN presets studied (at least 4 bits apart) a loss of
+/// over half an LSB that less than halves is not rounding: it is clamping (a negative clamped
+/// before a bias re-centres it, a value above 1 clamped between stages) or a formula that
+/// differs from `ideal`'s, and more bits will not remove it. Compared on `own_rms_lsb` (each
+/// variant against its own ideal).
+pub fn bits_warnings(rows: &[Row]) -> Vec<String> {
+    let bits = |p: &str| p.strip_prefix("gl").and_then(|n| n.parse::<u32>().ok());
+    let mut groups: Vec<(String, u32, u32, Vec<(u32, f64)>)> = Vec::new();
+    for r in rows {
+        let Some(n) = bits(&r.profile) else { continue };
+        let key = (r.variant.clone(), r.width, r.height);
+        match groups.iter_mut().find(|g| (g.0.clone(), g.1, g.2) == key) {
+            Some(g) => g.3.push((n, r.own_rms_lsb)),
+            None => groups.push((key.0, key.1, key.2, vec![(n, r.own_rms_lsb)])),
+        }
+    }
+    let mut out = Vec::new();
+    for (variant, w, h, mut v) in groups {
+        v.sort_by_key(|&(n, _)| n);
+        let (&(lo_bits, lo), &(hi_bits, hi)) = (v.first().unwrap(), v.last().unwrap());
+        if hi_bits >= lo_bits + 4 && lo > 0.5 && hi > 0.5 * lo {
+            out.push(format!(
+                "{variant} at {w}×{h}: the error does not fall with bits (gl{lo_bits} {lo:.3} LSB, gl{hi_bits} {hi:.3} LSB): \
+                 rounding would have fallen {}×; this is clamping or a formula that differs from ideal's",
+                1u64 << (hi_bits - lo_bits).min(62)
+            ));
+        }
+    }
+    out
 }
 
 /// How much faster (relatively) a row must measure to count as faster: the medians of a few
@@ -631,6 +667,9 @@ impl Study {
         }
         for k in &self.not_attributed {
             s += &format!("\n{} is not attributed: {}.\n", k.profile, k.why);
+        }
+        for w in &self.warnings {
+            s += &format!("\n**Warning:** {w}.\n");
         }
         s
     }
@@ -1093,6 +1132,30 @@ mod tests {
         );
         let clears = names.iter().filter(|n| n.contains("line 4:")).count();
         assert_eq!(clears, 2, "{names:?}");
+    }
+
+    /// A loss that halves per bit is rounding (no warning); one that stays, or barely falls,
+    /// across 8 bits is flagged; small losses and single profiles are not.
+    #[test]
+    fn error_that_does_not_fall_with_bits_is_flagged() {
+        let with = |profile: &str, own: f64| {
+            let mut r = row(8, 1.0, own);
+            r.profile = profile.into();
+            r.own_rms_lsb = own;
+            r
+        };
+        let rounding = [with("gl8", 1.0), with("gl12", 0.06), with("gl16", 0.004)];
+        assert!(bits_warnings(&rounding).is_empty());
+        let clamped = [with("gl8", 73.0), with("gl12", 72.9), with("gl16", 72.9)];
+        let w = bits_warnings(&clamped);
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(
+            w[0].contains("gl8 73.000") && w[0].contains("gl16 72.900"),
+            "{w:?}"
+        );
+        assert!(bits_warnings(&[with("gl8", 0.4), with("gl16", 0.39)]).is_empty());
+        assert!(bits_warnings(&[with("gl8", 73.0)]).is_empty());
+        assert!(bits_warnings(&[with("gl8", 73.0), with("f32", 73.0)]).is_empty());
     }
 
     #[test]

@@ -318,3 +318,58 @@ fn the_study_command_writes_its_tables_and_figures() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A derivative whose negatives clamp before the post-convolution bias re-centres them (the
+/// Sobel trap of glN: the convolution's output is stored in [0,1]) loses the same ~65 LSB at 8
+/// and at 16 bits. The study says so — a warning in the markdown and in `--json` — while a
+/// loss that is rounding (the same filter on a rising ramp, nothing negative) gets none.
+#[test]
+fn the_study_flags_error_that_does_not_fall_with_bits() {
+    let dir = std::env::temp_dir().join(format!("fixedpipe-study-bits-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let bin = env!("CARGO_BIN_EXE_fixedpipe");
+    let program = |taps: &str| {
+        format!(
+            "image src = ramp_x 64 4\nkernel d = kernel 3 1 luminance [{taps}]\n\
+             image out = new 64 4 color 0 0 0 1\ntarget out\n\
+             convolution_filter convolution_2d d\nconvolution_border replicate_border\nenable convolution_2d\n\
+             pixel_transfer post_convolution_bias 0.5 0.5 0.5 0\ndraw src\nsave out \"o.png\"\n"
+        )
+    };
+    let run = |name: &str, taps: &str| -> serde_json::Value {
+        let prog = dir.join(name);
+        std::fs::write(&prog, program(taps)).unwrap();
+        let r = Command::new(bin)
+            .args(["study", prog.to_str().unwrap()])
+            .args([
+                "--profiles",
+                "gl8,gl12,gl16,ideal",
+                "--runs",
+                "1",
+                "--attribute",
+                "none",
+                "--json",
+            ])
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        serde_json::from_slice(&r.stdout).unwrap()
+    };
+    // [8, 0, −8] on a rising ramp: −16/63 per pixel, clamped to 0 before the +0.5.
+    let clamped = run("falling.pipe", "8 0 -8");
+    let w = clamped["warnings"].as_array().unwrap();
+    assert_eq!(w.len(), 1, "{clamped}");
+    assert!(
+        w[0].as_str().unwrap().contains("does not fall with bits"),
+        "{w:?}"
+    );
+    // [−8, 0, 8]: +0.25, nothing clamps; the loss is rounding and falls with bits.
+    let rounding = run("rising.pipe", "-8 0 8");
+    assert!(
+        rounding["warnings"].as_array().unwrap().is_empty(),
+        "{rounding}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
