@@ -182,6 +182,18 @@ impl Field {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max)
     }
+
+    /// Root mean square difference to another field of the same size.
+    pub fn rms_diff(&self, other: &Field) -> f64 {
+        assert_eq!(self.n, other.n, "rms_diff: fields of different sizes");
+        let sum: f64 = self
+            .data
+            .iter()
+            .zip(&other.data)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum();
+        (sum / self.data.len() as f64).sqrt()
+    }
 }
 
 /// Why the reference could not be computed.
@@ -751,6 +763,9 @@ mod tests {
         assert!((a.pearson(&c) + 1.0).abs() < 1e-15);
         assert!(a.pearson(&Field::zeros(2)).is_nan());
         assert_eq!(a.max_abs_diff(&c), 3.0);
+        // Differences 3, 1, 1, 3: √((9 + 1 + 1 + 9)/4) = √5.
+        assert!((a.rms_diff(&c) - 5f64.sqrt()).abs() < 1e-15);
+        assert_eq!(a.rms_diff(&a), 0.0);
     }
 
     #[test]

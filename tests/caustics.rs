@@ -161,12 +161,7 @@ fn gl8_agrees_with_the_reference_on_the_hard_scenes() {
     // (odd) to 0.9995 (focus). The 256² scenes of programs/scenes reach 0.975 (the long-wave
     // sine, where 8-bit slopes limit: docs/thesis.md, "Where 8 bits hurt") to 0.998.
     let dir = root().join("programs/scenes/hard");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-        .collect();
-    files.sort();
+    let files = common::files_with_extension(&dir, "toml");
     let mut checked = 0;
     for f in files {
         let s = Scene::load(&f).unwrap();
@@ -195,13 +190,7 @@ fn gl8_agrees_with_the_reference_on_the_hard_scenes() {
 fn shipped_scenes() -> Vec<(String, Scene)> {
     let mut out = Vec::new();
     for dir in ["programs/scenes", "programs/scenes/hard"] {
-        let mut files: Vec<_> = std::fs::read_dir(root().join(dir))
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-            .collect();
-        files.sort();
-        for f in files {
+        for f in common::files_with_extension(&root().join(dir), "toml") {
             let mut s = Scene::load(&f).unwrap();
             s.grid.size = s.grid.size.min(64);
             let name = format!("{dir}/{}", f.file_name().unwrap().to_string_lossy());
@@ -435,14 +424,7 @@ fn gl8_stays_close_to_ideal_on_the_default_pool() {
             .iter()
             .all(|v| v.is_finite() && (0.0..=range).contains(v))
     );
-    let rms = (a
-        .data
-        .iter()
-        .zip(&b.data)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        / a.data.len() as f64)
-        .sqrt();
+    let rms = a.rms_diff(&b);
     // The goal in the unit it was set in: LSBs of an 8-bit image of E/4 (4/255 in E), at most
     // 4 at 256² (21 before the gather summed in the accumulation buffer and the ranges were
     // measured). Measured here at 64²: 1.60, r 0.99961; at 256² (below) 6.1.
@@ -468,14 +450,7 @@ fn gl8_stays_close_to_ideal_on_the_default_pool() {
     let s = Scene::default_pool();
     let (a, _) = caustics(&s, "gl8", &[]);
     let (b, _) = caustics(&s, "ideal", &[]);
-    let rms256 = (a
-        .data
-        .iter()
-        .zip(&b.data)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        / a.data.len() as f64)
-        .sqrt();
+    let rms256 = a.rms_diff(&b);
     println!(
         "gl8 vs ideal at 256²: RMS {:.2} LSB of E/4; r {:.5}",
         rms256 / lsb4,

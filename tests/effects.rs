@@ -286,14 +286,7 @@ fn dispersed_channels_match_the_reference() {
             data: img.data.iter().map(|p| p[c] * e_range).collect(),
         };
         let rho = e.pearson(r);
-        let rms = (e
-            .data
-            .iter()
-            .zip(&r.data)
-            .map(|(a, b)| (a - b).powi(2))
-            .sum::<f64>()
-            / e.data.len() as f64)
-            .sqrt();
+        let rms = e.rms_diff(r);
         println!(
             "channel {c}: Pearson {rho:.4}, RMS {rms:.4} (E units), mean {:.4}",
             e.mean()

@@ -17,51 +17,27 @@
 mod common;
 
 use common::{fixedpipe, root, text};
+use fixedpipe::compare;
+use fixedpipe::image::HostImage;
 use std::path::{Path, PathBuf};
 
-const PROFILES: [(&str, u16); 3] = [("gl8", 0), ("gl12", 0), ("f32", 1)];
+/// Each profile and how many 8-bit LSBs its images may differ by.
+const PROFILES: [(&str, f64); 3] = [("gl8", 0.0), ("gl12", 0.0), ("f32", 1.0)];
 
-/// Decoded samples of a PNG at its own bit depth (as u16), with its size.
-fn samples(path: &Path) -> (u32, u32, Vec<u16>) {
-    let img = image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let (w, h) = (img.width(), img.height());
-    let data = match img {
-        image::DynamicImage::ImageRgba16(_) | image::DynamicImage::ImageRgb16(_) => {
-            img.to_rgba16().into_raw()
-        }
-        _ => img
-            .to_rgba8()
-            .into_raw()
-            .into_iter()
-            .map(u16::from)
-            .collect(),
-    };
-    (w, h, data)
-}
-
-/// The largest per-sample difference and how many samples differ, or why they cannot be compared.
-fn difference(a: &(u32, u32, Vec<u16>), b: &(u32, u32, Vec<u16>)) -> Result<(u16, usize), String> {
-    if (a.0, a.1) != (b.0, b.1) || a.2.len() != b.2.len() {
-        return Err(format!("{}×{} against {}×{}", a.0, a.1, b.0, b.1));
-    }
-    let mut worst = 0;
-    let mut count = 0;
-    for (x, y) in a.2.iter().zip(&b.2) {
-        let d = x.abs_diff(*y);
-        if d > 0 {
-            count += 1;
-            worst = worst.max(d);
-        }
-    }
-    Ok((worst, count))
+/// The largest difference between two PNGs in 8-bit LSBs (a 16-bit step is 1/257 of one) and
+/// how many pixels differ, by the project's own comparator ([`compare::compare`]), or why they
+/// cannot be compared.
+fn difference(a: &Path, b: &Path) -> Result<(f64, u64), String> {
+    let load = |p: &Path| HostImage::load(p).map_err(|e| format!("{}: {e}", p.display()));
+    let c = compare::compare(&load(a)?, &load(b)?, 0.0)
+        .map_err(|m| format!("{}×{} against {}×{}", m.0, m.1, m.2, m.3))?;
+    Ok((c.max_lsb, c.differing_pixels))
 }
 
 /// The shipped programs and the params a golden run gives them.
 fn programs() -> Vec<(String, Vec<String>)> {
-    let mut out: Vec<(String, Vec<String>)> = std::fs::read_dir(root().join("programs"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "pipe"))
+    common::files_with_extension(&root().join("programs"), "pipe")
+        .into_iter()
         .map(|p| {
             let name = p.file_stem().unwrap().to_string_lossy().into_owned();
             // The main job at 64² (a 256² frame in f32 takes seconds).
@@ -72,9 +48,7 @@ fn programs() -> Vec<(String, Vec<String>)> {
             };
             (name, extra)
         })
-        .collect();
-    out.sort();
-    out
+        .collect()
 }
 
 #[test]
@@ -101,12 +75,7 @@ fn every_shipped_program_matches_its_golden_images() {
             let o = fixedpipe(&args, &work);
             assert!(o.status.success(), "{name} {profile}: {}", text(&o));
             let golden = root().join("tests/golden").join(&name).join(profile);
-            let mut made: Vec<PathBuf> = std::fs::read_dir(&out)
-                .unwrap()
-                .map(|e| e.unwrap().path())
-                .filter(|p| p.extension().is_some_and(|x| x == "png"))
-                .collect();
-            made.sort();
+            let made = common::files_with_extension(&out, "png");
             assert!(!made.is_empty(), "{name} {profile} saved no PNG");
             if bless {
                 let _ = std::fs::remove_dir_all(&golden);
@@ -136,15 +105,15 @@ fn every_shipped_program_matches_its_golden_images() {
             }
             for (m, g) in made.iter().zip(&expected) {
                 compared += 1;
-                match difference(&samples(m), &samples(g)) {
+                match difference(m, g) {
                     Ok((worst, count)) => {
                         println!(
-                            "{name} {profile} {}: {count} samples differ, at most {worst}",
+                            "{name} {profile} {}: {count} pixels differ, by at most {worst} LSB",
                             m.file_name().unwrap().to_string_lossy()
                         );
                         if worst > tolerance {
                             failures.push(format!(
-                                "{name} {profile} {}: {count} samples differ, by up to {worst} \
+                                "{name} {profile} {}: {count} pixels differ, by up to {worst} LSB \
                                  (allowed {tolerance})",
                                 m.file_name().unwrap().to_string_lossy()
                             ));
@@ -168,32 +137,38 @@ fn every_shipped_program_matches_its_golden_images() {
     }
 }
 
-/// The comparator itself: a one-LSB change in any channel of any pixel is seen, at 8 and at 16
-/// bits, and a size change is an error rather than a pass.
+/// The comparator as the golden test uses it, through real PNGs: a one-LSB change in one channel
+/// of one pixel is seen at 8 bits and one step at 16 bits, equal files are equal, and a size
+/// change is an error rather than a pass.
 #[test]
 fn the_golden_comparator_sees_one_lsb() {
-    let base = (3, 2, (0..24).map(|i| (i * 10) as u16).collect::<Vec<_>>());
-    assert_eq!(difference(&base, &base), Ok((0, 0)));
-    for k in 0..base.2.len() {
-        for delta in [1i32, -1] {
-            let mut other = base.clone();
-            other.2[k] = (other.2[k] as i32 + delta).clamp(0, 65535) as u16;
-            if other.2[k] == base.2[k] {
-                continue;
-            }
-            assert_eq!(difference(&base, &other), Ok((1, 1)), "sample {k}");
-        }
-    }
-    let smaller = (2, 2, base.2[..16].to_vec());
-    assert!(difference(&base, &smaller).is_err());
-    // Through real files: an 8-bit PNG with one channel of one pixel moved by 1.
     let d = common::scratch("golden-comparator");
-    let mut img = image::RgbaImage::from_pixel(4, 4, image::Rgba([10, 200, 30, 255]));
+    let img = image::RgbaImage::from_pixel(4, 4, image::Rgba([10, 200, 30, 255]));
     img.save(d.join("a.png")).unwrap();
-    img.get_pixel_mut(2, 3).0[2] = 31;
-    img.save(d.join("b.png")).unwrap();
-    assert_eq!(
-        difference(&samples(&d.join("a.png")), &samples(&d.join("b.png"))),
-        Ok((1, 1))
+    assert_eq!(difference(&d.join("a.png"), &d.join("a.png")), Ok((0.0, 0)));
+    for c in 0..4 {
+        let mut other = img.clone();
+        let v = &mut other.get_pixel_mut(2, 3).0[c];
+        *v = if *v == 255 { 254 } else { *v + 1 };
+        other.save(d.join("b.png")).unwrap();
+        let (worst, count) = difference(&d.join("a.png"), &d.join("b.png")).unwrap();
+        assert_eq!(count, 1, "channel {c}");
+        assert!((worst - 1.0).abs() < 1e-9, "channel {c}: {worst}");
+    }
+    let wide = image::ImageBuffer::<image::Rgba<u16>, _>::from_pixel(
+        4,
+        4,
+        image::Rgba([1000u16, 2000, 3000, 65535]),
     );
+    wide.save(d.join("w.png")).unwrap();
+    let mut step = wide.clone();
+    step.get_pixel_mut(0, 0).0[1] += 1;
+    step.save(d.join("s.png")).unwrap();
+    let (worst, count) = difference(&d.join("w.png"), &d.join("s.png")).unwrap();
+    assert_eq!(count, 1);
+    assert!(worst > 0.0 && worst < 0.01, "one 16-bit step: {worst} LSB");
+    image::RgbaImage::from_pixel(3, 4, image::Rgba([10, 200, 30, 255]))
+        .save(d.join("c.png"))
+        .unwrap();
+    assert!(difference(&d.join("a.png"), &d.join("c.png")).is_err());
 }

@@ -251,18 +251,15 @@ fn dense_displacement_range(s: &fixedpipe::scene::Scene) -> [[f64; 2]; 2] {
         .sum::<f64>()
         .max(1e-6);
     let tau_l = std::f64::consts::TAU / s.grid.extent;
-    let sxb: f64 = s
-        .water
-        .waves
-        .iter()
-        .map(|w| w.amplitude.abs() * tau_l * (w.m as f64).abs())
-        .sum();
-    let syb: f64 = s
-        .water
-        .waves
-        .iter()
-        .map(|w| w.amplitude.abs() * tau_l * (w.n as f64).abs())
-        .sum();
+    // Σ|A|·|k_x| and Σ|A|·|k_y|: the component bounds.
+    let bound = |k: fn(&fixedpipe::scene::Wave) -> i32| -> f64 {
+        s.water
+            .waves
+            .iter()
+            .map(|w| w.amplitude.abs() * tau_l * (k(w) as f64).abs())
+            .sum()
+    };
+    let (sxb, syb) = (bound(|w| w.m), bound(|w| w.n));
     let dir = |hx: f64, hy: f64| {
         let r = (1.0 + hx * hx + hy * hy).sqrt();
         let n = [-hx / r, -hy / r, 1.0 / r];
