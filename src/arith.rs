@@ -64,6 +64,96 @@ pub enum Slot {
     Fb,
 }
 
+/// The places a value can be cut to its format's range, as [`ClampCounts`] counts them: the
+/// four [`Slot`]s (a value stored in a clamping format: a stage's result in the transfer format,
+/// a table entry or texel defined outside [0,1], a fragment stored in the framebuffer), then the
+/// clamps GL applies whatever the formats are.
+pub const CLAMP_SITES: [&str; 8] = [
+    "transfer",
+    "table",
+    "texel",
+    "framebuffer",
+    "texture coordinate",
+    "table index",
+    "accumulation buffer",
+    "final",
+];
+const SITE_TEXCOORD: usize = 4;
+const SITE_INDEX: usize = 5;
+const SITE_ACCUM: usize = 6;
+const SITE_FINAL: usize = 7;
+
+/// How many values were clamped at each of [`CLAMP_SITES`]: a value counts when the exact
+/// result of its operation lies outside the range its store keeps ([0,1]; [−1,1] in the
+/// accumulation buffer), so clamping is told apart from rounding. Counted by a [`Float`]
+/// arithmetic that was asked to ([`Float::count_clamps`]); an integer profile is counted in its
+/// f64 emulation (`AnyMachine::counting_clamps`), which clamps where its formats do.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ClampCounts(pub [u64; 8]);
+
+impl ClampCounts {
+    pub fn total(&self) -> u64 {
+        self.0.iter().sum()
+    }
+    /// The counts since `earlier` (a snapshot of the same counter).
+    pub fn since(&self, earlier: &ClampCounts) -> ClampCounts {
+        ClampCounts(std::array::from_fn(|i| self.0[i] - earlier.0[i]))
+    }
+    pub fn add(&mut self, other: &ClampCounts) {
+        for (a, b) in self.0.iter_mut().zip(other.0) {
+            *a += b;
+        }
+    }
+    /// The non-zero sites with their counts, in [`CLAMP_SITES`] order.
+    pub fn sites(&self) -> Vec<(&'static str, u64)> {
+        CLAMP_SITES
+            .iter()
+            .zip(self.0)
+            .filter(|(_, n)| *n > 0)
+            .map(|(s, n)| (*s, n))
+            .collect()
+    }
+    /// `1234 (transfer 1200, final 34)`, or `0`.
+    pub fn describe(&self) -> String {
+        let sites = self.sites();
+        if sites.is_empty() {
+            return "0".into();
+        }
+        let parts: Vec<String> = sites.iter().map(|(s, n)| format!("{s} {n}")).collect();
+        format!("{} ({})", self.total(), parts.join(", "))
+    }
+}
+
+impl serde::Serialize for ClampCounts {
+    /// `{"total": N, "transfer": n, …}` with the non-zero sites only.
+    fn serialize<Se: serde::Serializer>(&self, se: Se) -> Result<Se::Ok, Se::Error> {
+        use serde::ser::SerializeMap;
+        let sites = self.sites();
+        let mut m = se.serialize_map(Some(sites.len() + 1))?;
+        m.serialize_entry("total", &self.total())?;
+        for (s, n) in sites {
+            m.serialize_entry(s, &n)?;
+        }
+        m.end()
+    }
+}
+
+/// The shared tally behind [`ClampCounts`] (threads of one draw add to it).
+#[derive(Debug, Default)]
+pub struct ClampCounter([std::sync::atomic::AtomicU64; 8]);
+
+impl ClampCounter {
+    #[inline]
+    fn hit(&self, site: usize) {
+        self.0[site].fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+    pub fn counts(&self) -> ClampCounts {
+        ClampCounts(std::array::from_fn(|i| {
+            self.0[i].load(std::sync::atomic::Ordering::Relaxed)
+        }))
+    }
+}
+
 /// Which coefficient format a value is stored in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum CoefKind {
@@ -107,6 +197,10 @@ pub trait Arith: Sync + Send + Sized + 'static {
     fn transfer_clamps(&self) -> bool;
     /// Clamps a transfer sample to [0,1] — GL's final conversion (a no-op in unorm formats).
     fn clamp_unit(&self, s: Self::S) -> Self::S;
+    /// What this arithmetic has clamped so far, when it counts ([`Float::count_clamps`]).
+    fn clamp_counts(&self) -> Option<ClampCounts> {
+        None
+    }
 
     /// A coefficient in its format. Values outside the format's range are an error naming it.
     fn coef(&self, v: f64, kind: CoefKind) -> Result<Self::K, String>;
@@ -1607,6 +1701,8 @@ pub struct Float<F> {
     /// 2^(N−1) − 1 for an emulated sN accumulation buffer.
     accum_grid: Option<F>,
     nearest: bool,
+    /// Set by [`Float::count_clamps`]: every clamp below is tallied here.
+    counter: Option<std::sync::Arc<ClampCounter>>,
 }
 
 fn float_slot<F: Real>(f: Format) -> FloatSlot<F> {
@@ -1661,6 +1757,11 @@ pub struct FloatParams<F> {
 }
 
 impl<F: Real> Float<F> {
+    /// From now on, tally every value this arithmetic clamps ([`Arith::clamp_counts`]). Clones
+    /// share the tally.
+    pub fn count_clamps(&mut self) {
+        self.counter = Some(Default::default());
+    }
     /// The profile constants the formulas below use.
     pub fn params(&self) -> FloatParams<F> {
         FloatParams {
@@ -1693,9 +1794,21 @@ impl<F: Real> Float<F> {
             x
         }
     }
+    /// [`Float::clamp01`], tallied at `site` when the arithmetic counts clamps.
     #[inline]
-    fn put(&self, x: F, s: FloatSlot<F>) -> F {
-        let x = if s.clamp { Self::clamp01(x) } else { x };
+    fn clamp01_at(&self, x: F, site: usize) -> F {
+        if let Some(c) = &self.counter
+            && (x < F::ZERO || x > F::ONE)
+        {
+            c.hit(site);
+        }
+        Self::clamp01(x)
+    }
+    /// Stores `x` in a slot's format: clamped where the format clamps (tallied at `site`), on
+    /// its grid where it has one.
+    #[inline]
+    fn put(&self, x: F, s: FloatSlot<F>, site: usize) -> F {
+        let x = if s.clamp { self.clamp01_at(x, site) } else { x };
         match s.grid {
             Some(m) => self.round(x * m) * (F::ONE / m),
             None => x,
@@ -1742,6 +1855,7 @@ impl<F: Real> Arith for Float<F> {
                 _ => None,
             },
             nearest: p.rounding == Rounding::Nearest,
+            counter: None,
         }
     }
 
@@ -1749,15 +1863,16 @@ impl<F: Real> Arith for Float<F> {
         // Host values entering the pipeline are in [0,1] (images, tables and texels are clamped
         // at definition, as GL clamps them).
         self.put(
-            F::from_f64(v.clamp(0.0, 1.0)),
+            F::from_f64(v),
             FloatSlot {
                 clamp: true,
                 grid: self.slot(slot).grid,
             },
+            slot as usize,
         )
     }
     fn store_float(&self, v: f64, slot: Slot) -> F {
-        self.put(F::from_f64(v), self.slot(slot))
+        self.put(F::from_f64(v), self.slot(slot), slot as usize)
     }
     fn value(&self, s: F, _slot: Slot) -> f64 {
         s.to_f64()
@@ -1771,7 +1886,7 @@ impl<F: Real> Arith for Float<F> {
         if f.clamp == t.clamp && f.grid == t.grid {
             return s;
         }
-        self.put(s, t)
+        self.put(s, t, to as usize)
     }
     fn convert_is_identity(&self, from: Slot, to: Slot) -> bool {
         let (f, t) = (self.slot(from), self.slot(to));
@@ -1784,7 +1899,10 @@ impl<F: Real> Arith for Float<F> {
         self.slots[Slot::Transfer as usize].clamp
     }
     fn clamp_unit(&self, s: F) -> F {
-        Self::clamp01(s)
+        self.clamp01_at(s, SITE_FINAL)
+    }
+    fn clamp_counts(&self) -> Option<ClampCounts> {
+        self.counter.as_ref().map(|c| c.counts())
     }
 
     fn coef(&self, v: f64, kind: CoefKind) -> Result<F, String> {
@@ -1835,19 +1953,19 @@ impl<F: Real> Arith for Float<F> {
     }
     #[inline]
     fn finish(&self, w: F, _kind: CoefKind) -> F {
-        self.put(w, self.slot(Slot::Transfer))
+        self.put(w, self.slot(Slot::Transfer), Slot::Transfer as usize)
     }
     fn finish_separable(&self, rows: &[F], column: &[F]) -> F {
         let mut sum = F::ZERO;
         for (&w, &k) in rows.iter().zip(column) {
             sum = sum + w * k;
         }
-        self.put(sum, self.slot(Slot::Transfer))
+        self.put(sum, self.slot(Slot::Transfer), Slot::Transfer as usize)
     }
 
     #[inline]
     fn index(&self, s: F, width: usize) -> usize {
-        let x = Self::clamp01(s).to_f64() * (width - 1) as f64;
+        let x = self.clamp01_at(s, SITE_INDEX).to_f64() * (width - 1) as f64;
         (floor64(x + 0.5) as usize).min(width - 1)
     }
 
@@ -1868,14 +1986,12 @@ impl<F: Real> Arith for Float<F> {
     }
 
     fn mul(&self, a: F, b: F) -> F {
-        self.put(a * b, self.slot(Slot::Transfer))
+        self.put(a * b, self.slot(Slot::Transfer), Slot::Transfer as usize)
     }
     fn add_sat(&self, a: F, b: F) -> F {
-        let x = a + b;
-        self.put(
-            if x > F::ONE { F::ONE } else { x },
-            self.slot(Slot::Transfer),
-        )
+        // Saturating: the sum is clamped at 1 whatever the format (a, b ≥ 0).
+        let x = self.clamp01_at(a + b, Slot::Transfer as usize);
+        self.put(x, self.slot(Slot::Transfer), Slot::Transfer as usize)
     }
 
     fn tex_axis(&self, s: F, size: u32, linear: bool, repeat: bool) -> (u32, u32, F) {
@@ -1886,6 +2002,7 @@ impl<F: Real> Arith for Float<F> {
                     clamp: true,
                     ..self.texcoord
                 },
+                SITE_TEXCOORD,
             )
             .to_f64();
         let n = size as i64;
@@ -1922,7 +2039,7 @@ impl<F: Real> Arith for Float<F> {
             }
             sum = sum + p;
         }
-        self.put(sum, self.slot(Slot::Transfer))
+        self.put(sum, self.slot(Slot::Transfer), Slot::Transfer as usize)
     }
 
     fn one_minus(&self, f: F) -> F {
@@ -1941,7 +2058,11 @@ impl<F: Real> Arith for Float<F> {
             s * fs + d * fd
         };
         // Blending results are clamped to [0,1] in every profile (GL §4.1.6).
-        self.put(Self::clamp01(x), self.slot(Slot::Fb))
+        self.put(
+            self.clamp01_at(x, Slot::Fb as usize),
+            self.slot(Slot::Fb),
+            Slot::Fb as usize,
+        )
     }
 
     fn accum_scaled(&self, c: F, v: F) -> F {
@@ -1957,7 +2078,11 @@ impl<F: Real> Arith for Float<F> {
         self.accum_put(a * v)
     }
     fn accum_return(&self, a: F, v: F) -> F {
-        self.put(Self::clamp01(a * v), self.slot(Slot::Fb))
+        self.put(
+            self.clamp01_at(a * v, Slot::Fb as usize),
+            self.slot(Slot::Fb),
+            Slot::Fb as usize,
+        )
     }
     fn accum_value(&self, a: F) -> f64 {
         a.to_f64()
@@ -1968,6 +2093,11 @@ impl<F: Real> Float<F> {
     /// Accumulation-buffer values are kept in [−1, 1] (GL leaves overflow undefined; clamping is
     /// the choice documented in docs/pipeline.md) and on the sN grid when the format is sN.
     fn accum_put(&self, x: F) -> F {
+        if let Some(c) = &self.counter
+            && (x < F::from_f64(-1.0) || x > F::ONE)
+        {
+            c.hit(SITE_ACCUM);
+        }
         let x = if x < F::from_f64(-1.0) {
             F::from_f64(-1.0)
         } else if x > F::ONE {
@@ -2644,5 +2774,68 @@ mod tests {
         let a = f.accum_scaled(255, neg);
         // −0.5·32767 = −16383.5: ties go toward +∞, so −16383.
         assert_eq!(a, -16383);
+    }
+
+    /// A counting arithmetic counts a value exactly when its exact result leaves the range its
+    /// store keeps, at the site it was cut, and returns the same samples as one that does not
+    /// count. gl8 (emulated) clamps every transfer result; ideal clamps only where GL does
+    /// (table index, final conversion, blending, the accumulation buffer).
+    #[test]
+    fn counted_clamps_are_the_values_outside_the_stores_range() {
+        use proptest::prelude::*;
+        let mut runner = proptest::test_runner::TestRunner::default();
+        for p in [
+            Profile::gl8(),
+            Profile::ideal(),
+            Profile::parse("f32").unwrap(),
+        ] {
+            let plain = Float::<f64>::new(&p);
+            let mut counting = plain.clone();
+            counting.count_clamps();
+            assert_eq!(plain.clamp_counts(), None);
+            assert_eq!(counting.clamp_counts(), Some(ClampCounts::default()));
+            let transfer_clamps = plain.transfer_clamps();
+            runner
+                .run(&proptest::collection::vec(-2.0f64..3.0, 1..40), |xs| {
+                    let before = counting.clamp_counts().unwrap();
+                    let mut want = ClampCounts::default();
+                    let out = |v: f64| !(0.0..=1.0).contains(&v);
+                    for &x in &xs {
+                        // A stage's result, the final clamp, a table index, a blend, accum.
+                        prop_assert_eq!(
+                            counting.finish(x, CoefKind::Matrix).to_bits(),
+                            plain.finish(x, CoefKind::Matrix).to_bits()
+                        );
+                        want.0[Slot::Transfer as usize] += (transfer_clamps && out(x)) as u64;
+                        prop_assert_eq!(counting.clamp_unit(x), plain.clamp_unit(x));
+                        want.0[SITE_FINAL] += out(x) as u64;
+                        prop_assert_eq!(counting.index(x, 16), plain.index(x, 16));
+                        want.0[SITE_INDEX] += out(x) as u64;
+                        prop_assert_eq!(
+                            counting.blend_sum(x, 1.0, 0.25, 1.0, false),
+                            plain.blend_sum(x, 1.0, 0.25, 1.0, false)
+                        );
+                        want.0[Slot::Fb as usize] += out(x + 0.25) as u64;
+                        prop_assert_eq!(counting.accum_const(x), plain.accum_const(x));
+                        want.0[SITE_ACCUM] += !(-1.0..=1.0).contains(&x) as u64;
+                    }
+                    prop_assert_eq!(counting.clamp_counts().unwrap().since(&before), want);
+                    Ok(())
+                })
+                .unwrap_or_else(|e| panic!("{}: {e}", p.name));
+        }
+    }
+
+    #[test]
+    fn clamp_counts_describe_their_sites() {
+        let mut c = ClampCounts::default();
+        assert_eq!(c.describe(), "0");
+        c.0[Slot::Transfer as usize] = 1200;
+        c.0[SITE_FINAL] = 34;
+        assert_eq!(c.describe(), "1234 (transfer 1200, final 34)");
+        assert_eq!(
+            serde_json::to_value(c).unwrap(),
+            serde_json::json!({"total": 1234, "transfer": 1200, "final": 34})
+        );
     }
 }

@@ -847,6 +847,8 @@ fn run_frames(args: &ProgramArgs, opts: &RunOptions, json_frames: &mut u32) -> R
         pb
     });
     let mut machine: Option<AnyMachine> = None;
+    // --explain: the machine that counts clamped values ([`AnyMachine::counting_clamps`]).
+    let mut counter: Option<AnyMachine> = None;
     // `--json` streams: the header once the machine exists, then each frame as it finishes,
     // so the report's memory does not grow with the frame count either.
     // A program whose `t` is an `input` is compiled once and each frame sets `t` before it
@@ -938,7 +940,30 @@ fn run_frames(args: &ProgramArgs, opts: &RunOptions, json_frames: &mut u32) -> R
                 .ok_or_else(|| Failure::runtime("error: --out: the frame saved no image"))?;
             w.push(&img)?;
         }
-        let summary = explain.map(|_| crate::vm::explain::summarize(prog, m.explain()));
+        let mut summary = explain.map(|_| crate::vm::explain::summarize(prog, m.explain()));
+        if let Some(s) = &mut summary {
+            // The clamps, from a second run of the frame in an arithmetic that counts them
+            // (only under --explain: counting runs without batching, in float arithmetic).
+            let c = counter.get_or_insert_with(|| {
+                let mut c = AnyMachine::counting_clamps(profile);
+                c.set_write_files(false);
+                c
+            });
+            c.begin_frame();
+            if reuse {
+                c.set_input("t", t);
+            }
+            c.run(prog).map_err(|e| {
+                Failure::runtime(format!("{e} (in the run that counts clamped values)"))
+            })?;
+            let how = match profile.arithmetic() {
+                crate::precision::Arithmetic::Integer => {
+                    format!("in an f64 emulation of {}", profile.name)
+                }
+                _ => format!("in a second run of {}", profile.name),
+            };
+            crate::vm::explain::add_clamps(s, c.clamps(), &how);
+        }
         if json {
             // Every frame's saves, reports and counters; the per-instruction timings and the
             // explanation of the last frame only (they are 100 KB a frame for caustics).

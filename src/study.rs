@@ -20,7 +20,7 @@
 //!   than rounded, for one), the report also gives the error of the all-units emulated run next
 //!   to the profile's real error.
 
-use crate::arith::{Arith, Float};
+use crate::arith::{Arith, ClampCounts, Float};
 use crate::compare::{self, Comparison};
 use crate::image::HostImage;
 use crate::precision::{AccumFormat, CoefFormat, Format, Profile};
@@ -130,6 +130,82 @@ pub struct Row {
     /// On the error-vs-time Pareto front of its size: no other row is both faster and more
     /// accurate (vs the reference).
     pub pareto: bool,
+    /// The values the profile clamped in one frame, in all ([`count_clamps`]) and per program
+    /// stage (the stages that clamped, in program order).
+    pub clamped: ClampCounts,
+    pub clamped_stages: Vec<StageClamps>,
+}
+
+/// A [`Row`] as one CSV line: its scalars, and the clamped values in all (the per-stage and
+/// per-site counts are in study.json).
+#[derive(Serialize)]
+struct CsvRow<'a> {
+    variant: &'a str,
+    width: u32,
+    height: u32,
+    profile: &'a str,
+    arithmetic: &'a str,
+    median_ms: f64,
+    runs: usize,
+    max_lsb: f64,
+    rms_lsb: f64,
+    psnr_db: f64,
+    effective_bits: f64,
+    own_max_lsb: f64,
+    own_rms_lsb: f64,
+    pareto: bool,
+    clamped: u64,
+}
+
+impl<'a> CsvRow<'a> {
+    fn of(r: &'a Row) -> Self {
+        CsvRow {
+            variant: &r.variant,
+            width: r.width,
+            height: r.height,
+            profile: &r.profile,
+            arithmetic: &r.arithmetic,
+            median_ms: r.median_ms,
+            runs: r.runs,
+            max_lsb: r.max_lsb,
+            rms_lsb: r.rms_lsb,
+            psnr_db: r.psnr_db,
+            effective_bits: r.effective_bits,
+            own_max_lsb: r.own_max_lsb,
+            own_rms_lsb: r.own_rms_lsb,
+            pareto: r.pareto,
+            clamped: r.clamped.total(),
+        }
+    }
+}
+
+/// The values one program stage clamped.
+#[derive(Clone, Debug, Serialize)]
+pub struct StageClamps {
+    pub stage: String,
+    pub counts: ClampCounts,
+}
+
+/// The values `profile` clamps in one frame of `prog`, per stage, counted by
+/// [`AnyMachine::counting_clamps`] (an integer profile in its f64 emulation): a value counts
+/// when the exact result of its operation leaves the range its store keeps.
+pub fn count_clamps(profile: &Profile, prog: &Program) -> Result<Vec<StageClamps>, String> {
+    let mut m = AnyMachine::counting_clamps(profile);
+    m.set_write_files(false);
+    m.run(prog)
+        .map_err(|e| format!("{} (counting clamped values): {e}", profile.name))?;
+    let mut out: Vec<StageClamps> = Vec::new();
+    for r in m.clamps() {
+        let stage = r.stage.as_deref().unwrap_or("(no stage)");
+        match out.iter_mut().find(|s| s.stage == stage) {
+            Some(s) => s.counts.add(&r.counts),
+            None => out.push(StageClamps {
+                stage: stage.to_string(),
+                counts: r.counts,
+            }),
+        }
+    }
+    Ok(out)
 }
 
 /// The error one unit introduces.
@@ -462,6 +538,10 @@ pub fn run(
             let (ms, arithmetic) = (median(&mut times), m.arithmetic().to_string());
             drop(m);
             tick();
+            let clamped_stages = count_clamps(p, &prog).map_err(ctx)?;
+            let mut clamped = ClampCounts::default();
+            clamped_stages.iter().for_each(|s| clamped.add(&s.counts));
+            tick();
             let c = cmp(&out, &reference).map_err(ctx)?;
             let own = cmp(&out, own_ideal).map_err(ctx)?;
             let label = format!(
@@ -494,6 +574,8 @@ pub fn run(
                 own_max_lsb: own.max_lsb,
                 own_rms_lsb: own.rms_lsb,
                 pareto: false,
+                clamped,
+                clamped_stages,
             });
             if si == 0 && variant.overrides.is_empty() {
                 if let Some(ap) = cfg.attribute.iter().find(|a| a.name == p.name) {
@@ -541,7 +623,8 @@ pub fn total_runs(cfg: &Config, units: usize) -> u64 {
                 .any(|a| a.name == p.name && has_grid(a))
         })
         .count();
-    (rows + attributed * 2 * units) as u64
+    // Each row: its timed machine, then the run that counts its clamps.
+    (2 * rows + attributed * 2 * units) as u64
 }
 
 /// The variants (at each size) whose precision loss does not fall with bits. Rounding error
@@ -552,23 +635,40 @@ pub fn total_runs(cfg: &Config, units: usize) -> u64 {
 /// variant against its own ideal).
 pub fn bits_warnings(rows: &[Row]) -> Vec<String> {
     let bits = |p: &str| p.strip_prefix("gl").and_then(|n| n.parse::<u32>().ok());
-    let mut groups: Vec<(String, u32, u32, Vec<(u32, f64)>)> = Vec::new();
+    // (variant, width, height, its glN rows with their bits)
+    type Group<'a> = (String, u32, u32, Vec<(u32, &'a Row)>);
+    let mut groups: Vec<Group> = Vec::new();
     for r in rows {
         let Some(n) = bits(&r.profile) else { continue };
         let key = (r.variant.clone(), r.width, r.height);
         match groups.iter_mut().find(|g| (g.0.clone(), g.1, g.2) == key) {
-            Some(g) => g.3.push((n, r.own_rms_lsb)),
-            None => groups.push((key.0, key.1, key.2, vec![(n, r.own_rms_lsb)])),
+            Some(g) => g.3.push((n, r)),
+            None => groups.push((key.0, key.1, key.2, vec![(n, r)])),
         }
     }
     let mut out = Vec::new();
     for (variant, w, h, mut v) in groups {
         v.sort_by_key(|&(n, _)| n);
-        let (&(lo_bits, lo), &(hi_bits, hi)) = (v.first().unwrap(), v.last().unwrap());
+        let (&(lo_bits, lo_row), &(hi_bits, hi_row)) = (v.first().unwrap(), v.last().unwrap());
+        let (lo, hi) = (lo_row.own_rms_lsb, hi_row.own_rms_lsb);
         if hi_bits >= lo_bits + 4 && lo > 0.5 && hi > 0.5 * lo {
+            // Where the clamps are, from the counts of the coarser profile's run.
+            let why = match lo_row
+                .clamped_stages
+                .iter()
+                .max_by_key(|s| s.counts.total())
+            {
+                Some(worst) => format!(
+                    "gl{lo_bits} clamps {} values in a frame, most in stage `{}`: {}",
+                    lo_row.clamped.total(),
+                    worst.stage,
+                    worst.counts.describe()
+                ),
+                None => format!("gl{lo_bits} clamps no value, so a formula differs from ideal's"),
+            };
             out.push(format!(
                 "{variant} at {w}×{h}: the error does not fall with bits (gl{lo_bits} {lo:.3} LSB, gl{hi_bits} {hi:.3} LSB): \
-                 rounding would have fallen {}×; this is clamping or a formula that differs from ideal's",
+                 rounding would have fallen {}×; it is clamping or a formula that differs from ideal's ({why})",
                 1u64 << (hi_bits - lo_bits).min(62)
             ));
         }
@@ -610,11 +710,11 @@ impl Study {
     pub fn markdown(&self) -> String {
         let mut s = format!("## Precision study of `{}`\n\n", self.program);
         s += "Error against `ideal` running the baseline at the same size (the saved images' physical values — scale · stored + bias on R, G, B, alpha as stored — in 8-bit LSBs of the ideal's encoding, all four channels); `own` against `ideal` running the same variant. Time: median of the timed frames after one untimed frame. `*`: on the error-vs-time Pareto front of its size (a row leaves it only when another is as accurate and over 5 % faster).\n\n";
-        s += "| variant | size | profile | arithmetic | ms/frame | max LSB | RMS LSB | PSNR dB | eff. bits | own max | own RMS | front |\n";
-        s += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        s += "| variant | size | profile | arithmetic | ms/frame | max LSB | RMS LSB | PSNR dB | eff. bits | own max | own RMS | clamped | front |\n";
+        s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for r in &self.rows {
             s += &format!(
-                "| {} | {}×{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} | {}×{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                 r.variant,
                 r.width,
                 r.height,
@@ -627,8 +727,26 @@ impl Study {
                 f(r.effective_bits, 2),
                 f(r.own_max_lsb, 3),
                 f(r.own_rms_lsb, 4),
+                r.clamped.total(),
                 if r.pareto { "*" } else { "" }
             );
+        }
+        if self.rows.iter().any(|r| r.clamped.total() > 0) {
+            s += "\n### Clamped values\n\nValues whose exact result left the range its store keeps, in one frame, counted per program stage and where they were cut (an integer profile is counted in its f64 emulation). Clamping loses what more bits cannot bring back.\n\n";
+            s += "| variant | size | profile | stage | clamped |\n|---|---|---|---|---|\n";
+            for r in &self.rows {
+                for st in &r.clamped_stages {
+                    s += &format!(
+                        "| {} | {}×{} | {} | {} | {} |\n",
+                        r.variant,
+                        r.width,
+                        r.height,
+                        r.profile,
+                        st.stage,
+                        st.counts.describe()
+                    );
+                }
+            }
         }
         for a in &self.attributions {
             s += &format!(
@@ -692,7 +810,7 @@ impl Study {
         let mut w = csv::Writer::from_path(&csv_path)
             .map_err(|e| format!("{}: {e}", csv_path.display()))?;
         for r in &self.rows {
-            w.serialize(r)
+            w.serialize(CsvRow::of(r))
                 .map_err(|e| format!("{}: {e}", csv_path.display()))?;
         }
         w.flush()
@@ -1088,6 +1206,8 @@ mod tests {
             own_max_lsb: rms,
             own_rms_lsb: rms,
             pareto: false,
+            clamped: ClampCounts::default(),
+            clamped_stages: Vec::new(),
         }
     }
 
@@ -1151,6 +1271,29 @@ mod tests {
         assert_eq!(w.len(), 1, "{w:?}");
         assert!(
             w[0].contains("gl8 73.000") && w[0].contains("gl16 72.900"),
+            "{w:?}"
+        );
+        assert!(w[0].contains("clamps no value"), "{w:?}");
+        // With counts, the warning names the stage that clamped most and where.
+        let mut counted = clamped.clone();
+        let mut edges = ClampCounts::default();
+        edges.0[0] = 96;
+        let mut other = ClampCounts::default();
+        other.0[7] = 3;
+        counted[0].clamped_stages = vec![
+            StageClamps {
+                stage: "fill".into(),
+                counts: other,
+            },
+            StageClamps {
+                stage: "edges".into(),
+                counts: edges,
+            },
+        ];
+        counted[0].clamped = ClampCounts([96, 0, 0, 0, 0, 0, 0, 3]);
+        let w = bits_warnings(&counted);
+        assert!(
+            w[0].contains("gl8 clamps 99 values") && w[0].contains("`edges`: 96 (transfer 96)"),
             "{w:?}"
         );
         assert!(bits_warnings(&[with("gl8", 0.4), with("gl16", 0.39)]).is_empty());

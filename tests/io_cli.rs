@@ -239,3 +239,59 @@ fn the_reference_writes_one_field_per_channel_under_dispersion() {
     let differ = img.data.iter().any(|p| (p[0] - p[2]).abs() > 1e-3);
     assert!(differ, "R and B must differ when their iors do");
 }
+
+/// `run --explain` says how many values each stage and line clamped, and where: the falling
+/// derivative's negatives (every R, G, B of 64 × 4 pixels) are cut in gl8's transfer format
+/// before the post-convolution bias re-centres them; ideal's float transfer keeps them, and the
+/// rising derivative clamps nothing anywhere. The same counts are in `--json`.
+#[test]
+fn explain_counts_the_values_each_stage_clamps() {
+    let d = scratch("clamps");
+    let program = |taps: &str| {
+        format!(
+            "image src = ramp_x 64 4\nimage out = new 64 4 color 0 0 0 1\n\
+             stage \"edges\" {{\n  kernel k = kernel 3 1 luminance [{taps}]\n  target out\n\
+             convolution_filter convolution_2d k\n  convolution_border replicate_border\n\
+             enable convolution_2d\n  pixel_transfer post_convolution_bias 0.5 0.5 0.5 0\n\
+             draw src\n}}\nsave out \"o.png\"\n"
+        )
+    };
+    std::fs::write(d.join("falling.pipe"), program("8 0 -8")).unwrap();
+    std::fs::write(d.join("rising.pipe"), program("-8 0 8")).unwrap();
+    let o = fixedpipe(&["run", "falling.pipe", "--explain"], &d);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(
+        t.contains("  clamped values: 768 (transfer 768)")
+            && t.contains("line 10 draw (edges): 768 (transfer 768)")
+            && t.contains("counted in an f64 emulation of gl8"),
+        "{t}"
+    );
+    let o = fixedpipe(&["run", "falling.pipe", "--explain", "-p", "ideal"], &d);
+    let t = text(&o);
+    assert!(
+        t.contains("  clamped values: 0") && !t.contains("clamped values: 768"),
+        "{t}"
+    );
+    let o = fixedpipe(&["run", "rising.pipe", "--explain"], &d);
+    let t = text(&o);
+    assert!(
+        t.contains("clamped values by line") && t.contains("  none"),
+        "{t}"
+    );
+    let o = fixedpipe(&["run", "falling.pipe", "--explain", "--json"], &d);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let s = &v["frames"][0]["explain_summary"];
+    let edges = s["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|st| st["stage"] == "edges")
+        .unwrap();
+    assert_eq!(
+        edges["clamped"],
+        serde_json::json!({"total": 768, "transfer": 768})
+    );
+    assert_eq!(s["clamped_lines"][0]["line"], 10);
+}

@@ -298,6 +298,7 @@ fn the_study_command_writes_its_tables_and_figures() {
             .next()
             .unwrap()
             .starts_with("variant,width,height,profile")
+            && csv.lines().next().unwrap().ends_with(",pareto,clamped")
     );
     // Bad input: a clear error naming the offending value, exit code 2.
     for (args, needle) in [
@@ -361,15 +362,39 @@ fn the_study_flags_error_that_does_not_fall_with_bits() {
     let clamped = run("falling.pipe", "8 0 -8");
     let w = clamped["warnings"].as_array().unwrap();
     assert_eq!(w.len(), 1, "{clamped}");
+    // Every pixel's R, G and B (64 × 4 × 3) is negative after the convolution: gl8 clamps all
+    // 768 in the transfer format, ideal (a float transfer) none; the warning says where.
     assert!(
-        w[0].as_str().unwrap().contains("does not fall with bits"),
+        w[0].as_str().unwrap().contains("does not fall with bits")
+            && w[0].as_str().unwrap().contains("768 (transfer 768)"),
         "{w:?}"
     );
+    let clamped_in = |study: &serde_json::Value, profile: &str| -> serde_json::Value {
+        study["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["profile"] == profile)
+            .unwrap_or_else(|| panic!("no {profile} row in {study}"))["clamped"]
+            .clone()
+    };
+    for p in ["gl8", "gl12", "gl16"] {
+        let c = clamped_in(&clamped, p);
+        assert_eq!(
+            (c["total"].as_u64(), c["transfer"].as_u64()),
+            (Some(768), Some(768)),
+            "{p}: {c}"
+        );
+    }
+    assert_eq!(clamped_in(&clamped, "ideal")["total"], 0);
     // [−8, 0, 8]: +0.25, nothing clamps; the loss is rounding and falls with bits.
     let rounding = run("rising.pipe", "-8 0 8");
     assert!(
         rounding["warnings"].as_array().unwrap().is_empty(),
         "{rounding}"
     );
+    for p in ["gl8", "gl12", "gl16", "ideal"] {
+        assert_eq!(clamped_in(&rounding, p)["total"], 0, "{p}: {rounding}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

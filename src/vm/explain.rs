@@ -8,7 +8,8 @@
 //! `caustics.pipe`, one gather offset) is listed with the passes it ran or skipped.
 
 use super::instr::{Instr, Program};
-use super::machine::{Explain, ExplainKind};
+use super::machine::{ClampRecord, Explain, ExplainKind};
+use crate::arith::ClampCounts;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -40,6 +41,18 @@ pub struct StageSummary {
     pub dropped: Vec<(String, u64)>,
     /// Distinct fragment-operation chains and how many passes used each.
     pub fragments: Vec<(String, u64)>,
+    /// The values the stage's instructions clamped, by site ([`add_clamps`]; zero when not
+    /// counted).
+    pub clamped: ClampCounts,
+}
+
+/// The values one source line clamped (every run of it: a loop's iterations together).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ClampLine {
+    pub stage: String,
+    pub line: u32,
+    pub what: &'static str,
+    pub counts: ClampCounts,
 }
 
 /// One `when` block: its condition, its value and the passes inside it.
@@ -62,6 +75,44 @@ pub struct WhenPass {
 pub struct Summary {
     pub stages: Vec<StageSummary>,
     pub whens: Vec<WhenPass>,
+    /// How the clamps were counted (`None`: they were not).
+    pub clamps_counted: Option<String>,
+    /// The lines that clamped values, in program order.
+    pub clamped_lines: Vec<ClampLine>,
+}
+
+/// Adds the clamp records of a run of the same program ([`crate::vm::run::AnyMachine::
+/// counting_clamps`]) to the summary: per stage, and per source line. `how` says how they were
+/// counted ("in an f64 emulation of gl8").
+pub fn add_clamps(summary: &mut Summary, records: &[ClampRecord], how: &str) {
+    summary.clamps_counted = Some(how.to_string());
+    for r in records {
+        let stage = r.stage.as_deref().unwrap_or("(no stage)");
+        match summary.stages.iter_mut().find(|s| s.stage == stage) {
+            Some(st) => st.clamped.add(&r.counts),
+            // A stage the counting run reached and the summarised one did not (its `when`
+            // conditions may differ): listed on its own.
+            None => summary.stages.push(StageSummary {
+                stage: stage.to_string(),
+                clamped: r.counts,
+                ..Default::default()
+            }),
+        }
+        match summary
+            .clamped_lines
+            .iter_mut()
+            .find(|l| l.stage == stage && l.line == r.line && l.what == r.what)
+        {
+            Some(l) => l.counts.add(&r.counts),
+            None => summary.clamped_lines.push(ClampLine {
+                stage: stage.to_string(),
+                line: r.line,
+                what: r.what,
+                counts: r.counts,
+            }),
+        }
+    }
+    summary.clamped_lines.sort_by_key(|l| l.line);
 }
 
 fn is_pass(i: &Instr) -> bool {
@@ -193,6 +244,8 @@ pub fn summarize(program: &Program, records: &[Explain]) -> Summary {
             .map(|n| stages.remove(&n).unwrap())
             .collect(),
         whens,
+        clamps_counted: None,
+        clamped_lines: Vec::new(),
     }
 }
 
@@ -235,6 +288,28 @@ impl Summary {
             }
             for (t, n) in &st.fragments {
                 let _ = writeln!(s, "  fragments ×{n}: {t}");
+            }
+            if self.clamps_counted.is_some() {
+                let _ = writeln!(s, "  clamped values: {}", st.clamped.describe());
+            }
+        }
+        if let Some(how) = &self.clamps_counted {
+            let _ = writeln!(
+                s,
+                "clamped values by line (a value whose exact result left its store's range; counted {how}):"
+            );
+            if self.clamped_lines.is_empty() {
+                let _ = writeln!(s, "  none");
+            }
+            for l in &self.clamped_lines {
+                let _ = writeln!(
+                    s,
+                    "  line {} {} ({}): {}",
+                    l.line,
+                    l.what,
+                    l.stage,
+                    l.counts.describe()
+                );
             }
         }
         if !self.whens.is_empty() {

@@ -2,7 +2,7 @@
 
 use super::expr::{Coord, CoordEnv, Env, Expr, Query};
 use super::instr::*;
-use crate::arith::{Arith, Slot};
+use crate::arith::{Arith, ClampCounts, Slot};
 use crate::backend::{Cpu, Executor};
 use crate::image::{HostImage, Image};
 use crate::ops::accum::AccumBuffer;
@@ -101,6 +101,17 @@ pub struct Timing {
     pub seconds: f64,
 }
 
+/// The values one instruction clamped, in a machine whose arithmetic counts clamps
+/// ([`crate::arith::ClampCounts`]); instructions that clamped nothing have no record.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ClampRecord {
+    pub index: usize,
+    pub line: u32,
+    pub stage: Option<String>,
+    pub what: &'static str,
+    pub counts: ClampCounts,
+}
+
 /// One line of `run --explain`: what an instruction did and why.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Explain {
@@ -174,6 +185,8 @@ pub struct Machine<Ar: Arith> {
     pub saved: Vec<Saved>,
     pub stats: Stats,
     pub timings: Vec<Timing>,
+    /// What each instruction clamped, when the arithmetic counts clamps (this frame).
+    pub clamps: Vec<ClampRecord>,
     /// When `Some`, every instruction appends what it did.
     pub explain: Option<Vec<Explain>>,
     /// When false, `save` records the image but writes nothing (tests and studies).
@@ -277,6 +290,7 @@ impl<Ar: Arith> Machine<Ar> {
             saved: Vec::new(),
             stats: Stats::default(),
             timings: Vec::new(),
+            clamps: Vec::new(),
             explain: None,
             write_files: true,
             capture: None,
@@ -312,6 +326,7 @@ impl<Ar: Arith> Machine<Ar> {
         self.saved.clear();
         self.stats = Stats::default();
         self.timings.clear();
+        self.clamps.clear();
         if let Some(e) = &mut self.explain {
             e.clear();
         }
@@ -535,11 +550,24 @@ impl<Ar: Arith> Machine<Ar> {
                 f(index, li.stage.as_deref(), &mut self.ar);
             }
             let start = Instant::now();
+            let clamped_before = self.ar.clamp_counts();
             self.step(index, &li.instr).map_err(|message| RunError {
                 span: li.span.clone(),
                 stage: li.stage.clone(),
                 message,
             })?;
+            if let (Some(before), Some(after)) = (clamped_before, self.ar.clamp_counts()) {
+                let counts = after.since(&before);
+                if counts.total() > 0 {
+                    self.clamps.push(ClampRecord {
+                        index,
+                        line: li.span.line,
+                        stage: li.stage.as_deref().map(str::to_string),
+                        what: instr_name(&li.instr),
+                        counts,
+                    });
+                }
+            }
             self.stats.instructions += 1;
             self.set_explain_line(index, li.span.line);
             self.timings.push(Timing {
@@ -2040,6 +2068,8 @@ impl<Ar: Arith> Machine<Ar> {
             && self.executor.batches_point_draws()
             && self.on_step.is_none()
             && self.before_step.is_none()
+            // Counted clamps are charged to the instruction that made them.
+            && self.ar.clamp_counts().is_none()
     }
 
     /// Runs the draws held back, in order, between instructions: their time is charged to the

@@ -36,6 +36,29 @@ impl AnyMachine {
             Arithmetic::F32 => AnyMachine::F32(Machine::new(profile)),
         }
     }
+    /// A machine that counts the values the profile clamps ([`crate::arith::ClampCounts`],
+    /// [`AnyMachine::clamps`]). A float profile counts in its own arithmetic; an integer one in
+    /// its f64 emulation (each unorm format clamped and rounded to its grid in f64, as a
+    /// precision study's mixed runs compute), so the counts are of the profile's own clamps.
+    /// Draws are not batched, so that each instruction is charged with its own clamps.
+    pub fn counting_clamps(profile: &Profile) -> Self {
+        match profile.arithmetic() {
+            Arithmetic::F32 => {
+                let mut m = Machine::<Float<f32>>::new(profile);
+                m.ar.count_clamps();
+                AnyMachine::F32(m)
+            }
+            Arithmetic::Integer | Arithmetic::F64 => {
+                let mut m = Machine::<Float<f64>>::new(profile);
+                m.ar.count_clamps();
+                AnyMachine::F64(m)
+            }
+        }
+    }
+    /// What each instruction clamped this frame (empty unless the machine counts clamps).
+    pub fn clamps(&self) -> &[crate::vm::machine::ClampRecord] {
+        each!(self, m => &m.clamps)
+    }
     pub fn profile(&self) -> &Profile {
         each!(self, m => &m.profile)
     }
