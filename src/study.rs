@@ -267,7 +267,25 @@ pub struct Study {
     /// first, each with the `ideal` output of its variant: (label, output, ideal).
     #[serde(skip)]
     pub worst: Vec<(String, HostImage, HostImage)>,
+    /// The full scale of every heat map `--out` writes (8-bit LSBs): the largest difference
+    /// between a pictured output and its ideal, at least 1, so the maps compare at one scale.
+    pub heat_scale_lsb: f64,
 }
+
+/// Each pixel of `img` as a k×k block (a heat map of a small output, made visible).
+fn enlarged(img: &HostImage, k: u32) -> HostImage {
+    let mut out = HostImage::new(img.width * k, img.height * k);
+    for y in 0..out.height {
+        for x in 0..out.width {
+            out.data[(y * out.width + x) as usize] =
+                img.data[((y / k) * img.width + x / k) as usize];
+        }
+    }
+    out
+}
+
+/// Heat maps are drawn at least this many pixels tall.
+const HEAT_MIN_HEIGHT: u32 = 256;
 
 fn label_size(size: Option<u32>) -> Vec<String> {
     size.map(|n| vec![format!("size={n}")]).unwrap_or_default()
@@ -607,6 +625,11 @@ pub fn run(
         attributions,
         not_attributed,
         warnings,
+        heat_scale_lsb: worst
+            .iter()
+            .filter_map(|(_, _, a, b)| compare::compare(a, b, 0.0).ok())
+            .map(|c| c.max_lsb)
+            .fold(1.0, f64::max),
         worst: worst.into_iter().map(|(_, l, a, b)| (l, a, b)).collect(),
     })
 }
@@ -789,6 +812,12 @@ impl Study {
         for w in &self.warnings {
             s += &format!("\n**Warning:** {w}.\n");
         }
+        if !self.worst.is_empty() {
+            s += &format!(
+                "\nHeat maps (`--out`: `heat_….png`, output | its variant's ideal | error): black where equal, red to yellow at {} LSB and above, the colour bar under the map from 0 to that scale with a tick every quarter; one scale for every map of the study.\n",
+                f(self.heat_scale_lsb, 3)
+            );
+        }
         s
     }
 
@@ -826,10 +855,9 @@ impl Study {
             plot::attribution(a, dir)?;
         }
         for (label, out, reference) in &self.worst {
-            let full = compare::compare(out, reference, 0.0)
-                .map(|c| c.max_lsb.max(1.0))
-                .unwrap_or(1.0);
-            let pic = compare::picture(out, reference, full, 1.0).map_err(|e| e.to_string())?;
+            let pic = compare::picture(out, reference, self.heat_scale_lsb, 1.0)
+                .map_err(|e| e.to_string())?;
+            let pic = enlarged(&pic, HEAT_MIN_HEIGHT.div_ceil(pic.height.max(1)));
             let path = dir.join(format!("heat_{}.png", file_safe(label)));
             pic.save(&path, 8)
                 .map_err(|e| format!("{}: {e}", path.display()))?;
@@ -933,6 +961,18 @@ pub mod plot {
             } else {
                 (ylo / 4.0, yhi * 2.0)
             };
+            // Headroom above the highest point for the legend (upper right): its lines (the
+            // front and one per variant) take `need` pixels of the ~480-pixel plot, which on
+            // the log axis is this many more decades above the data's — so no point or label
+            // lies under it.
+            let lines = 1 + {
+                let mut v: Vec<&str> = rs.iter().map(|r| r.variant.as_str()).collect();
+                v.sort();
+                v.dedup();
+                v.len()
+            };
+            let need = (22 * lines + 30) as f64 / 480.0;
+            let yhi = yhi * (yhi / ylo).powf(need.min(0.8) / (1.0 - need.min(0.8)));
             let tlo = rs.iter().map(|r| r.median_ms).fold(f64::INFINITY, f64::min);
             let thi = rs.iter().map(|r| r.median_ms).fold(0.0, f64::max);
             let _ = tlo;

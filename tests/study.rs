@@ -291,6 +291,15 @@ fn the_study_command_writes_its_tables_and_figures() {
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    // The heat map: three 64² panels and the colour bar, drawn 4× (at least 256 pixels tall),
+    // at the study's one stated scale.
+    let heat = image::open(out.join("heat_gl8_baseline_64x64.png")).unwrap();
+    assert_eq!((heat.width(), heat.height()), (3 * 64 * 4, (64 + 4) * 4));
+    let scale = v["heat_scale_lsb"].as_f64().unwrap();
+    assert!(
+        scale >= rows[0]["own_max_lsb"].as_f64().unwrap() - 1e-9 && scale >= 1.0,
+        "{scale}"
+    );
     let csv = std::fs::read_to_string(out.join("study.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4, "{csv}"); // header + 3 rows
     assert!(
