@@ -144,13 +144,29 @@ fn the_output_range_holds_the_peak_and_fixed_ranges_say_when_they_clip() {
         d < 1e-9 * wide.max(),
         "ideal: image at range 2 differs by {d}"
     );
+    assert_eq!(last(&rep_wide, "clipped_energy"), 0.0);
+    assert_eq!(last(&rep, "clipped_energy"), 0.0, "a float floor never clips");
     for profile in ["gl8", "gl12"] {
         let (img, r) = caustics_reports(&s, profile, &[]);
         assert_eq!(last(&r, "saturated"), 0.0, "{profile} default: {r:?}");
+        assert_eq!(last(&r, "clipped_energy"), 0.0, "{profile} default: {r:?}");
         assert!(last(&r, "e_range") >= img.max(), "{profile}: {r:?}");
         let (_, r) = caustics_reports(&s, profile, &[("e_range", 2.0)]);
         assert_eq!(last(&r, "saturated"), 1.0, "{profile} at range 2: {r:?}");
-        assert!(last(&r, "e_range") < 2.0 + 1e-9, "{profile}: {r:?}");
+        let e2 = last(&r, "e_range");
+        assert!(e2 < 2.0 + 1e-9, "{profile}: {r:?}");
+        // The fraction of the light above the fixed range, as the unclipped image of the
+        // default run says (its own codes: within half a code of its range per cell).
+        let above: f64 = img.data.iter().map(|v| (v - e2).max(0.0)).sum();
+        let want = above / img.data.iter().sum::<f64>();
+        let got = last(&r, "clipped_energy");
+        assert!(
+            want > 0.05 && (got - want).abs() < 0.004,
+            "{profile}: clipped_energy {got}, the unclipped image says {want}"
+        );
+        // A floor summed in place (no accumulation buffer) keeps no record of what it cut.
+        let (_, r) = caustics_reports(&s, profile, &[("e_range", 2.0), ("flush_rows", 0.0)]);
+        assert_eq!(last(&r, "clipped_energy"), -1.0, "{profile}: {r:?}");
     }
 }
 
