@@ -9,6 +9,7 @@ pub use crate::lang::{compile_for_scene, scene_params};
 use crate::precision::{PRESETS, Profile};
 use crate::scene::Scene;
 use crate::vm::instr::{Instr, Program};
+use crate::vm::machine::RunError;
 use crate::vm::run::AnyMachine;
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
@@ -251,6 +252,9 @@ pub struct Failure {
     pub diagnostics: Vec<lang::Diagnostic>,
     /// Set when the failure's JSON is already on stdout (a streamed `run --json`).
     pub json_done: bool,
+    /// The instruction a run-time error was raised at (for `--json`: its file, line, column and
+    /// stage as fields, not only inside the message).
+    pub at: Option<RunError>,
 }
 
 impl Failure {
@@ -260,6 +264,7 @@ impl Failure {
             message: m.into(),
             diagnostics: Vec::new(),
             json_done: false,
+            at: None,
         }
     }
     fn runtime(m: impl Into<String>) -> Self {
@@ -268,11 +273,33 @@ impl Failure {
             ..Failure::usage(m)
         }
     }
+    /// A run-time error of the program, with its location; `code` 1 (the run failed) or 2 (the
+    /// program was refused before running, as the memory preflight does). `note` is added to
+    /// the message.
+    fn of_run(e: RunError, code: i32, note: &str) -> Self {
+        Failure {
+            code,
+            message: format!("{e}{note}"),
+            at: Some(RunError {
+                message: format!("{}{note}", e.message),
+                ..e
+            }),
+            ..Failure::usage("")
+        }
+    }
 
     /// The failure as `--json` reports it: `ok: false`, the exit code, and each error (with its
     /// location when it has one).
     fn json(&self) -> serde_json::Value {
-        let errors: Vec<serde_json::Value> = if self.diagnostics.is_empty() {
+        let errors: Vec<serde_json::Value> = if let Some(e) = &self.at {
+            vec![json!({
+                "message": e.message,
+                "file": &*e.span.file,
+                "line": e.span.line,
+                "col": e.span.col,
+                "stage": e.stage.as_deref(),
+            })]
+        } else if self.diagnostics.is_empty() {
             vec![json!({"message": self.message.trim_start_matches("error: ")})]
         } else {
             self.diagnostics
@@ -926,14 +953,13 @@ fn run_frames(args: &ProgramArgs, opts: &RunOptions, json_frames: &mut u32) -> R
         }
         let m = machine.as_mut().unwrap();
         if !reuse {
-            m.preflight(prog)
-                .map_err(|e| Failure::usage(e.to_string()))?;
+            m.preflight(prog).map_err(|e| Failure::of_run(e, 2, ""))?;
         }
         m.begin_frame();
         if reuse {
             m.set_input("t", t);
         }
-        m.run(prog).map_err(|e| Failure::runtime(e.to_string()))?;
+        m.run(prog).map_err(|e| Failure::of_run(e, 1, ""))?;
         if let Some(w) = &mut gif_writer {
             let img = m
                 .take_captured()
@@ -953,9 +979,8 @@ fn run_frames(args: &ProgramArgs, opts: &RunOptions, json_frames: &mut u32) -> R
             if reuse {
                 c.set_input("t", t);
             }
-            c.run(prog).map_err(|e| {
-                Failure::runtime(format!("{e} (in the run that counts clamped values)"))
-            })?;
+            c.run(prog)
+                .map_err(|e| Failure::of_run(e, 1, " (in the run that counts clamped values)"))?;
             let how = match profile.arithmetic() {
                 crate::precision::Arithmetic::Integer => {
                     format!("in an f64 emulation of {}", profile.name)

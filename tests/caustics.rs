@@ -145,7 +145,11 @@ fn the_output_range_holds_the_peak_and_fixed_ranges_say_when_they_clip() {
         "ideal: image at range 2 differs by {d}"
     );
     assert_eq!(last(&rep_wide, "clipped_energy"), 0.0);
-    assert_eq!(last(&rep, "clipped_energy"), 0.0, "a float floor never clips");
+    assert_eq!(
+        last(&rep, "clipped_energy"),
+        0.0,
+        "a float floor never clips"
+    );
     for profile in ["gl8", "gl12"] {
         let (img, r) = caustics_reports(&s, profile, &[]);
         assert_eq!(last(&r, "saturated"), 0.0, "{profile} default: {r:?}");

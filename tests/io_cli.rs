@@ -138,12 +138,41 @@ fn json_output_stays_json_on_failure() {
         (v["ok"].as_bool(), v["frames"].as_array().map(Vec::len)),
         (Some(false), Some(2))
     );
+    // A run-time error carries its place as fields, as a compile error does.
+    let e = &v["errors"][0];
     assert!(
-        v["errors"][0]["message"]
+        e["file"].as_str().unwrap().ends_with("f.pipe")
+            && (e["line"].as_u64(), e["col"].as_u64()) == (Some(3), Some(1))
+            && e["message"].as_str().unwrap().contains("100001"),
+        "{v}"
+    );
+    // … and its stage; a plain run says the same as `file:line:col: error: …`.
+    std::fs::write(
+        d.join("g.pipe"),
+        "image a = new 4 4\nstage \"probe\" {\n  set q = pixel(a, 0, 0, r) + 9\n  set w1 = pixel(a, q, 0, r)\n}\n",
+    )
+    .unwrap();
+    let o = fixedpipe(&["run", "g.pipe", "--json"], &d);
+    assert_eq!(o.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let e = &v["errors"][0];
+    assert_eq!(
+        (e["line"].as_u64(), e["col"].as_u64(), e["stage"].as_str()),
+        (Some(4), Some(3), Some("probe")),
+        "{v}"
+    );
+    assert!(
+        e["message"]
             .as_str()
             .unwrap()
-            .contains("f.pipe:3:1"),
+            .contains("outside the 4×4 image"),
         "{v}"
+    );
+    let o = fixedpipe(&["run", "g.pipe"], &d);
+    assert!(
+        text(&o).contains("g.pipe:4:3: error: pixel(a, q"),
+        "{}",
+        text(&o)
     );
     let o = fixedpipe(&["run", "f.pipe", "--json"], &d);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
