@@ -3,6 +3,15 @@
 //! Inside the front end an error is a [`Error`] at a [`Pos`] (file index, line, column). When
 //! compilation ends, each one becomes a public [`Diagnostic`] carrying the file's path and the
 //! offending source line, so it can be rendered without the source at hand.
+//!
+//! Why not a diagnostics crate (codespan-reporting, ariadne, miette): they render from a file
+//! database — the whole source at hand when the error is printed, byte ranges into it — and
+//! print the whole source line. Here a [`Diagnostic`] is self-contained (path, line, column,
+//! the one line, help), so the same value prints as text, serialises as `--json`'s error object
+//! and outlives the compile; a long line (a generated 1 MiB one-line program) is shown as a
+//! window around the caret instead of a megabyte; an error in a `--set` override is rendered
+//! against the override, which is in no file. The renderer is the ~80 lines of `Display` below,
+//! in rustc's layout (tested: caret under the word, windows, CRLF).
 
 use std::fmt;
 use std::path::{Path, PathBuf};
