@@ -85,7 +85,7 @@ fn compile_program(file: &str, profile: &str, overrides: &[(&str, f64)]) -> Prog
 
 #[test]
 fn caustics_is_the_same_batched_or_not() {
-    // The program as shipped (two surface samples; in fixed point the gather flushed into the
+    // The program as shipped (four surface samples; in fixed point the gather flushed into the
     // accumulation buffer every 8 offsets, so Stage 6 is hundreds of short batches of one
     // unchanged source, whose code index the CPU executor keeps from batch to batch while the
     // source stays the same — and the second sample's source is a new image of the same size),
@@ -127,7 +127,8 @@ fn caustics_is_the_same_batched_or_not() {
                 // Each of Stage 6's passes adds a splat weight that is 0 wherever the
                 // displacement does not reach its offset, and some source tiles hold only such
                 // cells. How many depends on the grid: 23% of the
-                // fragments drawn at this size, 83% at 256² (docs/performance.md). In gl12 the
+                // fragments drawn at this size (more at larger grids, where a pass's offset is reached by a
+                // smaller share of the cells). In gl12 the
                 // test reads 4096-entry tables per draw, more than this grid's passes draw,
                 // so it is not built here.
                 assert!(
