@@ -5,14 +5,16 @@
 mod args;
 mod defs;
 mod eval;
+mod framebuffer;
 mod functions;
 mod images;
 mod resources;
 mod scope;
+mod state;
 
-use super::ast::{self, Arg, ArgKind, ExprKind, Iter, Name, Stmt, StmtKind};
-use super::diag::{Diagnostic, Diagnostics, Error, Pos, Res, SourceFile, WithHelp, num, quote};
-use super::names::{self, did_you_mean, list_words, lookup};
+use super::ast::{self, Arg, Iter, Name, Stmt, StmtKind};
+use super::diag::{Diagnostic, Diagnostics, Error, Pos, Res, SourceFile, WithHelp, quote};
+use super::names::{self, did_you_mean, list_words};
 use super::value::{BindKind, Binding, Item, MAX_LIST_DEPTH, Val};
 use super::{
     MAX_CALL_DEPTH, MAX_INCLUDE_DEPTH, MAX_LOOP_ITERATIONS, MAX_STEPS, MAX_VALUES, ParamValue,
@@ -20,7 +22,6 @@ use super::{
 };
 use super::{lexer, parser};
 use crate::precision::Limits;
-use crate::vm::expr::Expr;
 use crate::vm::instr::*;
 use args::{Args, describe_arg, one4, zero4};
 use eval::is_whole;
@@ -325,17 +326,6 @@ impl<'r> Expander<'r> {
     }
 
     // ---- scopes -------------------------------------------------------------------------------
-
-    fn need_target(&self, pos: Pos, what: &str) -> Res<()> {
-        if self.target_set {
-            return Ok(());
-        }
-        Err(Error::new(
-            pos,
-            format!("`{what}` needs a framebuffer, and no `target` has been set"),
-        )
-        .with_help("select the framebuffer first: `target NAME`"))
-    }
 
     // ---- statements -----------------------------------------------------------------------------
 
@@ -950,6 +940,9 @@ impl<'r> Expander<'r> {
 
     // ---- commands ---------------------------------------------------------------------------
 
+    /// A statement that is a keyword and its arguments: all of them are dispatched here, each to
+    /// the reader of its family, in [`state`] (pipeline state), [`framebuffer`] (drawing,
+    /// reading, clearing, saving) and [`images`] (`wave`).
     fn command(&mut self, keyword: &Name, args: &[Arg], at: Pos) -> Res<()> {
         let what: &'static str = names::STATEMENTS
             .iter()
@@ -959,353 +952,31 @@ impl<'r> Expander<'r> {
         let mut a = Args::new(args, at, what);
         let a = &mut a;
         match what {
-            "enable" | "disable" => {
-                if a.remaining() == 0 {
-                    return Err(a
-                        .missing("a capability such as `blend`")
-                        .with_help(format!("expected {}", names::one_of(names::CAPS))));
-                }
-                let mut caps = Vec::new();
-                while a.peek().is_some() {
-                    caps.push(self.keyword(a, names::CAPS, "capability")?.0);
-                }
-                for cap in caps {
-                    self.emit(Instr::Enable(cap, what == "enable"), at)?;
-                }
-                Ok(())
-            }
-            "color_table" => {
-                let (target, _) = self.keyword(a, names::TABLE_TARGETS, "colour-table target")?;
-                let (table, _) = self.resource(a, ResKind::Table)?;
-                a.end()?;
-                self.emit(Instr::BindTable { target, table }, at)
-            }
-            "convolution_filter" => {
-                let (target, _) = self.keyword(a, names::CONV_TARGETS, "convolution target")?;
-                let want = if target == ConvTarget::Separable2D {
-                    ResKind::Separable
-                } else {
-                    ResKind::Kernel
-                };
-                let (kernel, pos) = self.name_arg(a, &want.noun())?;
-                let r = self.expect_kind(&kernel, pos, want).map_err(|e| {
-                    let help = if want == ResKind::Separable {
-                        "separable_2d takes a filter defined with `separable`"
-                    } else {
-                        "separable filters are bound to separable_2d; convolution_1d and convolution_2d take a `kernel`"
-                    };
-                    if e.msg.starts_with("unknown") { e } else { e.with_help(help) }
-                })?;
-                if let (ConvTarget::Convolution1D, Some(h)) = (target, r.height)
-                    && h != 1
-                {
-                    return Err(Error::new(
-                        pos,
-                        format!(
-                            "convolution_1d needs a filter of height 1; `{kernel}` has height {h}"
-                        ),
-                    )
-                    .with_help("bind 2D kernels to convolution_2d"));
-                }
-                a.end()?;
-                self.emit(Instr::BindKernel { target, kernel }, at)
-            }
+            "enable" | "disable" => self.enable_caps(a, what, at),
+            "color_table" => self.color_table(a, at),
+            "convolution_filter" => self.convolution_filter(a, at),
             "pixel_transfer" => self.pixel_transfer(a, at),
-            "pixel_map" => {
-                let (target, _) = self.keyword(a, names::PIXEL_MAPS, "pixel map")?;
-                let max = self.limits.max_table;
-                let (width, w) =
-                    self.dimension(a, "pixel map size", max, "max_table", "maxtable")?;
-                let body = self.body(a, BodyKind::Table, Format::Luminance, w, "pixel map")?;
-                a.end()?;
-                self.emit(
-                    Instr::PixelMap {
-                        target,
-                        width: Box::new(width),
-                        body,
-                    },
-                    at,
-                )
-            }
-            "convolution_parameter" => {
-                let (target, _) = self.keyword(a, names::CONV_TARGETS, "convolution target")?;
-                let (mut mode, mut color) = (None, None);
-                if a.remaining() == 0 {
-                    return Err(a.missing("`border_mode MODE` or `border_color R G B A`"));
-                }
-                while let Some(arg) = a.peek() {
-                    let Some((w, pos)) = a.peek_word() else {
-                        return Err(Error::new(
-                            arg.pos,
-                            format!(
-                                "expected `border_mode` or `border_color`, found {}",
-                                describe_arg(arg)
-                            ),
-                        )
-                        .with_help("write e.g. `convolution_parameter convolution_2d border_mode constant_border border_color 0 0 0 1`"));
-                    };
-                    let twice = || {
-                        Error::new(
-                            pos,
-                            format!("`{w}` sets a value this statement already set"),
-                        )
-                        .with_help("set each parameter once per statement")
-                    };
-                    match w {
-                        "border_mode" => {
-                            a.next();
-                            let (m, _) = self.keyword(a, names::BORDERS, "border mode")?;
-                            if mode.replace(m).is_some() {
-                                return Err(twice());
-                            }
-                        }
-                        "border_color" => {
-                            a.next();
-                            let c = self.vec4(a, "the border colour")?;
-                            if color.replace(Box::new(c)).is_some() {
-                                return Err(twice());
-                            }
-                        }
-                        _ => {
-                            return Err(Error::new(
-                                pos,
-                                format!("unknown convolution parameter `{w}`"),
-                            )
-                            .with_help(
-                                did_you_mean(w, ["border_mode", "border_color"])
-                                    .unwrap_or_else(|| {
-                                        "the parameters are border_mode and border_color (filter scale and bias are given with the kernel)".into()
-                                    }),
-                            ));
-                        }
-                    }
-                }
-                self.emit(
-                    Instr::ConvolutionParameter {
-                        target,
-                        mode,
-                        color,
-                    },
-                    at,
-                )
-            }
-            "convolution_border" => {
-                let (mode, _) = self.keyword(a, names::BORDERS, "border mode")?;
-                let color = if mode == BorderMode::Constant && a.remaining() > 0 {
-                    self.vec4(a, "the border colour")?
-                } else {
-                    zero4()
-                };
-                a.end()?;
-                self.emit(
-                    Instr::ConvolutionBorder {
-                        mode,
-                        color: Box::new(color),
-                    },
-                    at,
-                )
-            }
-            "color_matrix" => {
-                let m = if a.take_word("identity") {
-                    std::array::from_fn(|r| {
-                        std::array::from_fn(|c| Expr::Lit(if r == c { 1.0 } else { 0.0 }))
-                    })
-                } else {
-                    self.matrix(a)?
-                };
-                a.end()?;
-                self.emit(Instr::ColorMatrix(Box::new(m)), at)
-            }
-            "histogram" => {
-                let max = self.limits.max_table;
-                let (width, _) =
-                    self.dimension(a, "histogram width", max, "max_table", "maxtable")?;
-                let sink = a.take_word("sink");
-                a.end()?;
-                self.emit(Instr::HistogramParams { width, sink }, at)
-            }
-            "minmax" => {
-                let sink = a.take_word("sink");
-                a.end()?;
-                self.emit(Instr::MinmaxParams { sink }, at)
-            }
-            "reset_histogram" | "reset_minmax" => {
-                a.end()?;
-                self.emit(
-                    if what == "reset_histogram" {
-                        Instr::ResetHistogram
-                    } else {
-                        Instr::ResetMinmax
-                    },
-                    at,
-                )
-            }
+            "pixel_map" => self.pixel_map(a, at),
+            "convolution_parameter" => self.convolution_parameter(a, at),
+            "convolution_border" => self.convolution_border(a, at),
+            "color_matrix" => self.color_matrix(a, at),
+            "histogram" => self.histogram_params(a, at),
+            "minmax" => self.minmax_params(a, at),
+            "reset_histogram" | "reset_minmax" => self.reset_sink(a, what, at),
             "pixel_texture" => self.pixel_texture(a, at),
-            "blend_func" => {
-                let (src, _) = self.keyword(a, names::FACTORS, "source blend factor")?;
-                let (dst, dpos) = self.keyword(a, names::FACTORS, "destination blend factor")?;
-                if dst == BlendFactor::SrcAlphaSaturate {
-                    return Err(
-                        Error::new(dpos, "src_alpha_saturate is only a source factor").with_help(
-                            "GL 1.2.1 (table 4.2) does not allow it as the destination factor",
-                        ),
-                    );
-                }
-                a.end()?;
-                self.emit(Instr::BlendFunc { src, dst }, at)
-            }
-            "blend_equation" => {
-                let (eq, _) = self.keyword(a, names::EQUATIONS, "blend equation")?;
-                a.end()?;
-                self.emit(Instr::BlendEquation(eq), at)
-            }
-            "blend_color" => {
-                let c = self.vec4(a, "the blend colour")?;
-                a.end()?;
-                self.emit(Instr::BlendColor(Box::new(c)), at)
-            }
-            "color_mask" => {
-                let pos = a.peek().map_or(at, |x| x.pos);
-                let v = self.vec4(a, "the colour mask")?;
-                a.end()?;
-                let mut mask = [true; 4];
-                for (k, e) in v.iter().enumerate() {
-                    mask[k] = match e {
-                        Expr::Lit(x) if *x == 0.0 || *x == 1.0 => *x == 1.0,
-                        _ => {
-                            return Err(Error::new(
-                                pos,
-                                "a colour mask is four compile-time values, each 0 or 1",
-                            )
-                            .with_help(
-                                "write e.g. `color_mask 1 1 1 0` (1 lets the component be written)",
-                            ));
-                        }
-                    };
-                }
-                self.emit(Instr::ColorMask(mask), at)
-            }
-            "target" => {
-                let (image, _) = self.resource(a, ResKind::Image)?;
-                a.end()?;
-                self.target_set = true;
-                self.emit(Instr::Target(image), at)
-            }
-            "raster_pos" => {
-                let x = self.int_arg(a, "the raster x position")?;
-                let y = self.int_arg(a, "the raster y position")?;
-                a.end()?;
-                self.emit(Instr::RasterPos { x, y }, at)
-            }
-            "draw" => {
-                let (image, _) = self.resource(a, ResKind::Image)?;
-                a.end()?;
-                self.need_target(at, what)?;
-                self.emit(Instr::Draw { image }, at)
-            }
-            "copy" => {
-                let [x, y, width, height] = self.region(a, false)?;
-                a.end()?;
-                self.need_target(at, what)?;
-                self.emit(
-                    Instr::Copy {
-                        x: Box::new(x),
-                        y: Box::new(y),
-                        width: Box::new(width),
-                        height: Box::new(height),
-                    },
-                    at,
-                )
-            }
-            "read" => {
-                let [x, y, width, height] = self.region(a, true)?;
-                let (into, pos) = self.new_image_name(a, "read X Y W H into NAME")?;
-                a.end()?;
-                self.need_target(at, what)?;
-                self.check_definable(&into, pos, ResKind::Image)?;
-                self.emit(
-                    Instr::Read {
-                        x: Box::new(x),
-                        y: Box::new(y),
-                        width: Box::new(width),
-                        height: Box::new(height),
-                        into: into.clone(),
-                    },
-                    at,
-                )?;
-                self.declare(&into, pos, ResKind::Image, None);
-                Ok(())
-            }
-            "report_histogram" | "report_minmax" => {
-                let name = match a.next() {
-                    Some(Arg {
-                        kind:
-                            ArgKind::Expr(ast::Expr {
-                                kind: ExprKind::Ident(n),
-                                ..
-                            }),
-                        ..
-                    }) if n != "reset" => n.clone(),
-                    Some(arg) => {
-                        return Err(Error::new(
-                            arg.pos,
-                            format!("expected the report's name, found {}", describe_arg(arg)),
-                        )
-                        .with_help(format!("write `{what} NAME [reset]`")));
-                    }
-                    None => return Err(a.missing("the report's name")),
-                };
-                let reset = a.take_word("reset");
-                a.end()?;
-                self.emit(
-                    if what == "report_histogram" {
-                        Instr::ReportHistogram { name, reset }
-                    } else {
-                        Instr::ReportMinmax { name, reset }
-                    },
-                    at,
-                )
-            }
-            "read_texture" => {
-                let (texture, _) = self.resource(a, ResKind::Texture)?;
-                let (into, pos) = self.new_image_name(a, "read_texture TEXTURE into NAME")?;
-                a.end()?;
-                self.check_definable(&into, pos, ResKind::Image)?;
-                self.emit(
-                    Instr::ReadTexture {
-                        texture,
-                        into: into.clone(),
-                    },
-                    at,
-                )?;
-                self.declare(&into, pos, ResKind::Image, None);
-                Ok(())
-            }
-            "clear" | "clear_accum" => {
-                let c = if a.remaining() > 0 {
-                    self.vec4(a, "the clear colour")?
-                } else {
-                    zero4()
-                };
-                a.end()?;
-                // The accumulation buffer belongs to the target image (docs/pipeline.md).
-                self.need_target(at, what)?;
-                self.emit(
-                    if what == "clear" {
-                        Instr::Clear(Box::new(c))
-                    } else {
-                        Instr::ClearAccum(Box::new(c))
-                    },
-                    at,
-                )
-            }
-            "accum" => {
-                let (op, _) = self.keyword(a, names::ACCUM_OPS, "accumulation operation")?;
-                let (value, _) = self.num_arg(a, "the accum value")?;
-                a.end()?;
-                self.need_target(at, what)?;
-                self.emit(Instr::Accum { op, value }, at)
-            }
+            "blend_func" => self.blend_func(a, at),
+            "blend_equation" => self.blend_equation(a, at),
+            "blend_color" => self.blend_color(a, at),
+            "color_mask" => self.color_mask(a, at),
+            "target" => self.target(a, at),
+            "raster_pos" => self.raster_pos(a, at),
+            "draw" => self.draw_pixels(a, at),
+            "copy" => self.copy_pixels(a, at),
+            "read" => self.read_pixels(a, at),
+            "report_histogram" | "report_minmax" => self.report_sink(a, what, at),
+            "read_texture" => self.read_texture(a, at),
+            "clear" | "clear_accum" => self.clear(a, what, at),
+            "accum" => self.accum(a, at),
             "save" => self.save(a, at),
             "wave" => self.wave(a, at),
             _ => Err(Error::new(
@@ -1315,293 +986,6 @@ impl<'r> Expander<'r> {
             .with_help("see docs/language.md")),
         }
     }
-
-    /// `x y w h` of copy/read: whole numbers; sizes ≥ 0 (copy) or ≥ 1 within limits (read).
-    fn region(&mut self, a: &mut Args, read: bool) -> Res<[Expr; 4]> {
-        let x = self.int_arg(a, "the region's x")?;
-        let y = self.int_arg(a, "the region's y")?;
-        if read {
-            let (w, h) = self.image_size(a, "read")?;
-            return Ok([x, y, w, h]);
-        }
-        let mut wh = Vec::new();
-        for what in ["the region's width", "the region's height"] {
-            let pos = a.peek().map_or(a.at, |x| x.pos);
-            let e = self.int_arg(a, what)?;
-            if let Expr::Lit(v) = e
-                && v < 0.0
-            {
-                return Err(
-                    Error::new(pos, format!("{what} cannot be negative, got {}", num(v)))
-                        .with_help("a region is x y width height with width, height ≥ 0"),
-                );
-            }
-            wh.push(e);
-        }
-        let h = wh.pop().expect("height");
-        let w = wh.pop().expect("width");
-        Ok([x, y, w, h])
-    }
-
-    /// `into NAME`: the name of an image a command creates.
-    fn new_image_name(&mut self, a: &mut Args, usage: &str) -> Res<(String, Pos)> {
-        if !a.take_word("into") {
-            return Err(match a.peek() {
-                Some(arg) => Error::new(
-                    arg.pos,
-                    format!("expected `into`, found {}", describe_arg(arg)),
-                ),
-                None => a.missing("`into NAME`"),
-            }
-            .with_help(format!("write `{usage}`")));
-        }
-        let named = match a.next() {
-            Some(Arg {
-                kind:
-                    ArgKind::Expr(ast::Expr {
-                        kind: ExprKind::Ident(n),
-                        pos,
-                    }),
-                ..
-            }) => (
-                self.target_name(
-                    &Name {
-                        text: n.clone(),
-                        pos: *pos,
-                    },
-                    "an image",
-                )?,
-                *pos,
-            ),
-            Some(arg) => {
-                return Err(Error::new(
-                    arg.pos,
-                    format!(
-                        "expected the name of the new image, found {}",
-                        describe_arg(arg)
-                    ),
-                )
-                .with_help(format!("write `{usage}`")));
-            }
-            None => return Err(a.missing("the name of the image to read into")),
-        };
-        Ok(named)
-    }
-
-    fn pixel_transfer(&mut self, a: &mut Args, at: Pos) -> Res<()> {
-        if a.remaining() == 0 {
-            return Err(a.missing("a setting such as `red_scale 2`"));
-        }
-        type Pair = ([Option<Expr>; 4], [Option<Expr>; 4]);
-        let mut stages: Vec<(ScaleBiasStage, Pair)> = Vec::new();
-        let mut map_color: Option<bool> = None;
-        while let Some(arg) = a.peek() {
-            let Some((w, pos)) = a.peek_word() else {
-                return Err(Error::new(
-                    arg.pos,
-                    format!(
-                        "expected a pixel-transfer setting such as `red_scale`, found {}",
-                        describe_arg(arg)
-                    ),
-                )
-                .with_help("settings come in pairs: `pixel_transfer red_scale 2 red_bias -0.5`"));
-            };
-            if w == "map_color" {
-                a.next();
-                let (e, vpos) = self.num_arg(a, w)?;
-                let on = match e {
-                    Expr::Lit(x) if x == 0.0 || x == 1.0 => x == 1.0,
-                    _ => {
-                        return Err(Error::new(
-                            vpos,
-                            "map_color is a compile-time 0 or 1 (`true` or `false`)",
-                        )
-                        .with_help("write `pixel_transfer map_color true`"));
-                    }
-                };
-                if map_color.replace(on).is_some() {
-                    return Err(Error::new(
-                        pos,
-                        "`map_color` sets a value this statement already set",
-                    )
-                    .with_help("set each component once per statement"));
-                }
-                continue;
-            }
-            let Some((stage, comp, is_bias)) = transfer_key(w) else {
-                let keys = transfer_keys();
-                return Err(Error::new(pos, format!("unknown pixel-transfer setting `{w}`")).with_help(
-                    did_you_mean(w, keys.iter().map(String::as_str))
-                        .unwrap_or_else(|| "settings are [post_convolution_|post_color_matrix_](red|green|blue|alpha)_(scale|bias), or scale/bias with 4 values, or map_color 0|1".into()),
-                ));
-            };
-            a.next();
-            let values: Vec<(usize, Expr)> = match comp {
-                Some(c) => vec![(c, self.num_arg(a, w)?.0)],
-                None => self.vec4(a, w)?.into_iter().enumerate().collect(),
-            };
-            let k = match stages.iter().position(|s| s.0 == stage) {
-                Some(k) => k,
-                None => {
-                    stages.push((stage, Default::default()));
-                    stages.len() - 1
-                }
-            };
-            for (c, e) in values {
-                let slot = if is_bias {
-                    &mut stages[k].1.1[c]
-                } else {
-                    &mut stages[k].1.0[c]
-                };
-                if slot.is_some() {
-                    return Err(Error::new(
-                        pos,
-                        format!("`{w}` sets a value this statement already set"),
-                    )
-                    .with_help("set each component once per statement"));
-                }
-                *slot = Some(e);
-            }
-        }
-        if let Some(on) = map_color {
-            self.emit(Instr::MapColor(on), at)?;
-        }
-        for (stage, (scale, bias)) in stages {
-            self.emit(
-                Instr::ScaleBias {
-                    stage,
-                    scale: Box::new(scale),
-                    bias: Box::new(bias),
-                },
-                at,
-            )?;
-        }
-        Ok(())
-    }
-
-    fn pixel_texture(&mut self, a: &mut Args, at: Pos) -> Res<()> {
-        let (texture, _) = self.resource(a, ResKind::Texture)?;
-        let (mut env, mut filter, mut wrap) = (None, None, None);
-        while let Some(arg) = a.peek() {
-            let Some((w, pos)) = a.peek_word() else {
-                return Err(Error::new(
-                    arg.pos,
-                    format!(
-                        "expected a texture environment, filter or wrap mode, found {}",
-                        describe_arg(arg)
-                    ),
-                )
-                .with_help("write e.g. `pixel_texture NAME replace linear clamp_to_edge`"));
-            };
-            a.next();
-            let twice = || {
-                Error::new(pos, format!("`{w}` sets a mode this statement already set"))
-                    .with_help("give one environment, one filter and one wrap mode")
-            };
-            if let Some(v) = lookup(names::ENVS, w) {
-                if env.replace(v).is_some() {
-                    return Err(twice());
-                }
-            } else if let Some(v) = lookup(names::FILTERS, w) {
-                if filter.replace(v).is_some() {
-                    return Err(twice());
-                }
-            } else if let Some(v) = lookup(names::WRAPS, w) {
-                if wrap.replace(v).is_some() {
-                    return Err(twice());
-                }
-            } else {
-                let all = names::ENVS
-                    .iter()
-                    .map(|e| e.0)
-                    .chain(names::FILTERS.iter().map(|e| e.0))
-                    .chain(names::WRAPS.iter().map(|e| e.0));
-                let hint = did_you_mean(w, all)
-                    .map(|s| format!("{s} "))
-                    .unwrap_or_default();
-                return Err(Error::new(pos, format!("unknown pixel-texture mode `{w}`"))
-                    .with_help(format!("{hint}(environment replace|modulate|add, filter nearest|linear, wrap clamp_to_edge|repeat)")));
-            }
-        }
-        self.emit(
-            Instr::PixelTexture {
-                texture,
-                env: env.unwrap_or(TexEnv::Replace),
-                filter: filter.unwrap_or(TexFilter::Nearest),
-                wrap: wrap.unwrap_or(Wrap::ClampToEdge),
-            },
-            at,
-        )
-    }
-
-    fn save(&mut self, a: &mut Args, at: Pos) -> Res<()> {
-        let (image, _) = self.resource(a, ResKind::Image)?;
-        let (path, ppos) = self.string(a, "a file name in quotes")?;
-        if path.is_empty() {
-            return Err(Error::new(ppos, "the file name is empty")
-                .with_help("write e.g. `save fb \"out.png\"`"));
-        }
-        if let Err(why) = crate::files::ImageFormat::of_still(Path::new(&path)) {
-            return Err(Error::new(ppos, why).with_help("name the file .png, .tif or .exr"));
-        }
-        let (mut bits, mut scale, mut bias) = (None, None, None);
-        while let Some(arg) = a.peek() {
-            let Some((w, pos)) = a.peek_word() else {
-                return Err(Error::new(
-                    arg.pos,
-                    format!("unexpected {} in `save`", describe_arg(arg)),
-                )
-                .with_help("options are bits N, encoding scale S bias B"));
-            };
-            a.next();
-            let twice = || {
-                Error::new(pos, format!("`{w}` is given twice")).with_help("give each option once")
-            };
-            match w {
-                "bits" => {
-                    let (v, vpos) = self.const_num(a, "the bit depth")?;
-                    if v != 8.0 && v != 16.0 {
-                        return Err(Error::new(
-                            vpos,
-                            format!("bits must be 8 or 16, got {}", num(v)),
-                        )
-                        .with_help("PNG files hold 8 or 16 bits per component"));
-                    }
-                    if bits.replace(v as u8).is_some() {
-                        return Err(twice());
-                    }
-                }
-                "encoding" => {}
-                "scale" | "bias" => {
-                    let (e, _) = self.num_arg(a, w)?;
-                    let slot = if w == "scale" { &mut scale } else { &mut bias };
-                    if slot.replace(e).is_some() {
-                        return Err(twice());
-                    }
-                }
-                _ => {
-                    return Err(
-                        Error::new(pos, format!("unknown save option `{w}`")).with_help(
-                            did_you_mean(w, ["bits", "encoding", "scale", "bias"]).unwrap_or_else(
-                                || "options are bits N, encoding scale S bias B".into(),
-                            ),
-                        ),
-                    );
-                }
-            }
-        }
-        let path = PathBuf::from(path);
-        self.emit(
-            Instr::Save {
-                image,
-                path,
-                bits: bits.unwrap_or(8),
-                scale: Box::new(scale.unwrap_or(Expr::Lit(1.0))),
-                bias: Box::new(bias.unwrap_or(Expr::Lit(0.0))),
-            },
-            at,
-        )
-    }
 }
 
 fn article(noun: &str) -> String {
@@ -1610,44 +994,6 @@ fn article(noun: &str) -> String {
     } else {
         format!("a {noun}")
     }
-}
-
-const TRANSFER_STAGES: [(&str, ScaleBiasStage); 3] = [
-    ("", ScaleBiasStage::Transfer),
-    ("post_convolution_", ScaleBiasStage::PostConvolution),
-    ("post_color_matrix_", ScaleBiasStage::PostColorMatrix),
-];
-const COMPONENT_WORDS: [&str; 4] = ["red", "green", "blue", "alpha"];
-
-/// `red_scale` → (Transfer, Some(0), false); `post_convolution_bias` → (PostConvolution, None, true).
-fn transfer_key(word: &str) -> Option<(ScaleBiasStage, Option<usize>, bool)> {
-    let (stage, rest) = TRANSFER_STAGES
-        .iter()
-        .rev()
-        .find_map(|(prefix, stage)| word.strip_prefix(prefix).map(|r| (*stage, r)))?;
-    let (comp, kind) = match rest.split_once('_') {
-        Some((c, k)) => (Some(COMPONENT_WORDS.iter().position(|w| *w == c)?), k),
-        None => (None, rest),
-    };
-    match kind {
-        "scale" => Some((stage, comp, false)),
-        "bias" => Some((stage, comp, true)),
-        _ => None,
-    }
-}
-
-/// Every pixel-transfer setting name, for suggestions.
-pub(crate) fn transfer_keys() -> Vec<String> {
-    let mut keys = vec!["map_color".to_string()];
-    for (prefix, _) in TRANSFER_STAGES {
-        for kind in ["scale", "bias"] {
-            keys.push(format!("{prefix}{kind}"));
-            for c in COMPONENT_WORDS {
-                keys.push(format!("{prefix}{c}_{kind}"));
-            }
-        }
-    }
-    keys
 }
 
 pub(crate) fn to_param_value(v: &Val, pos: Pos) -> Res<ParamValue> {
