@@ -5,7 +5,11 @@
 //! reads its arguments through these, so that "is missing …" and "expected …, found …" are
 //! worded the same for all of them.
 
-use super::{Ctx, Expander, ResKind, Resolved, article, is_whole};
+use super::Expander;
+use super::diagnostics::article;
+use super::eval::is_whole;
+use super::resources::ResKind;
+use super::scope::{Ctx, Resolved};
 use crate::lang::ast::{self, Arg, ArgKind, ExprKind};
 use crate::lang::diag::{Error, Pos, Res, WithHelp, num};
 use crate::lang::names::{self, help_for, lookup};

@@ -3,7 +3,8 @@
 //! inlining it where it is called. A def is checked when defined so that each mistake is
 //! reported once, not at every call.
 
-use super::{Ctx, Expander, Scope};
+use super::Expander;
+use super::scope::{Ctx, Scope};
 use crate::lang::MAX_DEF_DEPTH;
 use crate::lang::ast::{self, ExprKind, Iter, Name};
 use crate::lang::diag::{Error, Pos, Res, WithHelp};

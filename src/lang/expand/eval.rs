@@ -4,7 +4,8 @@
 //! a range or list), and the checks that a value is a number, a whole number or known at
 //! compile time. Calls are in [`super::functions`] and [`super::defs`].
 
-use super::{Ctx, Expander, Scope};
+use super::Expander;
+use super::scope::{Ctx, Scope};
 use crate::lang::MAX_EXPANDED_NODES;
 use crate::lang::ast::{self, ExprKind, Iter, Reduction};
 use crate::lang::diag::{Error, Pos, Res, WithHelp, num};

@@ -3,7 +3,9 @@
 //! with the checks they share (a target set before drawing, a region's bounds, the name of the
 //! image a read creates).
 
-use super::{Args, Expander, ResKind, describe_arg, zero4};
+use super::Expander;
+use super::args::{Args, describe_arg, zero4};
+use super::resources::ResKind;
 use crate::lang::ast::{self, Arg, ArgKind, ExprKind, Name};
 use crate::lang::diag::{Error, Pos, Res, WithHelp, num};
 use crate::lang::names::{self, did_you_mean};

@@ -3,8 +3,11 @@
 //! it is expanded (`len`, `select`), and the hand-over to an inlined def. Apart from
 //! [`super::eval`] because every builtin checks its own arity and arguments.
 
+use super::Expander;
 use super::defs::is_builtin;
-use super::{Ctx, Expander, ResKind, Resolved, is_whole};
+use super::eval::is_whole;
+use super::resources::ResKind;
+use super::scope::{Ctx, Resolved};
 use crate::lang::ast::{self, ExprKind};
 use crate::lang::diag::{Error, Pos, Res, WithHelp};
 use crate::lang::names::{self, did_you_mean, lookup};

@@ -2,7 +2,11 @@
 //! `waves`, `pixels`), and the body of a waves image, whose `wave` statements collect its
 //! waves instead of emitting instructions.
 
-use super::{Args, Ctx, Expander, describe_arg, is_whole, normalize, zero4};
+use super::Expander;
+use super::args::{Args, describe_arg, zero4};
+use super::control::normalize;
+use super::eval::is_whole;
+use super::scope::Ctx;
 use crate::lang::ast::{Arg, ArgKind, Stmt};
 use crate::lang::diag::{Error, Pos, Res, WithHelp, num};
 use crate::lang::names::{self, did_you_mean, list_words, lookup};

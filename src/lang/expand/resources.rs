@@ -5,7 +5,11 @@
 //! precision profile's limits, `scale`/`bias`, expression bodies and lists of entries. Image
 //! sources are in [`super::images`].
 
-use super::{Args, BodyKind, Ctx, Expander, article, describe_arg, is_whole, one4, zero4};
+use super::Expander;
+use super::args::{Args, describe_arg, one4, zero4};
+use super::diagnostics::article;
+use super::eval::is_whole;
+use super::scope::{BodyKind, Ctx};
 use crate::lang::ast::{Arg, ArgKind, DefKind, Name};
 use crate::lang::diag::{Error, Pos, Res, WithHelp, num};
 use crate::lang::names::{self, list_words, lookup};

@@ -4,7 +4,10 @@
 //! reads its arguments and emits the one or few instructions that set that state; the dispatch
 //! on the statement's keyword is `Expander::command`.
 
-use super::{Args, BodyKind, Expander, ResKind, describe_arg, zero4};
+use super::Expander;
+use super::args::{Args, describe_arg, zero4};
+use super::resources::ResKind;
+use super::scope::BodyKind;
 use crate::lang::ast::{self, Arg, ArgKind, ExprKind};
 use crate::lang::diag::{Error, Pos, Res, WithHelp};
 use crate::lang::names::{self, did_you_mean, lookup};
