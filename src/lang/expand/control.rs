@@ -1,7 +1,9 @@
 //! Statements that hold other statements, all expanded away at compile time except `when`:
 //! `for` loops (and the iteration they share with reductions), `if`, `when`, `stage`, blocks
 //! (`block` and `call`) and `use`d files; and `assert`, which shares `if`'s compile-time
-//! condition. Each nested block runs in its own scope, guarded against nesting too deep.
+//! condition. The bodies of `for`, `if`, `when` and `stage` run in scopes of their own, a called
+//! block in a fresh stack of scopes, a `use`d file in the scope of its `use`; all of them count
+//! against the nesting limit.
 
 use super::Expander;
 use super::scope::Ctx;

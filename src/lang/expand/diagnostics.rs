@@ -1,7 +1,8 @@
 //! Errors and limits: recording an error (once per place and message, with the block call it
-//! came from, stopping after `MAX_ERRORS`), naming a place for messages, and the guards that turn
-//! a runaway program into one error at its outermost loop or call instead of exhausting time or
-//! memory: nesting depth, expansion steps and the values resources hold.
+//! came from, stopping after `MAX_ERRORS`), naming a place and choosing an article for messages,
+//! and the guards that stop a runaway program with one error instead of exhausting time or
+//! memory: nesting depth, expansion steps and the values resources hold (a runaway is reported
+//! at its outermost loop or call).
 
 use super::Expander;
 use crate::lang::diag::{Error, Pos, Res, WithHelp};
