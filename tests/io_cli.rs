@@ -324,3 +324,36 @@ fn explain_counts_the_values_each_stage_clamps() {
     );
     assert_eq!(s["clamped_lines"][0]["line"], 10);
 }
+
+/// The run that counts clamps holds images of its own (gl8's in f64: four times the bytes)
+/// within half the memory budget; a program that fits the budget but not that is explained
+/// without the counts, and says why, instead of failing or passing the budget.
+#[test]
+fn explain_without_room_to_count_clamps_says_so() {
+    let d = scratch("clamps-budget");
+    // 1024² gl8: 8 MiB of samples; in f64 32 MiB, over half of a 40 MiB budget.
+    std::fs::write(
+        d.join("big.pipe"),
+        "image a = new 1024 1024\ntarget a\nclear 0.5 0 0 1\n",
+    )
+    .unwrap();
+    let o = fixedpipe(
+        &["run", "big.pipe", "--explain", "-p", "gl8,maxmem=40M"],
+        &d,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("clamped values not counted: the run that counts them does not fit half the memory budget"),
+        "{}",
+        text(&o)
+    );
+    let o = fixedpipe(
+        &["run", "big.pipe", "--explain", "-p", "gl8,maxmem=100M"],
+        &d,
+    );
+    assert!(
+        text(&o).contains("clamped values by line") && !text(&o).contains("not counted"),
+        "{}",
+        text(&o)
+    );
+}

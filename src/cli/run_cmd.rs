@@ -299,24 +299,41 @@ pub(super) fn run_frames(
         if let Some(s) = &mut summary {
             // The clamps, from a second run of the frame in an arithmetic that counts them
             // (only under --explain: counting runs without batching, in float arithmetic).
+            // It holds images of its own (an integer profile's in f64: four times the bytes),
+            // so it runs within half the memory budget; a program it does not fit is explained
+            // without the counts, and says so.
             let c = counter.get_or_insert_with(|| {
-                let mut c = AnyMachine::counting_clamps(profile);
+                let mut p = profile.clone();
+                p.limits.max_bytes = (p.limits.memory_budget() / 2).max(1);
+                let mut c = AnyMachine::counting_clamps(&p);
                 c.set_write_files(false);
                 c
             });
-            c.begin_frame();
-            if reuse {
-                c.set_input("t", t);
-            }
-            c.run(prog)
-                .map_err(|e| Failure::of_run(e, 1, " (in the run that counts clamped values)"))?;
-            let how = match profile.arithmetic() {
-                crate::precision::Arithmetic::Integer => {
-                    format!("in an f64 emulation of {}", profile.name)
+            let fits = if reuse { Ok(()) } else { c.preflight(prog) };
+            match fits {
+                Ok(()) => {
+                    c.begin_frame();
+                    if reuse {
+                        c.set_input("t", t);
+                    }
+                    c.run(prog).map_err(|e| {
+                        Failure::of_run(e, 1, " (in the run that counts clamped values)")
+                    })?;
+                    let how = match profile.arithmetic() {
+                        crate::precision::Arithmetic::Integer => {
+                            format!("in an f64 emulation of {}", profile.name)
+                        }
+                        _ => format!("in a second run of {}", profile.name),
+                    };
+                    crate::vm::explain::add_clamps(s, c.clamps(), &how);
                 }
-                _ => format!("in a second run of {}", profile.name),
-            };
-            crate::vm::explain::add_clamps(s, c.clamps(), &how);
+                Err(e) => {
+                    s.clamps_not_counted = Some(format!(
+                        "the run that counts them does not fit half the memory budget: {}",
+                        e.message
+                    ))
+                }
+            }
         }
         if json {
             // Every frame's saves, reports and counters; the per-instruction timings and the

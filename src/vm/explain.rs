@@ -79,6 +79,8 @@ pub struct Summary {
     pub clamps_counted: Option<String>,
     /// The lines that clamped values, in program order.
     pub clamped_lines: Vec<ClampLine>,
+    /// Why the clamps were not counted, when they were not.
+    pub clamps_not_counted: Option<String>,
 }
 
 /// Adds the clamp records of a run of the same program ([`crate::vm::run::AnyMachine::
@@ -246,6 +248,7 @@ pub fn summarize(program: &Program, records: &[Explain]) -> Summary {
         whens,
         clamps_counted: None,
         clamped_lines: Vec::new(),
+        clamps_not_counted: None,
     }
 }
 
@@ -292,6 +295,9 @@ impl Summary {
             if self.clamps_counted.is_some() {
                 let _ = writeln!(s, "  clamped values: {}", st.clamped.describe());
             }
+        }
+        if let Some(why) = &self.clamps_not_counted {
+            let _ = writeln!(s, "clamped values not counted: {why}");
         }
         if let Some(how) = &self.clamps_counted {
             let _ = writeln!(
