@@ -1,418 +1,22 @@
-//! Number formats: the arithmetic every stage is written in.
+//! The integer path: [`Fixed`], the arithmetic of profiles whose every format is fixed point
+//! (the module above states its rounding rules), with its strength-reduced divisions
+//! ([`PosDiv`]), the span loops of its fast paths and [`FixedParams`] for backends that
+//! re-implement it. The AVX2 builds of the span loops are in `x86.rs`.
 //!
-//! Each imaging stage (`crate::ops`) is written once, generically, against the [`Arith`] trait.
-//! Two implementations exist, like a low- and a high-precision raster pipeline:
-//!
-//! * [`Fixed`] — the integer path, used when every format of the profile is fixed point. A sample
-//!   is an integer *code*; a unorm-N value v is stored as q = round(v·(2ᴺ−1)). Coefficients
-//!   (`sI.F`) are integers K = round(k·2^F). Each operation below is one integer formula with one
-//!   rounding step, so the WGSL backend can reproduce it bit for bit.
-//! * [`Float<F>`] — f32 or f64. Formats that are unorm in a float profile are emulated by clamping
-//!   and rounding to the same grid, in float arithmetic.
-//!
-//! Rounding (integer path): `rdiv(n, d) = ⌊(2n + d) / 2d⌋` (nearest, ties toward +∞) or `⌊n/d⌋`
-//! (truncate), and `rshift(x, f) = ⌊(x + 2^(f−1)) / 2^f⌋` or `⌊x / 2^f⌋`. Table and histogram
-//! indices always round to nearest, as GL specifies.
+//! Over 800 lines: one arithmetic's formulas stay together (`impl Arith for Fixed` is one
+//! block), so each integer formula is readable beside its siblings and beside its tests.
 
+use super::{Arith, CoefKind, Slot, blend_sum_each, row_sums_tap_by_tap, separable_row_per_pixel};
+#[cfg(target_arch = "x86_64")]
+use super::{
+    use_avx2,
+    x86::{
+        column_sums_avx2, conv_span_avx2, finish_span_avx2, mac_span_avx2, matrix_span_avx2,
+        matrix_span_i32_avx2, row_sums_avx2,
+    },
+};
 use crate::precision::{AccumFormat, CoefFormat, Format, Profile, Rounding};
-use std::fmt::Debug;
 use strength_reduce::StrengthReducedU64;
-
-/// 0: not yet decided; 1: the AVX2 kernels run; 2: the scalar ones.
-#[cfg(target_arch = "x86_64")]
-static SIMD: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
-
-/// Whether the AVX2 kernels run: the CPU has AVX2 and the environment does not say
-/// `FIXEDPIPE_SIMD=scalar`. Both paths give the same bits; the variable lets a test run (and CI
-/// leg) take the scalar paths, which an AVX2 machine otherwise runs only as the tails of spans.
-#[cfg(target_arch = "x86_64")]
-#[inline]
-fn use_avx2() -> bool {
-    use std::sync::atomic::Ordering;
-    match SIMD.load(Ordering::Relaxed) {
-        1 => true,
-        2 => false,
-        _ => {
-            let on = std::arch::is_x86_feature_detected!("avx2")
-                && std::env::var("FIXEDPIPE_SIMD").map_or(true, |v| v != "scalar");
-            SIMD.store(if on { 1 } else { 2 }, Ordering::Relaxed);
-            on
-        }
-    }
-}
-
-/// Tests: take the scalar kernels (`true`), or detect again (`false`). Never turns AVX2 on by
-/// itself, so a CPU without it stays on the scalar paths.
-#[cfg(all(test, target_arch = "x86_64"))]
-pub(crate) fn force_scalar(scalar: bool) {
-    SIMD.store(
-        if scalar { 2 } else { 0 },
-        std::sync::atomic::Ordering::Relaxed,
-    );
-}
-
-/// Where a colour value is stored; each place has its own format in a profile.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Slot {
-    /// Between pixel-transfer stages, and fragment colours until they reach the framebuffer.
-    Transfer,
-    /// Colour-table entries.
-    Table,
-    /// Stored texels.
-    Texel,
-    /// The framebuffer.
-    Fb,
-}
-
-/// The places a value can be cut to its format's range, as [`ClampCounts`] counts them: the
-/// four [`Slot`]s (a value stored in a clamping format: a stage's result in the transfer format,
-/// a table entry or texel defined outside [0,1], a fragment stored in the framebuffer), then the
-/// clamps GL applies whatever the formats are.
-pub const CLAMP_SITES: [&str; 8] = [
-    "transfer",
-    "table",
-    "texel",
-    "framebuffer",
-    "texture coordinate",
-    "table index",
-    "accumulation buffer",
-    "final",
-];
-const SITE_TEXCOORD: usize = 4;
-const SITE_INDEX: usize = 5;
-const SITE_ACCUM: usize = 6;
-const SITE_FINAL: usize = 7;
-
-/// How many values were clamped at each of [`CLAMP_SITES`]: a value counts when the exact
-/// result of its operation lies outside the range its store keeps ([0,1]; [−1,1] in the
-/// accumulation buffer), so clamping is told apart from rounding. Counted by a [`Float`]
-/// arithmetic that was asked to ([`Float::count_clamps`]); an integer profile is counted in its
-/// f64 emulation (`AnyMachine::counting_clamps`), which clamps where its formats do.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct ClampCounts(pub [u64; 8]);
-
-impl ClampCounts {
-    pub fn total(&self) -> u64 {
-        self.0.iter().sum()
-    }
-    /// The counts since `earlier` (a snapshot of the same counter).
-    pub fn since(&self, earlier: &ClampCounts) -> ClampCounts {
-        ClampCounts(std::array::from_fn(|i| self.0[i] - earlier.0[i]))
-    }
-    pub fn add(&mut self, other: &ClampCounts) {
-        for (a, b) in self.0.iter_mut().zip(other.0) {
-            *a += b;
-        }
-    }
-    /// The non-zero sites with their counts, in [`CLAMP_SITES`] order.
-    pub fn sites(&self) -> Vec<(&'static str, u64)> {
-        CLAMP_SITES
-            .iter()
-            .zip(self.0)
-            .filter(|(_, n)| *n > 0)
-            .map(|(s, n)| (*s, n))
-            .collect()
-    }
-    /// `1234 (transfer 1200, final 34)`, or `0`.
-    pub fn describe(&self) -> String {
-        let sites = self.sites();
-        if sites.is_empty() {
-            return "0".into();
-        }
-        let parts: Vec<String> = sites.iter().map(|(s, n)| format!("{s} {n}")).collect();
-        format!("{} ({})", self.total(), parts.join(", "))
-    }
-}
-
-impl serde::Serialize for ClampCounts {
-    /// `{"total": N, "transfer": n, …}` with the non-zero sites only.
-    fn serialize<Se: serde::Serializer>(&self, se: Se) -> Result<Se::Ok, Se::Error> {
-        use serde::ser::SerializeMap;
-        let sites = self.sites();
-        let mut m = se.serialize_map(Some(sites.len() + 1))?;
-        m.serialize_entry("total", &self.total())?;
-        for (s, n) in sites {
-            m.serialize_entry(s, &n)?;
-        }
-        m.end()
-    }
-}
-
-/// The shared tally behind [`ClampCounts`] (threads of one draw add to it).
-#[derive(Debug, Default)]
-pub struct ClampCounter([std::sync::atomic::AtomicU64; 8]);
-
-impl ClampCounter {
-    #[inline]
-    fn hit(&self, site: usize) {
-        self.0[site].fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    }
-    pub fn counts(&self) -> ClampCounts {
-        ClampCounts(std::array::from_fn(|i| {
-            self.0[i].load(std::sync::atomic::Ordering::Relaxed)
-        }))
-    }
-}
-
-/// Which coefficient format a value is stored in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum CoefKind {
-    Kernel,
-    /// Colour matrix, scale/bias, accum operands.
-    Matrix,
-}
-
-/// The arithmetic of one precision profile.
-pub trait Arith: Sync + Send + Sized + 'static {
-    /// A colour component as stored.
-    type S: Copy + Send + Sync + Default + PartialEq + Debug + 'static;
-    /// A coefficient in its format.
-    type K: Copy + Send + Sync + Debug + PartialEq + 'static;
-    /// A wide sum of products S·K (the convolution / matrix accumulator), not yet rounded.
-    type W: Copy + Send + Sync + Debug;
-    /// An accumulation-buffer value, in [−1, 1].
-    type A: Copy + Send + Sync + Default + PartialEq + Debug + 'static;
-    /// A LINEAR filter weight for the upper texel of an axis.
-    type Wt: Copy + Send + Sync + Debug;
-
-    fn new(p: &Profile) -> Self;
-
-    /// Stores a host value in a slot (clamping to [0,1] where the slot's format clamps).
-    fn store(&self, v: f64, slot: Slot) -> Self::S;
-    /// Stores float pixel data (a float image file, inline pixels, the convolution border
-    /// colour) as GL takes it: not clamped where the slot's format does not clamp (f32, f64:
-    /// the value in that format), clamped and rounded as [`Arith::store`] where it does
-    /// (unorm). The caller checks that `v` is finite and within ±[`FLOAT_PIXEL_LIMIT`].
-    fn store_float(&self, v: f64, slot: Slot) -> Self::S;
-    /// The value a stored sample represents.
-    fn value(&self, s: Self::S, slot: Slot) -> f64;
-    /// Moves a sample between slots (re-rounding to the destination's grid).
-    fn convert(&self, s: Self::S, from: Slot, to: Slot) -> Self::S;
-    /// True when [`Arith::convert`] from `from` to `to` returns every sample unchanged (the
-    /// two formats are the same grid), so callers may skip it.
-    fn convert_is_identity(&self, from: Slot, to: Slot) -> bool;
-    /// 1.0 in a slot.
-    fn one(&self, slot: Slot) -> Self::S;
-    /// True when the transfer format clamps after every stage (unorm): the final clamp is a no-op.
-    fn transfer_clamps(&self) -> bool;
-    /// Clamps a transfer sample to [0,1] — GL's final conversion (a no-op in unorm formats).
-    fn clamp_unit(&self, s: Self::S) -> Self::S;
-    /// What this arithmetic has clamped so far, when it counts ([`Float::count_clamps`]).
-    fn clamp_counts(&self) -> Option<ClampCounts> {
-        None
-    }
-
-    /// A coefficient in its format. Values outside the format's range are an error naming it.
-    fn coef(&self, v: f64, kind: CoefKind) -> Result<Self::K, String>;
-    fn coef_value(&self, k: Self::K, kind: CoefKind) -> f64;
-
-    fn wide_zero(&self) -> Self::W;
-    /// w + s·k (s a transfer sample).
-    fn mac(&self, w: Self::W, s: Self::S, k: Self::K) -> Self::W;
-    /// `acc[i][c] = mac(acc[i][c], line[i][c], k[c])` for every pixel of a span: one tap of a
-    /// convolution over a row's interior. The same products and sums as [`Arith::mac`]; an
-    /// arithmetic may run them in a faster loop.
-    #[inline]
-    fn mac_span(&self, acc: &mut [[Self::W; 4]], line: &[[Self::S; 4]], k: [Self::K; 4]) {
-        for (a, s) in acc.iter_mut().zip(line) {
-            for c in 0..4 {
-                a[c] = self.mac(a[c], s[c], k[c]);
-            }
-        }
-    }
-    /// The colour matrix over a span of transfer samples: output component r of each pixel
-    /// is `finish(Σ_c mac(·, px[c], m[r][c]), Matrix)`, each component one sum of four products
-    /// rounded once (GL 1.2.1 §3.6.5). An arithmetic may run it in a faster loop; the samples
-    /// are these.
-    #[inline]
-    fn matrix_span(&self, m: &[[Self::K; 4]; 4], span: &mut [[Self::S; 4]]) {
-        for px in span {
-            let src = *px;
-            for r in 0..4 {
-                let mut w = self.wide_zero();
-                for c in 0..4 {
-                    w = self.mac(w, src[c], m[r][c]);
-                }
-                px[r] = self.finish(w, CoefKind::Matrix);
-            }
-        }
-    }
-    /// w + b, with b a coefficient taken as a transfer value (a bias).
-    fn add_bias(&self, w: Self::W, b: Self::K) -> Self::W;
-    /// Rounds a sum of products with coefficients of `kind` back to a transfer sample: the
-    /// transfer format's clamp and rounding, the one place a stage's result is stored.
-    fn finish(&self, w: Self::W, kind: CoefKind) -> Self::S;
-    /// [`Arith::finish`] over a span: `out[i][c]` is `finish(acc[i][c], kind)` for the
-    /// components in `conv` and `keep[i][c]` for the others (a convolution row's interior,
-    /// where unconvolved components come from the source under the filter centre). The same
-    /// samples; an arithmetic may run it in a faster loop.
-    #[inline]
-    fn finish_span(
-        &self,
-        acc: &[[Self::W; 4]],
-        keep: &[[Self::S; 4]],
-        out: &mut [[Self::S; 4]],
-        conv: [bool; 4],
-        kind: CoefKind,
-    ) {
-        for ((o, a), k) in out.iter_mut().zip(acc).zip(keep) {
-            for c in 0..4 {
-                o[c] = if conv[c] {
-                    self.finish(a[c], kind)
-                } else {
-                    k[c]
-                };
-            }
-        }
-    }
-    /// A full kernel's outputs over the interior of a row, where every tap reads inside the
-    /// source: `out[i][c] = finish(Σ_m Σ_n mac(·, lines[m][i + n][c], taps[m·fw + n][c]),
-    /// Kernel)` for the components in `conv` (taps in that order) and `keep[i][c]` for the
-    /// others. `lines[m]` holds `out.len() + fw − 1` pixels. Returns false, leaving `out`
-    /// alone, where the arithmetic has no faster loop for these taps than the caller's.
-    #[allow(clippy::too_many_arguments)]
-    fn conv_span(
-        &self,
-        _lines: &[&[[Self::S; 4]]],
-        _taps: &[[Self::K; 4]],
-        _fw: usize,
-        _keep: &[[Self::S; 4]],
-        _out: &mut [[Self::S; 4]],
-        _conv: [bool; 4],
-    ) -> bool {
-        false
-    }
-    /// First pass of a separable filter over a row's interior: `out[i][c] += Σ_n mac(·,
-    /// line[i + n][c], taps[n][c])`, the taps in order (`line` holds `out.len() + taps.len()
-    /// − 1` pixels). An arithmetic may run it in a faster loop with the same sums.
-    fn row_sums(&self, line: &[[Self::S; 4]], taps: &[[Self::K; 4]], out: &mut [[Self::W; 4]]) {
-        row_sums_tap_by_tap(self, line, taps, out)
-    }
-    /// Second pass of a separable filter: Σ wᵢ·kᵢ over unrounded row sums, rounded once.
-    fn finish_separable(&self, rows: &[Self::W], column: &[Self::K]) -> Self::S;
-    /// A bound on |w| for every component of every row sum of the row filter `row` over
-    /// transfer samples (what [`Arith::finish_separable_row`] may rely on); `u64::MAX` where
-    /// an arithmetic has none to give.
-    fn separable_sum_bound(&self, _row: &[[Self::K; 4]]) -> [u64; 4] {
-        [u64::MAX; 4]
-    }
-    /// [`Arith::finish_separable`] for a row of outputs: `out[i][c]` from the row sums
-    /// `rows[m][i][c]` and `column[m][c]`, for the components in `conv` (the rest untouched).
-    /// The caller promises |rows[m][i][c]| ≤ `bound[c]` ([`Arith::separable_sum_bound`]). An
-    /// arithmetic may sum tap by tap over the row, giving the same samples.
-    fn finish_separable_row(
-        &self,
-        rows: &[&[[Self::W; 4]]],
-        column: &[[Self::K; 4]],
-        out: &mut [[Self::S; 4]],
-        conv: [bool; 4],
-        _bound: [u64; 4],
-    ) {
-        for c in (0..4).filter(|&c| conv[c]) {
-            separable_row_per_pixel(self, rows, column, out, c);
-        }
-    }
-
-    /// round(clamp(v,0,1)·(width−1)): the GL colour-table / histogram index of a transfer sample.
-    fn index(&self, s: Self::S, width: usize) -> usize;
-
-    /// The number of distinct transfer samples when they are integer codes (2ᴺ for unormN), so
-    /// that a per-component function of a sample can be tabulated once and looked up by
-    /// [`Arith::code`] — exact by construction, since the table holds the function's own
-    /// results. `None` for float samples.
-    fn transfer_codes(&self) -> Option<usize>;
-    /// [`Arith::transfer_codes`] for the samples of any slot (a source image may be stored in
-    /// the framebuffer slot): [`Arith::code`] maps them to `0..slot_codes(slot)`.
-    fn slot_codes(&self, slot: Slot) -> Option<usize>;
-    /// The steps C of a slot's store grid — 2ᴺ − 1 for unormN, whether integer or emulated in
-    /// a float profile — or None for a float store (no grid).
-    fn slot_steps(&self, slot: Slot) -> Option<f64>;
-    /// The code of a transfer sample, in `0..transfer_codes()`. Only called when
-    /// [`Arith::transfer_codes`] is `Some`.
-    fn code(&self, s: Self::S) -> usize;
-    /// The transfer sample with code `k` (the inverse of [`Arith::code`]).
-    fn from_code(&self, k: usize) -> Self::S;
-
-    /// a·b of two transfer samples (texture MODULATE).
-    fn mul(&self, a: Self::S, b: Self::S) -> Self::S;
-    /// min(a + b, 1) of two transfer samples (texture ADD).
-    fn add_sat(&self, a: Self::S, b: Self::S) -> Self::S;
-
-    /// Texture addressing on one axis of `size` texels from a transfer sample used as a
-    /// coordinate (first rounded to the texcoord format): NEAREST gives (i, i, 0); LINEAR gives
-    /// the two texels and the weight of the second.
-    fn tex_axis(&self, s: Self::S, size: u32, linear: bool, repeat: bool) -> (u32, u32, Self::Wt);
-    /// The weight of an unused axis.
-    fn wide_weight_zero(&self) -> Self::Wt;
-    /// Filters 2^dims texels (texel slot; index bit a set = upper texel on axis a) with the axis
-    /// weights, rounding once, to a transfer sample.
-    fn tex_filter(&self, t: &[Self::S], w: &[Self::Wt]) -> Self::S;
-    /// [`Arith::tex_filter`] of each wanted component of the texels `corners` (the others come
-    /// back unspecified and must not be used). The same samples; an arithmetic may share the
-    /// corners' weights between the components.
-    #[inline]
-    fn tex_filter_corners(
-        &self,
-        corners: &[[Self::S; 4]],
-        w: &[Self::Wt],
-        wanted: [bool; 4],
-    ) -> [Self::S; 4] {
-        let mut out = corners[0];
-        let mut t = [corners[0][0]; 8];
-        for (c, o) in out.iter_mut().enumerate() {
-            if wanted[c] {
-                for (tk, corner) in t.iter_mut().zip(corners) {
-                    *tk = corner[c];
-                }
-                *o = self.tex_filter(&t[..corners.len()], w);
-            }
-        }
-        out
-    }
-
-    /// The blend factor 1 − f in the framebuffer slot.
-    fn one_minus(&self, f: Self::S) -> Self::S;
-    fn min(&self, a: Self::S, b: Self::S) -> Self::S;
-    fn max(&self, a: Self::S, b: Self::S) -> Self::S;
-    /// clamp(s·fs ± d·fd) in the framebuffer slot, rounded once (`subtract`: s·fs − d·fd).
-    fn blend_sum(
-        &self,
-        s: Self::S,
-        fs: Self::S,
-        d: Self::S,
-        fd: Self::S,
-        subtract: bool,
-    ) -> Self::S;
-
-    /// [`Arith::blend_sum`] of runs of samples: `out[i] = blend_sum(s[i], fs[i], d[i], fd[i],
-    /// subtract)` (the same formula; implementations may only make it faster).
-    fn blend_sum_span(
-        &self,
-        s: &[Self::S],
-        fs: &[Self::S],
-        d: &[Self::S],
-        fd: &[Self::S],
-        subtract: bool,
-        out: &mut [Self::S],
-    ) {
-        blend_sum_each(self, s, fs, d, fd, subtract, out)
-    }
-
-    /// The accumulation-buffer value of v·c (c a framebuffer sample, v a matrix coefficient).
-    fn accum_scaled(&self, c: Self::S, v: Self::K) -> Self::A;
-    /// The accumulation-buffer representation of the constant v (clamped to [−1,1]).
-    fn accum_const(&self, v: f64) -> Self::A;
-    /// a + b, clamped to [−1, 1].
-    fn accum_add(&self, a: Self::A, b: Self::A) -> Self::A;
-    /// a·v, clamped to [−1, 1].
-    fn accum_mul(&self, a: Self::A, v: Self::K) -> Self::A;
-    /// clamp(v·a, 0, 1) as a framebuffer sample (glAccum RETURN).
-    fn accum_return(&self, a: Self::A, v: Self::K) -> Self::S;
-    fn accum_value(&self, a: Self::A) -> f64;
-}
-
-// ------------------------------------------------------------------------------------------------
-// The integer path
 
 /// Integer arithmetic for profiles whose every format is fixed point.
 #[derive(Clone, Debug)]
@@ -502,67 +106,15 @@ fn fixed_parts(f: CoefFormat) -> (u32, (i64, i64)) {
     }
 }
 
-/// [`Arith::row_sums`] as its definition: one [`Arith::mac_span`] per tap, in order.
-fn row_sums_tap_by_tap<Ar: Arith>(
-    ar: &Ar,
-    line: &[[Ar::S; 4]],
-    taps: &[[Ar::K; 4]],
-    out: &mut [[Ar::W; 4]],
-) {
-    for (n, k) in taps.iter().enumerate() {
-        ar.mac_span(out, &line[n..n + out.len()], *k);
-    }
-}
-
-/// [`Arith::blend_sum_span`] as its definition: one [`Arith::blend_sum`] per sample.
-fn blend_sum_each<Ar: Arith>(
-    ar: &Ar,
-    s: &[Ar::S],
-    fs: &[Ar::S],
-    d: &[Ar::S],
-    fd: &[Ar::S],
-    subtract: bool,
-    out: &mut [Ar::S],
-) {
-    for ((((o, &s), &fs), &d), &fd) in out.iter_mut().zip(s).zip(fs).zip(d).zip(fd) {
-        *o = ar.blend_sum(s, fs, d, fd, subtract);
-    }
-}
-
-/// Component `c` of a row of separable outputs, one [`Arith::finish_separable`] per pixel.
-fn separable_row_per_pixel<Ar: Arith>(
-    ar: &Ar,
-    rows: &[&[[Ar::W; 4]]],
-    column: &[[Ar::K; 4]],
-    out: &mut [[Ar::S; 4]],
-    c: usize,
-) {
-    let k: Vec<Ar::K> = column.iter().map(|k| k[c]).collect();
-    let mut w = Vec::with_capacity(rows.len());
-    for (i, o) in out.iter_mut().enumerate() {
-        w.clear();
-        w.extend(rows.iter().map(|r| r[i][c]));
-        o[c] = ar.finish_separable(&w, &k);
-    }
-}
-
 /// `acc[i][c] += line[i][c] · k[c]`, products of a `u16` code (widened to `i32`) and an `i32`
 /// coefficient summed in `i64` ([`Fixed::mac`]).
 #[inline(always)]
-fn mac_span_u16(acc: &mut [[i64; 4]], line: &[[u16; 4]], k: [i32; 4]) {
+pub(super) fn mac_span_u16(acc: &mut [[i64; 4]], line: &[[u16; 4]], k: [i32; 4]) {
     for (a, s) in acc.iter_mut().zip(line) {
         for c in 0..4 {
             a[c] += s[c] as i32 as i64 * k[c] as i64;
         }
     }
-}
-
-/// [`mac_span_u16`] compiled for AVX2 (the crate's baseline is SSE2, which has no signed
-/// 32×32→64 vector multiply).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn mac_span_avx2(acc: &mut [[i64; 4]], line: &[[u16; 4]], k: [i32; 4]) {
-    mac_span_u16(acc, line, k)
 }
 
 /// `acc[i][c] += rows[m][lo + i][c] · ks[m][c]` over the column taps m: the second pass of a
@@ -575,63 +127,37 @@ fn column_sums(
     acc: &mut [[i64; 4]],
     narrow: bool,
 ) {
-    #[inline(always)]
-    fn sums<const NARROW: bool>(
-        rows: &[&[[i64; 4]]],
-        ks: &[[i64; 4]],
-        lo: usize,
-        acc: &mut [[i64; 4]],
-    ) {
-        for (r, k) in rows.iter().zip(ks) {
-            for (a, w) in acc.iter_mut().zip(&r[lo..]) {
-                for c in 0..4 {
-                    a[c] += if NARROW {
-                        (w[c] as i32 as i64) * (k[c] as i32 as i64)
-                    } else {
-                        w[c] * k[c]
-                    };
-                }
-            }
-        }
-    }
-    /// `sums::<true>` four outputs at a time, their sums in registers across the taps, each
-    /// product one `vpmuldq` of the low 32 bits (which hold the narrow sums and taps).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn sums_avx2(rows: &[&[[i64; 4]]], ks: &[[i64; 4]], lo: usize, acc: &mut [[i64; 4]]) {
-        use std::arch::x86_64::*;
-        let n = acc.len();
-        assert!(ks.len() == rows.len() && rows.iter().all(|r| r.len() >= lo + n));
-        let mut i = 0;
-        while i + 4 <= n {
-            let mut a = [_mm256_setzero_si256(); 4];
-            for (r, k) in rows.iter().zip(ks) {
-                let w = r[lo + i..lo + i + 4].as_ptr();
-                // SAFETY: `k` is 4 i64 and `w` points at 4 pixels of 4 i64 (the slice above).
-                unsafe {
-                    let kv = _mm256_loadu_si256(k.as_ptr().cast());
-                    for (q, a) in a.iter_mut().enumerate() {
-                        let wv = _mm256_loadu_si256(w.add(q).cast());
-                        *a = _mm256_add_epi64(*a, _mm256_mul_epi32(wv, kv));
-                    }
-                }
-            }
-            add_sums_avx2(&mut acc[i..i + 4], &a);
-            i += 4;
-        }
-        let rows: Vec<&[[i64; 4]]> = rows.iter().map(|r| &r[lo + i..]).collect();
-        sums::<true>(&rows, ks, 0, &mut acc[i..])
-    }
     if narrow {
         #[cfg(target_arch = "x86_64")]
         if use_avx2() {
             // SAFETY: the CPU has AVX2 (`use_avx2` checks it).
-            unsafe { sums_avx2(rows, ks, lo, acc) };
+            unsafe { column_sums_avx2(rows, ks, lo, acc) };
             return;
         }
-        sums::<true>(rows, ks, lo, acc)
+        column_sums_loop::<true>(rows, ks, lo, acc)
     } else {
-        sums::<false>(rows, ks, lo, acc)
+        column_sums_loop::<false>(rows, ks, lo, acc)
+    }
+}
+
+/// [`column_sums`]'s loop: `NARROW`, each product is of the low 32 bits of a sum and a tap.
+#[inline(always)]
+pub(super) fn column_sums_loop<const NARROW: bool>(
+    rows: &[&[[i64; 4]]],
+    ks: &[[i64; 4]],
+    lo: usize,
+    acc: &mut [[i64; 4]],
+) {
+    for (r, k) in rows.iter().zip(ks) {
+        for (a, w) in acc.iter_mut().zip(&r[lo..]) {
+            for c in 0..4 {
+                a[c] += if NARROW {
+                    (w[c] as i32 as i64) * (k[c] as i32 as i64)
+                } else {
+                    w[c] * k[c]
+                };
+            }
+        }
     }
 }
 
@@ -642,10 +168,10 @@ fn column_sums(
 /// the arithmetic shift is the logical one. |w| < 2^62 (the sums' bound), so w + b does not
 /// overflow.
 #[derive(Clone, Copy)]
-struct ShiftToCode {
-    bias: i64,
-    f: u32,
-    m: u64,
+pub(super) struct ShiftToCode {
+    pub(super) bias: i64,
+    pub(super) f: u32,
+    pub(super) m: u64,
 }
 
 impl ShiftToCode {
@@ -657,7 +183,7 @@ impl ShiftToCode {
 
 /// [`Fixed::finish_span`]'s loop.
 #[inline(always)]
-fn finish_span_u16(
+pub(super) fn finish_span_u16(
     acc: &[[i64; 4]],
     keep: &[[u16; 4]],
     out: &mut [[u16; 4]],
@@ -672,20 +198,6 @@ fn finish_span_u16(
     }
 }
 
-/// [`finish_span_u16`] compiled for AVX2 (64-bit compares: SSE2 has none, so its loop is
-/// scalar with a branch per sample).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn finish_span_avx2(
-    acc: &[[i64; 4]],
-    keep: &[[u16; 4]],
-    out: &mut [[u16; 4]],
-    conv: [bool; 4],
-    to_code: ShiftToCode,
-) {
-    finish_span_u16(acc, keep, out, conv, to_code)
-}
-
 /// The weight of corner `k` of a linear filter (bit a of k set: the upper texel on axis a):
 /// Π over the axes of wₐ or one − wₐ.
 #[inline(always)]
@@ -698,7 +210,7 @@ fn corner_weight(k: usize, w: &[i64], one: i64) -> i64 {
 
 /// [`Fixed::matrix_span`]'s loop.
 #[inline(always)]
-fn matrix_span_u16(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
+pub(super) fn matrix_span_u16(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
     for px in span {
         let s = px.map(|c| c as i32 as i64);
         for (r, row) in m.iter().enumerate() {
@@ -713,7 +225,7 @@ fn matrix_span_u16(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCod
 /// before one rounding, instead of a pass over a row of wide sums per tap. The caller
 /// guarantees that no sum leaves i32.
 #[inline(always)]
-fn conv_span_i32(
+pub(super) fn conv_span_i32(
     lines: &[&[[u16; 4]]],
     taps: &[[i32; 8]],
     fw: usize,
@@ -747,118 +259,11 @@ fn conv_span_i32(
     }
 }
 
-/// [`conv_span_i32`] on AVX2, four outputs a step: each tap adds its coefficients (`taps[t]`,
-/// four repeated twice) times pixels i+t … i+t+3 (two vectors of two pixels' 32-bit lanes) to
-/// two vectors of sums, which are rounded as [`ShiftToCode`] does and packed to codes. The
-/// same integers as [`conv_span_i32`]; its loop does the last outputs.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn conv_span_avx2(
-    lines: &[&[[u16; 4]]],
-    taps: &[[i32; 8]],
-    fw: usize,
-    keep: &[[u16; 4]],
-    out: &mut [[u16; 4]],
-    conv: [bool; 4],
-    to_code: ShiftToCode,
-) {
-    use std::arch::x86_64::*;
-    let n = out.len();
-    assert!(keep.len() == n && taps.len() == lines.len() * fw);
-    assert!(lines.iter().all(|l| l.len() == n + fw - 1));
-    let bias = _mm256_set1_epi32(to_code.bias as i32);
-    let top = _mm256_set1_epi32(to_code.m as i32);
-    let shift = _mm_cvtsi32_si128(to_code.f as i32);
-    let zero = _mm256_setzero_si256();
-    // Per 16-bit lane of four packed pixels: all ones where the component is convolved.
-    let lane = |c: usize| if conv[c] { -1i16 } else { 0 };
-    let (r, g, b, a) = (lane(0), lane(1), lane(2), lane(3));
-    let pick = _mm256_setr_epi16(r, g, b, a, r, g, b, a, r, g, b, a, r, g, b, a);
-    let mut i = 0;
-    while i + 4 <= n {
-        let (mut a0, mut a1) = (zero, zero);
-        for (line, row) in lines.iter().zip(taps.chunks_exact(fw)) {
-            let px = line[i..i + fw + 3].as_flattened().as_ptr();
-            for (t, k) in row.iter().enumerate() {
-                // SAFETY: pixels i+t … i+t+3 lie in `line[i..i + fw + 3]` (t < fw): 16
-                // samples from sample 4t of that slice; `k` is 8 i32.
-                unsafe {
-                    let kv = _mm256_loadu_si256(k.as_ptr().cast());
-                    let s0 = _mm256_cvtepu16_epi32(_mm_loadu_si128(px.add(4 * t).cast()));
-                    let s1 = _mm256_cvtepu16_epi32(_mm_loadu_si128(px.add(4 * t + 8).cast()));
-                    a0 = _mm256_add_epi32(a0, _mm256_mullo_epi32(s0, kv));
-                    a1 = _mm256_add_epi32(a1, _mm256_mullo_epi32(s1, kv));
-                }
-            }
-        }
-        let code = |a| {
-            let q = _mm256_srl_epi32(_mm256_max_epi32(_mm256_add_epi32(a, bias), zero), shift);
-            _mm256_min_epi32(q, top)
-        };
-        // packus interleaves the 128-bit halves: [a0 lo, a1 lo, a0 hi, a1 hi] → reorder.
-        let codes = _mm256_permute4x64_epi64(_mm256_packus_epi32(code(a0), code(a1)), 0xD8);
-        let dst = out[i..i + 4].as_flattened_mut().as_mut_ptr();
-        // SAFETY: out[i..i + 4] and keep[i..i + 4] are 16 u16 each.
-        unsafe {
-            let kept = _mm256_loadu_si256(keep[i..i + 4].as_flattened().as_ptr().cast());
-            _mm256_storeu_si256(dst.cast(), _mm256_blendv_epi8(kept, codes, pick));
-        }
-        i += 4;
-    }
-    if i < n {
-        let lines: Vec<&[[u16; 4]]> = lines.iter().map(|l| &l[i..]).collect();
-        conv_span_i32(&lines, taps, fw, &keep[i..], &mut out[i..], conv, to_code);
-    }
-}
-
-/// `dst[q] += a[q]` for four pixels of 64-bit sums (the AVX2 loops' registers added back).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn add_sums_avx2(dst: &mut [[i64; 4]], a: &[std::arch::x86_64::__m256i; 4]) {
-    use std::arch::x86_64::*;
-    for (d, a) in dst[..4].iter_mut().zip(a) {
-        let p = d.as_mut_ptr();
-        // SAFETY: `p` points at one pixel's 4 i64.
-        unsafe { _mm256_storeu_si256(p.cast(), _mm256_add_epi64(_mm256_loadu_si256(p.cast()), *a)) }
-    }
-}
-
-/// [`Fixed::row_sums`]'s AVX2 loop (the taps' coefficients fit i32: the profile's check).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn row_sums_avx2(line: &[[u16; 4]], taps: &[[i64; 4]], out: &mut [[i64; 4]]) {
-    use std::arch::x86_64::*;
-    let (n, fw) = (out.len(), taps.len());
-    assert!(line.len() == n + fw - 1);
-    let mut i = 0;
-    while i + 4 <= n {
-        let mut a = [_mm256_setzero_si256(); 4];
-        let px = line[i..i + fw + 3].as_flattened().as_ptr();
-        for (t, k) in taps.iter().enumerate() {
-            // SAFETY: `k` is 4 i64; pixels i+t … i+t+3 lie in `line[i..i + fw + 3]` (t < fw),
-            // 4 u16 (8 bytes) each.
-            unsafe {
-                let kv = _mm256_loadu_si256(k.as_ptr().cast());
-                for (q, a) in a.iter_mut().enumerate() {
-                    let s = _mm256_cvtepu16_epi64(_mm_loadl_epi64(px.add(4 * (t + q)).cast()));
-                    *a = _mm256_add_epi64(*a, _mm256_mul_epi32(s, kv));
-                }
-            }
-        }
-        add_sums_avx2(&mut out[i..i + 4], &a);
-        i += 4;
-    }
-    for (t, k) in taps.iter().enumerate() {
-        let k = k.map(|k| k as i32);
-        mac_span_u16(&mut out[i..], &line[i + t..n + t], k);
-    }
-}
-
 /// [`matrix_span_u16`] in 32-bit lanes, for matrices whose every row sum of |products| with
 /// the rounding bias stays below 2³¹ ([`Fixed::matrix_span`] checks): the same sums, twice as
 /// many per vector.
 #[inline(always)]
-fn matrix_span_i32(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
+pub(super) fn matrix_span_i32(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
     let (bias, f, top) = (to_code.bias as i32, to_code.f, to_code.m as i32);
     for px in span {
         let s = px.map(|c| c as i32);
@@ -867,20 +272,6 @@ fn matrix_span_i32(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCod
             px[r] = ((w + bias).max(0) >> f).min(top) as u16;
         }
     }
-}
-
-/// [`matrix_span_i32`] compiled for AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn matrix_span_i32_avx2(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
-    matrix_span_i32(m, span, to_code)
-}
-
-/// [`matrix_span_u16`] compiled for AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn matrix_span_avx2(m: &[[i32; 4]; 4], span: &mut [[u16; 4]], to_code: ShiftToCode) {
-    matrix_span_u16(m, span, to_code)
 }
 
 /// The constants of a fixed-point profile's arithmetic, for backends that re-implement the integer
@@ -1610,511 +1001,10 @@ impl Arith for Fixed {
     }
 }
 
-// ------------------------------------------------------------------------------------------------
-// The float path
-
-/// The float types the float path computes in.
-pub trait Real:
-    Copy
-    + Send
-    + Sync
-    + Default
-    + PartialEq
-    + PartialOrd
-    + Debug
-    + 'static
-    + std::ops::Add<Output = Self>
-    + std::ops::Sub<Output = Self>
-    + std::ops::Mul<Output = Self>
-    + std::ops::Div<Output = Self>
-{
-    const ZERO: Self;
-    const ONE: Self;
-    fn from_f64(v: f64) -> Self;
-    fn to_f64(self) -> f64;
-    fn floor(self) -> Self;
-}
-impl Real for f32 {
-    const ZERO: f32 = 0.0;
-    const ONE: f32 = 1.0;
-    fn from_f64(v: f64) -> f32 {
-        v as f32
-    }
-    fn to_f64(self) -> f64 {
-        self as f64
-    }
-    #[inline]
-    fn floor(self) -> f32 {
-        // |x| < 2^23 is below f32's integer threshold; larger values (and NaN) are integral.
-        if !(self.abs() < 8_388_608.0) {
-            return self;
-        }
-        let t = self as i32 as f32;
-        (if t > self { t - 1.0 } else { t }).copysign(self)
-    }
-}
-impl Real for f64 {
-    const ZERO: f64 = 0.0;
-    const ONE: f64 = 1.0;
-    fn from_f64(v: f64) -> f64 {
-        v
-    }
-    fn to_f64(self) -> f64 {
-        self
-    }
-    #[inline]
-    fn floor(self) -> f64 {
-        floor64(self)
-    }
-}
-
-/// ⌊x⌋, bit-identical to `f64::floor` but without its libm call (x86-64's baseline has no
-/// rounding instruction, and the float path floors on every unorm store and texture address):
-/// truncate through i64 and step down below a negative non-integer. Magnitudes ≥ 2^52 (and NaN,
-/// ±∞) are integral already; `copysign` keeps the sign of zero (⌊−0⌋ = −0, ⌊−0.5⌋ = −1).
-#[inline]
-pub fn floor64(x: f64) -> f64 {
-    if !(x.abs() < 4_503_599_627_370_496.0) {
-        return x;
-    }
-    let t = x as i64 as f64;
-    (if t > x { t - 1.0 } else { t }).copysign(x)
-}
-
-/// How a float-path slot stores values: clamped or not, and on which grid.
-#[derive(Clone, Copy, Debug)]
-struct FloatSlot<F> {
-    clamp: bool,
-    /// 2ᴺ−1 for an emulated unorm format.
-    grid: Option<F>,
-}
-
-/// Float arithmetic (f32 or f64) for every profile that is not all fixed point.
-#[derive(Clone, Debug)]
-pub struct Float<F> {
-    slots: [FloatSlot<F>; 4],
-    texcoord: FloatSlot<F>,
-    /// 2^F and the range, for coefficient formats that are fixed point in a float profile.
-    kernel: Option<(f64, f64, f64)>,
-    matrix: Option<(f64, f64, f64)>,
-    weight_grid: Option<F>,
-    /// 2^(N−1) − 1 for an emulated sN accumulation buffer.
-    accum_grid: Option<F>,
-    nearest: bool,
-    /// Set by [`Float::count_clamps`]: every clamp below is tallied here.
-    counter: Option<std::sync::Arc<ClampCounter>>,
-}
-
-fn float_slot<F: Real>(f: Format) -> FloatSlot<F> {
-    match f {
-        Format::Unorm(n) => FloatSlot {
-            clamp: true,
-            grid: Some(F::from_f64(((1u64 << n) - 1) as f64)),
-        },
-        // In a float transfer format nothing clamps between stages: GL clamps only at colour
-        // table indexing, histogram indexing and final conversion.
-        Format::F32 | Format::F64 => FloatSlot {
-            clamp: false,
-            grid: None,
-        },
-    }
-}
-
-/// Largest magnitude a float coefficient may have, so that no sum can overflow to infinity.
-pub const FLOAT_COEF_LIMIT: f64 = 1.0e6;
-
-/// The largest magnitude of a float pixel value (float image files, inline pixels, the
-/// convolution border colour): values of this size keep every later sum far from the f32
-/// range, so no stage can overflow to infinity.
-pub const FLOAT_PIXEL_LIMIT: f64 = 1.0e6;
-
-/// Checks a float pixel value against [`FLOAT_PIXEL_LIMIT`] (and for NaN and infinity).
-pub fn check_float_pixel(v: f64) -> Result<(), String> {
-    if v.is_finite() && v.abs() <= FLOAT_PIXEL_LIMIT {
-        Ok(())
-    } else {
-        Err(format!(
-            "{v} is not a float pixel value (finite, at most {FLOAT_PIXEL_LIMIT:e} in magnitude)"
-        ))
-    }
-}
-
-/// The constants of a float profile's arithmetic, for backends that re-implement it (the wgpu
-/// backend): read-only, so every formula stays defined in this file alone.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FloatParams<F> {
-    /// Whether each slot (indexed by `Slot as usize`) clamps to [0,1] when a value is stored.
-    pub slot_clamp: [bool; 4],
-    /// 2ᴺ−1 for a slot whose format is an emulated unorm.
-    pub slot_grid: [Option<F>; 4],
-    /// The texcoord format's grid (texture coordinates are always clamped).
-    pub texcoord_grid: Option<F>,
-    /// 2^B for LINEAR weights of B bits.
-    pub weight_grid: Option<F>,
-    /// 2^(N−1) − 1 for an emulated sN accumulation buffer.
-    pub accum_grid: Option<F>,
-    pub nearest: bool,
-}
-
-impl<F: Real> Float<F> {
-    /// From now on, tally every value this arithmetic clamps ([`Arith::clamp_counts`]). Clones
-    /// share the tally.
-    pub fn count_clamps(&mut self) {
-        self.counter = Some(Default::default());
-    }
-    /// The profile constants the formulas below use.
-    pub fn params(&self) -> FloatParams<F> {
-        FloatParams {
-            slot_clamp: self.slots.map(|s| s.clamp),
-            slot_grid: self.slots.map(|s| s.grid),
-            texcoord_grid: self.texcoord.grid,
-            weight_grid: self.weight_grid,
-            accum_grid: self.accum_grid,
-            nearest: self.nearest,
-        }
-    }
-}
-
-impl<F: Real> Float<F> {
-    #[inline]
-    fn round(&self, x: F) -> F {
-        if self.nearest {
-            (x + F::from_f64(0.5)).floor()
-        } else {
-            x.floor()
-        }
-    }
-    #[inline]
-    fn clamp01(x: F) -> F {
-        if x < F::ZERO {
-            F::ZERO
-        } else if x > F::ONE {
-            F::ONE
-        } else {
-            x
-        }
-    }
-    /// [`Float::clamp01`], tallied at `site` when the arithmetic counts clamps.
-    #[inline]
-    fn clamp01_at(&self, x: F, site: usize) -> F {
-        if let Some(c) = &self.counter
-            && (x < F::ZERO || x > F::ONE)
-        {
-            c.hit(site);
-        }
-        Self::clamp01(x)
-    }
-    /// Stores `x` in a slot's format: clamped where the format clamps (tallied at `site`), on
-    /// its grid where it has one.
-    #[inline]
-    fn put(&self, x: F, s: FloatSlot<F>, site: usize) -> F {
-        let x = if s.clamp { self.clamp01_at(x, site) } else { x };
-        match s.grid {
-            Some(m) => self.round(x * m) * (F::ONE / m),
-            None => x,
-        }
-    }
-    #[inline]
-    fn slot(&self, s: Slot) -> FloatSlot<F> {
-        self.slots[s as usize]
-    }
-}
-
-impl<F: Real> Arith for Float<F> {
-    type S = F;
-    type K = F;
-    type W = F;
-    type A = F;
-    type Wt = F;
-
-    fn new(p: &Profile) -> Self {
-        let coef = |c: CoefFormat| match c {
-            CoefFormat::Fixed {
-                int_bits,
-                frac_bits,
-            } => {
-                let scale = (1u64 << frac_bits) as f64;
-                let lim = (1u64 << (int_bits + frac_bits)) as f64;
-                Some((scale, -lim, lim - 1.0))
-            }
-            _ => None,
-        };
-        Float {
-            slots: [
-                float_slot(p.transfer),
-                float_slot(p.table),
-                float_slot(p.texel),
-                float_slot(p.fb),
-            ],
-            texcoord: float_slot(p.texcoord),
-            kernel: coef(p.kernel),
-            matrix: coef(p.matrix),
-            weight_grid: p.weight_bits.map(|b| F::from_f64((1u64 << b) as f64)),
-            accum_grid: match p.accum {
-                AccumFormat::Snorm(n) => Some(F::from_f64(((1u64 << (n - 1)) - 1) as f64)),
-                _ => None,
-            },
-            nearest: p.rounding == Rounding::Nearest,
-            counter: None,
-        }
-    }
-
-    fn store(&self, v: f64, slot: Slot) -> F {
-        // Host values entering the pipeline are in [0,1] (images, tables and texels are clamped
-        // at definition, as GL clamps them).
-        self.put(
-            F::from_f64(v),
-            FloatSlot {
-                clamp: true,
-                grid: self.slot(slot).grid,
-            },
-            slot as usize,
-        )
-    }
-    fn store_float(&self, v: f64, slot: Slot) -> F {
-        self.put(F::from_f64(v), self.slot(slot), slot as usize)
-    }
-    fn value(&self, s: F, _slot: Slot) -> f64 {
-        s.to_f64()
-    }
-    /// Re-rounds to the destination's grid; between slots of one format the value moves
-    /// unchanged, as in the integer path (in a run of one profile it is already on that grid, so
-    /// this changes nothing; in a precision study's mixed run it keeps a stage from re-rounding
-    /// an exact input it did not produce).
-    fn convert(&self, s: F, from: Slot, to: Slot) -> F {
-        let (f, t) = (self.slot(from), self.slot(to));
-        if f.clamp == t.clamp && f.grid == t.grid {
-            return s;
-        }
-        self.put(s, t, to as usize)
-    }
-    fn convert_is_identity(&self, from: Slot, to: Slot) -> bool {
-        let (f, t) = (self.slot(from), self.slot(to));
-        (f.clamp == t.clamp && f.grid == t.grid) || (!t.clamp && t.grid.is_none())
-    }
-    fn one(&self, _slot: Slot) -> F {
-        F::ONE
-    }
-    fn transfer_clamps(&self) -> bool {
-        self.slots[Slot::Transfer as usize].clamp
-    }
-    fn clamp_unit(&self, s: F) -> F {
-        self.clamp01_at(s, SITE_FINAL)
-    }
-    fn clamp_counts(&self) -> Option<ClampCounts> {
-        self.counter.as_ref().map(|c| c.counts())
-    }
-
-    fn coef(&self, v: f64, kind: CoefKind) -> Result<F, String> {
-        let fmt = match kind {
-            CoefKind::Kernel => self.kernel,
-            CoefKind::Matrix => self.matrix,
-        };
-        match fmt {
-            Some((scale, lo, hi)) => {
-                let k = if self.nearest {
-                    floor64(v * scale + 0.5)
-                } else {
-                    floor64(v * scale)
-                };
-                if !(lo..=hi).contains(&k) {
-                    return Err(format!(
-                        "{v} is outside the coefficient range [{}, {}]",
-                        lo / scale,
-                        hi / scale
-                    ));
-                }
-                Ok(F::from_f64(k / scale))
-            }
-            None => {
-                if !(v.abs() <= FLOAT_COEF_LIMIT) {
-                    return Err(format!(
-                        "{v} is larger than the float coefficient limit {FLOAT_COEF_LIMIT:e}"
-                    ));
-                }
-                Ok(F::from_f64(v))
-            }
-        }
-    }
-    fn coef_value(&self, k: F, _kind: CoefKind) -> f64 {
-        k.to_f64()
-    }
-
-    fn wide_zero(&self) -> F {
-        F::ZERO
-    }
-    #[inline]
-    fn mac(&self, w: F, s: F, k: F) -> F {
-        w + s * k
-    }
-    #[inline]
-    fn add_bias(&self, w: F, b: F) -> F {
-        w + b
-    }
-    #[inline]
-    fn finish(&self, w: F, _kind: CoefKind) -> F {
-        self.put(w, self.slot(Slot::Transfer), Slot::Transfer as usize)
-    }
-    fn finish_separable(&self, rows: &[F], column: &[F]) -> F {
-        let mut sum = F::ZERO;
-        for (&w, &k) in rows.iter().zip(column) {
-            sum = sum + w * k;
-        }
-        self.put(sum, self.slot(Slot::Transfer), Slot::Transfer as usize)
-    }
-
-    #[inline]
-    fn index(&self, s: F, width: usize) -> usize {
-        let x = self.clamp01_at(s, SITE_INDEX).to_f64() * (width - 1) as f64;
-        (floor64(x + 0.5) as usize).min(width - 1)
-    }
-
-    fn transfer_codes(&self) -> Option<usize> {
-        None
-    }
-    fn slot_codes(&self, _: Slot) -> Option<usize> {
-        None
-    }
-    fn slot_steps(&self, slot: Slot) -> Option<f64> {
-        self.slots[slot as usize].grid.map(|g| g.to_f64())
-    }
-    fn code(&self, _: F) -> usize {
-        unreachable!("float samples have no codes (transfer_codes() is None)")
-    }
-    fn from_code(&self, _: usize) -> F {
-        unreachable!("float samples have no codes (transfer_codes() is None)")
-    }
-
-    fn mul(&self, a: F, b: F) -> F {
-        self.put(a * b, self.slot(Slot::Transfer), Slot::Transfer as usize)
-    }
-    fn add_sat(&self, a: F, b: F) -> F {
-        // Saturating: the sum is clamped at 1 whatever the format (a, b ≥ 0).
-        let x = self.clamp01_at(a + b, Slot::Transfer as usize);
-        self.put(x, self.slot(Slot::Transfer), Slot::Transfer as usize)
-    }
-
-    fn tex_axis(&self, s: F, size: u32, linear: bool, repeat: bool) -> (u32, u32, F) {
-        let c = self
-            .put(
-                s,
-                FloatSlot {
-                    clamp: true,
-                    ..self.texcoord
-                },
-                SITE_TEXCOORD,
-            )
-            .to_f64();
-        let n = size as i64;
-        let wrap = |i: i64| -> u32 {
-            if repeat {
-                i.rem_euclid(n) as u32
-            } else {
-                i.clamp(0, n - 1) as u32
-            }
-        };
-        let u = c * size as f64;
-        if linear {
-            let u = u - 0.5;
-            let i0 = floor64(u);
-            let mut alpha = F::from_f64(u - i0);
-            if let Some(g) = self.weight_grid {
-                alpha = (alpha * g).floor() * (F::ONE / g);
-            }
-            (wrap(i0 as i64), wrap(i0 as i64 + 1), alpha)
-        } else {
-            let i = wrap(floor64(u) as i64);
-            (i, i, F::ZERO)
-        }
-    }
-    fn wide_weight_zero(&self) -> F {
-        F::ZERO
-    }
-    fn tex_filter(&self, t: &[F], w: &[F]) -> F {
-        let mut sum = F::ZERO;
-        for (k, &tk) in t.iter().enumerate() {
-            let mut p = tk;
-            for (a, &wa) in w.iter().enumerate() {
-                p = p * if k >> a & 1 == 1 { wa } else { F::ONE - wa };
-            }
-            sum = sum + p;
-        }
-        self.put(sum, self.slot(Slot::Transfer), Slot::Transfer as usize)
-    }
-
-    fn one_minus(&self, f: F) -> F {
-        F::ONE - f
-    }
-    fn min(&self, a: F, b: F) -> F {
-        if b < a { b } else { a }
-    }
-    fn max(&self, a: F, b: F) -> F {
-        if b > a { b } else { a }
-    }
-    fn blend_sum(&self, s: F, fs: F, d: F, fd: F, subtract: bool) -> F {
-        let x = if subtract {
-            s * fs - d * fd
-        } else {
-            s * fs + d * fd
-        };
-        // Blending results are clamped to [0,1] in every profile (GL §4.1.6).
-        self.put(
-            self.clamp01_at(x, Slot::Fb as usize),
-            self.slot(Slot::Fb),
-            Slot::Fb as usize,
-        )
-    }
-
-    fn accum_scaled(&self, c: F, v: F) -> F {
-        self.accum_put(c * v)
-    }
-    fn accum_const(&self, v: f64) -> F {
-        self.accum_put(F::from_f64(v))
-    }
-    fn accum_add(&self, a: F, b: F) -> F {
-        self.accum_put(a + b)
-    }
-    fn accum_mul(&self, a: F, v: F) -> F {
-        self.accum_put(a * v)
-    }
-    fn accum_return(&self, a: F, v: F) -> F {
-        self.put(
-            self.clamp01_at(a * v, Slot::Fb as usize),
-            self.slot(Slot::Fb),
-            Slot::Fb as usize,
-        )
-    }
-    fn accum_value(&self, a: F) -> f64 {
-        a.to_f64()
-    }
-}
-
-impl<F: Real> Float<F> {
-    /// Accumulation-buffer values are kept in [−1, 1] (GL leaves overflow undefined; clamping is
-    /// the choice documented in docs/pipeline.md) and on the sN grid when the format is sN.
-    fn accum_put(&self, x: F) -> F {
-        if let Some(c) = &self.counter
-            && (x < F::from_f64(-1.0) || x > F::ONE)
-        {
-            c.hit(SITE_ACCUM);
-        }
-        let x = if x < F::from_f64(-1.0) {
-            F::from_f64(-1.0)
-        } else if x > F::ONE {
-            F::ONE
-        } else {
-            x
-        };
-        match self.accum_grid {
-            Some(m) => self.round(x * m) * (F::ONE / m),
-            None => x,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::arith::Float;
 
     fn gl8() -> Fixed {
         Fixed::new(&Profile::gl8())
@@ -2591,50 +1481,6 @@ mod tests {
         }
     }
 
-    /// The libm-free floors are bit-identical to std's, signs of zero and specials included.
-    #[test]
-    fn floors_equal_std_floor_bit_for_bit() {
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut specials64: Vec<f64> = vec![
-            0.0,
-            -0.0,
-            0.5,
-            -0.5,
-            1.0,
-            -1.0,
-            0.999_999_999_999_9,
-            -1e-300,
-            1e-300,
-            f64::MIN_POSITIVE,
-            4_503_599_627_370_495.5,
-            -4_503_599_627_370_495.5,
-            4_503_599_627_370_496.0,
-            -4_503_599_627_370_497.0,
-            1e300,
-            -1e300,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NAN,
-        ];
-        for _ in 0..200_000 {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            let v = f64::from_bits(seed);
-            specials64.push(v);
-            specials64.push((seed % 20_000) as f64 / 97.0 - 100.0);
-        }
-        for &v in &specials64 {
-            assert_eq!(floor64(v).to_bits(), v.floor().to_bits(), "{v:e}");
-            let w = v as f32;
-            let (a, b) = (<f32 as Real>::floor(w), w.floor());
-            assert!(
-                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
-                "{w:e}"
-            );
-        }
-    }
-
     #[test]
     fn rounding_rules() {
         let f = gl8();
@@ -2774,68 +1620,5 @@ mod tests {
         let a = f.accum_scaled(255, neg);
         // −0.5·32767 = −16383.5: ties go toward +∞, so −16383.
         assert_eq!(a, -16383);
-    }
-
-    /// A counting arithmetic counts a value exactly when its exact result leaves the range its
-    /// store keeps, at the site it was cut, and returns the same samples as one that does not
-    /// count. gl8 (emulated) clamps every transfer result; ideal clamps only where GL does
-    /// (table index, final conversion, blending, the accumulation buffer).
-    #[test]
-    fn counted_clamps_are_the_values_outside_the_stores_range() {
-        use proptest::prelude::*;
-        let mut runner = proptest::test_runner::TestRunner::default();
-        for p in [
-            Profile::gl8(),
-            Profile::ideal(),
-            Profile::parse("f32").unwrap(),
-        ] {
-            let plain = Float::<f64>::new(&p);
-            let mut counting = plain.clone();
-            counting.count_clamps();
-            assert_eq!(plain.clamp_counts(), None);
-            assert_eq!(counting.clamp_counts(), Some(ClampCounts::default()));
-            let transfer_clamps = plain.transfer_clamps();
-            runner
-                .run(&proptest::collection::vec(-2.0f64..3.0, 1..40), |xs| {
-                    let before = counting.clamp_counts().unwrap();
-                    let mut want = ClampCounts::default();
-                    let out = |v: f64| !(0.0..=1.0).contains(&v);
-                    for &x in &xs {
-                        // A stage's result, the final clamp, a table index, a blend, accum.
-                        prop_assert_eq!(
-                            counting.finish(x, CoefKind::Matrix).to_bits(),
-                            plain.finish(x, CoefKind::Matrix).to_bits()
-                        );
-                        want.0[Slot::Transfer as usize] += (transfer_clamps && out(x)) as u64;
-                        prop_assert_eq!(counting.clamp_unit(x), plain.clamp_unit(x));
-                        want.0[SITE_FINAL] += out(x) as u64;
-                        prop_assert_eq!(counting.index(x, 16), plain.index(x, 16));
-                        want.0[SITE_INDEX] += out(x) as u64;
-                        prop_assert_eq!(
-                            counting.blend_sum(x, 1.0, 0.25, 1.0, false),
-                            plain.blend_sum(x, 1.0, 0.25, 1.0, false)
-                        );
-                        want.0[Slot::Fb as usize] += out(x + 0.25) as u64;
-                        prop_assert_eq!(counting.accum_const(x), plain.accum_const(x));
-                        want.0[SITE_ACCUM] += !(-1.0..=1.0).contains(&x) as u64;
-                    }
-                    prop_assert_eq!(counting.clamp_counts().unwrap().since(&before), want);
-                    Ok(())
-                })
-                .unwrap_or_else(|e| panic!("{}: {e}", p.name));
-        }
-    }
-
-    #[test]
-    fn clamp_counts_describe_their_sites() {
-        let mut c = ClampCounts::default();
-        assert_eq!(c.describe(), "0");
-        c.0[Slot::Transfer as usize] = 1200;
-        c.0[SITE_FINAL] = 34;
-        assert_eq!(c.describe(), "1234 (transfer 1200, final 34)");
-        assert_eq!(
-            serde_json::to_value(c).unwrap(),
-            serde_json::json!({"total": 1234, "transfer": 1200, "final": 34})
-        );
     }
 }
