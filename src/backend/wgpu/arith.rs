@@ -53,8 +53,8 @@ pub fn word<T: Pod>(v: T) -> u32 {
     bytemuck::cast(v)
 }
 
-/// The bounds that let fixed.wgsl compute some of arith.rs's i64 products in u32 and hold
-/// coefficients in i32 (docs/gpu.md lists them):
+/// The bounds that let fixed.wgsl compute some of src/arith/fixed.rs's i64 products in u32 and
+/// hold coefficients in i32 (docs/gpu.md lists them):
 /// * every unorm format has at most 16 bits, so q·M < 2^32 for codes q and maxima M;
 /// * LINEAR weights have at most 16 bits (α < 2^16);
 /// * the accumulation buffer has at most 32 bits (M_a < 2^31);

@@ -1,4 +1,4 @@
-// fixed.wgsl — `Fixed` of src/arith.rs in WGSL: the integer path, formula for formula.
+// fixed.wgsl — `Fixed` of src/arith/fixed.rs in WGSL: the integer path, formula for formula.
 //
 // Every stage shader is written once against the `ar_*` functions and the S/K/W/A/Wt aliases
 // below, exactly as every src/ops/*.rs stage is written once against the `Arith` trait; this file

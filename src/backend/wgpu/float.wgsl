@@ -1,4 +1,4 @@
-// float.wgsl — `Float<f32>` of src/arith.rs in WGSL: the f32 path, operation for operation.
+// float.wgsl — `Float<f32>` of src/arith/float.rs in WGSL: the f32 path, operation for operation.
 //
 // The second implementation of the `ar_*` interface (fixed.wgsl is the first). The CPU computes
 // in f32 with IEEE round-to-nearest-even and never fuses a multiply into an add; Vulkan rounds

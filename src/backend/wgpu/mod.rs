@@ -6,7 +6,7 @@
 //!
 //! | CPU | GPU |
 //! |---|---|
-//! | `arith.rs` `Fixed` / `Float<f32>` | `fixed.wgsl` (+ `wide.wgsl`) / `float.wgsl`; host side [`arith`] |
+//! | `arith/` `Fixed` / `Float<f32>` | `fixed.wgsl` (+ `wide.wgsl`) / `float.wgsl`; host side [`arith`] |
 //! | `ops/scale_bias.rs`, `color_table.rs`, `color_matrix.rs` | `scale_bias.wgsl`, `color_table.wgsl`, `color_matrix.wgsl` |
 //! | `ops/convolution.rs` | `convolution.wgsl` |
 //! | `ops/histogram.rs` + the final clamp | `histogram.wgsl` |

@@ -1,6 +1,6 @@
 // wide.wgsl — 64- and 128-bit integers for WGSL, which has only 32-bit ones.
 //
-// The integer formulas of src/arith.rs are written in Rust i64 and i128. This file gives the
+// The integer formulas of src/arith/fixed.rs are written in Rust i64 and i128. This file gives the
 // shaders the same numbers:
 //   I64  = vec2<u32>: x is the low word, y the high word, two's complement;
 //   I128 = vec4<u32>: x is the lowest word, w the highest, two's complement.
