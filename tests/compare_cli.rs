@@ -177,3 +177,44 @@ fn animations_are_refused_not_cut_to_their_first_frame() {
     assert_eq!(o.status.code(), Some(2));
     assert!(text(&o).contains("a.gif has 3 frames"), "{}", text(&o));
 }
+
+/// The heat map's scale is fixed (16 LSB unless `--heat-scale` says otherwise) and stated: a
+/// 1-code difference is a sixteenth of the way to full red, not the full yellow it would be
+/// if each picture were scaled to its own maximum; `--heat-scale 2` makes it half.
+#[test]
+fn the_picture_has_a_fixed_stated_heat_scale() {
+    let d = scratch("heat");
+    png(&d.join("a.png"), 8, 8, base);
+    png(&d.join("b.png"), 8, 8, |x, y| {
+        let mut p = base(x, y);
+        if (x, y) == (3, 4) {
+            p[0] += 1;
+        }
+        p
+    });
+    let heat_red = |pic: &Path| image::open(pic).unwrap().to_rgba8().get_pixel(16 + 3, 4).0[0];
+    let o = fixedpipe(&["compare", "a.png", "b.png", "--picture", "p.png"], &d);
+    assert!(
+        text(&o).contains("black 0 to yellow at 16 LSB and above"),
+        "{}",
+        text(&o)
+    );
+    // heat(t) = (min(2t, 1), max(2t − 1, 0), 0): t = 1/16 → red 0.125 → code 32.
+    assert_eq!(heat_red(&d.join("p.png")), 32);
+    let o = fixedpipe(
+        &[
+            "compare",
+            "a.png",
+            "b.png",
+            "--picture",
+            "q.png",
+            "--heat-scale",
+            "2",
+            "--json",
+        ],
+        &d,
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["heat_scale_lsb"], 2.0);
+    assert_eq!(heat_red(&d.join("q.png")), 255);
+}

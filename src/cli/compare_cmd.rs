@@ -2,6 +2,10 @@
 
 use super::*;
 
+/// The heat map's full scale when `--heat-scale` is not given: 16 LSB (yellow), so one LSB is a
+/// sixteenth of the way to red's full brightness and the common gl8 errors stay distinct.
+pub(super) const DEFAULT_HEAT_SCALE_LSB: f64 = 16.0;
+
 pub(super) struct CompareArgs<'a> {
     pub(super) a: &'a Path,
     pub(super) b: &'a Path,
@@ -117,7 +121,9 @@ pub(super) fn compare_cmd(c: &CompareArgs) -> Result<(), Failure> {
     let ssim = compare::ssim(&ia, &ib).ok();
     let mut wrote = None;
     if let Some(p) = picture {
-        let full = heat_scale.unwrap_or(cmp.max_lsb.max(1.0));
+        // A fixed scale unless asked otherwise: one picture's colours mean what another's do
+        // (scaled to its own maximum, a 1-LSB difference would look like a 73-LSB one).
+        let full = heat_scale.unwrap_or(DEFAULT_HEAT_SCALE_LSB);
         let pic = compare::picture(&ia, &ib, full, gain).unwrap();
         pic.save(p, 8)
             .map_err(|e| Failure::runtime(format!("error: {e}")))?;
@@ -144,6 +150,7 @@ pub(super) fn compare_cmd(c: &CompareArgs) -> Result<(), Failure> {
         v["lsb"] = json!(unit / 255.0);
         v["pass"] = json!(failed.is_empty());
         v["picture"] = json!(wrote.map(|(p, _)| p));
+        v["heat_scale_lsb"] = json!(wrote.map(|(_, full)| full));
         println!("{}", serde_json::to_string_pretty(&v).unwrap());
     } else {
         println!(

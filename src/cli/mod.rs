@@ -175,7 +175,7 @@ pub enum Command {
         #[arg(long)]
         picture: Option<PathBuf>,
         /// The heat map's full scale in 8-bit LSBs (yellow at this difference or more; the colour
-        /// bar's right end). Default: the largest difference found, at least 1.
+        /// bar's right end). Default: 16, the same for every picture.
         #[arg(long, value_name = "LSB")]
         heat_scale: Option<f64>,
         /// Display gain for the A and B panels of the picture (values shown as gain·value,
