@@ -151,18 +151,10 @@ pub fn count_clamps(profile: &Profile, prog: &Program) -> Result<Vec<StageClamps
     m.set_write_files(false);
     m.run(prog)
         .map_err(|e| format!("{} (counting clamped values): {e}", profile.name))?;
-    let mut out: Vec<StageClamps> = Vec::new();
-    for r in m.clamps() {
-        let stage = r.stage.as_deref().unwrap_or("(no stage)");
-        match out.iter_mut().find(|s| s.stage == stage) {
-            Some(s) => s.counts.add(&r.counts),
-            None => out.push(StageClamps {
-                stage: stage.to_string(),
-                counts: r.counts,
-            }),
-        }
-    }
-    Ok(out)
+    Ok(crate::vm::explain::clamps_by_stage(m.clamps())
+        .into_iter()
+        .map(|(stage, counts)| StageClamps { stage, counts })
+        .collect())
 }
 
 /// The error one unit introduces.
@@ -473,7 +465,8 @@ pub fn run(
     }
     let ideal = Profile::ideal();
     let mut rows = Vec::new();
-    let mut worst: Vec<(f64, String, HostImage, HostImage)> = Vec::new();
+    // (own RMS, label, output, its ideal, own max: the heat maps' scale)
+    let mut worst: Vec<(f64, String, HostImage, HostImage, f64)> = Vec::new();
     let mut attributions = Vec::new();
     for (si, &size) in cfg.sizes.iter().enumerate() {
         // One machine per (variant, profile) of this size, each past its first frame; then the
@@ -530,6 +523,7 @@ pub fn run(
                     label,
                     out.in_encoding_of(own_ideal),
                     own_ideal.image.clone(),
+                    own.max_lsb,
                 ));
                 worst.sort_by(|a, b| b.0.total_cmp(&a.0));
                 worst.truncate(2);
@@ -582,12 +576,8 @@ pub fn run(
         attributions,
         not_attributed,
         warnings,
-        heat_scale_lsb: worst
-            .iter()
-            .filter_map(|(_, _, a, b)| compare::compare(a, b, 0.0).ok())
-            .map(|c| c.max_lsb)
-            .fold(1.0, f64::max),
-        worst: worst.into_iter().map(|(_, l, a, b)| (l, a, b)).collect(),
+        heat_scale_lsb: worst.iter().map(|w| w.4).fold(1.0, f64::max),
+        worst: worst.into_iter().map(|(_, l, a, b, _)| (l, a, b)).collect(),
     })
 }
 

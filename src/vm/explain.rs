@@ -83,23 +83,39 @@ pub struct Summary {
     pub clamps_not_counted: Option<String>,
 }
 
+/// The clamp records of a run summed per stage label (`(no stage)` for none), in order of first
+/// appearance.
+pub fn clamps_by_stage(records: &[ClampRecord]) -> Vec<(String, ClampCounts)> {
+    let mut out: Vec<(String, ClampCounts)> = Vec::new();
+    for r in records {
+        let stage = r.stage.as_deref().unwrap_or("(no stage)");
+        match out.iter_mut().find(|(s, _)| s == stage) {
+            Some((_, c)) => c.add(&r.counts),
+            None => out.push((stage.to_string(), r.counts)),
+        }
+    }
+    out
+}
+
 /// Adds the clamp records of a run of the same program ([`crate::vm::run::AnyMachine::
 /// counting_clamps`]) to the summary: per stage, and per source line. `how` says how they were
 /// counted ("in an f64 emulation of gl8").
 pub fn add_clamps(summary: &mut Summary, records: &[ClampRecord], how: &str) {
     summary.clamps_counted = Some(how.to_string());
-    for r in records {
-        let stage = r.stage.as_deref().unwrap_or("(no stage)");
+    for (stage, counts) in clamps_by_stage(records) {
         match summary.stages.iter_mut().find(|s| s.stage == stage) {
-            Some(st) => st.clamped.add(&r.counts),
+            Some(st) => st.clamped.add(&counts),
             // A stage the counting run reached and the summarised one did not (its `when`
             // conditions may differ): listed on its own.
             None => summary.stages.push(StageSummary {
-                stage: stage.to_string(),
-                clamped: r.counts,
+                stage,
+                clamped: counts,
                 ..Default::default()
             }),
         }
+    }
+    for r in records {
+        let stage = r.stage.as_deref().unwrap_or("(no stage)");
         match summary
             .clamped_lines
             .iter_mut()
